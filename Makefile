@@ -1,0 +1,34 @@
+# One-command entry points. Each target creates .venv and installs the project first.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: demo test test-fast bench image compose-demo clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+## demo: the thesis comparison (chapter 2) over separate processes and Zenoh; writes runs/demo/
+demo: $(STAMP)
+	$(BIN)/rrmpc run auv-nominal --method proposed --out runs/demo/auv-nominal
+	$(BIN)/rrmpc compare auv-short-dos --methods proposed,standard --out runs/demo/auv-short-dos
+	$(BIN)/rrmpc compare auv-long-dos --methods proposed,standard --out runs/demo/auv-long-dos
+	@echo "figures and metrics in runs/demo/"
+
+## test: the whole suite, slow and process-level tests included
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
+
+## bench: solve-time and wall-time benchmarks (reported, never asserted)
+bench: $(STAMP)
+	$(BIN)/python -m orchestrator.bench
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info

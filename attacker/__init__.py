@@ -1,0 +1,1 @@
+"""The attacker proxy: forwards or drops every packet of every attackable edge by a seeded schedule."""

@@ -1,0 +1,1 @@
+"""The plant: true physics with disturbances, the actuator-side packet buffers, the sensors."""

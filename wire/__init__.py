@@ -1,0 +1,1 @@
+"""The wire contract shared by every role: key expressions, packet schemas and codec, Zenoh config."""
