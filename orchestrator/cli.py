@@ -1,0 +1,195 @@
+"""The `rrmpc` command line (also `python -m orchestrator`), DESIGN.md section 5.
+
+  rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime]
+  rrmpc compare SCENARIO --methods a,b,... --out DIR
+  rrmpc scenarios
+
+Exit codes: 0 success, 1 the run failed (the recording up to the failure is kept),
+2 bad input (scenario, flags). Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import secrets
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from orchestrator.scenario import AUV_METHODS, CLOCKS, ConfigError, Scenario, builtin_names, load_scenario
+
+
+class CliError(Exception):
+    """Bad command-line input: exit code 2 with this one line."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios}")
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
+        sp.add_argument("--out", type=Path, help="run directory (default runs/<scenario>-<method>-<time>)")
+        sp.add_argument("--seed", type=int, help="override [scenario].seed")
+        sp.add_argument("--steps", type=int, help="override [scenario].steps")
+        sp.add_argument("--clock", choices=CLOCKS, help="override [scenario].clock")
+        sp.add_argument("--in-process", action="store_true",
+                        help="close the loop in this process through the pure cores (no Zenoh; lockstep only)")
+        sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+        sp.add_argument("--quiet", action="store_true", help="no progress line")
+
+    run = sub.add_parser("run", help="run one scenario with one method")
+    common(run)
+    run.add_argument("--method", help=f"override [scenario].method (AUV: {', '.join(AUV_METHODS)})")
+    run.add_argument("--launch", choices=("local", "external"), default="local",
+                     help="local: start the role processes here; external: wait for them to connect (compose)")
+    run.add_argument("--listen", help="Zenoh endpoint of the embedded router (default a free loopback port)")
+    run.add_argument("--run-id", help="run id of the key space rrmpc/<run-id>/ (default random)")
+
+    cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
+    common(cmp_)
+    cmp_.add_argument("--methods", required=True, help="comma-separated methods, e.g. proposed,standard")
+
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "scenarios":
+            return _cmd_scenarios()
+        if args.command == "run":
+            return _cmd_run(args)
+        return _cmd_compare(args)
+    except (ConfigError, CliError) as exc:
+        print(f"rrmpc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rrmpc: interrupted", file=sys.stderr)
+        return 130
+
+
+def _cmd_scenarios() -> int:
+    for name in builtin_names():
+        scn = load_scenario(name)
+        rules = len(scn.attack_rules)
+        print(f"{name:18s} {scn.system:6s} {scn.steps:5d} steps  {rules} attack rule(s)  {scn.data['scenario']['description']}")
+    return 0
+
+
+def _resolve(args: argparse.Namespace, method: str | None) -> Scenario:
+    scn = load_scenario(args.scenario)
+    for flag in ("seed", "steps"):
+        v = getattr(args, flag)
+        if v is not None and v < (1 if flag == "steps" else 0):
+            raise CliError(f"--{flag} must be {'>= 1' if flag == 'steps' else '>= 0'}, got {v}")
+    scn = scn.with_overrides(method=method, seed=args.seed, steps=args.steps, clock=args.clock)
+    if args.in_process and scn.clock != "lockstep":
+        raise CliError("--in-process runs only the lockstep clock")
+    return scn
+
+
+def _default_out(scn: Scenario) -> Path:
+    return Path("runs") / f"{scn.name}-{scn.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
+             launch: str = "local", listen: str | None = None) -> dict[str, Any]:
+    """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
+    from orchestrator.figures import run_figures
+    from orchestrator.runner import Orchestrator, RunError
+
+    if args.in_process:
+        _execute_in_process(scn, out)
+    else:
+        rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
+        try:
+            Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
+        except RunError as exc:
+            print(f"rrmpc: error: run failed: {exc} (recording so far in {out})", file=sys.stderr)
+            raise SystemExit(1) from None
+    if not args.no_figures:
+        run_figures(scn, out)
+    metrics = json.loads((out / "metrics.json").read_text())
+    _summary(scn, metrics, out)
+    return metrics
+
+
+def _execute_in_process(scn: Scenario, out: Path) -> None:
+    from orchestrator.harness import run_in_process
+    from orchestrator.metrics import auv_metrics
+    from attacker.build import attack_plan_from_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.toml").write_text(scn.to_toml())
+    t0 = time.monotonic()
+    rec = run_in_process(scn)
+    wall = time.monotonic() - t0
+    dt = scn.auv["sample_period_s"]
+    rec.save(out, dt)
+    (out / "attacks.json").write_text(json.dumps({"plan": attack_plan_from_scenario(scn.data).to_json()}, indent=1))
+    metrics = auv_metrics(scn, rec.arrays(dt), rec.solve_ms, wall)
+    metrics.update({"complete": True, "error": None, "clock": "lockstep", "in_process": True})
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+
+
+def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
+    def f(v: Any, fmt: str) -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    print(f"{scn.name}/{m['method']}: pos_rmse={f(m['pos_rmse_m'], '.4f')} m  max={f(m['pos_max_err_m'], '.3f')} m  "
+          f"attacked={m['attacked_steps']}/{m['steps']}  torque_violations={m['torque_violations']}  "
+          f"infeasible={m['infeasible_solves']}  solve p50/p99={f(m['solve_ms_p50'], '.1f')}/{f(m['solve_ms_p99'], '.1f')} ms  "
+          f"wall={m['wall_s']:.1f} s  -> {out}")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    scn = _resolve(args, args.method)
+    out = args.out or _default_out(scn)
+    _check_out(out)
+    _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen)
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from orchestrator.figures import compare_figures
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise CliError("--methods needs at least one method")
+    if len(set(methods)) != len(methods):
+        raise CliError(f"--methods lists a method twice: {args.methods}")
+    scenarios = {m: _resolve(args, m) for m in methods}  # validate every method before running any
+    out = args.out or Path("runs") / f"{scenarios[methods[0]].name}-compare-{time.strftime('%Y%m%d-%H%M%S')}"
+    _check_out(out)
+    results: dict[str, dict[str, Any]] = {}
+    for m in methods:
+        results[m] = _execute(scenarios[m], out / m, args)
+    if not args.no_figures:
+        compare_figures(scenarios[methods[0]], {m: out / m for m in methods}, out)
+    base = results[methods[0]]["pos_rmse_m"]
+    table = {m: {k: r[k] for k in ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations",
+                                   "buffer_exhausted_steps", "infeasible_solves", "solve_ms_p50", "solve_ms_p99",
+                                   "wall_s")} for m, r in results.items()}
+    for m in methods:
+        r = results[m]["pos_rmse_m"]
+        table[m][f"rmse_ratio_to_{methods[0]}"] = (r / base) if base else None
+    (out / "compare.json").write_text(json.dumps({"scenario": scenarios[methods[0]].name, "methods": table},
+                                                 indent=2) + "\n")
+    print(f"comparison in {out}/compare.json")
+    return 0
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out} exists and is not a directory")
+    if out.is_dir() and any((out / f).exists() for f in ("metrics.json", "trajectory.npz")):
+        raise CliError(f"--out {out} already holds a run; choose a new directory")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

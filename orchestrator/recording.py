@@ -1,0 +1,117 @@
+"""The per-step recording of a run, shared by the distributed runner and the in-process harness.
+
+Both fill a `Recorder` with the same per-step dictionaries, so `trajectory.npz` has one
+layout whichever loop produced it. Everything in `trajectory.npz` is a pure function of
+scenario and seed in lockstep; wall-clock diagnostics (solve times) go to `timing.npz`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Controller status codes in the recording (ControlOutput.status, or none sent).
+CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero": 3}
+
+
+class Recorder:
+    """Accumulates one record per step for the AUV system."""
+
+    def __init__(self, steps: int, initial_state: np.ndarray, horizon: int) -> None:
+        self.steps = steps
+        self.horizon = horizon
+        self.x = np.full((steps + 1, 6), np.nan)
+        self.x[0] = initial_state
+        self.F_commanded = np.full((steps, 3), np.nan)
+        self.F_applied = np.full((steps, 3), np.nan)
+        self.saturated = np.zeros(steps, dtype=bool)
+        self.source = np.full(steps, -1, dtype=np.int8)
+        self.ca_jammed = np.zeros(steps, dtype=bool)
+        self.sc_jammed = np.zeros(steps, dtype=bool)
+        self.ca_received = np.zeros(steps, dtype=bool)
+        self.control_status = np.full(steps, CONTROL_STATUS["none"], dtype=np.int8)
+        self.hard_infeasible = np.zeros(steps, dtype=bool)
+        self.iterations = np.zeros(steps, dtype=np.int32)
+        self.cost = np.full(steps, np.nan)
+        self.torque_sequence = np.full((steps, horizon, 3), np.nan)
+        self.solve_ms = np.full(steps, np.nan)
+        self.completed = 0  # steps fully recorded
+
+    def add_control(self, k: int, out: dict[str, Any] | None) -> None:
+        """The controller's output at step k (None: nothing was sent)."""
+        if out is None:
+            return
+        self.control_status[k] = CONTROL_STATUS[out["status"]]
+        self.hard_infeasible[k] = bool(out["hard_infeasible"])
+        self.iterations[k] = int(out["iterations"])
+        self.cost[k] = float(out["cost"])
+        seq = np.asarray(out["torque_sequence"], dtype=float)
+        n = min(seq.shape[0], self.horizon)
+        self.torque_sequence[k, :n] = seq[:n]
+        self.solve_ms[k] = float(out["solve_ms"])
+
+    def add_actuation(self, k: int, rec: dict[str, Any]) -> None:
+        """The plant's step k: commanded/applied torque, its source, and x(k+1)."""
+        self.F_commanded[k] = rec["F_commanded"]
+        self.F_applied[k] = rec["F_applied"]
+        self.saturated[k] = bool(rec["saturated"])
+        self.source[k] = int(rec["source"])
+        self.ca_received[k] = bool(rec["fresh"])
+        self.x[k + 1] = rec["x_next"]
+        self.completed = k + 1
+
+    def add_attacks(self, k: int, sc_jammed: bool, ca_jammed: bool) -> None:
+        self.sc_jammed[k] = sc_jammed
+        self.ca_jammed[k] = ca_jammed
+
+    def arrays(self, sample_period_s: float) -> dict[str, np.ndarray]:
+        n = self.completed
+        return {
+            "t": np.arange(n + 1) * sample_period_s,
+            "x": self.x[: n + 1],
+            "F_commanded": self.F_commanded[:n],
+            "F_applied": self.F_applied[:n],
+            "saturated": self.saturated[:n],
+            "source": self.source[:n],
+            "sc_jammed": self.sc_jammed[:n],
+            "ca_jammed": self.ca_jammed[:n],
+            "ca_received": self.ca_received[:n],
+            "control_status": self.control_status[:n],
+            "hard_infeasible": self.hard_infeasible[:n],
+            "iterations": self.iterations[:n],
+            "cost": self.cost[:n],
+            "torque_sequence": self.torque_sequence[:n],
+        }
+
+    def save(self, out_dir: Path, sample_period_s: float) -> None:
+        """Write trajectory.npz (deterministic) and timing.npz (wall clock)."""
+        np.savez(out_dir / "trajectory.npz", **self.arrays(sample_period_s))
+        np.savez(out_dir / "timing.npz", solve_ms=self.solve_ms[: self.completed])
+
+
+class EventLog:
+    """events.jsonl: one JSON object per line, flushed as written so a crash loses nothing."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = path.open("a", buffering=1)
+
+    def write(self, kind: str, **fields: Any) -> None:
+        self._f.write(json.dumps({"event": kind, **fields}, default=_json_default) + "\n")
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,424 @@
+"""The distributed run: launch one OS process per role, route Zenoh, drive the clock, record.
+
+The orchestrator embeds a Zenoh router (no external server); the roles connect to it as
+clients. It serves the resolved scenario, watches every role's liveliness token and
+process, and drives one of two clocks (DESIGN.md section 3):
+
+lockstep  per step k, three phases, each a barrier:
+          sense    -> plant publishes x(k) on auv/sc
+          control  -> controller solves and publishes F^a(.|k) on auv/ca
+          actuate  -> plant applies F(k) and steps to x(k+1)
+          A phase ends when every participant said it is done, every packet it sent has
+          the attacker's decision, and every forwarded packet was acknowledged by its
+          receiver. So no packet is lost except by the attack schedule, and the run is a
+          pure function of scenario and seed. Receivers never learn about the attack: they
+          only see that a packet stamped k did not arrive before the next phase (Remark 2).
+realtime  ticks at wall-clock times k delta (sense) and (k + deadline_fraction) delta
+          (actuate); whatever has not arrived by then is lost, whoever lost it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import queue
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from attacker.build import attack_plan_from_scenario
+from orchestrator.progress import Progress
+from orchestrator.recording import EventLog, Recorder
+from orchestrator.scenario import Scenario
+from wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT, Keys
+from wire.packets import PacketError, decode_control, encode_control
+from wire.session import free_tcp_endpoint, open_session, zenoh_config
+
+
+class RunError(RuntimeError):
+    """A run that cannot go on; the message is one line and names the cause."""
+
+
+ROLE_MODULES = {ROLE_PLANT: "plant.node", ROLE_CONTROLLER_AUV: "agents.node", ROLE_ATTACKER: "attacker.node"}
+ROLE_EXTRA_ARGS = {ROLE_CONTROLLER_AUV: ["--role", ROLE_CONTROLLER_AUV]}
+
+# AUV phases: (name, roles that act in it). Receivers of each edge ack what they get.
+AUV_PHASES = (("sense", (ROLE_PLANT,)), ("control", (ROLE_CONTROLLER_AUV,)), ("actuate", (ROLE_PLANT,)))
+AUV_RECEIVERS = {AUV_SC: ROLE_CONTROLLER_AUV, AUV_CA: ROLE_PLANT}
+
+
+@dataclass
+class StepBook:
+    """What the orchestrator has heard about each (step, phase) and (edge, step)."""
+
+    done: dict[tuple[str, int, str], dict[str, Any]] = field(default_factory=dict)
+    decisions: dict[tuple[str, int], bool] = field(default_factory=dict)
+    received: set[tuple[str, int]] = field(default_factory=set)
+
+    def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
+        for role in roles:
+            body = self.done.get((role, k, phase))
+            if body is None:
+                return False
+            for edge, sent in body.get("sent", {}).items():
+                if not sent:
+                    continue
+                forwarded = self.decisions.get((edge, k))
+                if forwarded is None or (forwarded and (edge, k) not in self.received):
+                    return False
+        return True
+
+
+class Orchestrator:
+    def __init__(
+        self,
+        scn: Scenario,
+        out_dir: Path,
+        run_id: str,
+        *,
+        listen: str | None = None,
+        launch: str = "local",
+        progress: bool = True,
+        phase_timeout_s: float = 120.0,
+        label: str | None = None,
+    ) -> None:
+        self.scn = scn
+        self.out = out_dir
+        self.keys = Keys(run_id)
+        self.endpoint = listen or free_tcp_endpoint()
+        self.launch = launch
+        self.phase_timeout_s = phase_timeout_s
+        self.inbox: queue.Queue[tuple[str, str, bytes, Any]] = queue.Queue()
+        self.book = StepBook()
+        self.roles = tuple(ROLE_MODULES)
+        self.ready: dict[str, dict[str, Any]] = {}
+        self.alive: set[str] = set()
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self.plan = attack_plan_from_scenario(scn.data)
+        horizon = scn.auv["mpc"]["horizon_steps"]
+        self.rec = Recorder(scn.steps, np.array(scn.auv["initial_state"]), horizon)
+        self.applied: list[dict[str, Any]] = []
+        self.drops: list[dict[str, Any]] = []
+        self.late_packets = 0
+        self.overruns = 0
+        self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
+        self.events: EventLog | None = None
+        self.wall_s = 0.0
+
+    # ------------------------------------------------------------------ public
+    def run(self) -> dict[str, Any]:
+        """Run to the end; returns the outcome. Raises RunError (recording kept) on failure."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "logs").mkdir(exist_ok=True)
+        (self.out / "scenario.toml").write_text(self.scn.to_toml())
+        self.events = EventLog(self.out / "events.jsonl")
+        self.events.write("run_start", run_id=self.keys.run_id, scenario=self.scn.name, method=self.scn.method,
+                          clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint)
+        t_start = time.monotonic()
+        session = open_session(zenoh_config(mode="router", listen=[self.endpoint]))
+        handles: list[Any] = []
+        failure: RunError | None = None
+        try:
+            handles = self._wire(session)
+            self._launch()
+            self._await_ready()
+            self._write_manifest(session)
+            if self.scn.clock == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        except RunError as exc:
+            failure = exc
+        except KeyboardInterrupt:
+            failure = RunError("interrupted by the user (SIGINT)")
+        finally:
+            self.wall_s = time.monotonic() - t_start
+            self.progress.close()
+            self._stop_roles(session, failure)
+            for h in handles:
+                h.undeclare()
+            session.close()
+            self._finish(failure)
+        if failure is not None:
+            raise failure
+        return {"wall_s": self.wall_s, "steps": self.rec.completed}
+
+    # ------------------------------------------------------------------ wiring
+    def _wire(self, session: zenoh.Session) -> list[Any]:
+        reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id},
+                               self.keys.run_id)
+
+        def on_query(query: zenoh.Query) -> None:
+            query.reply(self.keys.scenario(), reply)
+
+        def on_status(sample: zenoh.Sample) -> None:
+            self.inbox.put(("status", str(sample.key_expr), sample.payload.to_bytes(), None))
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            self.inbox.put(("alive", str(sample.key_expr), b"", sample.kind))
+
+        self.clock = session.declare_publisher(self.keys.clock())
+        return [
+            session.declare_queryable(self.keys.scenario(), on_query),
+            session.declare_subscriber(self.keys.status_all(), on_status),
+            session.liveliness().declare_subscriber(self.keys.alive_all(), on_alive, history=True),
+            self.clock,
+        ]
+
+    def _launch(self) -> None:
+        if self.launch != "local":
+            print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} (run id {self.keys.run_id})",
+                  file=sys.stderr)
+            return
+        for role in self.roles:
+            cmd = [sys.executable, "-m", ROLE_MODULES[role], "--run-id", self.keys.run_id,
+                   "--mode", "client", "--connect", self.endpoint, *ROLE_EXTRA_ARGS.get(role, [])]
+            log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
+            self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                                   stdin=subprocess.DEVNULL, start_new_session=True)
+            log.close()
+
+    def _await_ready(self) -> None:
+        timeout = self.scn.data["realtime"]["startup_timeout_s"]
+        if self.launch != "local":
+            timeout = max(timeout, 300.0)
+        self._wait(lambda: all(r in self.ready for r in self.roles), "every role to be ready", timeout)
+        for role in self.roles:
+            self.events.write("role_ready", role=role, **self.ready[role])
+
+    # ------------------------------------------------------------------ clocks
+    def _tick(self, k: int, phase: str) -> None:
+        self.clock.put(encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id))
+
+    def _run_lockstep(self) -> None:
+        for k in range(self.scn.steps):
+            for phase, roles in AUV_PHASES:
+                self._tick(k, phase)
+                self._wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'",
+                           self.phase_timeout_s)
+            self._record_step(k)
+
+    def _run_realtime(self) -> None:
+        dt = self.scn.auv["sample_period_s"]
+        frac = self.scn.data["realtime"]["deadline_fraction"]
+        t0 = time.monotonic() + 0.2
+        for k in range(self.scn.steps):
+            self._wait_until(t0 + k * dt)
+            self._tick(k, "sense")
+            self._wait_until(t0 + (k + frac) * dt)
+            self._tick(k, "actuate")
+            self._wait(lambda: (ROLE_PLANT, k, "actuate") in self.book.done, f"step {k} actuation", 30.0)
+            if time.monotonic() > t0 + (k + 1) * dt:
+                self.overruns += 1
+            self._record_step(k)
+        self._wait_until(time.monotonic() + 2 * dt)  # late controller reports
+
+    def _wait_until(self, t: float) -> None:
+        while True:
+            left = t - time.monotonic()
+            if left <= 0:
+                return
+            self._pump(min(left, 0.05))
+
+    # ------------------------------------------------------------------ inbox
+    def _wait(self, done: Callable[[], bool], what: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}{self._who_is_missing()}")
+            self._pump(0.05)
+
+    def _who_is_missing(self) -> str:
+        gone = [r for r in self.roles if r in self.ready and r not in self.alive]
+        return f" (roles not alive: {', '.join(gone)})" if gone else ""
+
+    def _pump(self, timeout_s: float) -> None:
+        try:
+            item = self.inbox.get(timeout=timeout_s)
+        except queue.Empty:
+            item = None
+        if item is not None:
+            self._handle(*item)
+        self._check_children()
+
+    def _check_children(self) -> None:
+        for role, proc in self.children.items():
+            code = proc.poll()
+            if code is not None:
+                log = self.out / "logs" / f"{role.replace('/', '_')}.log"
+                raise RunError(f"role {role} (pid {proc.pid}) exited with code {code} at step "
+                               f"{self.rec.completed}{_last_line(log)}")
+
+    def _handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
+        if tag == "alive":
+            role = self.keys.role_from_alive_key(key)
+            if kind == zenoh.SampleKind.PUT:
+                self.alive.add(role)
+            else:
+                self.alive.discard(role)
+                if role in self.roles:
+                    raise RunError(f"role {role} left the run (liveliness token lost) at step {self.rec.completed}")
+            return
+        role = self.keys.role_from_status_key(key)
+        try:
+            msg_kind, body = decode_control(payload, self.keys.run_id)
+        except PacketError as exc:
+            self.drops.append({"role": role, "reason": exc.reason})
+            return
+        if msg_kind == "ready":
+            self.ready[role] = {"pid": body.get("pid"), "zid": body.get("zid")}
+        elif msg_kind == "phase_done":
+            self.book.done[(role, int(body["k"]), body["phase"])] = body
+        elif msg_kind == "decision":
+            edge, k, fwd = body["edge"], int(body["k"]), bool(body["forwarded"])
+            self.book.decisions[(edge, k)] = fwd
+            self.applied.append({"edge": edge, "k": k, "forwarded": fwd})
+        elif msg_kind == "received":
+            self.book.received.add((body["edge"], int(body["k"])))
+        elif msg_kind == "drop":
+            self.drops.append({"role": role, **body})
+            self.events.write("drop", role=role, **body)
+        elif msg_kind == "error":
+            raise RunError(f"role {role} failed: {body.get('message', '?')}")
+
+    # ------------------------------------------------------------------ recording
+    def _record_step(self, k: int) -> None:
+        ctrl = self.book.done.get((ROLE_CONTROLLER_AUV, k, "control"))
+        control = ctrl.get("control") if ctrl else None
+        act = self.book.done[(ROLE_PLANT, k, "actuate")]["record"]
+        sc_dropped = self.book.decisions.get((AUV_SC, k)) is False
+        ca_dropped = self.book.decisions.get((AUV_CA, k)) is False
+        self.rec.add_control(k, control)
+        self.rec.add_attacks(k, sc_dropped, ca_dropped)
+        self.rec.add_actuation(k, act)
+        self.late_packets = int(act.get("late_packets", 0))
+        x = self.rec.x[k + 1]
+        self.events.write("step", k=k, x=x, F_applied=act["F_applied"], source=act["source"],
+                          saturated=act["saturated"], sc_jammed=sc_dropped, ca_jammed=ca_dropped,
+                          control={kk: v for kk, v in (control or {}).items() if kk != "torque_sequence"})
+        self.progress.update(k + 1, attacked=int(self.rec.ca_jammed[: k + 1].sum() + self.rec.sc_jammed[: k + 1].sum()),
+                             infeasible=int(self.rec.hard_infeasible[: k + 1].sum()))
+        # Keep the book small: this step's entries are no longer needed.
+        for phase, roles in AUV_PHASES:
+            for role in roles:
+                self.book.done.pop((role, k, phase), None)
+        self.book.done.pop((ROLE_CONTROLLER_AUV, k, "control"), None)
+
+    def _write_manifest(self, session: zenoh.Session) -> None:
+        import casadi
+
+        roles = {}
+        for role in self.roles:
+            entry = dict(self.ready[role])
+            if role in self.children:
+                entry["launched_pid"] = self.children[role].pid
+            roles[role] = entry
+        roles["orchestrator"] = {"pid": os.getpid(), "zid": str(session.zid()), "zenoh_mode": "router"}
+        manifest = {
+            "run_id": self.keys.run_id,
+            "scenario": self.scn.name,
+            "system": self.scn.system,
+            "method": self.scn.method,
+            "seed": self.scn.seed,
+            "steps": self.scn.steps,
+            "clock": self.scn.clock,
+            "endpoint": self.endpoint,
+            "launch": self.launch,
+            "roles": roles,
+            "versions": {
+                "rrmpc": _version(),
+                "python": platform.python_version(),
+                "eclipse-zenoh": _dist_version("eclipse-zenoh"),
+                "casadi": casadi.__version__,
+                "numpy": np.__version__,
+                "msgpack": _dist_version("msgpack"),
+            },
+            "git_revision": _git_revision(),
+            "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "command": sys.argv,
+        }
+        (self.out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+    def _stop_roles(self, session: zenoh.Session, failure: RunError | None) -> None:
+        try:
+            self.clock.put(encode_control("stop", {"reason": str(failure) if failure else "done"}, self.keys.run_id))
+        except Exception:  # the session may already be unusable; the signals below still work
+            pass
+        deadline = time.monotonic() + 5.0
+        for proc in self.children.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGTERM)
+        for proc in self.children.values():
+            try:
+                proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+
+    def _finish(self, failure: RunError | None) -> None:
+        from orchestrator.metrics import auv_metrics
+
+        dt = self.scn.auv["sample_period_s"]
+        self.rec.save(self.out, dt)
+        attacks = {"plan": self.plan.to_json(), "applied": self.applied}
+        (self.out / "attacks.json").write_text(json.dumps(attacks, indent=1) + "\n")
+        metrics = auv_metrics(self.scn, self.rec.arrays(dt), self.rec.solve_ms[: self.rec.completed], self.wall_s)
+        metrics.update({
+            "complete": failure is None and self.rec.completed == self.scn.steps,
+            "error": str(failure) if failure else None,
+            "clock": self.scn.clock,
+            "dropped_invalid_packets": len(self.drops),
+            "late_packets": self.late_packets,
+            "clock_overruns": self.overruns if self.scn.clock == "realtime" else 0,
+        })
+        (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if self.events is not None:
+            self.events.write("run_end", complete=metrics["complete"], error=metrics["error"], wall_s=self.wall_s)
+            self.events.close()
+
+
+def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def _last_line(log: Path) -> str:
+    try:
+        lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return f": {lines[-1].strip()}" if lines else ""
+
+
+def _dist_version(name: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
+
+
+def _version() -> str | None:
+    return _dist_version("rrmpc")
+
+
+def _git_revision() -> str | None:
+    here = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None

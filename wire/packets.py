@@ -1,0 +1,494 @@
+"""Packet schemas and the msgpack codec, with defensive decoding.
+
+Data packet (schema version 1), a msgpack map with exactly these fields::
+
+    {"v": 1, "run": str, "from": role, "edge": edge id, "k": int >= 0,
+     "t_gen": float >= 0 (s since the run's t=0; simulated time in lockstep),
+     "arrays": {name: {"shape": [int, ...], "data": bytes (little-endian float64)}},
+     "meta": {str: int | float | str | bool}}
+
+Control message (schema version 1)::
+
+    {"v": 1, "run": str, "kind": str, "body": {str: plain msgpack value}}
+
+``decode``/``decode_control`` validate everything and raise only
+``PacketError``: a receiver drops the packet, counts it in a ``DropCounter``
+and carries on, exactly as if the packet had been lost (thesis Remarks 2, 6).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from wire import keys as _keys
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "MAX_NDIM",
+    "MAX_ARRAY_SIZE",
+    "PacketError",
+    "DataPacket",
+    "encode",
+    "decode",
+    "encode_control",
+    "decode_control",
+    "DropCounter",
+]
+
+SCHEMA_VERSION = 1
+MAX_NDIM = 3
+MAX_ARRAY_SIZE = 100_000
+MAX_ARRAYS = 64
+MAX_META = 64
+MAX_NAME_LEN = 64
+MAX_META_STR_LEN = 1024
+MAX_STEP = 2**53  # far beyond any run; keeps k exactly representable everywhere
+MAX_CONTROL_DEPTH = 8
+MAX_CONTROL_ITEMS = 100_000
+
+_FIELDS = ("v", "run", "from", "edge", "k", "t_gen", "arrays", "meta")
+_CONTROL_FIELDS = ("v", "run", "kind", "body")
+_NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]{0,63}")
+_F64 = np.dtype("<f8")
+
+Shape = tuple[int | None, ...]
+MetaValue = int | float | str | bool
+
+
+class PacketError(ValueError):
+    """A packet failed validation; ``reason`` is a short human line, ``code`` its category.
+
+    ``code`` is stable and low-cardinality (used as a metrics key), ``reason``
+    carries the specifics (step numbers, shapes) for the log line.
+    """
+
+    def __init__(self, reason: str, code: str = "invalid") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.code = code
+
+
+def _short(value: object, limit: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_real(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _check_name(name: object, what: str) -> str:
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        raise PacketError(f"invalid {what} name {_short(name)}", "bad_name")
+    return name
+
+
+def _freeze_array(name: str, value: object) -> np.ndarray:
+    """Validated read-only float64 copy of ``value`` (used on both encode and decode)."""
+    try:
+        arr = np.array(value, dtype=np.float64, copy=True)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise PacketError(f"array '{name}' is not numeric ({type(exc).__name__})", "bad_array") from None
+    if arr.ndim > MAX_NDIM:
+        raise PacketError(f"array '{name}' has {arr.ndim} dims (max {MAX_NDIM})", "bad_array")
+    if arr.size > MAX_ARRAY_SIZE:
+        raise PacketError(f"array '{name}' has {arr.size} elements (max {MAX_ARRAY_SIZE})", "bad_array")
+    if not np.all(np.isfinite(arr)):
+        raise PacketError(f"non-finite value in array '{name}'", "non_finite")
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_meta(meta: object) -> dict[str, MetaValue]:
+    if not isinstance(meta, Mapping):
+        raise PacketError("meta is not a map", "bad_meta")
+    if len(meta) > MAX_META:
+        raise PacketError(f"meta has {len(meta)} entries (max {MAX_META})", "bad_meta")
+    out: dict[str, MetaValue] = {}
+    for key, value in meta.items():
+        _check_name(key, "meta")
+        if isinstance(value, bool) or _is_int(value):
+            if _is_int(value) and not -(2**63) <= value < 2**64:
+                raise PacketError(f"meta '{key}' integer out of range", "bad_meta")
+        elif isinstance(value, float):
+            if not math.isfinite(value):
+                raise PacketError(f"non-finite value in meta '{key}'", "non_finite")
+        elif isinstance(value, str):
+            if len(value) > MAX_META_STR_LEN:
+                raise PacketError(f"meta '{key}' string too long ({len(value)} chars)", "bad_meta")
+        else:
+            raise PacketError(f"meta '{key}' has type {type(value).__name__}", "bad_meta")
+        out[key] = value
+    return out
+
+
+def _check_step(k: object) -> int:
+    if not _is_int(k):
+        raise PacketError(f"step k must be an int, got {type(k).__name__}", "bad_field")
+    if not 0 <= k <= MAX_STEP:
+        raise PacketError(f"step {k} out of range", "bad_field")
+    return k
+
+
+def _check_t_gen(t: object) -> float:
+    if not _is_real(t):
+        raise PacketError(f"t_gen must be a number, got {type(t).__name__}", "bad_field")
+    try:
+        t = float(t)
+    except OverflowError:
+        raise PacketError("t_gen out of range", "bad_field") from None
+    if not math.isfinite(t):
+        raise PacketError("non-finite t_gen", "non_finite")
+    if t < 0.0:
+        raise PacketError(f"negative t_gen {t}", "bad_field")
+    return t
+
+
+def _wrap(fn: Any, value: object, what: str) -> str:
+    try:
+        return fn(value)
+    except ValueError as exc:
+        raise PacketError(f"bad {what}: {exc}", f"bad_{what.replace(' ', '_')}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class DataPacket:
+    """One data-plane packet: what ``sender`` generated for step ``k`` on ``edge``.
+
+    Construction validates and freezes: arrays become read-only float64 copies,
+    so a packet can be shared between threads and compared safely.
+    """
+
+    run_id: str
+    sender: str
+    edge: str
+    k: int
+    t_gen: float
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, MetaValue] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _wrap(_keys.validate_run_id, self.run_id, "run id")
+        _wrap(_keys.validate_role, self.sender, "sender")
+        _wrap(_keys.validate_edge, self.edge, "edge")
+        object.__setattr__(self, "k", _check_step(self.k))
+        object.__setattr__(self, "t_gen", _check_t_gen(self.t_gen))
+        if not isinstance(self.arrays, Mapping):
+            raise PacketError("arrays is not a map", "bad_array")
+        if len(self.arrays) > MAX_ARRAYS:
+            raise PacketError(f"{len(self.arrays)} arrays (max {MAX_ARRAYS})", "bad_array")
+        frozen = {_check_name(n, "array"): _freeze_array(n, a) for n, a in self.arrays.items()}
+        object.__setattr__(self, "arrays", frozen)
+        object.__setattr__(self, "meta", _check_meta(self.meta))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DataPacket):
+            return NotImplemented
+        return (
+            (self.run_id, self.sender, self.edge, self.k, self.t_gen, self.meta)
+            == (other.run_id, other.sender, other.edge, other.k, other.t_gen, other.meta)
+            and self.arrays.keys() == other.arrays.keys()
+            and all(
+                a.shape == other.arrays[n].shape and np.array_equal(a, other.arrays[n])
+                for n, a in self.arrays.items()
+            )
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # holds dicts of arrays
+
+
+def encode(packet: DataPacket) -> bytes:
+    """msgpack bytes of ``packet`` (already validated at construction)."""
+    if not isinstance(packet, DataPacket):
+        raise TypeError(f"encode() takes a DataPacket, got {type(packet).__name__}")
+    arrays = {
+        name: {"shape": list(a.shape), "data": a.astype(_F64, copy=False).tobytes()}
+        for name, a in packet.arrays.items()
+    }
+    return msgpack.packb(
+        {
+            "v": SCHEMA_VERSION,
+            "run": packet.run_id,
+            "from": packet.sender,
+            "edge": packet.edge,
+            "k": packet.k,
+            "t_gen": packet.t_gen,
+            "arrays": arrays,
+            "meta": packet.meta,
+        },
+        use_bin_type=True,
+    )
+
+
+def _unpack_map(raw: object, max_bytes: int) -> dict[str, Any]:
+    if hasattr(raw, "to_bytes") and not isinstance(raw, (bytes, bytearray, memoryview)):
+        try:
+            raw = raw.to_bytes()  # zenoh.ZBytes
+        except Exception:
+            raise PacketError("payload is not bytes", "not_bytes") from None
+    if not isinstance(raw, (bytes, bytearray, memoryview)):
+        raise PacketError(f"payload is not bytes ({type(raw).__name__})", "not_bytes")
+    size = memoryview(raw).nbytes
+    if size > max_bytes:
+        raise PacketError(f"payload too large ({size} bytes)", "too_large")
+    try:
+        obj = msgpack.unpackb(
+            raw,
+            raw=False,
+            use_list=True,
+            strict_map_key=True,
+            timestamp=0,
+        )
+    except Exception as exc:  # msgpack raises a zoo of types; all mean "garbage"
+        raise PacketError(f"not valid msgpack ({type(exc).__name__})", "not_msgpack") from None
+    if not isinstance(obj, dict):
+        raise PacketError("not a msgpack map", "not_map")
+    return obj
+
+
+def _check_envelope(obj: dict[str, Any], fields: tuple[str, ...], run_id: str) -> None:
+    if "v" not in obj:
+        raise PacketError("missing field 'v'", "missing_field")
+    v = obj["v"]
+    if not _is_int(v) or v != SCHEMA_VERSION:
+        raise PacketError(f"wrong schema version {_short(v)}", "version")
+    for name in obj:
+        if name not in fields:
+            raise PacketError(f"unknown field {_short(name)}", "unknown_field")
+    for name in fields:
+        if name not in obj:
+            raise PacketError(f"missing field '{name}'", "missing_field")
+    if not isinstance(obj["run"], str) or obj["run"] != run_id:
+        raise PacketError("run id mismatch", "run_mismatch")
+
+
+def _decode_array(name: str, spec: object) -> np.ndarray:
+    if not isinstance(spec, dict) or set(spec) != {"shape", "data"}:
+        raise PacketError(f"array '{name}' is not a {{shape, data}} map", "bad_array")
+    shape, data = spec["shape"], spec["data"]
+    if not isinstance(shape, list) or not all(_is_int(d) for d in shape):
+        raise PacketError(f"array '{name}' shape is not a list of ints", "bad_array")
+    if len(shape) > MAX_NDIM:
+        raise PacketError(f"array '{name}' has {len(shape)} dims (max {MAX_NDIM})", "bad_array")
+    if any(d < 0 or d > MAX_ARRAY_SIZE for d in shape):
+        raise PacketError(f"array '{name}' has a dimension out of range", "bad_array")
+    size = math.prod(shape)
+    if size > MAX_ARRAY_SIZE:
+        raise PacketError(f"array '{name}' has {size} elements (max {MAX_ARRAY_SIZE})", "bad_array")
+    if not isinstance(data, bytes):
+        raise PacketError(f"array '{name}' data is not bytes", "bad_array")
+    if len(data) != 8 * size:
+        raise PacketError(
+            f"array '{name}' has {len(data)} data bytes, shape needs {8 * size}", "bad_array"
+        )
+    return _freeze_array(name, np.frombuffer(data, dtype=_F64).reshape(shape))
+
+
+def _shape_matches(shape: tuple[int, ...], want: Shape) -> bool:
+    return len(shape) == len(want) and all(w is None or w == d for d, w in zip(shape, want))
+
+
+def decode(
+    raw: bytes,
+    *,
+    run_id: str,
+    edge: str | None = None,
+    k_now: int | None = None,
+    max_future_steps: int = 1,
+    max_past_steps: int | None = 0,
+    expected: dict[str, Shape] | None = None,
+    max_bytes: int = 1 << 20,
+) -> DataPacket:
+    """Validate and decode a data packet; raise ``PacketError`` (and only that) if bad.
+
+    - ``edge``: if given, the packet must be stamped for this edge.
+    - ``k_now``: if given, require ``k_now - max_past_steps <= k <= k_now + max_future_steps``
+      (``max_past_steps=None`` disables the lower bound).
+    - ``expected``: array name -> shape (``None`` = any size on that axis); the
+      packet must carry exactly these arrays.
+    - ``raw`` may also be a ``zenoh.ZBytes`` (anything with ``to_bytes()``).
+    """
+    obj = _unpack_map(raw, max_bytes)
+    _check_envelope(obj, _FIELDS, run_id)
+    sender = _wrap(_keys.validate_role, obj["from"], "sender")
+    got_edge = _wrap(_keys.validate_edge, obj["edge"], "edge")
+    if edge is not None and got_edge != edge:
+        raise PacketError(f"edge mismatch (got {got_edge}, expected {edge})", "edge_mismatch")
+    k = _check_step(obj["k"])
+    if k_now is not None:
+        if max_past_steps is not None and k < k_now - max_past_steps:
+            raise PacketError(f"step {k} is in the past (now {k_now})", "past_step")
+        if k > k_now + max_future_steps:
+            raise PacketError(f"step {k} is too far in the future (now {k_now})", "future_step")
+    t_gen = _check_t_gen(obj["t_gen"])
+
+    arrays_obj = obj["arrays"]
+    if not isinstance(arrays_obj, dict):
+        raise PacketError("arrays is not a map", "bad_array")
+    if len(arrays_obj) > MAX_ARRAYS:
+        raise PacketError(f"{len(arrays_obj)} arrays (max {MAX_ARRAYS})", "bad_array")
+    arrays = {_check_name(n, "array"): _decode_array(n, s) for n, s in arrays_obj.items()}
+    if expected is not None:
+        for name in expected:
+            if name not in arrays:
+                raise PacketError(f"missing array '{name}'", "missing_array")
+        for name, arr in arrays.items():
+            if name not in expected:
+                raise PacketError(f"unexpected array '{name}'", "unexpected_array")
+            want = tuple(expected[name])
+            if not _shape_matches(arr.shape, want):
+                raise PacketError(
+                    f"array '{name}' has shape {tuple(arr.shape)}, expected {want}", "shape_mismatch"
+                )
+    meta = _check_meta(obj["meta"])
+    return DataPacket(run_id, sender, got_edge, k, t_gen, arrays, meta)
+
+
+# -- control plane ----------------------------------------------------------
+
+
+def _check_plain(value: object, depth: int, budget: list[int], where: str) -> None:
+    """Plain msgpack value: None/bool/int/float(finite)/str/bytes/list/str-keyed map."""
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise PacketError(f"control body has too many items (max {MAX_CONTROL_ITEMS})", "bad_body")
+    if depth > MAX_CONTROL_DEPTH:
+        raise PacketError(f"control body nested too deep at {where}", "bad_body")
+    if value is None or isinstance(value, (bool, str, bytes)):
+        return
+    if _is_int(value):
+        if not -(2**63) <= value < 2**64:
+            raise PacketError(f"integer out of range at {where}", "bad_body")
+        return
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise PacketError(f"non-finite value at {where}", "non_finite")
+        return
+    if isinstance(value, (list, tuple)):
+        for idx, item in enumerate(value):
+            _check_plain(item, depth + 1, budget, f"{where}[{idx}]")
+        return
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise PacketError(f"non-str key {_short(key)} at {where}", "bad_body")
+            _check_plain(item, depth + 1, budget, f"{where}.{_short(key, 20)}")
+        return
+    raise PacketError(f"unsupported type {type(value).__name__} at {where}", "bad_body")
+
+
+def _check_kind(kind: object) -> str:
+    if not isinstance(kind, str) or not _NAME_RE.fullmatch(kind):
+        raise PacketError(f"invalid control kind {_short(kind)}", "bad_kind")
+    return kind
+
+
+def encode_control(kind: str, body: dict[str, Any], run_id: str) -> bytes:
+    """msgpack bytes of a control message; raises ``PacketError`` on a non-plain body."""
+    _wrap(_keys.validate_run_id, run_id, "run id")
+    _check_kind(kind)
+    if not isinstance(body, dict):
+        raise PacketError("control body is not a map", "bad_body")
+    _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+    msg = {"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body": body}
+    return msgpack.packb(msg, use_bin_type=True)
+
+
+def decode_control(
+    raw: bytes, run_id: str, *, max_bytes: int = 1 << 20
+) -> tuple[str, dict[str, Any]]:
+    """Validate and decode a control message to ``(kind, body)``; raise only ``PacketError``."""
+    obj = _unpack_map(raw, max_bytes)
+    _check_envelope(obj, _CONTROL_FIELDS, run_id)
+    kind = _check_kind(obj["kind"])
+    body = obj["body"]
+    if not isinstance(body, dict):
+        raise PacketError("control body is not a map", "bad_body")
+    _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+    return kind, body
+
+
+# -- drop accounting ----------------------------------------------------------
+
+
+class DropCounter:
+    """Counts dropped packets by reason code and edge; logs them rate-limited.
+
+    Each drop is one WARNING line ``dropped packet on <edge>: <reason>``; per
+    reason code only the first ``first_n`` are logged, then every
+    ``every_m``-th, so a flood cannot spam the log. Thread-safe (Zenoh
+    callbacks run on Zenoh's threads).
+    """
+
+    def __init__(
+        self, *, first_n: int = 10, every_m: int = 100, logger: logging.Logger | None = None
+    ) -> None:
+        if first_n < 0 or every_m < 1:
+            raise ValueError("need first_n >= 0 and every_m >= 1")
+        self._first_n = first_n
+        self._every_m = every_m
+        self._log = logger if logger is not None else logging.getLogger("rrmpc.wire")
+        self._lock = threading.Lock()
+        self._by_reason: dict[str, int] = {}
+        self._by_edge: dict[str, int] = {}
+        self._by_edge_reason: dict[str, dict[str, int]] = {}
+        self._total = 0
+
+    def drop(self, edge: str, reason: PacketError | str, *, code: str | None = None) -> None:
+        """Record one dropped packet; ``code`` defaults to the error's code (or the str)."""
+        if isinstance(reason, PacketError):
+            text, key = reason.reason, code or reason.code
+        else:
+            text, key = str(reason), code or str(reason)
+        with self._lock:
+            self._total += 1
+            n = self._by_reason.get(key, 0) + 1
+            self._by_reason[key] = n
+            self._by_edge[edge] = self._by_edge.get(edge, 0) + 1
+            per = self._by_edge_reason.setdefault(edge, {})
+            per[key] = per.get(key, 0) + 1
+        if n <= self._first_n:
+            self._log.warning("dropped packet on %s: %s", edge, text)
+        elif (n - self._first_n) % self._every_m == 0:
+            self._log.warning("dropped packet on %s: %s (%d drops of kind %s)", edge, text, n, key)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return self._total
+
+    def count(self, *, edge: str | None = None, reason: str | None = None) -> int:
+        """Drops on ``edge`` and/or with reason code ``reason`` (both None: all)."""
+        with self._lock:
+            if edge is None and reason is None:
+                return self._total
+            if edge is None:
+                return self._by_reason.get(reason, 0)  # type: ignore[arg-type]
+            if reason is None:
+                return self._by_edge.get(edge, 0)
+            return self._by_edge_reason.get(edge, {}).get(reason, 0)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready snapshot: ``{"total", "by_reason", "by_edge", "by_edge_reason"}``."""
+        with self._lock:
+            return {
+                "total": self._total,
+                "by_reason": dict(sorted(self._by_reason.items())),
+                "by_edge": dict(sorted(self._by_edge.items())),
+                "by_edge_reason": {
+                    e: dict(sorted(r.items())) for e, r in sorted(self._by_edge_reason.items())
+                },
+            }
