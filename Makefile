@@ -30,5 +30,13 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m orchestrator.bench
 
+## image: the container image rrmpc:latest, built from nothing pulled (docker/README.md)
+image:
+	docker/build-image.sh
+
+## compose-demo: the network demo, each role in its own container (docker-compose.yml)
+compose-demo: image
+	docker/compose-demo.sh
+
 clean:
 	rm -rf $(VENV) runs build *.egg-info

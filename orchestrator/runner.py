@@ -416,9 +416,12 @@ def _version() -> str | None:
 
 
 def _git_revision() -> str | None:
+    """HEAD of the source tree; in a container image (no git) the revision it was built from."""
     here = Path(__file__).resolve().parent.parent
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+        out = None
+    if out is not None and out.returncode == 0 and out.stdout.strip():
+        return out.stdout.strip()
+    return os.environ.get("RRMPC_GIT_REVISION") or None

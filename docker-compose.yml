@@ -1,0 +1,81 @@
+# The network demo: each role in its own container on a private bridge
+# network, all from the locally built image rrmpc:latest (`make image`; nothing
+# is pulled, hence pull_policy: never). The orchestrator is the Zenoh router
+# the roles connect to, and the container whose exit ends the demo.
+#
+#   make compose-demo                                  # auv-long-dos, proposed
+#   SCENARIO=auv-short-dos METHOD=standard make compose-demo
+#
+# Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
+# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose, and the
+# orchestrator refuses a directory that already holds a run). init: true puts docker-init in
+# front of each role as PID 1, so SIGTERM (compose stop/down) reaches Python. Kept to plain block style (no
+# anchors) so tests/test_docker_files.py can read it without PyYAML.
+
+services:
+  orchestrator:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: orchestrator
+    command: >-
+      rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
+      --launch external --run-id compose
+      --listen tcp/0.0.0.0:7447 --out /runs/${OUT:-compose}
+    volumes:
+      - ./runs:/runs
+    networks:
+      - rrmpc
+    # Healthy once its Zenoh router accepts TCP connections; only then do the
+    # roles start and connect.
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 1).close()"]
+      interval: 1s
+      timeout: 2s
+      retries: 120
+    stop_grace_period: 10s
+
+  plant:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: plant
+    command: python -m plant.node --run-id compose --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  controller:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: controller
+    command: python -m agents.node --run-id compose --role controller/auv --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  attacker:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: attacker
+    command: python -m attacker.node --run-id compose --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+networks:
+  # Private: the containers reach each other by service name and nothing else.
+  rrmpc:
+    driver: bridge
+    internal: true

@@ -1,0 +1,285 @@
+"""Static checks of the container build and the compose demo (no docker here).
+
+The compose file is read with PyYAML when it is installed, else with the small
+reader below, which handles the plain block style docker-compose.yml keeps to;
+when PyYAML is there the two must agree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPOSE = ROOT / "docker-compose.yml"
+DOCKER = ROOT / "docker"
+
+# The process roles of DESIGN.md section 1: compose service -> package.
+ROLE_PACKAGES = {"plant": "plant", "controller": "agents", "attacker": "attacker"}
+DESIGN_ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
+IMAGE = "rrmpc:latest"
+BASE_IMAGE = "rrmpc-base:bookworm"
+
+
+# --- a reader for the YAML subset docker-compose.yml uses -------------------
+
+def _strip_comment(line: str) -> str:
+    quote = None
+    for i, ch in enumerate(line):
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
+            return line[:i].rstrip()
+    return line.rstrip()
+
+
+def _scalar(text: str):
+    text = text.strip()
+    if text.startswith("[") and text.endswith("]"):
+        try:
+            return json.loads(text)
+        except ValueError:
+            inner = text[1:-1].strip()
+            return [_scalar(part) for part in inner.split(",")] if inner else []
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    if text in ("true", "false"):
+        return text == "true"
+    if text in ("null", "~", ""):
+        return None
+    if re.fullmatch(r"-?\d+", text):
+        return int(text)
+    return text
+
+
+def mini_yaml(text: str):
+    lines = []
+    for raw in text.splitlines():
+        line = _strip_comment(raw)
+        if line.strip():
+            lines.append((len(line) - len(line.lstrip(" ")), line.strip()))
+
+    def block(i: int, indent: int):
+        if lines[i][1].startswith("- "):
+            out = []
+            while i < len(lines) and lines[i][0] == indent and lines[i][1].startswith("- "):
+                out.append(_scalar(lines[i][1][2:]))
+                i += 1
+            return out, i
+        out = {}
+        while i < len(lines) and lines[i][0] == indent:
+            key, sep, rest = lines[i][1].partition(":")
+            assert sep, f"not a mapping line: {lines[i][1]!r}"
+            key, rest = key.strip(), rest.strip()
+            i += 1
+            if rest in (">-", ">", "|", "|-"):
+                parts = []
+                while i < len(lines) and lines[i][0] > indent:
+                    parts.append(lines[i][1])
+                    i += 1
+                out[key] = (" " if rest.startswith(">") else "\n").join(parts)
+                if not rest.endswith("-"):
+                    out[key] += "\n"
+            elif rest:
+                out[key] = _scalar(rest)
+            elif i < len(lines) and (lines[i][0] > indent or
+                                     (lines[i][0] == indent and lines[i][1].startswith("- "))):
+                out[key], i = block(i, lines[i][0])
+            else:
+                out[key] = None
+        return out, i
+
+    doc, end = block(0, lines[0][0])
+    assert end == len(lines), f"unparsed from line {lines[end][1]!r}"
+    return doc
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    text = COMPOSE.read_text()
+    doc = mini_yaml(text)
+    try:
+        import yaml  # type: ignore[import-untyped]
+    except ImportError:
+        return doc
+    assert yaml.safe_load(text) == doc, "the fallback reader disagrees with PyYAML"
+    return doc
+
+
+@pytest.fixture(scope="module")
+def services(compose) -> dict:
+    return compose["services"]
+
+
+def argv(service: dict) -> list[str]:
+    command = service["command"]
+    return list(command) if isinstance(command, list) else shlex.split(command)
+
+
+def option(args: list[str], name: str) -> str:
+    assert name in args, f"{name} missing from {args}"
+    return args[args.index(name) + 1]
+
+
+# --- compose file ----------------------------------------------------------
+
+def test_mini_yaml_reader_handles_the_subset():
+    doc = mini_yaml(
+        "a:\n  b: 1   # note\n  c: >-\n    x y\n    z\n  d:\n    - p\n    - 'q # r'\n"
+        "  e: [\"u\", \"v, w\"]\n  f: true\n"
+    )
+    assert doc == {"a": {"b": 1, "c": "x y z", "d": ["p", "q # r"], "e": ["u", "v, w"], "f": True}}
+
+
+def test_services_are_the_four_roles(services):
+    assert set(services) == {"orchestrator", *ROLE_PACKAGES}
+
+
+def test_every_service_runs_the_local_image_and_never_pulls(services):
+    for name, svc in services.items():
+        assert svc["image"] == IMAGE, name
+        assert svc["pull_policy"] == "never", name
+        assert "build" not in svc, f"{name}: the image is built by `make image`, not by compose"
+        assert svc.get("init") is True, f"{name}: needs init so SIGTERM reaches Python as PID 1"
+
+
+def test_role_commands_run_the_design_role_packages(services):
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    packaged = set(pyproject["tool"]["setuptools"]["packages"])
+    for service, package in ROLE_PACKAGES.items():
+        args = argv(services[service])
+        assert args[:2] == ["python", "-m"], (service, args)
+        module = args[2]
+        assert module == f"{package}.node", (service, module)
+        top = module.split(".")[0]
+        assert top in DESIGN_ROLE_PACKAGES and top in packaged, module
+        assert (ROOT / top / "__init__.py").is_file(), top
+    orch = argv(services["orchestrator"])
+    assert orch[:2] == ["rrmpc", "run"], orch
+    script = pyproject["project"]["scripts"]["rrmpc"]
+    assert script.split(".")[0] == "orchestrator", script
+    assert option(orch, "--launch") == "external"
+
+
+def test_roles_join_the_orchestrators_router(services):
+    orch = argv(services["orchestrator"])
+    listen = option(orch, "--listen")
+    m = re.fullmatch(r"tcp/0\.0\.0\.0:(\d+)", listen)
+    assert m, listen
+    run_id = option(orch, "--run-id")
+    hc = services["orchestrator"]["healthcheck"]["test"]
+    assert m.group(1) in " ".join(hc), "the health check must probe the router's port"
+    for service in ROLE_PACKAGES:
+        args = argv(services[service])
+        assert option(args, "--run-id") == run_id, service
+        assert option(args, "--mode") == "client", service
+        assert option(args, "--connect") == f"tcp/orchestrator:{m.group(1)}", service
+        depends = services[service]["depends_on"]
+        assert depends["orchestrator"]["condition"] == "service_healthy", service
+    assert option(argv(services["controller"]), "--role").startswith("controller/")
+
+
+def test_private_network_and_runs_mount(compose, services):
+    networks = compose["networks"]
+    for name, svc in services.items():
+        assert svc["networks"], name
+        for net in svc["networks"]:
+            assert networks[net]["driver"] == "bridge", net
+            assert networks[net]["internal"] is True, net
+        assert "ports" not in svc, f"{name}: nothing is published on the host"
+    orch = services["orchestrator"]
+    assert "./runs:/runs" in orch["volumes"]
+    assert option(argv(orch), "--out").startswith("/runs/")
+
+
+# --- Dockerfile and scripts ------------------------------------------------
+
+def test_dockerfile_starts_only_from_the_local_base():
+    stages: set[str] = set()
+    froms = []
+    for line in (DOCKER / "Dockerfile").read_text().splitlines():
+        m = re.match(r"\s*FROM\s+(\S+)(?:\s+AS\s+(\S+))?", line, re.IGNORECASE)
+        if m:
+            froms.append(m.group(1))
+            assert m.group(1) == BASE_IMAGE or m.group(1) in stages, line
+            if m.group(2):
+                stages.add(m.group(2))
+    assert froms and froms[-1] == BASE_IMAGE
+
+
+def test_dockerfile_installs_from_wheels_only():
+    text = (DOCKER / "Dockerfile").read_text()
+    joined = re.sub(r"\\\n", " ", text)
+    installs = re.findall(r"pip install[^&\n]*", joined)
+    assert installs
+    for cmd in installs:
+        assert "--no-index" in cmd, cmd
+
+
+def test_build_base_debootstraps_and_imports():
+    text = (DOCKER / "build-base.sh").read_text()
+    assert "debootstrap --variant=minbase" in text
+    assert "docker import" in text and BASE_IMAGE.split(":")[0] in text
+    assert "FORCE" in text
+    packages = re.search(r'packages="([^"]+)"', text).group(1).split(",")
+    assert {"python3", "python3-venv", "ca-certificates", "iproute2"} <= set(packages)
+
+
+def test_build_image_reads_dependencies_from_pyproject():
+    text = (DOCKER / "build-image.sh").read_text()
+    assert "pip\" -m pip download" in text or "pip download" in text
+    assert "--abi cp311" in text and "--only-binary=:all:" in text
+    assert '"dependencies"' in text, "the wheel list must come from pyproject.toml"
+    for pkg in DESIGN_ROLE_PACKAGES | {"wire"}:
+        assert pkg in text
+
+
+@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "compose-demo.sh"])
+def test_scripts_are_executable_bash(script):
+    path = DOCKER / script
+    assert os.access(path, os.X_OK), f"{script} is not executable"
+    subprocess.run(["bash", "-n", str(path)], check=True)
+
+
+def test_slim_venv_links_duplicate_libraries(tmp_path):
+    casadi = tmp_path / "lib" / "python3.11" / "site-packages" / "casadi"
+    (casadi / "include").mkdir(parents=True)
+    (casadi / "include" / "casadi.h").write_text("/* header */")
+    blob = os.urandom(1 << 17)
+    for name in ("libx.so", "libx.so.1", "libx.so.1.2.3"):
+        (casadi / name).write_bytes(blob)
+    (casadi / "liby.so").write_bytes(os.urandom(1 << 17))
+    (casadi / "libz.a").write_bytes(b"!<arch>")
+    subprocess.run([sys.executable, str(DOCKER / "slim-venv.py"), str(tmp_path)], check=True,
+                   capture_output=True)
+    assert not (casadi / "include").exists() and not (casadi / "libz.a").exists()
+    assert not (casadi / "libx.so.1.2.3").is_symlink()
+    for name in ("libx.so", "libx.so.1"):
+        assert os.readlink(casadi / name) == "libx.so.1.2.3"
+        assert (casadi / name).read_bytes() == blob
+    assert not (casadi / "liby.so").is_symlink()
+
+
+def test_no_hosts_named_in_docker_files():
+    domain = re.compile(r"://|\b(?:[a-z0-9-]+\.)+(?:org|io|com|net|dev)\b", re.IGNORECASE)
+    for path in [COMPOSE, *sorted(p for p in DOCKER.iterdir() if p.is_file())]:
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            assert not domain.search(line), f"{path.name}:{n}: {line.strip()}"
+
+
+def test_make_targets_and_gitignore():
+    makefile = (ROOT / "Makefile").read_text()
+    assert re.search(r"^image:.*\n\tdocker/build-image\.sh$", makefile, re.MULTILINE)
+    assert re.search(r"^compose-demo: image\n\tdocker/compose-demo\.sh$", makefile, re.MULTILINE)
+    assert "docker/context/" in (ROOT / ".gitignore").read_text().split()
