@@ -107,8 +107,12 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
         _execute_in_process(scn, out)
     else:
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
+        from wire.session import ConfigError as ZenohConfigError
+
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
+        except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
+            raise CliError(str(exc)) from None
         except RunError as exc:
             print(f"rrmpc: error: run failed: {exc} (recording so far in {out})", file=sys.stderr)
             raise SystemExit(1) from None
@@ -148,7 +152,20 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from wire.keys import validate_run_id
+    from wire.session import ConfigError as ZenohConfigError, zenoh_config
+
     scn = _resolve(args, args.method)
+    if args.run_id is not None:
+        try:
+            validate_run_id(args.run_id)
+        except ValueError as exc:
+            raise CliError(f"--run-id: {exc}") from None
+    if args.listen is not None:
+        try:
+            zenoh_config(mode="router", listen=[args.listen])
+        except ZenohConfigError as exc:
+            raise CliError(f"--listen: {exc}") from None
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen)
@@ -189,6 +206,10 @@ def _check_out(out: Path) -> None:
         raise CliError(f"--out {out} exists and is not a directory")
     if out.is_dir() and any((out / f).exists() for f in ("metrics.json", "trajectory.npz")):
         raise CliError(f"--out {out} already holds a run; choose a new directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
 
 
 if __name__ == "__main__":

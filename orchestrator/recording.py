@@ -115,3 +115,57 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, (np.bool_,)):
         return bool(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class AuvSink:
+    """Turns the per-step reports of the AUV roles into the Recorder (runner side)."""
+
+    def __init__(self, scn: Any) -> None:
+        self.scn = scn
+        self.dt = scn.auv["sample_period_s"]
+        self.rec = Recorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
+        self.late_packets = 0
+
+    @property
+    def completed(self) -> int:
+        return self.rec.completed
+
+    def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
+        """Step k from the phase reports `done[(role, phase)]` and the channels dropped at k."""
+        ctrl = done.get(("controller/auv", "control"))
+        control = ctrl.get("control") if ctrl else None
+        act = done[("plant", "actuate")]["record"]
+        self.rec.add_control(k, control)
+        self.rec.add_attacks(k, "auv/sc" in dropped, "auv/ca" in dropped)
+        self.rec.add_actuation(k, act)
+        self.late_packets = int(act.get("late_packets", 0))
+        return {"x": self.rec.x[k + 1], "F_applied": act["F_applied"], "source": act["source"],
+                "saturated": act["saturated"], "sc_jammed": "auv/sc" in dropped, "ca_jammed": "auv/ca" in dropped,
+                "control": {kk: v for kk, v in (control or {}).items() if kk != "torque_sequence"}}
+
+    def check(self, phase: str, body: dict[str, Any]) -> None:
+        from orchestrator.status import check_auv_phase
+
+        check_auv_phase(phase, body)
+
+    def progress_fields(self) -> dict[str, int]:
+        n = self.rec.completed
+        return {"attacked": int(self.rec.ca_jammed[:n].sum() + self.rec.sc_jammed[:n].sum()),
+                "infeasible": int(self.rec.hard_infeasible[:n].sum())}
+
+    def finish(self, out_dir: Path, wall_s: float) -> dict[str, Any]:
+        from orchestrator.metrics import auv_metrics
+
+        self.rec.save(out_dir, self.dt)
+        metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
+        metrics["late_packets"] = self.late_packets
+        return metrics
+
+
+def make_sink(scn: Any) -> Any:
+    """The recording side of a run for the scenario's system."""
+    if scn.system == "auv":
+        return AuvSink(scn)
+    from orchestrator.fleet_recording import FleetSink
+
+    return FleetSink(scn)

@@ -35,10 +35,12 @@ import numpy as np
 import zenoh
 
 from attacker.build import attack_plan_from_scenario
+from orchestrator.layout import Layout, layout_for, role_module
 from orchestrator.progress import Progress
-from orchestrator.recording import EventLog, Recorder
+from orchestrator.recording import EventLog, make_sink
 from orchestrator.scenario import Scenario
-from wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT, Keys
+from orchestrator.status import check_status
+from wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from wire.packets import PacketError, decode_control, encode_control
 from wire.session import free_tcp_endpoint, open_session, zenoh_config
 
@@ -47,34 +49,43 @@ class RunError(RuntimeError):
     """A run that cannot go on; the message is one line and names the cause."""
 
 
-ROLE_MODULES = {ROLE_PLANT: "plant.node", ROLE_CONTROLLER_AUV: "agents.node", ROLE_ATTACKER: "attacker.node"}
-ROLE_EXTRA_ARGS = {ROLE_CONTROLLER_AUV: ["--role", ROLE_CONTROLLER_AUV]}
-
-# AUV phases: (name, roles that act in it). Receivers of each edge ack what they get.
-AUV_PHASES = (("sense", (ROLE_PLANT,)), ("control", (ROLE_CONTROLLER_AUV,)), ("actuate", (ROLE_PLANT,)))
-AUV_RECEIVERS = {AUV_SC: ROLE_CONTROLLER_AUV, AUV_CA: ROLE_PLANT}
-
-
 @dataclass
 class StepBook:
-    """What the orchestrator has heard about each (step, phase) and (edge, step)."""
+    """What the orchestrator has heard about each (role, step, phase) and (channel, step)."""
 
+    layout: Layout
     done: dict[tuple[str, int, str], dict[str, Any]] = field(default_factory=dict)
     decisions: dict[tuple[str, int], bool] = field(default_factory=dict)
-    received: set[tuple[str, int]] = field(default_factory=set)
+    received: set[tuple[str, int, str]] = field(default_factory=set)
 
     def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
+        """Every role reported the phase done, every packet it sent on an attackable edge has
+        the attacker's decision, and every delivered packet was acknowledged by its receivers."""
         for role in roles:
             body = self.done.get((role, k, phase))
             if body is None:
                 return False
-            for edge, sent in body.get("sent", {}).items():
+            for channel, sent in body.get("sent", {}).items():
                 if not sent:
                     continue
-                forwarded = self.decisions.get((edge, k))
-                if forwarded is None or (forwarded and (edge, k) not in self.received):
-                    return False
+                if self.layout.attackable(channel):
+                    forwarded = self.decisions.get((channel, k))
+                    if forwarded is None:
+                        return False
+                    if not forwarded:
+                        continue
+                for receiver in self.layout.receivers.get(channel, ()):
+                    if (channel, k, receiver) not in self.received:
+                        return False
         return True
+
+    def forget(self, k: int) -> None:
+        """Drop step k's entries once recorded (keeps the book small on long runs)."""
+        for key in [key for key in self.done if key[1] == k]:
+            del self.done[key]
+        for key in [key for key in self.decisions if key[1] == k]:
+            del self.decisions[key]
+        self.received = {r for r in self.received if r[1] != k}
 
 
 class Orchestrator:
@@ -97,17 +108,16 @@ class Orchestrator:
         self.launch = launch
         self.phase_timeout_s = phase_timeout_s
         self.inbox: queue.Queue[tuple[str, str, bytes, Any]] = queue.Queue()
-        self.book = StepBook()
-        self.roles = tuple(ROLE_MODULES)
+        self.layout = layout_for(scn.data)
+        self.book = StepBook(self.layout)
+        self.roles = self.layout.roles
         self.ready: dict[str, dict[str, Any]] = {}
         self.alive: set[str] = set()
         self.children: dict[str, subprocess.Popen[bytes]] = {}
         self.plan = attack_plan_from_scenario(scn.data)
-        horizon = scn.auv["mpc"]["horizon_steps"]
-        self.rec = Recorder(scn.steps, np.array(scn.auv["initial_state"]), horizon)
+        self.sink = make_sink(scn)
         self.applied: list[dict[str, Any]] = []
         self.drops: list[dict[str, Any]] = []
-        self.late_packets = 0
         self.overruns = 0
         self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
         self.events: EventLog | None = None
@@ -149,7 +159,7 @@ class Orchestrator:
             self._finish(failure)
         if failure is not None:
             raise failure
-        return {"wall_s": self.wall_s, "steps": self.rec.completed}
+        return {"wall_s": self.wall_s, "steps": self.sink.completed}
 
     # ------------------------------------------------------------------ wiring
     def _wire(self, session: zenoh.Session) -> list[Any]:
@@ -179,8 +189,9 @@ class Orchestrator:
                   file=sys.stderr)
             return
         for role in self.roles:
-            cmd = [sys.executable, "-m", ROLE_MODULES[role], "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint, *ROLE_EXTRA_ARGS.get(role, [])]
+            module, extra = role_module(role)
+            cmd = [sys.executable, "-m", module, "--run-id", self.keys.run_id,
+                   "--mode", "client", "--connect", self.endpoint, *extra]
             log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
             self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                    stdin=subprocess.DEVNULL, start_new_session=True)
@@ -200,14 +211,14 @@ class Orchestrator:
 
     def _run_lockstep(self) -> None:
         for k in range(self.scn.steps):
-            for phase, roles in AUV_PHASES:
+            for phase, roles in self.layout.phases:
                 self._tick(k, phase)
                 self._wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'",
                            self.phase_timeout_s)
             self._record_step(k)
 
     def _run_realtime(self) -> None:
-        dt = self.scn.auv["sample_period_s"]
+        dt = self.sink.dt
         frac = self.scn.data["realtime"]["deadline_fraction"]
         t0 = time.monotonic() + 0.2
         for k in range(self.scn.steps):
@@ -255,62 +266,61 @@ class Orchestrator:
             if code is not None:
                 log = self.out / "logs" / f"{role.replace('/', '_')}.log"
                 raise RunError(f"role {role} (pid {proc.pid}) exited with code {code} at step "
-                               f"{self.rec.completed}{_last_line(log)}")
+                               f"{self.sink.completed}{_last_line(log)}")
 
     def _handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         if tag == "alive":
-            role = self.keys.role_from_alive_key(key)
+            try:
+                role = self.keys.role_from_alive_key(key)
+            except ValueError as exc:
+                self._drop(key, str(exc))
+                return
             if kind == zenoh.SampleKind.PUT:
                 self.alive.add(role)
             else:
                 self.alive.discard(role)
                 if role in self.roles:
-                    raise RunError(f"role {role} left the run (liveliness token lost) at step {self.rec.completed}")
+                    raise RunError(f"role {role} left the run (liveliness token lost) at step {self.sink.completed}")
             return
-        role = self.keys.role_from_status_key(key)
         try:
+            role = self.keys.role_from_status_key(key)
+            if role not in self.roles:
+                raise PacketError(f"status from unknown role {role!r}", "unknown_role")
             msg_kind, body = decode_control(payload, self.keys.run_id)
-        except PacketError as exc:
-            self.drops.append({"role": role, "reason": exc.reason})
+            check_status(msg_kind, body, self.sink.check)
+        except (PacketError, ValueError) as exc:
+            self._drop(key, exc.reason if isinstance(exc, PacketError) else str(exc))
             return
         if msg_kind == "ready":
-            self.ready[role] = {"pid": body.get("pid"), "zid": body.get("zid")}
+            self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
         elif msg_kind == "phase_done":
-            self.book.done[(role, int(body["k"]), body["phase"])] = body
+            self.book.done[(role, body["k"], body["phase"])] = body
         elif msg_kind == "decision":
-            edge, k, fwd = body["edge"], int(body["k"]), bool(body["forwarded"])
+            edge, k, fwd = body["edge"], body["k"], body["forwarded"]
             self.book.decisions[(edge, k)] = fwd
             self.applied.append({"edge": edge, "k": k, "forwarded": fwd})
         elif msg_kind == "received":
-            self.book.received.add((body["edge"], int(body["k"])))
+            self.book.received.add((body["edge"], body["k"], role))
         elif msg_kind == "drop":
-            self.drops.append({"role": role, **body})
-            self.events.write("drop", role=role, **body)
+            self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"]})
+            self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"])
         elif msg_kind == "error":
-            raise RunError(f"role {role} failed: {body.get('message', '?')}")
+            raise RunError(f"role {role} failed: {body['message']}")
+
+    def _drop(self, key: str, reason: str) -> None:
+        """A control-plane message the orchestrator itself could not use: count and log it."""
+        self.drops.append({"role": ROLE_ORCHESTRATOR, "key": key, "reason": reason})
+        if self.events is not None:
+            self.events.write("drop", role=ROLE_ORCHESTRATOR, key=key, reason=reason)
 
     # ------------------------------------------------------------------ recording
     def _record_step(self, k: int) -> None:
-        ctrl = self.book.done.get((ROLE_CONTROLLER_AUV, k, "control"))
-        control = ctrl.get("control") if ctrl else None
-        act = self.book.done[(ROLE_PLANT, k, "actuate")]["record"]
-        sc_dropped = self.book.decisions.get((AUV_SC, k)) is False
-        ca_dropped = self.book.decisions.get((AUV_CA, k)) is False
-        self.rec.add_control(k, control)
-        self.rec.add_attacks(k, sc_dropped, ca_dropped)
-        self.rec.add_actuation(k, act)
-        self.late_packets = int(act.get("late_packets", 0))
-        x = self.rec.x[k + 1]
-        self.events.write("step", k=k, x=x, F_applied=act["F_applied"], source=act["source"],
-                          saturated=act["saturated"], sc_jammed=sc_dropped, ca_jammed=ca_dropped,
-                          control={kk: v for kk, v in (control or {}).items() if kk != "torque_sequence"})
-        self.progress.update(k + 1, attacked=int(self.rec.ca_jammed[: k + 1].sum() + self.rec.sc_jammed[: k + 1].sum()),
-                             infeasible=int(self.rec.hard_infeasible[: k + 1].sum()))
-        # Keep the book small: this step's entries are no longer needed.
-        for phase, roles in AUV_PHASES:
-            for role in roles:
-                self.book.done.pop((role, k, phase), None)
-        self.book.done.pop((ROLE_CONTROLLER_AUV, k, "control"), None)
+        done = {(role, phase): body for (role, kk, phase), body in self.book.done.items() if kk == k}
+        dropped = {ch for (ch, kk), fwd in self.book.decisions.items() if kk == k and not fwd}
+        summary = self.sink.record(k, done, dropped)
+        self.events.write("step", k=k, **summary)
+        self.progress.update(k + 1, **self.sink.progress_fields())
+        self.book.forget(k)
 
     def _write_manifest(self, session: zenoh.Session) -> None:
         import casadi
@@ -366,19 +376,14 @@ class Orchestrator:
                 proc.wait()
 
     def _finish(self, failure: RunError | None) -> None:
-        from orchestrator.metrics import auv_metrics
-
-        dt = self.scn.auv["sample_period_s"]
-        self.rec.save(self.out, dt)
         attacks = {"plan": self.plan.to_json(), "applied": self.applied}
         (self.out / "attacks.json").write_text(json.dumps(attacks, indent=1) + "\n")
-        metrics = auv_metrics(self.scn, self.rec.arrays(dt), self.rec.solve_ms[: self.rec.completed], self.wall_s)
+        metrics = self.sink.finish(self.out, self.wall_s)
         metrics.update({
-            "complete": failure is None and self.rec.completed == self.scn.steps,
+            "complete": failure is None and self.sink.completed == self.scn.steps,
             "error": str(failure) if failure else None,
             "clock": self.scn.clock,
             "dropped_invalid_packets": len(self.drops),
-            "late_packets": self.late_packets,
             "clock_overruns": self.overruns if self.scn.clock == "realtime" else 0,
         })
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

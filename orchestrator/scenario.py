@@ -110,7 +110,7 @@ REQUIRED = object()
 def _validate_table(prefix: str, given: dict[str, Any], spec: dict[str, tuple[Check, Any]]) -> dict[str, Any]:
     unknown = sorted(set(given) - set(spec))
     if unknown:
-        raise ConfigError(f"{prefix}: unknown key '{unknown[0]}' (allowed: {', '.join(sorted(spec))})")
+        raise ConfigError(f"{prefix or 'top level'}: unknown key '{unknown[0]}' (allowed: {', '.join(sorted(spec))})")
     out: dict[str, Any] = {}
     for key, (check, default) in spec.items():
         name = f"{prefix}.{key}" if prefix else key
@@ -318,9 +318,11 @@ def load_scenario(name_or_path: str) -> Scenario:
         if not path.is_file():
             raise ConfigError(f"scenario file not found: {name_or_path}")
         try:
-            text_ = path.read_text()
+            text_ = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"cannot read scenario file {name_or_path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"scenario file {name_or_path} is not UTF-8 text (byte {exc.start})") from None
         source = str(path)
     else:
         raise ConfigError(f"unknown scenario '{name_or_path}' (built-ins: {', '.join(builtin_names())}; or give a .toml path)")

@@ -9,6 +9,7 @@ Layout (everything lives under ``rrmpc/<run_id>/``)::
     rrmpc/<run>/ctl/alive/<role>      liveliness tokens
     rrmpc/<run>/ctl/scenario          queryable serving the resolved scenario
     rrmpc/<run>/ctl/events/<role>     notable events for events.jsonl
+    rrmpc/<run>/ctl/mode/<role>       dual-mode flags (3.12) of the vehicle controllers
 
 Edges are the attackable links, with canonical string ids:
 
@@ -234,6 +235,17 @@ class Keys:
 
     def role_from_events_key(self, key: object) -> str:
         return validate_role(self._strip(key, "ctl/events/"))
+
+    def mode(self, role: str) -> str:
+        """A vehicle controller's terminal-region flag (3.12): the detection mechanism the
+        thesis assumes for dual mode (section 3.3.3), on the control plane, never attacked."""
+        return f"{self.prefix}/ctl/mode/{validate_role(role)}"
+
+    def mode_all(self) -> str:
+        return f"{self.prefix}/ctl/mode/**"
+
+    def role_from_mode_key(self, key: object) -> str:
+        return validate_role(self._strip(key, "ctl/mode/"))
 
     def _strip(self, key: object, section: str) -> str:
         text = str(key)  # zenoh.KeyExpr stringifies to its canonical form

@@ -328,11 +328,6 @@ def decode(
     if edge is not None and got_edge != edge:
         raise PacketError(f"edge mismatch (got {got_edge}, expected {edge})", "edge_mismatch")
     k = _check_step(obj["k"])
-    if k_now is not None:
-        if max_past_steps is not None and k < k_now - max_past_steps:
-            raise PacketError(f"step {k} is in the past (now {k_now})", "past_step")
-        if k > k_now + max_future_steps:
-            raise PacketError(f"step {k} is too far in the future (now {k_now})", "future_step")
     t_gen = _check_t_gen(obj["t_gen"])
 
     arrays_obj = obj["arrays"]
@@ -354,6 +349,13 @@ def decode(
                     f"array '{name}' has shape {tuple(arr.shape)}, expected {want}", "shape_mismatch"
                 )
     meta = _check_meta(obj["meta"])
+    # The step window comes last: "past_step" (a deadline miss, counted as a late packet)
+    # then means a packet that is valid in every other respect, never a malformed one.
+    if k_now is not None:
+        if max_past_steps is not None and k < k_now - max_past_steps:
+            raise PacketError(f"step {k} is in the past (now {k_now})", "past_step")
+        if k > k_now + max_future_steps:
+            raise PacketError(f"step {k} is too far in the future (now {k_now})", "future_step")
     return DataPacket(run_id, sender, got_edge, k, t_gen, arrays, meta)
 
 

@@ -29,7 +29,7 @@ import zenoh
 
 from wire.keys import Keys, validate_role, validate_run_id
 from wire.packets import DropCounter, PacketError, decode_control, encode_control
-from wire.session import ConfigError, add_zenoh_args, open_session, zenoh_config_from_args
+from wire.session import ConfigError, add_zenoh_args, open_session
 
 log = logging.getLogger("rrmpc.role")
 
@@ -96,12 +96,18 @@ class RoleRuntime:
         raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
 
     def control(self, item: Inbound) -> tuple[str, dict[str, Any]] | None:
-        """Decode a control-plane message; a bad one is dropped and counted, never raised."""
+        """Decode a control-plane message; a bad one is dropped and counted, never raised.
+
+        The clock's own kinds are checked beyond the envelope: a "tick" needs an int
+        ``k >= 0`` and a known ``phase``, a "stop" an optional string ``reason``.
+        """
         try:
-            return decode_control(item.payload, self.keys.run_id)
+            kind, body = decode_control(item.payload, self.keys.run_id)
+            _check_clock_body(kind, body)
         except PacketError as exc:
             self.drops.drop(item.key, exc)
             return None
+        return kind, body
 
     def next(self, timeout_s: float = 0.2) -> Inbound | None:
         try:
@@ -114,6 +120,26 @@ class RoleRuntime:
             sub.undeclare()
         self._token.undeclare()
         self.session.close()
+
+
+#: Phases a "tick" may announce: every phase orchestrator.runner drives (AUV: sense, control,
+#: actuate; the fleet adds "mode"). A tick naming any other phase is dropped as malformed.
+TICK_PHASES = ("sense", "mode", "control", "actuate")
+
+
+def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
+    """Raise ``PacketError`` if a "tick" or "stop" body is malformed (other kinds pass)."""
+    if kind == "tick":
+        k, phase = body.get("k"), body.get("phase")
+        if not isinstance(k, int) or isinstance(k, bool) or k < 0:
+            raise PacketError(f"tick with a bad step k {k!r:.40}", "bad_body")
+        if phase not in TICK_PHASES:
+            raise PacketError(f"tick with an unknown phase {phase!r:.40}", "bad_body")
+        if set(body) - {"k", "phase"}:
+            raise PacketError(f"tick with unknown fields {sorted(set(body) - {'k', 'phase'})!r:.60}", "bad_body")
+    elif kind == "stop":
+        if set(body) - {"reason"} or not isinstance(body.get("reason", ""), str):
+            raise PacketError("malformed stop message", "bad_body")
 
 
 def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:

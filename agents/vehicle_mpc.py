@@ -1,0 +1,336 @@
+"""Problem P_i of section 3.3.1 (one vehicle of the fleet) as a CasADi/IPOPT NLP, built once and re-solved.
+
+Decision: u(k_n|k), n = 0..N_p-1 (single shooting: the nominal prediction (3.3),
+x_{n+1} = vehicle_step(x_n, u_n) with w = 0, is rolled out symbolically; two states and
+ten inputs keep the NLP tiny and the drag nonlinearity is mild). Parameters:
+x_i(k), the assumed neighbour sequences x_j^a(k_n|k), n = 0..N_p-1, stacked in
+`max_neighbours` slots of (N_p, 2), and one coupling weight per slot (Q_ji = w_j I; an
+unused slot has weight 0), so one NLP serves any neighbour set.
+
+Cost (3.3.1):
+    J = sum_{n=0}^{N_p-1} ||x_n||^2_Q + ||u_n||^2_R + sum_j ||x_n - x_j^a(n)||^2_{Q_ji} + ||x_N||^2_P.
+
+Input bound |u_n| <= u_max as variable bounds. Constraint kinds (`constraint`), in squared
+forms that IPOPT likes:
+
+* ``"proposed"`` -- tightened state constraint ||x_n||^2 <= ((1 - n zeta/N_p) c)^2 for
+  n = 1..N_p-1 (not n = 0: x(k|k) is measured, and x_3(0), x_4(0) of section 3.5.1 have
+  ||x|| > c = 1.5, DESIGN section 6) and tightened terminal x_N^T P x_N <= (xi eps)^2;
+* ``"fused"`` (Remark 7) -- x_n^T P x_n <= Xi(xi, n)^2,
+  Xi = (1 - n/N_p) c xi lambda_min(P^{1/2}) + (n/N_p) xi eps, n = 1..N_p;
+* ``"terminal"`` (the standard DMPC of section 3.5.2) -- x_N^T P x_N <= eps^2 only.
+
+Failures never raise. Fallback chain: (1) the soft NLP (the same constraints relaxed by
+nonnegative slacks under an exact L1 penalty; always feasible), (2) the previous input
+sequence shifted by the steps elapsed, its tail filled with u = -K x of the nominal
+rollout, (3) u = -K x clipped to U. `MpcResult.status` says which one was used; a failed
+hard NLP is `hard_infeasible`.
+
+Warm start: the shifted previous solution (tail: -K x on the nominal rollout from the new
+x(k)). Determinism: IPOPT with MUMPS and fixed options, no timing-based options.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Literal, Mapping
+
+import casadi as ca
+import numpy as np
+
+from agents.fleet_design import VehicleDesign
+from plant.fleet_model import NX, VehicleParams, vehicle_step
+
+Constraint = Literal["proposed", "fused", "terminal"]
+NeighbourPolicy = Literal["lengthened", "zero"]
+MpcStatus = Literal["optimal", "soft", "shifted", "feedback_fallback"]
+METHODS = ("proposed", "fused", "robust-only", "standard")
+
+
+@dataclass(frozen=True)
+class VehicleMpcConfig:
+    """Controller configuration of one vehicle (defaults: section 3.5.1 and the `proposed` method)."""
+
+    horizon_steps: int = 10  # N_p
+    q_diag: tuple[float, float] = (1.1, 1.1)  # Q_i
+    r: float = 1.0  # R_i
+    zeta: float = 0.25  # zeta_i of the tightened state constraint
+    xi: float = 0.91  # xi_i of the tightened terminal constraint
+    constraint: Constraint = "proposed"
+    dual_mode: bool = True  # (3.12)-(3.13), latched
+    neighbour_policy: NeighbourPolicy = "lengthened"  # (3.10)-(3.11) vs zeros under DoS
+    n_a: int = 0  # N_a: lengthening steps of (3.9)
+    coupling: float | Mapping[int, float] = 0.022  # Q_ji = w I; a float applies to every neighbour
+    max_neighbours: int | None = None  # NLP slots; None: len(neighbours) (at least 1)
+    soft_penalty: float = 1.0e4  # L1 weight on every slack of the soft NLP
+    max_iter: int = 200  # IPOPT iterations, hard NLP
+    soft_max_iter: int = 400
+    tol: float = 1.0e-8
+    method: str = ""  # label only (config_for_method fills it)
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps < 1:
+            raise ValueError("horizon_steps must be >= 1")
+        if self.constraint not in ("proposed", "fused", "terminal"):
+            raise ValueError(f"constraint must be 'proposed', 'fused' or 'terminal', got {self.constraint!r}")
+        if self.neighbour_policy not in ("lengthened", "zero"):
+            raise ValueError(f"neighbour_policy must be 'lengthened' or 'zero', got {self.neighbour_policy!r}")
+        if int(self.n_a) != self.n_a or self.n_a < 0:
+            raise ValueError(f"n_a must be a nonnegative integer, got {self.n_a!r}")
+        if len(self.q_diag) != NX or min(self.q_diag) <= 0 or self.r < 0:
+            raise ValueError("q_diag must be 2 positive numbers and r >= 0")
+        if not (0.0 <= self.zeta < 1.0) or not (0.0 < self.xi <= 1.0):
+            raise ValueError("need 0 <= zeta < 1 and 0 < xi <= 1")
+
+    def coupling_weight(self, j: int) -> float:
+        if isinstance(self.coupling, Mapping):
+            return float(self.coupling.get(j, 0.0))
+        return float(self.coupling)
+
+    @property
+    def Q(self) -> np.ndarray:
+        return np.diag(np.array(self.q_diag, float))
+
+
+def config_for_method(method: str, n_a: int, coupling: float | Mapping[int, float] = 0.022, **overrides) -> VehicleMpcConfig:
+    """DESIGN section 5 methods:
+
+    proposed    = constraint "proposed", lengthened sequences (N_a = n_a), dual mode;
+    fused       = constraint "fused" (Remark 7), lengthened, dual mode;
+    robust-only = constraint "proposed", zero sequences under DoS, no dual mode, N_a = 0;
+    standard    = constraint "terminal", zero sequences under DoS, no dual mode, N_a = 0.
+    """
+    table = {
+        "proposed": dict(constraint="proposed", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
+        "fused": dict(constraint="fused", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
+        "robust-only": dict(constraint="proposed", neighbour_policy="zero", dual_mode=False, n_a=0),
+        "standard": dict(constraint="terminal", neighbour_policy="zero", dual_mode=False, n_a=0),
+    }
+    if method not in table:
+        raise ValueError(f"unknown fleet method {method!r}; expected one of {', '.join(METHODS)}")
+    kw = dict(table[method], coupling=coupling, method=method)
+    kw.update(overrides)
+    return VehicleMpcConfig(**kw)
+
+
+@dataclass(frozen=True)
+class MpcResult:
+    """One solve of P_i. Arrays are float64 numpy copies."""
+
+    inputs: np.ndarray  # (N_p,) u(k_n|k), inside U
+    predicted_states: np.ndarray  # (N_p+1, 2) nominal (3.3) from x(k)
+    status: MpcStatus
+    hard_infeasible: bool
+    hard_return_status: str
+    iterations: int  # IPOPT iterations, hard + soft
+    cost: float  # objective of the NLP used (nan for shifted / feedback fallback)
+    solve_time_s: float  # wall clock, diagnostic only
+
+
+def _solver_options(max_iter: int, tol: float) -> dict:
+    return {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": float(tol),
+        "ipopt.linear_solver": "mumps",
+        "ipopt.mu_strategy": "monotone",
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "error_on_fail": False,
+        "verbose_init": False,
+        "show_eval_warnings": False,
+    }
+
+
+@dataclass
+class _Nlp:
+    solver: ca.Function
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    n_slack: int
+
+
+class VehicleMpc:
+    """P_i for one vehicle, built once for (params, design, config, n_slots)."""
+
+    def __init__(self, params: VehicleParams, design: VehicleDesign, config: VehicleMpcConfig, n_slots: int = 1) -> None:
+        self.params, self.design, self.config = params, design, config
+        self.N = int(config.horizon_steps)
+        self.n_slots = max(1, int(n_slots))
+        self.u_max = params.input_limit
+        self.n_p = NX + self.n_slots * self.N * NX + self.n_slots
+        self._build()
+        self._prev_k: int | None = None
+        self._prev_u: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ bounds of the constraint kinds
+    def state_bounds(self) -> list[tuple[int, str, float]]:
+        """[(n, kind, bound)]: kind "ball" (||x_n|| <= bound) or "P" (||x_n||_P <= bound)."""
+        c, d, N = self.config, self.design, self.N
+        out: list[tuple[int, str, float]] = []
+        if c.constraint == "proposed":
+            for n in range(1, N):
+                out.append((n, "ball", (1.0 - n * c.zeta / N) * d.c))
+            out.append((N, "P", c.xi * d.eps))
+        elif c.constraint == "fused":
+            lam = d.lambda_min_sqrt_P
+            for n in range(1, N + 1):
+                out.append((n, "P", (1.0 - n / N) * d.c * c.xi * lam + (n / N) * c.xi * d.eps))
+        else:
+            out.append((N, "P", d.eps))
+        return out
+
+    # ------------------------------------------------------------------ building
+    def _build(self) -> None:
+        N, S, d, cfg = self.N, self.n_slots, self.design, self.config
+        p = ca.SX.sym("p", self.n_p)
+        x0 = p[0:NX]
+        nb = p[NX : NX + S * N * NX]
+        wts = p[NX + S * N * NX :]
+        U = ca.SX.sym("u", N)
+        Q, P = ca.DM(cfg.Q), ca.DM(d.P)
+        X = [x0]
+        for n in range(N):
+            X.append(vehicle_step(X[-1], U[n], self.params))
+        obj = 0
+        for n in range(N):
+            obj = obj + ca.bilin(Q, X[n], X[n]) + cfg.r * U[n] ** 2
+            for s in range(S):
+                base = (s * N + n) * NX
+                diff = X[n] - nb[base : base + NX]
+                obj = obj + wts[s] * ca.dot(diff, diff)
+        obj = obj + ca.bilin(P, X[N], X[N])
+        cons = []
+        bounds = []
+        for n, kind, b in self.state_bounds():
+            cons.append(ca.dot(X[n], X[n]) if kind == "ball" else ca.bilin(P, X[n], X[n]))
+            bounds.append(b * b)
+        gexpr = ca.vertcat(*cons)
+        bnd = np.array(bounds, float)
+        self._rollout = ca.Function("vehicle_rollout", [x0, U], [ca.horzcat(*X).T])
+        self._cost = ca.Function("vehicle_cost", [U, p], [obj])
+
+        def assemble(soft: bool) -> _Nlp:
+            m = int(gexpr.numel())
+            if soft:
+                sl = ca.SX.sym("slack", m)
+                w = ca.vertcat(U, sl)
+                f = obj + cfg.soft_penalty * ca.sum1(sl)
+                g = gexpr - sl
+                lbx = np.concatenate([np.full(N, -self.u_max), np.zeros(m)])
+                ubx = np.concatenate([np.full(N, self.u_max), np.full(m, np.inf)])
+            else:
+                w, f, g = U, obj, gexpr
+                lbx, ubx = np.full(N, -self.u_max), np.full(N, self.u_max)
+            opts = _solver_options(cfg.soft_max_iter if soft else cfg.max_iter, cfg.tol)
+            solver = ca.nlpsol("vehicle_mpc_soft" if soft else "vehicle_mpc", "ipopt", {"x": w, "p": p, "f": f, "g": g}, opts)
+            return _Nlp(solver, lbx, ubx, np.full(m, -np.inf), bnd.copy(), m if soft else 0)
+
+        self._hard = assemble(False)
+        self._soft = assemble(True)
+
+    # ------------------------------------------------------------------ numerics
+    def parameters(self, x: np.ndarray, neighbour_seqs: list[np.ndarray], weights: list[float]) -> np.ndarray:
+        """p = [x(k); slot sequences (N, 2) row-major, zero-padded; slot weights]."""
+        if len(neighbour_seqs) != len(weights) or len(weights) > self.n_slots:
+            raise ValueError(f"need <= {self.n_slots} neighbour sequences with one weight each")
+        seqs = np.zeros((self.n_slots, self.N, NX))
+        wts = np.zeros(self.n_slots)
+        for s, (seq, wt) in enumerate(zip(neighbour_seqs, weights)):
+            seq = np.asarray(seq, float)
+            if seq.shape != (self.N, NX):
+                raise ValueError(f"neighbour sequence must have shape ({self.N}, {NX}), got {seq.shape}")
+            seqs[s], wts[s] = seq, float(wt)
+        return np.concatenate([np.asarray(x, float).reshape(NX), seqs.reshape(-1), wts])
+
+    def rollout(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.array(self._rollout(np.asarray(x, float), np.asarray(u, float)), float)
+
+    def feedback_extension(self, x_last: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(inputs (steps,), states (steps, 2)) of u = -K x clipped from x_last, nominal model."""
+        us, xs = np.zeros(steps), np.zeros((steps, NX))
+        x = np.asarray(x_last, float).copy()
+        for n in range(steps):
+            us[n] = self.design.feedback(x)
+            x = vehicle_step(x, us[n], self.params)
+            xs[n] = x
+        return us, xs
+
+    def _guess(self, k: int, x: np.ndarray) -> tuple[np.ndarray, int]:
+        if self._prev_u is None or self._prev_k is None:
+            u, _ = self.feedback_extension(x, self.N)  # cold start: the LQR rollout
+            return u, 0
+        d = max(int(k) - self._prev_k, 0)
+        keep = self._prev_u[d:] if d < self.N else np.zeros(0)
+        X = self.rollout(x, np.concatenate([keep, np.zeros(self.N - keep.size)]))
+        tail, _ = self.feedback_extension(X[keep.size], self.N - keep.size)
+        return np.concatenate([keep, tail]), d
+
+    def _run(self, nlp: _Nlp, p: np.ndarray, w0: np.ndarray):
+        try:
+            sol = nlp.solver(x0=w0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+            st = nlp.solver.stats()
+        except Exception as exc:  # noqa: BLE001 -- a failed solve must never crash the controller
+            return False, f"exception: {exc}", 0, None, math.nan
+        status = str(st.get("return_status", "unknown"))
+        w = np.array(sol["x"], float).ravel()
+        ok = bool(st.get("success", False)) and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        ok = ok and bool(np.all(np.isfinite(w)))
+        return ok, status, int(st.get("iter_count", 0)), w, float(sol["f"])
+
+    def reset(self) -> None:
+        self._prev_k = self._prev_u = None
+
+    def solve(self, k: int, x: np.ndarray, neighbour_seqs: list[np.ndarray], weights: list[float]) -> MpcResult:
+        """Solve P_i at step k from x(k) with the assumed neighbour sequences; never raises on solver failure."""
+        t0 = time.perf_counter()
+        x = np.asarray(x, float).reshape(NX)
+        p = self.parameters(x, neighbour_seqs, weights)
+        u0, _ = self._guess(k, x)
+        ok, st, iters, w, f = self._run(self._hard, p, u0)
+        hard_infeasible = not ok
+        status: MpcStatus = "optimal"
+        if not ok:
+            ok_s, _, it_s, ws, fs = self._run(self._soft, p, np.concatenate([u0, np.zeros(self._soft.n_slack)]))
+            iters += it_s
+            if ok_s:
+                status, w, f = "soft", ws[: self.N], fs
+            elif self._prev_u is not None:
+                status, w, f = "shifted", u0, math.nan
+            else:
+                status, f = "feedback_fallback", math.nan
+                w, _ = self.feedback_extension(x, self.N)
+        u = np.clip(np.asarray(w[: self.N], float), -self.u_max, self.u_max)  # IPOPT's bound relaxation is ~1e-8
+        X = self.rollout(x, u)
+        if np.isfinite(f):
+            f = float(self._cost(u, p))
+        self._prev_k, self._prev_u = int(k), u.copy()
+        return MpcResult(
+            inputs=u,
+            predicted_states=X,
+            status=status,
+            hard_infeasible=hard_infeasible,
+            hard_return_status=st,
+            iterations=iters,
+            cost=float(f),
+            solve_time_s=time.perf_counter() - t0,
+        )
+
+
+__all__ = [
+    "Constraint",
+    "METHODS",
+    "MpcResult",
+    "MpcStatus",
+    "NeighbourPolicy",
+    "VehicleMpc",
+    "VehicleMpcConfig",
+    "config_for_method",
+]
