@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -10,6 +10,10 @@ from agents.auv_controller import AuvController, ControlOutput
 from agents.auv_mpc import AuvMpcConfig
 from agents.reference import CircleReference, Reference, SineReference
 from plant.auv_model import AuvParams
+
+if TYPE_CHECKING:
+    from agents.fleet_design import VehicleDesign
+    from agents.vehicle_controller import VehicleController, VehicleOutput
 
 
 def reference_from_spec(spec: dict[str, Any]) -> Reference:
@@ -52,7 +56,83 @@ def control_record(out: ControlOutput) -> dict[str, Any]:
         "status": out.status,
         "hard_infeasible": bool(out.hard_infeasible),
         "iterations": int(out.iterations),
-        "cost": float(out.cost),
+        "cost": _finite_or_none(out.cost),
         "solve_ms": 1e3 * float(out.solve_time_s),
         "torque_sequence": np.asarray(out.torque_sequence, dtype=float).tolist(),
     }
+
+
+# ----------------------------------------------------------------------------- fleet (chapter 3)
+def fleet_n_a(data: dict[str, Any]) -> int:
+    """N_a, the lengthening of (3.9): [fleet].n_a, or from the attack rules (Remark 3):
+    ceil(alpha/(1 - gamma)) of frequency-duration rules, else the longest burst scheduled
+    (the larger of the two when rules mix); 0 without attacks."""
+    n_a = data["fleet"]["n_a"]
+    if n_a != "auto":
+        return int(n_a)
+    from attacker.build import attack_plan_from_scenario
+
+    plan = attack_plan_from_scenario(data)
+    return int(max(plan.n_a or 0, plan.longest_burst))
+
+
+def fleet_designs(data: dict[str, Any]) -> list["VehicleDesign"]:
+    """Terminal ingredients of every vehicle (see `vehicle_design`)."""
+    return [vehicle_design(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1)]
+
+
+def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
+    """Agent i's terminal ingredients: K (DLQR, or [fleet].gain_k), P (Assumption 6), a
+    verified eps (or [fleet].epsilon, still checked), Omega_i* of Theorem 2."""
+    from agents.fleet_design import design_vehicle
+    from plant.build import vehicle_params_from_scenario
+
+    fleet = data["fleet"]
+    v = fleet["vehicles"][agent_id - 1]
+    K = None if fleet["gain_k"] == "auto" else np.array([fleet["gain_k"]], dtype=float)
+    eps = None if fleet["epsilon"] == "auto" else float(fleet["epsilon"])
+    return design_vehicle(vehicle_params_from_scenario(data)[agent_id - 1], Q=np.diag(fleet["q_diag"]), R=fleet["r"],
+                          rho=abs(v["disturbance"]["amplitude"]), K=K, horizon_steps=fleet["horizon_steps"],
+                          eps_override=eps)
+
+
+def vehicle_controller_from_scenario(data: dict[str, Any], agent_id: int,
+                                     design: "VehicleDesign | None" = None) -> "VehicleController":
+    """Agent i's controller for the scenario's method (DESIGN.md section 5)."""
+    from agents.vehicle_controller import VehicleController
+    from agents.vehicle_mpc import config_for_method
+    from plant.build import vehicle_params_from_scenario
+
+    fleet = data["fleet"]
+    veh = fleet["vehicles"][agent_id - 1]
+    params = vehicle_params_from_scenario(data)[agent_id - 1]
+    if design is None:
+        design = vehicle_design(data, agent_id)
+    config = config_for_method(
+        data["scenario"]["method"], fleet_n_a(data), fleet["coupling_weight"],
+        horizon_steps=fleet["horizon_steps"], q_diag=tuple(fleet["q_diag"]), r=fleet["r"],
+        zeta=fleet["zeta"], xi=fleet["xi"],
+    )
+    return VehicleController(agent_id, params, design, config, veh["neighbors"])
+
+
+def vehicle_control_record(out: "VehicleOutput") -> dict[str, Any]:
+    """The part of a VehicleOutput the orchestrator records, in plain msgpack types."""
+    return {
+        "u0": float(out.u0),
+        "torque": float(out.torque),
+        "mode": out.mode,
+        "status": str(out.status),
+        "hard_infeasible": bool(out.hard_infeasible),
+        "iterations": int(out.iterations),
+        "cost": _finite_or_none(out.cost),
+        "solve_ms": 1e3 * float(out.solve_time_s),
+        "buffer_exhausted": int(out.buffer_exhausted),
+        "in_terminal": bool(out.in_terminal),
+    }
+
+
+def _finite_or_none(v: float) -> float | None:
+    """Control messages carry only finite numbers; "no cost" (fallbacks, feedback) is None."""
+    v = float(v)
+    return v if np.isfinite(v) else None

@@ -171,10 +171,8 @@ class _TerminalChecker:
         order = np.argsort(-g)[:4]
         worst = float(g[order[0]])
         worst_x = X[:, order[0]].copy()
-        n_th = self._unit.shape[1]
         starts = [(float(np.hypot(*np.linalg.solve(self.Pih, X[:, i])) / eps), float(np.arctan2(*np.linalg.solve(self.Pih, X[:, i])[::-1]))) for i in order]
         starts += [(1.0, th) for th in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
-        del n_th
         for r0, th0 in starts:
             sol = self._nlp(x0=[min(max(r0, 1e-4), 1.0), th0], p=eps, lbx=[1e-4, -10.0], ubx=[1.0, 20.0])
             zz = np.array(sol["x"], float).ravel()
@@ -380,7 +378,7 @@ def design_vehicle(
     N = int(horizon_steps)
     lam_P = np.linalg.eigvalsh(P)
     lam_Qs = np.linalg.eigvalsh(Qs)
-    lmaxP, lminP, lminQs = float(lam_P[-1]), float(lam_P[0]), float(lam_Qs[0])
+    lmaxP, lminQs = float(lam_P[-1]), float(lam_Qs[0])
     sqrt_lmaxP = math.sqrt(lmaxP)
     beta_upper = sqrt_lmaxP / (sqrt_lmaxP + math.sqrt(lminQs))
     beta_lower = 2.0 * lmaxP**1.5 * rho / (eps * lminQs) if eps > 0 else math.inf
@@ -391,7 +389,6 @@ def design_vehicle(
     # Remark 7: N lmax(P^1/2) L^{N-1} rho / (xi eps + xi c lmax(P^1/2)) <= xi  <=>  xi^2 >= that numerator / (eps + c lmax(P^1/2))
     fused_lo = math.sqrt(N * sqrt_lmaxP * L ** (N - 1) * rho / (eps + c * sqrt_lmaxP)) if eps > 0 else math.inf
     fused_hi = xi_hi
-    del lminP
     return VehicleDesign(
         params=params,
         Q=Q,

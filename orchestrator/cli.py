@@ -100,7 +100,6 @@ def _default_out(scn: Scenario) -> Path:
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
              launch: str = "local", listen: str | None = None) -> dict[str, Any]:
     """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
-    from orchestrator.figures import run_figures
     from orchestrator.runner import Orchestrator, RunError
 
     if args.in_process:
@@ -117,38 +116,68 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
             print(f"rrmpc: error: run failed: {exc} (recording so far in {out})", file=sys.stderr)
             raise SystemExit(1) from None
     if not args.no_figures:
-        run_figures(scn, out)
+        _figures(scn, {scn.method: out}, out)
     metrics = json.loads((out / "metrics.json").read_text())
     _summary(scn, metrics, out)
     return metrics
 
 
+def _figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
+    """The system's figures of one run, or of several methods overlaid."""
+    if scn.system == "auv":
+        from orchestrator.figures import compare_figures
+    else:
+        from orchestrator.fleet_figures import fleet_compare_figures as compare_figures
+    compare_figures(scn, runs, out_dir)
+
+
 def _execute_in_process(scn: Scenario, out: Path) -> None:
-    from orchestrator.harness import run_in_process
-    from orchestrator.metrics import auv_metrics
     from attacker.build import attack_plan_from_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.toml").write_text(scn.to_toml())
     t0 = time.monotonic()
-    rec = run_in_process(scn)
-    wall = time.monotonic() - t0
-    dt = scn.auv["sample_period_s"]
+    if scn.system == "auv":
+        from orchestrator.harness import run_in_process
+        from orchestrator.metrics import auv_metrics
+
+        rec = run_in_process(scn)
+        dt = scn.auv["sample_period_s"]
+        metrics = auv_metrics(scn, rec.arrays(dt), rec.solve_ms, time.monotonic() - t0)
+    else:
+        from agents.build import fleet_designs
+        from orchestrator.fleet_recording import fleet_metrics
+        from orchestrator.harness import run_fleet_in_process
+
+        rec = run_fleet_in_process(scn)
+        dt = scn.data["fleet"]["sample_period_s"]
+        metrics = fleet_metrics(scn, rec.arrays(dt), rec.solve_ms, time.monotonic() - t0, fleet_designs(scn.data))
     rec.save(out, dt)
     (out / "attacks.json").write_text(json.dumps({"plan": attack_plan_from_scenario(scn.data).to_json()}, indent=1))
-    metrics = auv_metrics(scn, rec.arrays(dt), rec.solve_ms, wall)
     metrics.update({"complete": True, "error": None, "clock": "lockstep", "in_process": True})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 
 
-def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
-    def f(v: Any, fmt: str) -> str:
-        return "n/a" if v is None else format(v, fmt)
+SUMMARY_KEYS = {
+    "auv": ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations", "buffer_exhausted_steps",
+            "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s"),
+    "fleet": ("ds_mean_m", "dv_mean_mps", "dual_mode_step", "final_in_omega_star", "attacked_edge_steps",
+              "state_violations", "input_violations", "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s"),
+}
 
-    print(f"{scn.name}/{m['method']}: pos_rmse={f(m['pos_rmse_m'], '.4f')} m  max={f(m['pos_max_err_m'], '.3f')} m  "
-          f"attacked={m['attacked_steps']}/{m['steps']}  torque_violations={m['torque_violations']}  "
-          f"infeasible={m['infeasible_solves']}  solve p50/p99={f(m['solve_ms_p50'], '.1f')}/{f(m['solve_ms_p99'], '.1f')} ms  "
-          f"wall={m['wall_s']:.1f} s  -> {out}")
+
+def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
+    def f(v: Any) -> str:
+        if v is None:
+            return "n/a"
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, list):
+            return "[" + ",".join("T" if x is True else "F" if x is False else str(x) for x in v) + "]"
+        return str(v)
+
+    body = "  ".join(f"{k}={f(m.get(k))}" for k in SUMMARY_KEYS[scn.system])
+    print(f"{scn.name}/{m['method']}: {body}  -> {out}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -173,8 +202,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from orchestrator.figures import compare_figures
-
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise CliError("--methods needs at least one method")
@@ -187,14 +214,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     for m in methods:
         results[m] = _execute(scenarios[m], out / m, args)
     if not args.no_figures:
-        compare_figures(scenarios[methods[0]], {m: out / m for m in methods}, out)
-    base = results[methods[0]]["pos_rmse_m"]
-    table = {m: {k: r[k] for k in ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations",
-                                   "buffer_exhausted_steps", "infeasible_solves", "solve_ms_p50", "solve_ms_p99",
-                                   "wall_s")} for m, r in results.items()}
+        _figures(scenarios[methods[0]], {m: out / m for m in methods}, out)
+    system = scenarios[methods[0]].system
+    table = {m: {k: r.get(k) for k in SUMMARY_KEYS[system]} for m, r in results.items()}
+    headline = "pos_rmse_m" if system == "auv" else "ds_mean_m"
+    base = results[methods[0]][headline]
     for m in methods:
-        r = results[m]["pos_rmse_m"]
-        table[m][f"rmse_ratio_to_{methods[0]}"] = (r / base) if base else None
+        r = results[m][headline]
+        table[m][f"{headline}_ratio_to_{methods[0]}"] = (r / base) if base else None
     (out / "compare.json").write_text(json.dumps({"scenario": scenarios[methods[0]].name, "methods": table},
                                                  indent=2) + "\n")
     print(f"comparison in {out}/compare.json")

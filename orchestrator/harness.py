@@ -7,6 +7,8 @@ operations per step mirrors the lockstep phases of orchestrator.runner exactly.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from agents.build import auv_controller_from_scenario, control_record
@@ -17,6 +19,9 @@ from plant.actuator_buffer import SOURCE_FRESH
 from plant.auv_plant import saturate
 from plant.build import auv_plant_from_scenario
 from wire.keys import AUV_CA, AUV_SC
+
+if TYPE_CHECKING:
+    from orchestrator.fleet_recording import FleetRecorder
 
 
 def run_in_process(scn: Scenario) -> Recorder:
@@ -41,4 +46,78 @@ def run_in_process(scn: Scenario) -> Recorder:
         rec.add_attacks(k, sc_dropped, ca_dropped)
         rec.add_actuation(k, {"F_commanded": F_cmd, "F_applied": F_app, "saturated": sat, "source": source,
                               "fresh": source == SOURCE_FRESH, "x_next": x_next})
+    return rec
+
+
+def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
+    """The fleet loop of orchestrator.runner's lockstep phases, through the pure cores.
+
+    Per step: sense (x_i(k) over veh/i/sc), mode (flags (3.12) of every agent),
+    control (agent i receives every neighbour sequence generated at k-1 or before, in
+    (k_generated, j) order, then solves or switches to (3.13), then sends its torques on
+    veh/i/ca and its lengthened states on veh/i->j), actuate (buffers, saturation, (3.1)).
+    """
+    from agents.build import fleet_designs, vehicle_control_record, vehicle_controller_from_scenario
+    from attacker.build import edges_of
+    from orchestrator.fleet_recording import FleetRecorder
+    from plant.build import fleet_plant_from_scenario
+    from plant.fleet_model import torque_from_input
+    from wire.keys import neighbour_edge, vehicle_edge
+
+    vehicles = scn.data["fleet"]["vehicles"]
+    m = len(vehicles)
+    plant, buffers = fleet_plant_from_scenario(scn.data)
+    designs = fleet_designs(scn.data)
+    controllers = [vehicle_controller_from_scenario(scn.data, i, designs[i - 1]) for i in range(1, m + 1)]
+    listeners = {i: [j for j in range(1, m + 1) if i in vehicles[j - 1]["neighbors"]] for i in range(1, m + 1)}
+    plan = attack_plan_from_scenario(scn.data)
+    rec = FleetRecorder(scn.steps, plant.measure(), edges_of(scn.data))
+    pending: dict[int, list[tuple[int, int, np.ndarray]]] = {i: [] for i in range(1, m + 1)}
+    limits = np.array([p.torque_limit_nm for p in plant.params])
+    for k in range(scn.steps):
+        dropped: set[str] = set()
+        x_all = plant.measure()
+        xs: dict[int, np.ndarray | None] = {}
+        for i in range(1, m + 1):
+            edge = vehicle_edge(i, "sc")
+            if plan.jammed(edge, k):
+                dropped.add(edge)
+                xs[i] = None
+            else:
+                xs[i] = x_all[i - 1].copy()
+        flags = [xs[i] is not None and controllers[i - 1].in_terminal(xs[i]) for i in range(1, m + 1)]
+        all_in = all(flags)
+        for i in range(1, m + 1):
+            ctl = controllers[i - 1]
+            for kg, j, seq in sorted((p for p in pending[i] if p[0] <= k - 1), key=lambda p: (p[0], p[1])):
+                ctl.receive(j, kg, seq)
+            pending[i] = [p for p in pending[i] if p[0] > k - 1]
+            if xs[i] is None:
+                rec.add_control(k, i - 1, None)
+                continue
+            out = ctl.step(k, xs[i], all_in)
+            torques = np.array([torque_from_input(u, ctl.params) for u in out.inputs], dtype=float)
+            torques[0] = out.torque
+            ca = vehicle_edge(i, "ca")
+            if plan.jammed(ca, k):
+                dropped.add(ca)
+            else:
+                buffers[i - 1].receive(k, torques.reshape(-1, 1))
+            for j in listeners[i]:
+                edge = neighbour_edge(i, j)
+                if plan.jammed(edge, k):
+                    dropped.add(edge)
+                else:
+                    pending[j].append((k, i, np.asarray(out.lengthened_states, dtype=float).copy()))
+            rec.add_control(k, i - 1, vehicle_control_record(out))
+        commands = [buf.command(k) for buf in buffers]
+        T_cmd = np.array([float(c[0][0]) for c in commands])
+        sat_before, viol_before = plant.input_saturations.copy(), plant.state_violations.copy()
+        u = np.array([T / (p.mass_kg * p.tire_radius_m) for T, p in zip(T_cmd, plant.params)])
+        x_next = plant.step(u)
+        rec.add_attacks(k, dropped)
+        rec.add_actuation(k, {"T_commanded": T_cmd, "T_applied": np.clip(T_cmd, -limits, limits),
+                              "saturated": plant.input_saturations > sat_before,
+                              "state_violation": plant.state_violations > viol_before,
+                              "source": [int(c[1]) for c in commands], "x_next": x_next})
     return rec

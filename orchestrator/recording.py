@@ -47,7 +47,7 @@ class Recorder:
         self.control_status[k] = CONTROL_STATUS[out["status"]]
         self.hard_infeasible[k] = bool(out["hard_infeasible"])
         self.iterations[k] = int(out["iterations"])
-        self.cost[k] = float(out["cost"])
+        self.cost[k] = np.nan if out["cost"] is None else float(out["cost"])
         seq = np.asarray(out["torque_sequence"], dtype=float)
         n = min(seq.shape[0], self.horizon)
         self.torque_sequence[k, :n] = seq[:n]

@@ -27,6 +27,8 @@ class ConfigError(ValueError):
 SYSTEMS = ("auv", "fleet")
 CLOCKS = ("lockstep", "realtime")
 AUV_METHODS = ("proposed", "proposed-tau", "standard")
+FLEET_METHODS = ("proposed", "robust-only", "standard", "fused")
+TOPOLOGIES = ("explicit", "line", "ring", "random")
 FORMULATIONS = ("force", "tau")
 
 # ----------------------------------------------------------------------------- checkers
@@ -199,6 +201,63 @@ AUV_SPEC: dict[str, tuple[Check, Any]] = {
     "mpc": (table(MPC_SPEC), {}),
 }
 
+def _auto_or(check: Check) -> Check:
+    """The string "auto" (computed by the design step) or a value accepted by `check`."""
+
+    def inner(key: str, v: Any) -> Any:
+        return "auto" if v == "auto" else check(key, v)
+
+    return inner
+
+
+def _neighbors(key: str, v: Any) -> list[int]:
+    if not isinstance(v, list) or not all(_is_int(j) for j in v):
+        raise ConfigError(f"{key}: expected a list of agent ids (integers), got {v!r}")
+    if len(set(v)) != len(v):
+        raise ConfigError(f"{key}: an agent is listed twice in {v}")
+    return list(v)
+
+
+VEHICLE_SPEC: dict[str, tuple[Check, Any]] = {
+    "mass_kg": (number(0.0, open_lo=True), REQUIRED),
+    "drag_coeff": (number(0.0), REQUIRED),
+    "tire_radius_m": (number(0.0, open_lo=True), REQUIRED),
+    "torque_limit_nm": (number(0.0, open_lo=True), REQUIRED),
+    "initial_state": (vector(2), REQUIRED),
+    "neighbors": (_neighbors, None),
+    "disturbance": (table(SINE_DISTURBANCE), {}),
+}
+
+
+def _vehicles(key: str, v: Any) -> list[dict[str, Any]]:
+    if not isinstance(v, list) or not v or not all(isinstance(t, dict) for t in v):
+        raise ConfigError(f"{key}: expected a non-empty array of tables ([[fleet.vehicles]])")
+    if len(v) > 64:
+        raise ConfigError(f"{key}: at most 64 vehicles, got {len(v)}")
+    return [_validate_table(f"{key}[{n}]", t, VEHICLE_SPEC) for n, t in enumerate(v, start=1)]
+
+
+FLEET_SPEC: dict[str, tuple[Check, Any]] = {
+    "vehicles": (_vehicles, REQUIRED),
+    "topology": (choice(*TOPOLOGIES), "explicit"),
+    "topology_seed": (integer(0), 0),
+    "random_edge_probability": (number(0.0, 1.0), 0.3),
+    "coupling_weight": (number(0.0), 0.022),
+    "sample_period_s": (number(0.0, open_lo=True), 0.3),
+    "horizon_steps": (integer(1, 100), 10),
+    "q_diag": (vector(2, 0.0), [1.1, 1.1]),
+    "r": (number(0.0), 1.0),
+    "zeta": (number(0.0, 1.0), 0.25),
+    "xi": (number(0.0, 1.0, open_lo=True), 0.91),
+    "epsilon": (_auto_or(number(0.0, open_lo=True)), "auto"),
+    "gain_k": (_auto_or(vector(2)), "auto"),
+    "n_a": (_auto_or(integer(0, 1000)), "auto"),
+    "position_limit_m": (number(0.0, open_lo=True), 1.5),
+    "velocity_limit_mps": (number(0.0, open_lo=True), 1.5),
+}
+
+SYSTEM_SECTIONS = {"auv": "auv", "fleet": "fleet"}
+
 TOP_SPEC: dict[str, tuple[Check, Any]] = {
     "scenario": (
         table(
@@ -215,6 +274,7 @@ TOP_SPEC: dict[str, tuple[Check, Any]] = {
         REQUIRED,
     ),
     "auv": (table(AUV_SPEC), {}),
+    "fleet": (table(FLEET_SPEC), {}),
     "attack": (table({"rules": (_attack_rules, [])}), {}),
     "realtime": (
         table(
@@ -280,27 +340,81 @@ class Scenario:
 
 
 def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
-    data = _validate_table("", raw, TOP_SPEC)
-    system, method = data["scenario"]["system"], data["scenario"]["method"]
+    if not isinstance(raw.get("scenario"), dict):
+        raise ConfigError(f"{source}: [scenario] table is missing")
+    system = choice(*SYSTEMS)("scenario.system", raw["scenario"].get("system", None))
+    other = "fleet" if system == "auv" else "auv"
+    if other in raw:
+        raise ConfigError(f"[{other}] given but scenario.system is '{system}'")
+    spec = {k: v for k, v in TOP_SPEC.items() if k != other}
+    data = _validate_table("", raw, spec)
+    method = data["scenario"]["method"]
+    methods = AUV_METHODS if system == "auv" else FLEET_METHODS
+    if method not in methods:
+        raise ConfigError(f"scenario.method: expected one of {', '.join(methods)} for system '{system}', got {method!r}")
     if system == "fleet":
-        raise ConfigError(f"{source}: system 'fleet' (chapter 3) is not available in this version yet")
-    if system == "auv" and method not in AUV_METHODS:
-        raise ConfigError(f"scenario.method: expected one of {', '.join(AUV_METHODS)} for system 'auv', got {method!r}")
-    if system == "auv":
-        from attacker.build import edges_of
-        from attacker.core import expand_selector
-        from attacker.schedules import ScheduleError
+        _resolve_topology(data)
+    from attacker.build import edges_of
+    from attacker.core import expand_selector
+    from attacker.schedules import ScheduleError
 
-        for n, rule in enumerate(data["attack"]["rules"], start=1):
-            for sel in rule["edges"]:
-                try:
-                    expand_selector(sel, edges_of(data))
-                except ScheduleError as exc:
-                    raise ConfigError(f"attack rule {n}: {exc}") from None
+    for n, rule in enumerate(data["attack"]["rules"], start=1):
+        for sel in rule["edges"]:
+            try:
+                expand_selector(sel, edges_of(data))
+            except ScheduleError as exc:
+                raise ConfigError(f"attack rule {n}: {exc}") from None
     return Scenario(data)
 
 
+def _resolve_topology(data: dict[str, Any]) -> None:
+    """Fill every vehicle's `neighbors` (N_i) from [fleet].topology and check them."""
+    fleet = data["fleet"]
+    vehicles = fleet["vehicles"]
+    m = len(vehicles)
+    kind = fleet["topology"]
+    if kind == "explicit":
+        for i, veh in enumerate(vehicles, start=1):
+            if veh["neighbors"] is None:
+                raise ConfigError(f"fleet.vehicles[{i}].neighbors: required when fleet.topology = 'explicit'")
+    else:
+        given = [i for i, veh in enumerate(vehicles, start=1) if veh["neighbors"] is not None]
+        if given:
+            raise ConfigError(f"fleet.vehicles[{given[0]}].neighbors: not allowed with fleet.topology = '{kind}'")
+        for i, nbrs in enumerate(generate_topology(kind, m, fleet["random_edge_probability"], fleet["topology_seed"]),
+                                 start=1):
+            vehicles[i - 1]["neighbors"] = nbrs
+        fleet["topology"] = "explicit"  # the resolved file lists the generated graph
+    for i, veh in enumerate(vehicles, start=1):
+        for j in veh["neighbors"]:
+            if not 1 <= j <= m or j == i:
+                raise ConfigError(f"fleet.vehicles[{i}].neighbors: {j} is not another agent (1..{m})")
 
+
+def generate_topology(kind: str, m: int, p: float = 0.3, seed: int = 0) -> list[list[int]]:
+    """Neighbour sets N_i (agents i listens to), 1-based, of a generated directed graph.
+
+    line:   N_1 = {}, N_i = {i-1}              (a chain led by agent 1)
+    ring:   N_i = {i-1}, N_1 = {m}             (a directed cycle)
+    random: each ordered pair j -> i with probability p (seeded); an agent left without
+            a neighbour listens to its ring predecessor, so every agent cooperates.
+    """
+    if m == 1:
+        return [[]]
+    if kind == "line":
+        return [[]] + [[i - 1] for i in range(2, m + 1)]
+    if kind == "ring":
+        return [[m]] + [[i - 1] for i in range(2, m + 1)]
+    if kind == "random":
+        import numpy as np
+
+        rng = np.random.default_rng(seed)
+        out = []
+        for i in range(1, m + 1):
+            nbrs = [j for j in range(1, m + 1) if j != i and rng.random() < p]
+            out.append(nbrs or [m if i == 1 else i - 1])
+        return out
+    raise ConfigError(f"unknown topology {kind!r}")
 
 
 def builtin_names() -> list[str]:

@@ -1,59 +1,74 @@
 """Zenoh adapter of the plant role: `python -m plant.node --run-id RUN [--connect EP]`.
 
-Per step k (DESIGN.md section 3):
+Per step k (DESIGN.md section 3), for the AUV (chapter 2):
   tick(k, "sense")    the sensor publishes x(k) on tx(auv/sc)
   rx(auv/ca)          a torque sequence stamped k arrives (unless jammed): into the buffer
   tick(k, "actuate")  the buffer picks F(k) (2.24)/(2.25), saturates, the physics step to x(k+1)
+and for the fleet (chapter 3) the same per vehicle i on veh/i/sc and veh/i/ca, the
+vehicles of (3.1) stepping together.
 A packet stamped for a step already actuated is late: dropped and counted (a deadline miss).
 """
 
 from __future__ import annotations
 
 import argparse
+from typing import Any, Callable
 
 import numpy as np
 
-from orchestrator.scenario import scenario_from_text
-from plant.actuator_buffer import SOURCE_FRESH
+from orchestrator.scenario import Scenario, scenario_from_text
+from plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from plant.auv_plant import saturate
-from plant.build import auv_plant_from_scenario
-from wire.keys import AUV_CA, AUV_SC, ROLE_PLANT
+from plant.build import auv_plant_from_scenario, fleet_plant_from_scenario
+from wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
 from wire.packets import DataPacket, PacketError, decode, encode
-from wire.runtime import RoleRuntime, pid, role_arg_parser, run_role
+from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
 from wire.session import zenoh_config_from_args
 
-TORQUE_SHAPE = {"F": (None, 3)}
 
+class PlantLoop:
+    """The event loop shared by both systems: actuator packets in, clock ticks in."""
 
-def main(args: argparse.Namespace) -> None:
-    rt = RoleRuntime(ROLE_PLANT, args.run_id, zenoh_config_from_args(args))
-    try:
-        info = rt.fetch_scenario()
-        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
-        plant, buffer = auv_plant_from_scenario(scn.data)
-        dt = plant.config.sample_period_s
-        rt.subscribe(rt.keys.rx(AUV_CA), "ca")
-        rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
-        actuated = -1  # last step actuated
-        late = 0  # deadline misses on auv/ca
+    def __init__(self, rt: RoleRuntime, dt: float, buffers: dict[str, ActuatorBuffer], array: str,
+                 shape: tuple[int | None, ...]) -> None:
+        self.rt, self.dt, self.buffers = rt, dt, buffers
+        self.array, self.expected = array, {array: shape}
+        self.actuated = -1  # last step actuated
+        self.late = 0  # actuator packets that missed their deadline
+        for edge in buffers:
+            rt.subscribe(rt.keys.rx(edge), "ca")
+
+    def sensor(self, edge: str, k: int, x: np.ndarray) -> None:
+        self.rt.publish(self.rt.keys.tx(edge), encode(DataPacket(
+            run_id=self.rt.keys.run_id, sender=ROLE_PLANT, edge=edge, k=k, t_gen=k * self.dt, arrays={"x": x}, meta={})))
+
+    def on_actuator_packet(self, item: Inbound) -> None:
+        edge = self.rt.keys.edge_from_rx_key(item.key)  # subscribed per edge: always valid
+        try:
+            if edge not in self.buffers:
+                raise PacketError(f"no actuator listens on {edge}", "edge_mismatch")
+            pkt = decode(item.payload, run_id=self.rt.keys.run_id, edge=edge, k_now=self.actuated + 1,
+                         max_past_steps=0, max_future_steps=1, expected=self.expected)
+        except (PacketError, ValueError) as exc:
+            reason = exc.reason if isinstance(exc, PacketError) else str(exc)
+            if isinstance(exc, PacketError) and exc.code == "past_step":
+                self.late += 1  # arrived after its actuation deadline
+            self.rt.drops.drop(edge, reason)
+            self.rt.status("drop", edge=edge, reason=reason)
+            return
+        seq = np.asarray(pkt.arrays[self.array], dtype=float)
+        self.buffers[edge].receive(pkt.k, seq.reshape(seq.shape[0], -1))
+        self.rt.status("received", edge=edge, k=pkt.k)
+
+    def run(self, sense: Callable[[int], dict[str, bool]], actuate: Callable[[int], dict[str, Any]]) -> None:
         while True:
-            item = rt.next()
+            item = self.rt.next()
             if item is None:
                 continue
             if item.tag == "ca":
-                try:
-                    pkt = decode(item.payload, run_id=rt.keys.run_id, edge=AUV_CA, k_now=actuated + 1,
-                                 max_past_steps=0, max_future_steps=1, expected=TORQUE_SHAPE)
-                except PacketError as exc:
-                    if exc.code == "past_step":
-                        late += 1  # arrived after its actuation deadline
-                    rt.drops.drop(AUV_CA, exc)
-                    rt.status("drop", edge=AUV_CA, reason=exc.reason)
-                    continue
-                buffer.receive(pkt.k, np.asarray(pkt.arrays["F"]))
-                rt.status("received", edge=AUV_CA, k=pkt.k)
+                self.on_actuator_packet(item)
                 continue
-            msg = rt.control(item)
+            msg = self.rt.control(item)
             if msg is None:
                 continue
             kind, body = msg
@@ -63,24 +78,71 @@ def main(args: argparse.Namespace) -> None:
                 continue
             k, phase = int(body["k"]), body["phase"]
             if phase == "sense":
-                x = plant.measure()
-                rt.publish(rt.keys.tx(AUV_SC), encode(DataPacket(
-                    run_id=rt.keys.run_id, sender=ROLE_PLANT, edge=AUV_SC, k=k, t_gen=k * dt,
-                    arrays={"x": x}, meta={})))
-                rt.status("phase_done", k=k, phase=phase, sent={AUV_SC: True})
+                self.rt.status("phase_done", k=k, phase=phase, sent=sense(k))
             elif phase == "actuate":
-                F_cmd, source = buffer.command(k)
-                F_app, sat = saturate(F_cmd, plant.config.params)
-                x_next = plant.step(F_app)
-                actuated = k
-                rt.status("phase_done", k=k, phase=phase, sent={}, record={
-                    "F_commanded": F_cmd.tolist(), "F_applied": F_app.tolist(), "saturated": sat,
-                    "source": source, "fresh": source == SOURCE_FRESH, "x_next": x_next.tolist(),
-                    "exhausted_total": buffer.exhausted_steps, "late_packets": late,
-                })
+                record = actuate(k)
+                self.actuated = k
+                record["late_packets"] = self.late
+                self.rt.status("phase_done", k=k, phase=phase, sent={}, record=record)
+
+
+def run_auv(rt: RoleRuntime, scn: Scenario) -> None:
+    plant, buffer = auv_plant_from_scenario(scn.data)
+    loop = PlantLoop(rt, plant.config.sample_period_s, {AUV_CA: buffer}, "F", (None, 3))
+
+    def sense(k: int) -> dict[str, bool]:
+        loop.sensor(AUV_SC, k, plant.measure())
+        return {AUV_SC: True}
+
+    def actuate(k: int) -> dict[str, Any]:
+        F_cmd, source = buffer.command(k)
+        F_app, sat = saturate(F_cmd, plant.config.params)
+        x_next = plant.step(F_app)
+        return {"F_commanded": F_cmd.tolist(), "F_applied": F_app.tolist(), "saturated": sat, "source": source,
+                "fresh": source == SOURCE_FRESH, "x_next": x_next.tolist(), "exhausted_total": buffer.exhausted_steps}
+
+    rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
+    loop.run(sense, actuate)
+
+
+def run_fleet(rt: RoleRuntime, scn: Scenario) -> None:
+    plant, buffers = fleet_plant_from_scenario(scn.data)
+    m = plant.n_agents
+    ca = {vehicle_edge(i, "ca"): buffers[i - 1] for i in range(1, m + 1)}
+    loop = PlantLoop(rt, scn.data["fleet"]["sample_period_s"], ca, "T", (None,))
+
+    def sense(k: int) -> dict[str, bool]:
+        x = plant.measure()
+        for i in range(1, m + 1):
+            loop.sensor(vehicle_edge(i, "sc"), k, x[i - 1])
+        return {vehicle_edge(i, "sc"): True for i in range(1, m + 1)}
+
+    def actuate(k: int) -> dict[str, Any]:
+        commands = [buf.command(k) for buf in buffers]
+        T_cmd = np.array([float(c[0][0]) for c in commands])
+        sat_before = plant.input_saturations.copy()
+        viol_before = plant.state_violations.copy()
+        u = np.array([T / (p.mass_kg * p.tire_radius_m) for T, p in zip(T_cmd, plant.params)])
+        x_next = plant.step(u)
+        limits = np.array([p.torque_limit_nm for p in plant.params])
+        return {"T_commanded": T_cmd.tolist(), "T_applied": np.clip(T_cmd, -limits, limits).tolist(),
+                "saturated": [bool(s) for s in plant.input_saturations > sat_before],
+                "state_violation": [bool(v) for v in plant.state_violations > viol_before],
+                "source": [int(c[1]) for c in commands], "x_next": x_next.tolist()}
+
+    rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
+    loop.run(sense, actuate)
+
+
+def main(args: argparse.Namespace) -> None:
+    rt = RoleRuntime(ROLE_PLANT, args.run_id, zenoh_config_from_args(args))
+    try:
+        info = rt.fetch_scenario()
+        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
+        (run_auv if scn.system == "auv" else run_fleet)(rt, scn)
     finally:
         rt.close()
 
 
 if __name__ == "__main__":
-    run_role(main, role_arg_parser("plant.node", "The AUV plant: physics, actuator buffer, sensor."))
+    run_role(main, role_arg_parser("plant.node", "The plant: physics, actuator buffers, sensors."))

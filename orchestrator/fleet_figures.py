@@ -1,0 +1,167 @@
+"""Figures of chapter 3 as PNG: the equivalents of Figures 3.4-3.7.
+
+* attacks.png     launching times of DoS per edge (Figure 3.4)
+* states.png      s_i(k), v_i(k) of every vehicle, and the phase plane with each
+                  Omega_i* (Theorem 2) and terminal region Omega(eps_i) (Figure 3.5)
+* torques.png     applied torques T_i against their limits (Figure 3.6)
+* deviation.png   d_s,i and d_v,i of section 3.5.2 over time; with several methods,
+                  every method on the same axes (Figure 3.7)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from orchestrator.scenario import Scenario  # noqa: E402
+
+METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":"}
+
+
+def _load(run_dir: Path) -> dict[str, np.ndarray]:
+    with np.load(run_dir / "trajectory.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+def _ellipse(P: np.ndarray, level: float, n: int = 200) -> np.ndarray:
+    """Boundary of {x : x^T P x <= level}."""
+    th = np.linspace(0, 2 * np.pi, n)
+    circle = np.vstack([np.cos(th), np.sin(th)])
+    L = np.linalg.cholesky(np.linalg.inv(P))
+    return (np.sqrt(level) * L @ circle).T
+
+
+def fleet_run_figures(scn: Scenario, run_dir: Path) -> list[Path]:
+    return _draw(scn, {scn.method: _load(run_dir)}, run_dir)
+
+
+def fleet_compare_figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> list[Path]:
+    return _draw(scn, {m: _load(d) for m, d in runs.items()}, out_dir)
+
+
+def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) -> list[Path]:
+    from agents.build import fleet_designs
+
+    designs = fleet_designs(scn.data)
+    vehicles = scn.data["fleet"]["vehicles"]
+    m = len(vehicles)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    first_method, first = next(iter(data.items()))
+    t = first["t"]
+    files = []
+
+    # Figure 3.4: attack timeline per edge.
+    edges = [str(e) for e in first["edges"]]
+    attacked = [i for i, _ in enumerate(edges) if first["edge_jammed"][:, i].any()] or list(range(len(edges)))
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(attacked) + 1.5))
+    for row, i in enumerate(attacked):
+        ks = np.flatnonzero(first["edge_jammed"][:, i])
+        ax.scatter(t[ks], np.full(ks.size, row), marker="|", s=120, color="tab:red")
+    ax.set_yticks(range(len(attacked)), [edges[i] for i in attacked])
+    ax.set_xlabel("t [s]")
+    ax.set_xlim(t[0], t[-1])
+    ax.set_title(f"DoS launching times per edge — {scn.name} (seed {scn.seed})")
+    ax.grid(alpha=0.3, axis="x")
+    files.append(_save(fig, out_dir / "attacks.png"))
+
+    # Figure 3.5: states, with Omega_i* bounds in the phase plane.
+    fig = plt.figure(figsize=(12, 7))
+    ax_s, ax_v = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 3)
+    ax_p = fig.add_subplot(1, 2, 2)
+    for method, d in data.items():
+        ls = METHOD_STYLE.get(method, "-")
+        for i in range(m):
+            c = colours[i % len(colours)]
+            lab = f"vehicle {i + 1}" if method == first_method else None
+            ax_s.plot(d["t"], d["x"][:, i, 0], ls, color=c, lw=1.1, label=lab)
+            ax_v.plot(d["t"], d["x"][:, i, 1], ls, color=c, lw=1.1)
+            ax_p.plot(d["x"][:, i, 0], d["x"][:, i, 1], ls, color=c, lw=1.0)
+            ax_p.plot(*d["x"][0, i], "o", color=c, ms=4)
+    for i, des in enumerate(designs):
+        c = colours[i % len(colours)]
+        e = _ellipse(des.P, des.omega_star_level)
+        ax_p.plot(e[:, 0], e[:, 1], color=c, lw=1.6, alpha=0.8)
+        if i == 0:
+            tr = _ellipse(des.P, des.eps**2)
+            ax_p.plot(tr[:, 0], tr[:, 1], "k:", lw=0.8, label="Omega(eps) (terminal)")
+    lim = scn.data["fleet"]["position_limit_m"], scn.data["fleet"]["velocity_limit_mps"]
+    ax_p.add_patch(plt.Rectangle((-lim[0], -lim[1]), 2 * lim[0], 2 * lim[1], fill=False, ls="--", color="0.5",
+                                 label="X (state constraint)"))
+    ax_s.set_ylabel("s [m]")
+    ax_v.set_ylabel("v [m/s]")
+    ax_v.set_xlabel("t [s]")
+    ax_s.legend(fontsize=8, ncol=2)
+    ax_s.set_title("states (" + ", ".join(f"{k}: '{METHOD_STYLE.get(k, '-')}'" for k in data) + ")")
+    ax_p.set_xlabel("s [m]")
+    ax_p.set_ylabel("v [m/s]")
+    ax_p.set_title("phase plane; solid ellipses: Omega_i* (Theorem 2)")
+    ax_p.legend(fontsize=8, loc="upper right")
+    for ax in (ax_s, ax_v, ax_p):
+        ax.grid(alpha=0.3)
+    files.append(_save(fig, out_dir / "states.png"))
+
+    # Inset-scale view of the end: is every vehicle inside its Omega_i*?
+    fig, axes = plt.subplots(1, m, figsize=(3.2 * m, 3.2), squeeze=False)
+    for i, (ax, des) in enumerate(zip(axes[0], designs)):
+        e = _ellipse(des.P, des.omega_star_level)
+        ax.plot(e[:, 0], e[:, 1], "k", lw=1.2, label="Omega*")
+        for method, d in data.items():
+            tail = d["x"][-max(10, len(d["t"]) // 5):, i]
+            ax.plot(tail[:, 0], tail[:, 1], METHOD_STYLE.get(method, "-"), lw=1, label=method)
+            ax.plot(*d["x"][-1, i], "x")
+        ax.set_title(f"vehicle {i + 1}: last steps")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    files.append(_save(fig, out_dir / "omega_star.png"))
+
+    # Figure 3.6: torques against limits.
+    fig, axes = plt.subplots(m, 1, figsize=(10, 1.6 * m + 1), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        lim_t = vehicles[i]["torque_limit_nm"]
+        for method, d in data.items():
+            ax.step(d["t"][:-1], d["T_applied"][:, i], where="post", ls=METHOD_STYLE.get(method, "-"), lw=1,
+                    label=method)
+        ax.axhline(lim_t, color="k", ls=":", lw=1)
+        ax.axhline(-lim_t, color="k", ls=":", lw=1)
+        ax.set_ylabel(f"T_{i + 1} [N m]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, ncol=4, loc="upper right")
+    axes[0, 0].set_title(f"applied torques against their limits — {scn.name}")
+    axes[-1, 0].set_xlabel("t [s]")
+    files.append(_save(fig, out_dir / "torques.png"))
+
+    # Figure 3.7: d_s,i and d_v,i for every method on one plot.
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for method, d in data.items():
+        s, v = d["x"][..., 0], d["x"][..., 1]
+        ds = np.abs(s - s.mean(axis=1, keepdims=True))
+        dv = np.abs(v - v.mean(axis=1, keepdims=True))
+        for i in range(m):
+            c = colours[i % len(colours)]
+            ax1.plot(d["t"], ds[:, i], METHOD_STYLE.get(method, "-"), color=c, lw=1,
+                     label=f"{method}, vehicle {i + 1}" if i == 0 or len(data) == 1 else None)
+            ax2.plot(d["t"], dv[:, i], METHOD_STYLE.get(method, "-"), color=c, lw=1)
+    ax1.set_ylabel("d_s,i [m]")
+    ax2.set_ylabel("d_v,i [m/s]")
+    ax2.set_xlabel("t [s]")
+    ax1.set_title("deviation from the fleet centre (section 3.5.2): " + ", ".join(
+        f"{k} '{METHOD_STYLE.get(k, '-')}'" for k in data))
+    ax1.legend(fontsize=8, ncol=2)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    files.append(_save(fig, out_dir / "deviation.png"))
+    return files
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
