@@ -27,7 +27,7 @@ class CliError(Exception):
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -53,6 +53,18 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--methods", required=True, help="comma-separated methods, e.g. proposed,standard")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    gen = sub.add_parser("generate", help="write a fleet scenario on a generated graph (line, ring, random)")
+    gen.add_argument("system", choices=("fleet",))
+    gen.add_argument("--agents", type=int, required=True, help="number of vehicles")
+    gen.add_argument("--topology", choices=("line", "ring", "random"), default="ring")
+    gen.add_argument("--edge-probability", type=float, default=0.3, help="random graphs: P(j -> i)")
+    gen.add_argument("--coupling", type=float, default=0.022, help="coupling weight: Q_ji = w I")
+    gen.add_argument("--steps", type=int, default=100)
+    gen.add_argument("--seed", type=int, default=1)
+    gen.add_argument("--alpha", type=float, help="frequency-duration DoS on every neighbour link (Assumption 7)")
+    gen.add_argument("--gamma", type=float, help="with --alpha")
+    gen.add_argument("--out", type=Path, required=True, help="the .toml file to write")
     return p
 
 
@@ -64,6 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_scenarios()
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "generate":
+            return _cmd_generate(args)
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -198,6 +212,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen)
+    return 0
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from orchestrator.generate import fleet_scenario
+
+    if (args.alpha is None) != (args.gamma is None):
+        raise CliError("--alpha and --gamma go together")
+    attack = None if args.alpha is None else {"kind": "frequency-duration", "alpha": args.alpha, "gamma": args.gamma}
+    if args.out.exists():
+        raise CliError(f"--out {args.out} exists; not overwriting it")
+    try:
+        scn = fleet_scenario(args.agents, args.topology, coupling_weight=args.coupling, steps=args.steps,
+                             seed=args.seed, edge_probability=args.edge_probability, attack=attack)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    args.out.write_text(scn.to_toml())
+    print(f"wrote {args.out}: {args.agents} vehicles, {args.topology} graph "
+          f"{[v['neighbors'] for v in scn.data['fleet']['vehicles']]}")
     return 0
 
 

@@ -249,7 +249,7 @@ FLEET_SPEC: dict[str, tuple[Check, Any]] = {
     "r": (number(0.0), 1.0),
     "zeta": (number(0.0, 1.0), 0.25),
     "xi": (number(0.0, 1.0, open_lo=True), 0.91),
-    "epsilon": (_auto_or(number(0.0, open_lo=True)), "auto"),
+    "epsilon": (_auto_or(number(0.0, open_lo=True)), 0.70),
     "gain_k": (_auto_or(vector(2)), "auto"),
     "n_a": (_auto_or(integer(0, 1000)), "auto"),
     "position_limit_m": (number(0.0, open_lo=True), 1.5),
