@@ -12,12 +12,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-## demo: the thesis comparison (chapter 2) over separate processes and Zenoh; writes runs/demo/
+DEMO ?= runs/demo
+
+## demo: the thesis comparisons (chapters 2 and 3) over separate processes and Zenoh; writes runs/demo/
 demo: $(STAMP)
-	$(BIN)/rrmpc run auv-nominal --method proposed --out runs/demo/auv-nominal
-	$(BIN)/rrmpc compare auv-short-dos --methods proposed,standard --out runs/demo/auv-short-dos
-	$(BIN)/rrmpc compare auv-long-dos --methods proposed,standard --out runs/demo/auv-long-dos
-	@echo "figures and metrics in runs/demo/"
+	@if [ -e $(DEMO) ]; then echo "$(DEMO) exists: remove it or run make demo DEMO=other/dir"; exit 2; fi
+	$(BIN)/rrmpc run auv-nominal --method proposed --out $(DEMO)/auv-nominal
+	$(BIN)/rrmpc compare auv-short-dos --methods proposed,standard --out $(DEMO)/auv-short-dos
+	$(BIN)/rrmpc compare auv-long-dos --methods proposed,proposed-tau,standard --out $(DEMO)/auv-long-dos
+	$(BIN)/rrmpc compare fleet-thesis --methods proposed,robust-only,standard,fused --out $(DEMO)/fleet-thesis
+	@echo "figures and metrics in $(DEMO)/"
 
 ## test: the whole suite, slow and process-level tests included
 test: $(STAMP)

@@ -149,6 +149,11 @@ class Orchestrator:
             failure = exc
         except KeyboardInterrupt:
             failure = RunError("interrupted by the user (SIGINT)")
+        except Exception as exc:  # a bug must still end the run cleanly, recording kept
+            import traceback
+
+            (self.out / "logs" / "orchestrator.log").write_text(traceback.format_exc())
+            failure = RunError(f"internal error {type(exc).__name__}: {exc} (traceback in logs/orchestrator.log)")
         finally:
             self.wall_s = time.monotonic() - t_start
             self.progress.close()
