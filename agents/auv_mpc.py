@@ -67,6 +67,7 @@ from agents.error_model import (
     tau_from_torque,
     torque_from_tau,
 )
+from agents.ipopt import ipopt_options
 from agents.reference import Reference, reference_matrix
 from plant.auv_model import NF, NX, AuvParams, auv_xdot
 
@@ -162,23 +163,7 @@ def state_from_error(e, ref):
 
 
 def _solver_options(max_iter: int, tol: float) -> dict:
-    return {
-        "ipopt.print_level": 0,
-        "print_time": False,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": int(max_iter),
-        "ipopt.tol": float(tol),
-        "ipopt.linear_solver": "mumps",
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
-        "ipopt.mu_init": 1e-3,
-        "error_on_fail": False,
-        "verbose_init": False,
-        # IPOPT trial points far outside the physical range can overflow the RK4 rollout;
-        # IPOPT rejects them and backtracks. Do not print those evaluation warnings.
-        "show_eval_warnings": False,
-    }
+    return ipopt_options(max_iter, tol, **{"ipopt.mu_init": 1e-3})
 
 
 @dataclass

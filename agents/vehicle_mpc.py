@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 
 from agents.fleet_design import VehicleDesign
+from agents.ipopt import ipopt_options
 from plant.fleet_model import NX, VehicleParams, vehicle_step
 
 Constraint = Literal["proposed", "fused", "terminal"]
@@ -130,21 +131,7 @@ class MpcResult:
 
 
 def _solver_options(max_iter: int, tol: float) -> dict:
-    return {
-        "ipopt.print_level": 0,
-        "print_time": False,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": int(max_iter),
-        "ipopt.tol": float(tol),
-        "ipopt.linear_solver": "mumps",
-        "ipopt.mu_strategy": "monotone",
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
-        "error_on_fail": False,
-        "verbose_init": False,
-        "show_eval_warnings": False,
-    }
+    return ipopt_options(max_iter, tol, **{"ipopt.mu_strategy": "monotone"})
 
 
 @dataclass

@@ -49,19 +49,19 @@ def _shade(ax: Any, t: np.ndarray, attacked: np.ndarray, dt: float, label: bool 
         ax.axvspan(t[a], t[a] + (b - a) * dt, color="0.85", lw=0, label="DoS" if (label and n == 0) else None)
 
 
-def _load(run_dir: Path) -> dict[str, np.ndarray]:
+def load_trajectory(run_dir: Path) -> dict[str, np.ndarray]:
     with np.load(run_dir / "trajectory.npz") as z:
         return {k: z[k] for k in z.files}
 
 
 def run_figures(scn: Scenario, run_dir: Path) -> list[Path]:
     """Figures of one run into run_dir; returns the files written."""
-    return _draw(scn, {scn.method: _load(run_dir)}, run_dir)
+    return _draw(scn, {scn.method: load_trajectory(run_dir)}, run_dir)
 
 
 def compare_figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> list[Path]:
     """One figure set with every method of a comparison overlaid."""
-    return _draw(scn, {m: _load(d) for m, d in runs.items()}, out_dir)
+    return _draw(scn, {m: load_trajectory(d) for m, d in runs.items()}, out_dir)
 
 
 def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) -> list[Path]:
@@ -89,7 +89,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax.set_title(f"XoY tracking — {title}")
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    files.append(_save(fig, out_dir / "xy.png"))
+    files.append(save_figure(fig, out_dir / "xy.png"))
 
     # Velocities (Figures 2.8, 2.11).
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
@@ -104,7 +104,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
     axes[0].set_title(f"Velocities — {title}")
     axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out_dir / "velocities.png"))
+    files.append(save_figure(fig, out_dir / "velocities.png"))
 
     # Torques against bounds (Figures 2.9, 2.12).
     p = AuvParams()
@@ -120,7 +120,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
     axes[0].set_title(f"Applied torques — {title}")
     axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out_dir / "torques.png"))
+    files.append(save_figure(fig, out_dir / "torques.png"))
 
     # Position error.
     fig, ax = plt.subplots(figsize=(10, 3.5))
@@ -133,11 +133,12 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax.set_title(f"Position error — {title}")
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    files.append(_save(fig, out_dir / "errors.png"))
+    files.append(save_figure(fig, out_dir / "errors.png"))
     return files
 
 
-def _save(fig: Any, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
+    """Lay out, write as PNG, free the figure."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

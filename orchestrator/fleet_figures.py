@@ -11,22 +11,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
-
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from orchestrator.figures import load_trajectory, save_figure  # noqa: E402
 from orchestrator.scenario import Scenario  # noqa: E402
 
 METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":"}
-
-
-def _load(run_dir: Path) -> dict[str, np.ndarray]:
-    with np.load(run_dir / "trajectory.npz") as z:
-        return {k: z[k] for k in z.files}
 
 
 def _ellipse(P: np.ndarray, level: float, n: int = 200) -> np.ndarray:
@@ -38,11 +32,11 @@ def _ellipse(P: np.ndarray, level: float, n: int = 200) -> np.ndarray:
 
 
 def fleet_run_figures(scn: Scenario, run_dir: Path) -> list[Path]:
-    return _draw(scn, {scn.method: _load(run_dir)}, run_dir)
+    return _draw(scn, {scn.method: load_trajectory(run_dir)}, run_dir)
 
 
 def fleet_compare_figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> list[Path]:
-    return _draw(scn, {m: _load(d) for m, d in runs.items()}, out_dir)
+    return _draw(scn, {m: load_trajectory(d) for m, d in runs.items()}, out_dir)
 
 
 def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) -> list[Path]:
@@ -68,7 +62,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax.set_xlim(t[0], t[-1])
     ax.set_title(f"DoS launching times per edge — {scn.name} (seed {scn.seed})")
     ax.grid(alpha=0.3, axis="x")
-    files.append(_save(fig, out_dir / "attacks.png"))
+    files.append(save_figure(fig, out_dir / "attacks.png"))
 
     # Figure 3.5: states, with Omega_i* bounds in the phase plane.
     fig = plt.figure(figsize=(12, 7))
@@ -104,7 +98,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax_p.legend(fontsize=8, loc="upper right")
     for ax in (ax_s, ax_v, ax_p):
         ax.grid(alpha=0.3)
-    files.append(_save(fig, out_dir / "states.png"))
+    files.append(save_figure(fig, out_dir / "states.png"))
 
     # Inset-scale view of the end: is every vehicle inside its Omega_i*?
     fig, axes = plt.subplots(1, m, figsize=(3.2 * m, 3.2), squeeze=False)
@@ -119,7 +113,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    files.append(_save(fig, out_dir / "omega_star.png"))
+    files.append(save_figure(fig, out_dir / "omega_star.png"))
 
     # Figure 3.6: torques against limits.
     fig, axes = plt.subplots(m, 1, figsize=(10, 1.6 * m + 1), sharex=True, squeeze=False)
@@ -135,7 +129,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     axes[0, 0].legend(fontsize=8, ncol=4, loc="upper right")
     axes[0, 0].set_title(f"applied torques against their limits — {scn.name}")
     axes[-1, 0].set_xlabel("t [s]")
-    files.append(_save(fig, out_dir / "torques.png"))
+    files.append(save_figure(fig, out_dir / "torques.png"))
 
     # Figure 3.7: d_s,i and d_v,i for every method on one plot.
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
@@ -156,12 +150,5 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax1.legend(fontsize=8, ncol=2)
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
-    files.append(_save(fig, out_dir / "deviation.png"))
+    files.append(save_figure(fig, out_dir / "deviation.png"))
     return files
-
-
-def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

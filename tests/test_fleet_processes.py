@@ -13,37 +13,19 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.runs import RRMPC, assert_identical, load_npz, rrmpc
+
 from agents.build import fleet_designs
 from orchestrator.fleet_recording import fleet_metrics
 from orchestrator.generate import fleet_scenario
 from orchestrator.harness import run_fleet_in_process
 from orchestrator.scenario import load_scenario
-
-RRMPC = [sys.executable, "-m", "orchestrator"]
-
-
-def rrmpc(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*RRMPC, *args], capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
-
-
-def load_npz(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
-
-
-def assert_identical(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
-    assert sorted(a) == sorted(b)
-    for key in a:
-        assert a[key].shape == b[key].shape and a[key].dtype == b[key].dtype, key
-        assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), f"{key} differs"
-
 
 @pytest.fixture(scope="module")
 def fleet_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
