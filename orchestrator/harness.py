@@ -13,7 +13,7 @@ import numpy as np
 
 from agents.build import auv_controller_from_scenario, control_record
 from attacker.build import attack_plan_from_scenario
-from orchestrator.recording import Recorder
+from orchestrator.recording import AuvRecorder
 from orchestrator.scenario import Scenario
 from plant.actuator_buffer import SOURCE_FRESH
 from plant.auv_plant import saturate
@@ -24,11 +24,11 @@ if TYPE_CHECKING:
     from orchestrator.fleet_recording import FleetRecorder
 
 
-def run_in_process(scn: Scenario) -> Recorder:
+def run_in_process(scn: Scenario) -> AuvRecorder:
     plant, buffer = auv_plant_from_scenario(scn.data)
     controller = auv_controller_from_scenario(scn.data)
     plan = attack_plan_from_scenario(scn.data)
-    rec = Recorder(scn.steps, plant.measure(), scn.auv["mpc"]["horizon_steps"])
+    rec = AuvRecorder(scn.steps, plant.measure(), scn.auv["mpc"]["horizon_steps"])
     for k in range(scn.steps):
         # sense: x(k) over auv/sc
         sc_dropped = plan.jammed(AUV_SC, k)

@@ -1,6 +1,7 @@
 """The per-step recording of a run, shared by the distributed runner and the in-process harness.
 
-Both fill a `Recorder` with the same per-step dictionaries, so `trajectory.npz` has one
+For the AUV both fill an `AuvRecorder` (the fleet: `fleet_recording.FleetRecorder`) with the
+same per-step dictionaries, so `trajectory.npz` has one
 layout whichever loop produced it. Everything in `trajectory.npz` is a pure function of
 scenario and seed in lockstep; wall-clock diagnostics (solve times) go to `timing.npz`.
 """
@@ -17,7 +18,7 @@ import numpy as np
 CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero": 3}
 
 
-class Recorder:
+class AuvRecorder:
     """Accumulates one record per step for the AUV system."""
 
     def __init__(self, steps: int, initial_state: np.ndarray, horizon: int) -> None:
@@ -118,12 +119,12 @@ def _json_default(o: Any) -> Any:
 
 
 class AuvSink:
-    """Turns the per-step reports of the AUV roles into the Recorder (runner side)."""
+    """Turns the per-step reports of the AUV roles into the AuvRecorder (runner side)."""
 
     def __init__(self, scn: Any) -> None:
         self.scn = scn
         self.dt = scn.auv["sample_period_s"]
-        self.rec = Recorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
+        self.rec = AuvRecorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
         self.late_packets = 0
 
     @property

@@ -1,0 +1,123 @@
+# The fleet demo (chapter 3): the orchestrator, the plant (every vehicle), the
+# attacker proxy and one controller container per vehicle (veh1..veh4, roles
+# controller/veh/1..4), on a private bridge network, all from the locally built
+# image rrmpc:latest (`make image`; nothing is pulled). Same conventions as
+# docker-compose.yml; the orchestrator is the Zenoh router and the container
+# whose exit ends the demo.
+#
+#   make compose-fleet-demo                            # fleet-thesis, proposed
+#   METHOD=standard make compose-fleet-demo            # robust-only, standard, fused
+#
+# Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
+# compose-fleet/<UTC time>; plain `docker-compose -f docker-compose.fleet.yml up`
+# uses ./runs/compose-fleet, which must not already hold a run). Another fleet
+# (rrmpc generate fleet) means mounting its TOML into the orchestrator and one
+# controller service per vehicle: docker/README.md. Plain block style, no
+# anchors (tests/test_docker_files.py reads it without PyYAML).
+
+services:
+  orchestrator:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: orchestrator
+    command: >-
+      rrmpc run fleet-thesis --method ${METHOD:-proposed}
+      --launch external --run-id compose-fleet
+      --listen tcp/0.0.0.0:7447 --out /runs/${OUT:-compose-fleet}
+    volumes:
+      - ./runs:/runs
+    networks:
+      - rrmpc
+    # Healthy once its Zenoh router accepts TCP connections; only then do the
+    # roles start and connect.
+    healthcheck:
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 1).close()"]
+      interval: 1s
+      timeout: 2s
+      retries: 120
+    stop_grace_period: 10s
+
+  plant:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: plant
+    command: python -m plant.node --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  attacker:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: attacker
+    command: python -m attacker.node --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  veh1:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: veh1
+    command: python -m agents.node --run-id compose-fleet --role controller/veh/1 --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  veh2:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: veh2
+    command: python -m agents.node --run-id compose-fleet --role controller/veh/2 --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  veh3:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: veh3
+    command: python -m agents.node --run-id compose-fleet --role controller/veh/3 --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+  veh4:
+    image: rrmpc:latest
+    pull_policy: never
+    init: true
+    hostname: veh4
+    command: python -m agents.node --run-id compose-fleet --role controller/veh/4 --mode client --connect tcp/orchestrator:7447
+    networks:
+      - rrmpc
+    depends_on:
+      orchestrator:
+        condition: service_healthy
+    stop_grace_period: 5s
+
+networks:
+  # Private: the containers reach each other by service name and nothing else.
+  rrmpc:
+    driver: bridge
+    internal: true
