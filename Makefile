@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench image compose-demo clean
+.PHONY: demo test test-fast bench image compose-demo compose-fleet-demo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,10 @@ image:
 ## compose-demo: the network demo, each role in its own container (docker-compose.yml)
 compose-demo: image
 	docker/compose-demo.sh
+
+## compose-fleet-demo: the fleet demo, one container per vehicle controller (docker-compose.fleet.yml)
+compose-fleet-demo: image
+	docker/compose-demo.sh docker-compose.fleet.yml
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

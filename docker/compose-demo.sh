@@ -1,6 +1,19 @@
 #!/usr/bin/env bash
-# Run the network demo of docker-compose.yml and exit with the orchestrator's
-# exit code. Assumes rrmpc:latest exists (`make image`).
+# Run a compose demo and exit with the orchestrator's exit code. Assumes
+# rrmpc:latest exists (`make image`).
+#
+#   docker/compose-demo.sh                             # docker-compose.yml (AUV)
+#   docker/compose-demo.sh docker-compose.fleet.yml    # the fleet
+#   COMPOSE_FILE=docker-compose.fleet.yml:my-fleet.yml docker/compose-demo.sh
+#
+# The compose files come from the arguments, else from COMPOSE_FILE (compose's
+# own variable, colon-separated; later files override earlier ones), else
+# docker-compose.yml. The first file names the defaults: docker-compose.X.yml
+# runs as project rrmpc-X with results in runs/compose-X/<UTC time>;
+# docker-compose.yml as project rrmpc in runs/compose/<UTC time>. Separate
+# projects keep one demo's `down --remove-orphans` off the other's containers.
+# Relative paths in the files (./runs, a mounted scenario) are relative to the
+# repository's top level, wherever the file itself is.
 #
 # Why not `compose up --abort-on-container-exit --exit-code-from orchestrator`:
 # that stops every container as soon as ANY one exits, so a role that finishes
@@ -10,8 +23,9 @@
 # A role that dies with a non-zero code gives the orchestrator ROLE_GRACE
 # seconds to notice and finish before the demo is stopped as failed.
 #
-#   SCENARIO, METHOD     passed to the orchestrator (see docker-compose.yml)
-#   OUT=name             run directory under runs/ (default compose/<UTC time>)
+#   SCENARIO, METHOD     passed to the orchestrator (see the compose file)
+#   OUT=name             run directory under runs/ (default above)
+#   COMPOSE_PROJECT_NAME default above
 #   COMPOSE_TIMEOUT=s    give up after this long (default 3600)
 #   ROLE_GRACE=s         see above (default 30)
 #   KEEP=1               leave the stopped containers for inspection (no down)
@@ -19,15 +33,33 @@ set -euo pipefail
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
-export COMPOSE_PROJECT_NAME="${COMPOSE_PROJECT_NAME:-rrmpc}"
+log() { printf '[compose-demo] %s\n' "$*" >&2; }
+
+if (( $# )); then files=("$@")
+elif [[ -n "${COMPOSE_FILE:-}" ]]; then IFS=: read -r -a files <<<"$COMPOSE_FILE"
+else files=(docker-compose.yml); fi
+unset COMPOSE_FILE   # the -f options below say it all
+file_args=()
+for f in "${files[@]}"; do
+    [[ -f "$f" ]] || { log "no compose file $f (paths are relative to $root)"; exit 2; }
+    file_args+=(-f "$f")
+done
+first="$(basename "${files[0]}")"
+case "$first" in
+    docker-compose.yml | docker-compose.yaml) tag= ;;
+    docker-compose.*.yml | docker-compose.*.yaml) tag="${first#docker-compose.}"; tag="-${tag%.y*ml}" ;;
+    *) tag="-${first%.y*ml}" ;;
+esac
+export COMPOSE_PROJECT_NAME="${COMPOSE_PROJECT_NAME:-rrmpc$tag}"
 timeout_s="${COMPOSE_TIMEOUT:-3600}"
 grace="${ROLE_GRACE:-30}"
-export OUT="${OUT:-compose/$(date -u +%Y%m%dT%H%M%SZ)}"
+export OUT="${OUT:-compose$tag/$(date -u +%Y%m%dT%H%M%SZ)}"
 
 if docker compose version >/dev/null 2>&1; then compose=(docker compose)
 elif command -v docker-compose >/dev/null 2>&1; then compose=(docker-compose)
-else echo "neither 'docker compose' nor 'docker-compose' is available" >&2; exit 2; fi
-log() { printf '[compose-demo] %s\n' "$*" >&2; }
+else log "neither 'docker compose' nor 'docker-compose' is available"; exit 2; fi
+# Relative paths in every file (./runs) are relative to the repository, wherever the file is.
+compose+=(--project-directory "$root" "${file_args[@]}")
 
 docker image inspect rrmpc:latest >/dev/null 2>&1 || { log "no image rrmpc:latest: run 'make image'"; exit 2; }
 mkdir -p runs   # bind-mounted at /runs; created here so it is not made by the daemon
@@ -40,7 +72,7 @@ cleanup() {
 trap cleanup EXIT
 
 "${compose[@]}" down --remove-orphans >/dev/null 2>&1 || true
-log "starting (${compose[*]}, project $COMPOSE_PROJECT_NAME, scenario ${SCENARIO:-auv-long-dos}, method ${METHOD:-proposed}, out runs/$OUT)"
+log "starting (${compose[*]}, project $COMPOSE_PROJECT_NAME${SCENARIO:+, scenario $SCENARIO}${METHOD:+, method $METHOD}, out runs/$OUT)"
 start=$(date +%s)
 if ! "${compose[@]}" up --detach; then
     log "start failed; orchestrator log:"
@@ -52,9 +84,12 @@ logs_pid=$!
 
 state() { docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$1"; }
 orch="$("${compose[@]}" ps -q orchestrator)"
-roles=()
+# Container ids looked up once: each compose call costs ~0.3 s, too much per
+# role per poll with a fleet's worth of controllers.
+roles=(); role_ids=()
 for svc in $("${compose[@]}" config --services); do
-    [[ "$svc" == orchestrator ]] || roles+=("$svc")
+    [[ "$svc" == orchestrator ]] && continue
+    roles+=("$svc"); role_ids+=("$("${compose[@]}" ps -q "$svc")")
 done
 failed_at=
 rc=
@@ -64,11 +99,10 @@ while :; do
     now=$(date +%s)
     if (( now - start > timeout_s )); then log "timed out after ${timeout_s} s"; rc=124; break; fi
     if [[ -z "$failed_at" ]]; then
-        for svc in "${roles[@]}"; do
-            cid="$("${compose[@]}" ps -q "$svc")"
-            read -r s c < <(state "$cid")
+        for n in "${!roles[@]}"; do
+            read -r s c < <(state "${role_ids[$n]}")
             if [[ "$s" == exited && "$c" != 0 ]]; then
-                log "$svc exited with code $c; giving the orchestrator ${grace} s"
+                log "${roles[$n]} exited with code $c; giving the orchestrator ${grace} s"
                 failed_at=$now
             fi
         done

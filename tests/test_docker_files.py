@@ -1,7 +1,8 @@
-"""Static checks of the container build and the compose demo (no docker here).
+"""Static checks of the container build and the compose demos (no docker here).
 
-The compose file is read with PyYAML when it is installed, else with the small
-reader below, which handles the plain block style docker-compose.yml keeps to;
+The compose files (docker-compose.yml, the AUV; docker-compose.fleet.yml, the
+fleet) are read with PyYAML when it is installed, else with the small
+reader below, which handles the plain block style both files keep to;
 when PyYAML is there the two must agree.
 """
 
@@ -20,10 +21,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
+FLEET_COMPOSE = ROOT / "docker-compose.fleet.yml"
+COMPOSE_FILES = {"auv": COMPOSE, "fleet": FLEET_COMPOSE}
 DOCKER = ROOT / "docker"
 
-# The process roles of DESIGN.md section 1: compose service -> package.
-ROLE_PACKAGES = {"plant": "plant", "controller": "agents", "attacker": "attacker"}
+# compose service -> the role it runs (the orchestrator is the remaining service).
+SERVICE_ROLES = {
+    "auv": {"plant": "plant", "controller": "controller/auv", "attacker": "attacker"},
+    "fleet": {"plant": "plant", "attacker": "attacker",
+              **{f"veh{i}": f"controller/veh/{i}" for i in range(1, 5)}},
+}
+DEFAULT_SCENARIO = {"auv": "auv-long-dos", "fleet": "fleet-thesis"}
 DESIGN_ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
 IMAGE = "rrmpc:latest"
 BASE_IMAGE = "rrmpc-base:bookworm"
@@ -105,16 +113,26 @@ def mini_yaml(text: str):
     return doc
 
 
-@pytest.fixture(scope="module")
-def compose() -> dict:
-    text = COMPOSE.read_text()
+@pytest.fixture(scope="module", params=sorted(COMPOSE_FILES))
+def demo(request) -> str:
+    """Which compose file: 'auv' (docker-compose.yml) or 'fleet' (docker-compose.fleet.yml)."""
+    return request.param
+
+
+def read_compose(path: Path) -> dict:
+    text = path.read_text()
     doc = mini_yaml(text)
     try:
         import yaml  # type: ignore[import-untyped]
     except ImportError:
         return doc
-    assert yaml.safe_load(text) == doc, "the fallback reader disagrees with PyYAML"
+    assert yaml.safe_load(text) == doc, f"{path.name}: the fallback reader disagrees with PyYAML"
     return doc
+
+
+@pytest.fixture(scope="module")
+def compose(demo) -> dict:
+    return read_compose(COMPOSE_FILES[demo])
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +150,20 @@ def option(args: list[str], name: str) -> str:
     return args[args.index(name) + 1]
 
 
-# --- compose file ----------------------------------------------------------
+def default(value: str) -> str:
+    """A compose value with every ${VAR:-default} replaced by its default."""
+    return re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", value)
+
+
+def expected_roles(scenario: str) -> dict[str, str]:
+    """role -> module, as the orchestrator waits for them (orchestrator/layout.py)."""
+    from orchestrator.layout import layout_for, role_module
+    from orchestrator.scenario import load_scenario
+
+    return {role: role_module(role)[0] for role in layout_for(load_scenario(scenario).data).roles}
+
+
+# --- compose files ---------------------------------------------------------
 
 def test_mini_yaml_reader_handles_the_subset():
     doc = mini_yaml(
@@ -142,8 +173,30 @@ def test_mini_yaml_reader_handles_the_subset():
     assert doc == {"a": {"b": 1, "c": "x y z", "d": ["p", "q # r"], "e": ["u", "v, w"], "f": True}}
 
 
-def test_services_are_the_four_roles(services):
-    assert set(services) == {"orchestrator", *ROLE_PACKAGES}
+def test_services_are_the_roles(demo, services):
+    assert set(services) == {"orchestrator", *SERVICE_ROLES[demo]}
+
+
+def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
+    orch = argv(services["orchestrator"])
+    scenario = default(orch[2])
+    assert scenario == DEFAULT_SCENARIO[demo], orch
+    roles = expected_roles(scenario)
+    assert sorted(roles) == sorted(SERVICE_ROLES[demo].values())
+    for service, role in SERVICE_ROLES[demo].items():
+        args = argv(services[service])
+        assert args[:3] == ["python", "-m", roles[role]], (service, args)
+        if role.startswith("controller/"):
+            assert option(args, "--role") == role, service
+        else:
+            assert "--role" not in args, service   # plant and attacker know their role
+
+
+def test_default_method_fits_the_system(demo, services):
+    from orchestrator.scenario import AUV_METHODS, FLEET_METHODS
+
+    method = default(option(argv(services["orchestrator"]), "--method"))
+    assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method
 
 
 def test_every_service_runs_the_local_image_and_never_pulls(services):
@@ -152,16 +205,19 @@ def test_every_service_runs_the_local_image_and_never_pulls(services):
         assert svc["pull_policy"] == "never", name
         assert "build" not in svc, f"{name}: the image is built by `make image`, not by compose"
         assert svc.get("init") is True, f"{name}: needs init so SIGTERM reaches Python as PID 1"
+        assert svc["hostname"] == name, name
 
 
 def test_role_commands_run_the_design_role_packages(services):
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     packaged = set(pyproject["tool"]["setuptools"]["packages"])
-    for service, package in ROLE_PACKAGES.items():
-        args = argv(services[service])
+    for service, svc in services.items():
+        if service == "orchestrator":
+            continue
+        args = argv(svc)
         assert args[:2] == ["python", "-m"], (service, args)
         module = args[2]
-        assert module == f"{package}.node", (service, module)
+        assert module.endswith(".node"), (service, module)
         top = module.split(".")[0]
         assert top in DESIGN_ROLE_PACKAGES and top in packaged, module
         assert (ROOT / top / "__init__.py").is_file(), top
@@ -180,14 +236,15 @@ def test_roles_join_the_orchestrators_router(services):
     run_id = option(orch, "--run-id")
     hc = services["orchestrator"]["healthcheck"]["test"]
     assert m.group(1) in " ".join(hc), "the health check must probe the router's port"
-    for service in ROLE_PACKAGES:
-        args = argv(services[service])
+    for service, svc in services.items():
+        if service == "orchestrator":
+            continue
+        args = argv(svc)
         assert option(args, "--run-id") == run_id, service
         assert option(args, "--mode") == "client", service
         assert option(args, "--connect") == f"tcp/orchestrator:{m.group(1)}", service
-        depends = services[service]["depends_on"]
-        assert depends["orchestrator"]["condition"] == "service_healthy", service
-    assert option(argv(services["controller"]), "--role").startswith("controller/")
+        depends = svc["depends_on"]
+        assert depends == {"orchestrator": {"condition": "service_healthy"}}, service
 
 
 def test_private_network_and_runs_mount(compose, services):
@@ -198,9 +255,34 @@ def test_private_network_and_runs_mount(compose, services):
             assert networks[net]["driver"] == "bridge", net
             assert networks[net]["internal"] is True, net
         assert "ports" not in svc, f"{name}: nothing is published on the host"
+        if name != "orchestrator":
+            assert "volumes" not in svc, f"{name}: only the orchestrator writes results"
     orch = services["orchestrator"]
-    assert "./runs:/runs" in orch["volumes"]
+    assert orch["volumes"] == ["./runs:/runs"]
     assert option(argv(orch), "--out").startswith("/runs/")
+
+
+def test_fleet_file_follows_the_auv_files_conventions():
+    """Same network, health check, grace periods; role services alike but for command and hostname."""
+    auv = read_compose(COMPOSE)
+    fleet = read_compose(FLEET_COMPOSE)
+    assert fleet["networks"] == auv["networks"]
+    a_orch, f_orch = auv["services"]["orchestrator"], fleet["services"]["orchestrator"]
+    assert {k: v for k, v in f_orch.items() if k != "command"} == \
+           {k: v for k, v in a_orch.items() if k != "command"}
+    shape = {k: v for k, v in auv["services"]["plant"].items() if k not in ("command", "hostname")}
+    for name, svc in fleet["services"].items():
+        if name != "orchestrator":
+            assert {k: v for k, v in svc.items() if k not in ("command", "hostname")} == shape, name
+
+
+def test_demos_keep_apart():
+    """Different run ids and result directories, so the two never mix (plain `up` included)."""
+    orch = {demo: argv(read_compose(path)["services"]["orchestrator"]) for demo, path in COMPOSE_FILES.items()}
+    assert option(orch["auv"], "--run-id") != option(orch["fleet"], "--run-id")
+    # compose-demo.sh names runs/compose-<X>/<time> after docker-compose.<X>.yml; plain `up` uses the default.
+    assert default(option(orch["auv"], "--out")) == "/runs/compose"
+    assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet"
 
 
 # --- Dockerfile and scripts ------------------------------------------------
@@ -252,6 +334,13 @@ def test_scripts_are_executable_bash(script):
     subprocess.run(["bash", "-n", str(path)], check=True)
 
 
+def test_compose_demo_takes_the_compose_file():
+    text = (DOCKER / "compose-demo.sh").read_text()
+    assert 'files=("$@")' in text and "COMPOSE_FILE" in text
+    assert "--project-directory" in text, "./runs must mean the repository's runs/ for every file"
+    assert "files=(docker-compose.yml)" in text, "the AUV demo stays the default"
+
+
 def test_slim_venv_links_duplicate_libraries(tmp_path):
     casadi = tmp_path / "lib" / "python3.11" / "site-packages" / "casadi"
     (casadi / "include").mkdir(parents=True)
@@ -273,7 +362,7 @@ def test_slim_venv_links_duplicate_libraries(tmp_path):
 
 def test_no_hosts_named_in_docker_files():
     domain = re.compile(r"://|\b(?:[a-z0-9-]+\.)+(?:org|io|com|net|dev)\b", re.IGNORECASE)
-    for path in [COMPOSE, *sorted(p for p in DOCKER.iterdir() if p.is_file())]:
+    for path in [*COMPOSE_FILES.values(), *sorted(p for p in DOCKER.iterdir() if p.is_file())]:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             assert not domain.search(line), f"{path.name}:{n}: {line.strip()}"
 
@@ -282,4 +371,8 @@ def test_make_targets_and_gitignore():
     makefile = (ROOT / "Makefile").read_text()
     assert re.search(r"^image:.*\n\tdocker/build-image\.sh$", makefile, re.MULTILINE)
     assert re.search(r"^compose-demo: image\n\tdocker/compose-demo\.sh$", makefile, re.MULTILINE)
+    assert re.search(r"^compose-fleet-demo: image\n\tdocker/compose-demo\.sh docker-compose\.fleet\.yml$",
+                     makefile, re.MULTILINE)
+    phony = re.search(r"^\.PHONY:(.*)$", makefile, re.MULTILINE).group(1).split()
+    assert {"image", "compose-demo", "compose-fleet-demo"} <= set(phony)
     assert "docker/context/" in (ROOT / ".gitignore").read_text().split()
