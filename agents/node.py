@@ -22,6 +22,7 @@ newest flags it has.
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 from typing import Any
 
@@ -33,6 +34,7 @@ from agents.build import (
     vehicle_control_record,
     vehicle_controller_from_scenario,
 )
+from agents.theory import log_startup_warnings
 from orchestrator.layout import MODE_PREFIX
 from orchestrator.scenario import Scenario, scenario_from_text
 from plant.fleet_model import torque_from_input
@@ -126,6 +128,7 @@ def run_vehicle(rt: RoleRuntime, scn: Scenario, role: str, i: int) -> None:
     if not 1 <= i <= m:
         raise ValueError(f"role {role}: the scenario has vehicles 1..{m}")
     controller = vehicle_controller_from_scenario(scn.data, i)
+    log_startup_warnings(scn.data, i, controller.design, logging.getLogger(f"rrmpc.{role}"))  # issue 4: theory checks
     params = controller.params
     dt = fleet["sample_period_s"]
     realtime = scn.clock == "realtime"

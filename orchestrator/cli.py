@@ -3,6 +3,7 @@
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
+  rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
 
 Exit codes: 0 success, 1 the run failed (the recording up to the failure is kept),
 2 bad input (scenario, flags). Errors are one line on stderr, never a traceback.
@@ -27,7 +28,7 @@ class CliError(Exception):
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -65,6 +66,16 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--alpha", type=float, help="frequency-duration DoS on every neighbour link (Assumption 7)")
     gen.add_argument("--gamma", type=float, help="with --alpha")
     gen.add_argument("--out", type=Path, required=True, help="the .toml file to write")
+
+    des = sub.add_parser("design", help="terminal ingredients, theorem conditions, regions of attraction (fleet)")
+    des.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
+    des.add_argument("--out", type=Path, help="output directory (default runs/<scenario>-design-<time>)")
+    des.add_argument("--json", action="store_true", help="print design.json to stdout instead of the table")
+    des.add_argument("--grid", type=int, default=41, help="region-of-attraction grid points per axis (default 41)")
+    des.add_argument("--no-regions", action="store_true", help="skip the region of attraction (and its figure)")
+    des.add_argument("--campaign", type=int, metavar="N", help="also run N random closed loops (Monte Carlo)")
+    des.add_argument("--campaign-steps", type=int, default=60, help="steps per campaign run (default 60)")
+    des.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
     return p
 
 
@@ -78,6 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_run(args)
         if args.command == "generate":
             return _cmd_generate(args)
+        if args.command == "design":
+            return _cmd_design(args)
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -232,6 +245,16 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}: {args.agents} vehicles, {args.topology} graph "
           f"{[v['neighbors'] for v in scn.data['fleet']['vehicles']]}")
     return 0
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from orchestrator.design import DesignError, run_design
+
+    try:
+        return run_design(args.scenario, args.out, args.json, args.campaign, args.seed, args.grid,
+                          args.campaign_steps, no_regions=args.no_regions)
+    except DesignError as exc:
+        raise CliError(str(exc)) from None
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
