@@ -47,7 +47,7 @@ from wire.keys import (
     vehicle_controller_role,
     vehicle_edge,
 )
-from wire.packets import DataPacket, PacketError, decode, encode, encode_control
+from wire.packets import PacketError, decode, encode_control
 from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
 from wire.session import zenoh_config_from_args
 
@@ -95,9 +95,7 @@ def run_auv(rt: RoleRuntime, scn: Scenario, role: str) -> None:
         out = controller.step(k, sensor.take(k))
         sent = out is not None
         if sent:
-            rt.publish(rt.keys.tx(AUV_CA), encode(DataPacket(
-                run_id=rt.keys.run_id, sender=role, edge=AUV_CA, k=k, t_gen=k * dt,
-                arrays={"F": np.asarray(out.torque_sequence, dtype=float)}, meta={"status": out.status})))
+            rt.send(AUV_CA, k, k * dt, {"F": np.asarray(out.torque_sequence, dtype=float)}, {"status": out.status})
         rt.status("phase_done", k=k, phase="control", sent={AUV_CA: sent},
                   control=control_record(out) if sent else None)
 
@@ -198,14 +196,9 @@ def run_vehicle(rt: RoleRuntime, scn: Scenario, role: str, i: int) -> None:
             out = controller.step(k, x, all_in_terminal(k))
             torques = np.array([torque_from_input(u, params) for u in out.inputs], dtype=float)
             torques[0] = out.torque
-            rt.publish(rt.keys.tx(vehicle_edge(i, "ca")), encode(DataPacket(
-                run_id=rt.keys.run_id, sender=role, edge=vehicle_edge(i, "ca"), k=k, t_gen=k * dt,
-                arrays={"T": torques}, meta={"mode": out.mode})))
+            rt.send(vehicle_edge(i, "ca"), k, k * dt, {"T": torques}, {"mode": out.mode})
             for j in listeners:
-                edge = neighbour_edge(i, j)
-                rt.publish(rt.keys.tx(edge), encode(DataPacket(
-                    run_id=rt.keys.run_id, sender=role, edge=edge, k=k, t_gen=k * dt,
-                    arrays={"x": np.asarray(out.lengthened_states, dtype=float)}, meta={})))
+                rt.send(neighbour_edge(i, j), k, k * dt, {"x": np.asarray(out.lengthened_states, dtype=float)})
             sent = {key: True for key in sent}
             record = vehicle_control_record(out)
         for old in [s for s in flags if s < k - 1]:

@@ -21,7 +21,7 @@ from plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from plant.auv_plant import saturate
 from plant.build import auv_plant_from_scenario, fleet_plant_from_scenario
 from wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
-from wire.packets import DataPacket, PacketError, decode, encode
+from wire.packets import PacketError, decode
 from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
 from wire.session import zenoh_config_from_args
 
@@ -39,8 +39,7 @@ class PlantLoop:
             rt.subscribe(rt.keys.rx(edge), "ca")
 
     def sensor(self, edge: str, k: int, x: np.ndarray) -> None:
-        self.rt.publish(self.rt.keys.tx(edge), encode(DataPacket(
-            run_id=self.rt.keys.run_id, sender=ROLE_PLANT, edge=edge, k=k, t_gen=k * self.dt, arrays={"x": x}, meta={})))
+        self.rt.send(edge, k, k * self.dt, {"x": x})
 
     def on_actuator_packet(self, item: Inbound) -> None:
         edge = self.rt.keys.edge_from_rx_key(item.key)  # subscribed per edge: always valid

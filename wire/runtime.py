@@ -28,7 +28,7 @@ from typing import Any, Callable, NoReturn
 import zenoh
 
 from wire.keys import Keys, validate_role, validate_run_id
-from wire.packets import DropCounter, PacketError, decode_control, encode_control
+from wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
 from wire.session import ConfigError, add_zenoh_args, open_session
 
 log = logging.getLogger("rrmpc.role")
@@ -75,6 +75,12 @@ class RoleRuntime:
         if pub is None:
             pub = self._publishers[key] = self.session.declare_publisher(key)
         pub.put(payload)
+
+    def send(self, edge: str, k: int, t_gen: float, arrays: dict[str, Any], meta: dict[str, Any] | None = None) -> None:
+        """Publish this role's data packet for step k on the edge's tx key (the attacker's side)."""
+        packet = DataPacket(run_id=self.keys.run_id, sender=self.role, edge=edge, k=k, t_gen=t_gen,
+                            arrays=arrays, meta=meta or {})
+        self.publish(self.keys.tx(edge), encode(packet))
 
     def status(self, kind: str, **body: Any) -> None:
         self._status.put(encode_control(kind, body, self.keys.run_id))
