@@ -34,6 +34,12 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m orchestrator.bench
 
+## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
+.PHONY: jam-demo
+JAM_DEMO ?= runs/jam-demo
+jam-demo: $(STAMP)
+	bash experiments/real_link_jamming.sh $(JAM_DEMO)
+
 ## image: the container image rrmpc:latest, built from nothing pulled (docker/README.md)
 image:
 	docker/build-image.sh

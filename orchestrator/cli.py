@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import secrets
+import signal
 import sys
 import time
 from pathlib import Path
@@ -79,9 +80,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _on_sigterm(signum: int, _frame: Any) -> None:
+    """SIGTERM ends a run like SIGINT: roles stopped, recording and metrics written."""
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         if args.command == "scenarios":
             return _cmd_scenarios()

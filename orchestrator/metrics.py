@@ -42,6 +42,9 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
         "pos_final_err_m": float(err[-1]) if err.size else None,
         "torque_violations": int(arrays["saturated"].sum()),
         "buffer_exhausted_steps": int((arrays["source"] == SOURCE_EXHAUSTED).sum()),
+        # Steps whose torque packet did not arrive in time, attacked or not (realtime: the
+        # true count of missed deadlines plus the attacked steps).
+        "steps_without_fresh_packet": int((~arrays["ca_received"]).sum()),
         "infeasible_solves": int(arrays["hard_infeasible"].sum()),
         "fallback_solves": int((arrays["control_status"] > 0).sum()),
         "solve_ms_p50": _percentile(solve_ms, 50),

@@ -148,7 +148,7 @@ class Orchestrator:
         except RunError as exc:
             failure = exc
         except KeyboardInterrupt:
-            failure = RunError("interrupted by the user (SIGINT)")
+            failure = RunError("interrupted (SIGINT or SIGTERM)")
         except Exception as exc:  # a bug must still end the run cleanly, recording kept
             import traceback
 

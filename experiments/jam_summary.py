@@ -1,0 +1,218 @@
+"""Summary of a real-link jamming experiment (experiments/real_link_jamming.sh).
+
+usage: python experiments/jam_summary.py OUT_DIR
+
+Reads every run directory of OUT_DIR (metrics.json, trajectory.npz, jamming.log), prints a
+table and writes OUT_DIR/summary.json and OUT_DIR/summary.md.
+
+Step k's actuation deadline is t0 + (k + deadline_fraction) delta in wall time. The jammer
+logs, every 0.5 s, how many steps the orchestrator has recorded; that dates t0 (see
+`clock_origin`), so every missed step can be placed against the logged jam bursts:
+`during` a burst (deadline in [on, off]), `after` it (deadline in (off, next on)), or
+`outside` any burst (before the first one, or after the last cycle). A burst's outage is
+the run of consecutive missed steps that has a deadline inside it (outage med/max, in
+steps), and its tail how long that run outlasted the burst (tail med, in s).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = {0: "fresh", 1: "buffered", 2: "exhausted", 3: "zero"}
+
+
+def read_jam_log(path: Path) -> dict:
+    first, windows, on, header, tbf, samples = None, [], None, {}, [], []
+    for line in path.read_text().splitlines():
+        if line.startswith("# mode="):
+            header = dict(kv.split("=", 1) for kv in line[2:].split())
+            continue
+        if not line.strip() or line.startswith("#"):
+            continue
+        t, event, *rest = line.split()
+        t = float(t)
+        if rest and rest[0].isdigit() and int(rest[0]) >= 1:
+            samples.append((t, int(rest[0])))
+        if event == "first_step":
+            first = t
+        elif event == "on":
+            on = t
+        elif event == "off" and on is not None:
+            windows.append((on, t))
+            on = None
+            counters = dict(kv.split("=", 1) for kv in rest[1:] if "=" in kv)
+            tbf.append({k: int(v) for k, v in counters.items() if v.isdigit()})
+    return {"first_step": first, "windows": windows, "header": header, "tbf": tbf, "samples": samples}
+
+
+def clock_origin(samples: list[tuple[float, int]], delta: float, frac: float) -> float | None:
+    """Wall time t0 of the run's clock. At a sample (t, n) steps 0..n-1 were recorded, and
+    step n-1 cannot be recorded before its actuation tick t0 + (n - 1 + frac) delta: so
+    t0 <= t - (n - 1 + frac) delta, and the smallest bound is the estimate (late by the
+    shortest record latency seen: a few ms with ~60 samples a run)."""
+    if not samples:
+        return None
+    return min(t - (n - 1 + frac) * delta for t, n in samples)
+
+
+_LATE = re.compile(r"^(\S+ \S+),(\d+) plant\.node WARNING dropped packet on auv/ca: step (\d+) is in the past")
+
+
+def late_arrivals(log: Path, t0: float, delta: float, frac: float) -> dict[int, float]:
+    """Step -> how late (s) its torque packet reached the plant, from the plant's drop lines
+    (logging's local-time stamps, ms resolution; t0 is estimated, so +-20 ms)."""
+    out: dict[int, float] = {}
+    if not log.exists():
+        return out
+    for line in log.read_text(errors="replace").splitlines():
+        m = _LATE.match(line)
+        if m:
+            t = time.mktime(time.strptime(m.group(1), "%Y-%m-%d %H:%M:%S")) + int(m.group(2)) / 1000
+            k = int(m.group(3))
+            out[k] = t - (t0 + (k + frac) * delta)
+    return out
+
+
+def summarise(run: Path) -> dict | None:
+    if not (run / "metrics.json").exists():
+        return None
+    m = json.loads((run / "metrics.json").read_text())
+    tr = np.load(run / "trajectory.npz")
+    fresh = tr["ca_received"].astype(bool)
+    source = tr["source"]
+    n = len(fresh)
+    jam = read_jam_log(run / "jamming.log") if (run / "jamming.log").exists() else {"first_step": None,
+                                                                                        "windows": [], "header": {}}
+    delta = float(jam["header"].get("delta_s", 0.1))
+    frac = 0.9
+    attacks = json.loads((run / "attacks.json").read_text()) if (run / "attacks.json").exists() else {}
+    applied = attacks.get("applied", [])
+    row = {
+        "run": run.name,
+        "method": m.get("method"),
+        "complete": m.get("complete"),
+        "error": m.get("error"),
+        "steps": n,
+        "jam_bursts": len(jam["windows"]),
+        "jammed_s": round(sum(b - a for a, b in jam["windows"]), 2),
+        "late_packets": m.get("late_packets"),
+        "missed_steps": int((~fresh).sum()),
+        "buffered_steps": int((source == 1).sum()),
+        "exhausted_steps": int((source == 2).sum()),
+        "zero_steps": int((source == 3).sum()),
+        "buffer_exhausted_steps": m.get("buffer_exhausted_steps"),
+        "pos_rmse_m": m.get("pos_rmse_m"),
+        "pos_max_err_m": m.get("pos_max_err_m"),
+        "clock_overruns": m.get("clock_overruns"),
+        "attacked_steps": m.get("attacked_steps"),
+        "proxy_decisions": len(applied),
+        "proxy_dropped": sum(1 for a in applied if not a["forwarded"]),
+        "tbf_dropped_pkts": sum(c.get("dropped_pkts", 0) for c in jam.get("tbf", [])),
+        "tbf_sent_pkts": sum(c.get("sent_pkts", 0) for c in jam.get("tbf", [])),
+        "tbf_purged_pkts": sum(c.get("backlog_pkts", 0) for c in jam.get("tbf", [])),
+        "controller_reports_missing": int((tr["control_status"] == -1).sum()),
+        "infeasible_solves": m.get("infeasible_solves"),
+        "solve_ms_p50": m.get("solve_ms_p50"),
+        "wall_s": m.get("wall_s"),
+    }
+    t0 = clock_origin(jam.get("samples", []), delta, frac)
+    if t0 is not None:
+        deadline = t0 + (np.arange(n) + frac) * delta
+        missed = np.flatnonzero(~fresh)
+        during = after = 0
+        tails, outages, per_burst = [], [], []
+        wins = jam["windows"]
+        miss_set = set(int(k) for k in missed)
+        for i, (on, off) in enumerate(wins):
+            nxt = wins[i + 1][0] if i + 1 < len(wins) else off + 1.5
+            d = missed[(deadline[missed] >= on) & (deadline[missed] <= off)]
+            a = missed[(deadline[missed] > off) & (deadline[missed] < nxt)]
+            during += len(d)
+            after += len(a)
+            # The outage of this burst: the run of consecutive missed steps that has a deadline
+            # inside the burst; its tail is how long it outlasted the burst.
+            outage, tail = 0, 0.0
+            if len(d):
+                first = last = int(d[0])
+                while first - 1 in miss_set:
+                    first -= 1
+                while last + 1 in miss_set:
+                    last += 1
+                outage, tail = last - first + 1, max(0.0, float(deadline[last] - off))
+            outages.append(outage)
+            tails.append(tail)
+            per_burst.append({"on_step": float((on - t0) / delta), "off_step": float((off - t0) / delta),
+                              "missed_during": [int(k) for k in d], "missed_after": [int(k) for k in a],
+                              "outage_steps": outage, "tail_s": round(tail, 3)})
+        late = late_arrivals(run / "logs" / "plant.log", t0, delta, frac)
+        lags = np.array(sorted(late.values()))
+        if not wins:  # a control run: nothing to place the misses against
+            outages = tails = []
+        row.update({
+            "late_ms_median": round(1e3 * float(np.median(lags)), 1) if lags.size else None,
+            "late_ms_max": round(1e3 * float(lags.max()), 1) if lags.size else None,
+            "missed_during_bursts": during,
+            "missed_after_bursts": after,
+            "missed_outside_bursts": int(len(missed) - during - after),
+            "outage_steps_max": max(outages) if outages else None,
+            "outage_steps_median": float(np.median(outages)) if outages else None,
+            "recovery_tail_max_s": round(max(tails), 3) if tails else None,
+            "recovery_tail_median_s": round(float(np.median(tails)), 3) if tails else None,
+            "bursts_with_a_miss": int(sum(1 for b in per_burst if b["missed_during"] or b["missed_after"])),
+            "missed_step_ids": [int(k) for k in missed],
+        })
+        row["bursts"] = per_burst
+    return row
+
+
+def fmt(v) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.4f}" if abs(v) < 10 else f"{v:.1f}"
+    return str(v)
+
+
+COLUMNS = [
+    ("run", "run"), ("method", "method"), ("jam_bursts", "bursts"), ("jammed_s", "jammed s"),
+    ("late_packets", "late pkts"), ("missed_steps", "no fresh pkt"), ("buffered_steps", "buffered"),
+    ("exhausted_steps", "exhausted"), ("zero_steps", "zero torque"), ("missed_outside_bursts", "miss outside"),
+    ("outage_steps_median", "outage med"), ("outage_steps_max", "outage max"), ("recovery_tail_median_s", "tail med s"),
+    ("late_ms_max", "late max ms"), ("tbf_dropped_pkts", "tbf drops"),
+    ("proxy_dropped", "proxy drops"), ("pos_rmse_m", "pos RMSE m"), ("pos_max_err_m", "pos max m"),
+    ("clock_overruns", "overruns"), ("complete", "complete"),
+]
+
+
+def main(argv: list[str]) -> int:
+    out = Path(argv[1]) if len(argv) > 1 else Path("runs/jam-demo")
+    rows = [r for r in (summarise(d) for d in sorted(out.iterdir()) if d.is_dir()) if r is not None]
+    order = {"nojam": 0, "jam": 1}
+    rows.sort(key=lambda r: (order.get(r["run"].split("-")[0], 2), r["run"]))
+    (out / "summary.json").write_text(json.dumps(rows, indent=1) + "\n")
+    head = "| " + " | ".join(h for _, h in COLUMNS) + " |"
+    sep = "|" + "|".join("---" for _ in COLUMNS) + "|"
+    lines = [head, sep] + ["| " + " | ".join(fmt(r.get(k)) for k, _ in COLUMNS) + " |" for r in rows]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    widths = [max(len(h), *(len(fmt(r.get(k))) for r in rows)) for k, h in COLUMNS]
+    print()
+    print("  ".join(h.rjust(w) for (_, h), w in zip(COLUMNS, widths)))
+    for r in rows:
+        print("  ".join(fmt(r.get(k)).rjust(w) for (k, _), w in zip(COLUMNS, widths)))
+    print(f"\n(no fresh pkt = steps whose torque packet missed its deadline; buffered/exhausted/zero = what the "
+          f"actuator applied instead)\nsummary: {out / 'summary.md'}, {out / 'summary.json'}")
+    bad = [r["run"] for r in rows if not r["complete"]]
+    if bad:
+        print(f"incomplete runs: {', '.join(bad)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
