@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import json
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -77,8 +79,18 @@ def fleet_n_a(data: dict[str, Any]) -> int:
 
 
 def fleet_designs(data: dict[str, Any]) -> list["VehicleDesign"]:
-    """Terminal ingredients of every vehicle (see `vehicle_design`)."""
-    return [vehicle_design(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1)]
+    """Terminal ingredients of every vehicle (see `vehicle_design`).
+
+    The design depends on [fleet] alone and takes about a second (verified eps search), so
+    it is computed once per distinct [fleet] table in a process: the runner's recording,
+    the metrics and the figures of a run share it. Designs are frozen, hence shareable."""
+    return list(_fleet_designs_cached(json.dumps(data["fleet"], sort_keys=True)))
+
+
+@functools.lru_cache(maxsize=16)
+def _fleet_designs_cached(fleet_json: str) -> tuple["VehicleDesign", ...]:
+    data = {"fleet": json.loads(fleet_json)}
+    return tuple(vehicle_design(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1))
 
 
 def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
@@ -136,3 +148,13 @@ def _finite_or_none(v: float) -> float | None:
     """Control messages carry only finite numbers; "no cost" (fallbacks, feedback) is None."""
     v = float(v)
     return v if np.isfinite(v) else None
+
+
+def vehicle_torque_sequence(out: "VehicleOutput", params: Any) -> np.ndarray:
+    """The torques T = M R u of agent i's input sequence, as sent on veh/i/ca; row 0 is
+    exactly the applied torque u_i(k) of the output."""
+    from plant.fleet_model import torque_from_input
+
+    torques = np.array([torque_from_input(u, params) for u in out.inputs], dtype=float)
+    torques[0] = out.torque
+    return torques

@@ -33,11 +33,11 @@ from agents.build import (
     control_record,
     vehicle_control_record,
     vehicle_controller_from_scenario,
+    vehicle_torque_sequence,
 )
 from agents.theory import log_startup_warnings
 from orchestrator.layout import MODE_PREFIX
 from orchestrator.scenario import Scenario, scenario_from_text
-from plant.fleet_model import torque_from_input
 from wire.keys import (
     AUV_CA,
     AUV_SC,
@@ -194,9 +194,7 @@ def run_vehicle(rt: RoleRuntime, scn: Scenario, role: str, i: int) -> None:
         record: dict[str, Any] | None = None
         if x is not None:
             out = controller.step(k, x, all_in_terminal(k))
-            torques = np.array([torque_from_input(u, params) for u in out.inputs], dtype=float)
-            torques[0] = out.torque
-            rt.send(vehicle_edge(i, "ca"), k, k * dt, {"T": torques}, {"mode": out.mode})
+            rt.send(vehicle_edge(i, "ca"), k, k * dt, {"T": vehicle_torque_sequence(out, params)}, {"mode": out.mode})
             for j in listeners:
                 rt.send(neighbour_edge(i, j), k, k * dt, {"x": np.asarray(out.lengthened_states, dtype=float)})
             sent = {key: True for key in sent}

@@ -15,9 +15,7 @@ from agents.build import auv_controller_from_scenario, control_record
 from attacker.build import attack_plan_from_scenario
 from orchestrator.recording import AuvRecorder
 from orchestrator.scenario import Scenario
-from plant.actuator_buffer import SOURCE_FRESH
-from plant.auv_plant import saturate
-from plant.build import auv_plant_from_scenario
+from plant.build import actuate_auv, auv_plant_from_scenario
 from wire.keys import AUV_CA, AUV_SC
 
 if TYPE_CHECKING:
@@ -39,13 +37,10 @@ def run_in_process(scn: Scenario) -> AuvRecorder:
         if out is not None and not ca_dropped:
             buffer.receive(k, np.asarray(out.torque_sequence, dtype=float))
         # actuate: (2.24)/(2.25), saturation, physics
-        F_cmd, source = buffer.command(k)
-        F_app, sat = saturate(F_cmd, plant.config.params)
-        x_next = plant.step(F_app)
+        act = actuate_auv(plant, buffer, k)
         rec.add_control(k, None if out is None else control_record(out))
         rec.add_attacks(k, sc_dropped, ca_dropped)
-        rec.add_actuation(k, {"F_commanded": F_cmd, "F_applied": F_app, "saturated": sat, "source": source,
-                              "fresh": source == SOURCE_FRESH, "x_next": x_next})
+        rec.add_actuation(k, act)
     return rec
 
 
@@ -57,11 +52,15 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
     (k_generated, j) order, then solves or switches to (3.13), then sends its torques on
     veh/i/ca and its lengthened states on veh/i->j), actuate (buffers, saturation, (3.1)).
     """
-    from agents.build import fleet_designs, vehicle_control_record, vehicle_controller_from_scenario
+    from agents.build import (
+        fleet_designs,
+        vehicle_control_record,
+        vehicle_controller_from_scenario,
+        vehicle_torque_sequence,
+    )
     from attacker.build import edges_of
     from orchestrator.fleet_recording import FleetRecorder
-    from plant.build import fleet_plant_from_scenario
-    from plant.fleet_model import torque_from_input
+    from plant.build import actuate_fleet, fleet_plant_from_scenario
     from wire.keys import neighbour_edge, vehicle_edge
 
     vehicles = scn.data["fleet"]["vehicles"]
@@ -73,7 +72,6 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
     plan = attack_plan_from_scenario(scn.data)
     rec = FleetRecorder(scn.steps, plant.measure(), edges_of(scn.data))
     pending: dict[int, list[tuple[int, int, np.ndarray]]] = {i: [] for i in range(1, m + 1)}
-    limits = np.array([p.torque_limit_nm for p in plant.params])
     for k in range(scn.steps):
         dropped: set[str] = set()
         x_all = plant.measure()
@@ -96,8 +94,7 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
                 rec.add_control(k, i - 1, None)
                 continue
             out = ctl.step(k, xs[i], all_in)
-            torques = np.array([torque_from_input(u, ctl.params) for u in out.inputs], dtype=float)
-            torques[0] = out.torque
+            torques = vehicle_torque_sequence(out, ctl.params)
             ca = vehicle_edge(i, "ca")
             if plan.jammed(ca, k):
                 dropped.add(ca)
@@ -110,14 +107,7 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
                 else:
                     pending[j].append((k, i, np.asarray(out.lengthened_states, dtype=float).copy()))
             rec.add_control(k, i - 1, vehicle_control_record(out))
-        commands = [buf.command(k) for buf in buffers]
-        T_cmd = np.array([float(c[0][0]) for c in commands])
-        sat_before, viol_before = plant.input_saturations.copy(), plant.state_violations.copy()
-        u = np.array([T / (p.mass_kg * p.tire_radius_m) for T, p in zip(T_cmd, plant.params)])
-        x_next = plant.step(u)
+        act = actuate_fleet(plant, buffers, k)
         rec.add_attacks(k, dropped)
-        rec.add_actuation(k, {"T_commanded": T_cmd, "T_applied": np.clip(T_cmd, -limits, limits),
-                              "saturated": plant.input_saturations > sat_before,
-                              "state_violation": plant.state_violations > viol_before,
-                              "source": [int(c[1]) for c in commands], "x_next": x_next})
+        rec.add_actuation(k, act)
     return rec

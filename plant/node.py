@@ -17,9 +17,8 @@ from typing import Any, Callable
 import numpy as np
 
 from orchestrator.scenario import Scenario, scenario_from_text
-from plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
-from plant.auv_plant import saturate
-from plant.build import auv_plant_from_scenario, fleet_plant_from_scenario
+from plant.actuator_buffer import ActuatorBuffer
+from plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
 from wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
 from wire.packets import PacketError, decode
 from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
@@ -94,11 +93,7 @@ def run_auv(rt: RoleRuntime, scn: Scenario) -> None:
         return {AUV_SC: True}
 
     def actuate(k: int) -> dict[str, Any]:
-        F_cmd, source = buffer.command(k)
-        F_app, sat = saturate(F_cmd, plant.config.params)
-        x_next = plant.step(F_app)
-        return {"F_commanded": F_cmd.tolist(), "F_applied": F_app.tolist(), "saturated": sat, "source": source,
-                "fresh": source == SOURCE_FRESH, "x_next": x_next.tolist(), "exhausted_total": buffer.exhausted_steps}
+        return actuate_auv(plant, buffer, k)
 
     rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
     loop.run(sense, actuate)
@@ -117,17 +112,7 @@ def run_fleet(rt: RoleRuntime, scn: Scenario) -> None:
         return {vehicle_edge(i, "sc"): True for i in range(1, m + 1)}
 
     def actuate(k: int) -> dict[str, Any]:
-        commands = [buf.command(k) for buf in buffers]
-        T_cmd = np.array([float(c[0][0]) for c in commands])
-        sat_before = plant.input_saturations.copy()
-        viol_before = plant.state_violations.copy()
-        u = np.array([T / (p.mass_kg * p.tire_radius_m) for T, p in zip(T_cmd, plant.params)])
-        x_next = plant.step(u)
-        limits = np.array([p.torque_limit_nm for p in plant.params])
-        return {"T_commanded": T_cmd.tolist(), "T_applied": np.clip(T_cmd, -limits, limits).tolist(),
-                "saturated": [bool(s) for s in plant.input_saturations > sat_before],
-                "state_violation": [bool(v) for v in plant.state_violations > viol_before],
-                "source": [int(c[1]) for c in commands], "x_next": x_next.tolist()}
+        return actuate_fleet(plant, buffers, k)
 
     rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
     loop.run(sense, actuate)
