@@ -32,7 +32,7 @@ test-fast: $(STAMP)
 
 ## bench: solve-time and wall-time benchmarks (reported, never asserted)
 bench: $(STAMP)
-	$(BIN)/python -m orchestrator.bench
+	$(BIN)/python -m rrmpc.orchestrator.bench
 
 ## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
 .PHONY: jam-demo

@@ -4,7 +4,7 @@ Per step k: receive x(k) (line 2), build e(k) (line 3), solve (2.18) (line 4), p
 the torque sequence F^a(.|k) (line 5). Sending it (line 6) and the buffer logic
 (2.24)/(2.25) belong to the transport and the actuator (plant.actuator_buffer).
 
-No transport here: `agents.node` (or a test) wraps it.
+No transport here: `rrmpc.agents.node` (or a test) wraps it.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.auv_mpc import AuvMpc, AuvMpcConfig, Status
-from agents.reference import Reference
-from plant.auv_model import NF, NX, AuvParams
+from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig, Status
+from rrmpc.agents.reference import Reference
+from rrmpc.plant.auv_model import NF, NX, AuvParams
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from agents.error_model import (
+from rrmpc.agents.error_model import (
     align_heading,
     body_velocities,
     error_dynamics,
@@ -67,9 +67,9 @@ from agents.error_model import (
     tau_from_torque,
     torque_from_tau,
 )
-from agents.ipopt import ipopt_options
-from agents.reference import Reference, reference_matrix
-from plant.auv_model import NF, NX, AuvParams, auv_xdot
+from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.reference import Reference, reference_matrix
+from rrmpc.plant.auv_model import NF, NX, AuvParams, auv_xdot
 
 Formulation = Literal["force", "tau"]
 Status = Literal["optimal", "soft", "shifted", "zero"]

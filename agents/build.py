@@ -8,14 +8,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.auv_controller import AuvController, ControlOutput
-from agents.auv_mpc import AuvMpcConfig
-from agents.reference import CircleReference, Reference, SineReference
-from plant.auv_model import AuvParams
+from rrmpc.agents.auv_controller import AuvController, ControlOutput
+from rrmpc.agents.auv_mpc import AuvMpcConfig
+from rrmpc.agents.reference import CircleReference, Reference, SineReference
+from rrmpc.plant.auv_model import AuvParams
 
 if TYPE_CHECKING:
-    from agents.fleet_design import VehicleDesign
-    from agents.vehicle_controller import VehicleController, VehicleOutput
+    from rrmpc.agents.fleet_design import VehicleDesign
+    from rrmpc.agents.vehicle_controller import VehicleController, VehicleOutput
 
 
 def reference_from_spec(spec: dict[str, Any]) -> Reference:
@@ -72,7 +72,7 @@ def fleet_n_a(data: dict[str, Any]) -> int:
     n_a = data["fleet"]["n_a"]
     if n_a != "auto":
         return int(n_a)
-    from attacker.build import attack_plan_from_scenario
+    from rrmpc.attacker.build import attack_plan_from_scenario
 
     plan = attack_plan_from_scenario(data)
     return int(max(plan.n_a or 0, plan.longest_burst))
@@ -96,8 +96,8 @@ def _fleet_designs_cached(fleet_json: str) -> tuple["VehicleDesign", ...]:
 def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
     """Agent i's terminal ingredients: K (DLQR, or [fleet].gain_k), P (Assumption 6), a
     verified eps (or [fleet].epsilon, still checked), Omega_i* of Theorem 2."""
-    from agents.fleet_design import design_vehicle
-    from plant.build import vehicle_params_from_scenario
+    from rrmpc.agents.fleet_design import design_vehicle
+    from rrmpc.plant.build import vehicle_params_from_scenario
 
     fleet = data["fleet"]
     v = fleet["vehicles"][agent_id - 1]
@@ -111,9 +111,9 @@ def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
 def vehicle_controller_from_scenario(data: dict[str, Any], agent_id: int,
                                      design: "VehicleDesign | None" = None) -> "VehicleController":
     """Agent i's controller for the scenario's method (DESIGN.md section 5)."""
-    from agents.vehicle_controller import VehicleController
-    from agents.vehicle_mpc import config_for_method
-    from plant.build import vehicle_params_from_scenario
+    from rrmpc.agents.vehicle_controller import VehicleController
+    from rrmpc.agents.vehicle_mpc import config_for_method
+    from rrmpc.plant.build import vehicle_params_from_scenario
 
     fleet = data["fleet"]
     veh = fleet["vehicles"][agent_id - 1]
@@ -153,7 +153,7 @@ def _finite_or_none(v: float) -> float | None:
 def vehicle_torque_sequence(out: "VehicleOutput", params: Any) -> np.ndarray:
     """The torques T = M R u of agent i's input sequence, as sent on veh/i/ca; row 0 is
     exactly the applied torque u_i(k) of the output."""
-    from plant.fleet_model import torque_from_input
+    from rrmpc.plant.fleet_model import torque_from_input
 
     torques = np.array([torque_from_input(u, params) for u in out.inputs], dtype=float)
     torques[0] = out.torque

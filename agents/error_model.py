@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from plant.auv_model import AuvParams, _abs, _ops, _stack, body_accelerations
+from rrmpc.plant.auv_model import AuvParams, _abs, _ops, _stack, body_accelerations
 
 # Row indices into a reference column (agents.reference.REFERENCE_FIELDS).
 X_R, Y_R, PSI_R, U_R, V_R, R_R, DU_R, DV_R, DR_R = range(9)

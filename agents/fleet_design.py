@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
 
 _IPOPT_QUIET = {
     "ipopt.print_level": 0,

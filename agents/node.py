@@ -1,4 +1,4 @@
-"""Zenoh adapter of a controller role: `python -m agents.node --run-id RUN --role ROLE`.
+"""Zenoh adapter of a controller role: `python -m rrmpc.agents.node --run-id RUN --role ROLE`.
 
 ROLE `controller/auv`, the remote AUV controller per step k (section 2.3.3, Algorithm 1):
   rx(auv/sc)          the measurement x(k) arrives (unless jammed)
@@ -28,17 +28,17 @@ from typing import Any
 
 import numpy as np
 
-from agents.build import (
+from rrmpc.agents.build import (
     auv_controller_from_scenario,
     control_record,
     vehicle_control_record,
     vehicle_controller_from_scenario,
     vehicle_torque_sequence,
 )
-from agents.theory import log_startup_warnings
-from orchestrator.layout import MODE_PREFIX
-from orchestrator.scenario import Scenario, scenario_from_text
-from wire.keys import (
+from rrmpc.agents.theory import log_startup_warnings
+from rrmpc.orchestrator.layout import MODE_PREFIX
+from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
+from rrmpc.wire.keys import (
     AUV_CA,
     AUV_SC,
     ROLE_CONTROLLER_AUV,
@@ -47,9 +47,9 @@ from wire.keys import (
     vehicle_controller_role,
     vehicle_edge,
 )
-from wire.packets import PacketError, decode, encode_control
-from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
-from wire.session import zenoh_config_from_args
+from rrmpc.wire.packets import PacketError, decode, encode_control
+from rrmpc.wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
+from rrmpc.wire.session import zenoh_config_from_args
 
 _VEHICLE_ROLE = re.compile(r"controller/veh/([1-9][0-9]*)")
 
@@ -259,7 +259,7 @@ def main(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = role_arg_parser("agents.node", "A controller role (the remote AUV controller or a vehicle controller).")
+    parser = role_arg_parser("rrmpc.agents.node", "A controller role (the remote AUV controller or a vehicle controller).")
     parser.add_argument("--role", default=ROLE_CONTROLLER_AUV, help="controller/auv or controller/veh/<i>")
     return parser
 

@@ -41,10 +41,10 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from agents.fleet_design import VehicleDesign
-from agents.ipopt import ipopt_options
-from agents.vehicle_mpc import VehicleMpc, VehicleMpcConfig
-from plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.agents.fleet_design import VehicleDesign
+from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.vehicle_mpc import VehicleMpc, VehicleMpcConfig
+from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
 
 RegionKind = Literal["shrinking", "proposed", "fused", "terminal"]
 KINDS: tuple[RegionKind, ...] = ("shrinking", "proposed", "fused")

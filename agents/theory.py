@@ -49,7 +49,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from agents.fleet_design import VehicleDesign, clyap
+from rrmpc.agents.fleet_design import VehicleDesign, clyap
 
 # Section 3.5.1's printed values (None: the thesis prints none).
 THESIS = {
@@ -178,7 +178,7 @@ def _fmt(v: float) -> str:
 
 
 def _agent_inputs(data: dict[str, Any]) -> dict[str, Any]:
-    from agents.build import fleet_n_a
+    from rrmpc.agents.build import fleet_n_a
 
     fleet = data["fleet"]
     return {"N": int(fleet["horizon_steps"]), "zeta": float(fleet["zeta"]), "xi": float(fleet["xi"]),
@@ -226,7 +226,7 @@ def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDe
     `designs` maps agent id -> VehicleDesign (computed with agents.build.vehicle_design when
     missing; a neighbour's design is needed for thm2/rem7 and computed if absent).
     """
-    from agents.build import vehicle_design
+    from rrmpc.agents.build import vehicle_design
 
     if scenario_data["scenario"]["system"] != "fleet":
         raise ValueError("the conditions of chapter 3 apply to fleet scenarios")
@@ -254,8 +254,8 @@ def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDe
         add("asm6.omega_in_X", chk.box_excess <= 0,
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
-            from agents.region import FirstProblemFeasibility
-            from plant.build import vehicle_params_from_scenario
+            from rrmpc.agents.region import FirstProblemFeasibility
+            from rrmpc.plant.build import vehicle_params_from_scenario
 
             kind = {"fused": "fused", "standard": None}.get(method, "proposed")
             x0 = np.array(vehicles[i - 1]["initial_state"], float)
@@ -334,9 +334,9 @@ def _m(a: np.ndarray) -> list:
 
 def design_report(scenario_data: dict[str, Any], designs: list[VehicleDesign] | None = None) -> dict[str, Any]:
     """Every quantity of issue 4 per vehicle, beside the thesis's value, and every condition."""
-    from agents.build import fleet_designs
-    from agents.fleet_design import design_vehicle
-    from plant.build import vehicle_params_from_scenario
+    from rrmpc.agents.build import fleet_designs
+    from rrmpc.agents.fleet_design import design_vehicle
+    from rrmpc.plant.build import vehicle_params_from_scenario
 
     designs = designs or fleet_designs(scenario_data)
     dmap = {i: d for i, d in enumerate(designs, start=1)}

@@ -33,15 +33,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.fleet_design import VehicleDesign
-from agents.vehicle_mpc import (
+from rrmpc.agents.fleet_design import VehicleDesign
+from rrmpc.agents.vehicle_mpc import (
     METHODS,
     MpcStatus,
     VehicleMpc,
     VehicleMpcConfig,
     config_for_method,
 )
-from plant.fleet_model import NX, VehicleParams, torque_from_input
+from rrmpc.plant.fleet_model import NX, VehicleParams, torque_from_input
 
 
 @dataclass(frozen=True)

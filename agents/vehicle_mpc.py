@@ -40,9 +40,9 @@ from typing import Literal, Mapping
 import casadi as ca
 import numpy as np
 
-from agents.fleet_design import VehicleDesign
-from agents.ipopt import ipopt_options
-from plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.agents.fleet_design import VehicleDesign
+from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
 
 Constraint = Literal["proposed", "fused", "terminal"]
 NeighbourPolicy = Literal["lengthened", "zero"]

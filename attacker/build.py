@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from attacker.core import AttackPlan
-from wire.keys import neighbour_edge, vehicle_edge
+from rrmpc.attacker.core import AttackPlan
+from rrmpc.wire.keys import neighbour_edge, vehicle_edge
 
 AUV_EDGES = ("auv/sc", "auv/ca")
 

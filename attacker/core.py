@@ -44,14 +44,14 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from attacker.schedules import (
+from rrmpc.attacker.schedules import (
     FrequencyDurationSchedule,
     Schedule,
     ScheduleError,
     run_lengths,
     schedule_from_dict,
 )
-from wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_edge
+from rrmpc.wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_edge
 
 __all__ = [
     "SelectorError",

@@ -1,4 +1,4 @@
-"""Zenoh adapter of the attacker proxy: `python -m attacker.node --run-id RUN [--connect EP]`.
+"""Zenoh adapter of the attacker proxy: `python -m rrmpc.attacker.node --run-id RUN [--connect EP]`.
 
 The proxy is the only subscriber of every tx key. For each packet it reads the edge from
 the key and the step k from the packet, asks the seeded plan whether the edge is jammed
@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import argparse
 
-from attacker.build import attack_plan_from_scenario
-from attacker.core import AttackerCore
-from orchestrator.scenario import scenario_from_text
-from wire.keys import ROLE_ATTACKER
-from wire.packets import PacketError, decode
-from wire.runtime import RoleRuntime, pid, role_arg_parser, run_role
-from wire.session import zenoh_config_from_args
+from rrmpc.attacker.build import attack_plan_from_scenario
+from rrmpc.attacker.core import AttackerCore
+from rrmpc.orchestrator.scenario import scenario_from_text
+from rrmpc.wire.keys import ROLE_ATTACKER
+from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.runtime import RoleRuntime, pid, role_arg_parser, run_role
+from rrmpc.wire.session import zenoh_config_from_args
 
 
 def main(args: argparse.Namespace) -> None:
@@ -58,4 +58,4 @@ def main(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    run_role(main, role_arg_parser("attacker.node", "The attacker proxy: forwards or drops every packet."))
+    run_role(main, role_arg_parser("rrmpc.attacker.node", "The attacker proxy: forwards or drops every packet."))

@@ -2,6 +2,6 @@
 
 import sys
 
-from orchestrator.cli import main
+from rrmpc.orchestrator.cli import main
 
 sys.exit(main())

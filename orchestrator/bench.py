@@ -1,4 +1,4 @@
-"""Benchmarks (reported, never asserted): `make bench` or `python -m orchestrator.bench`.
+"""Benchmarks (reported, never asserted): `make bench` or `python -m rrmpc.orchestrator.bench`.
 
 * per-step solve time p50/p99 of each AUV formulation, in-process, same scenario and seed;
 * wall time of a 600-step distributed lockstep run against the same loop in one process,
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.harness import run_in_process
-from orchestrator.runner import Orchestrator
-from orchestrator.scenario import load_scenario
+from rrmpc.orchestrator.harness import run_in_process
+from rrmpc.orchestrator.runner import Orchestrator
+from rrmpc.orchestrator.scenario import load_scenario
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from orchestrator.scenario import AUV_METHODS, CLOCKS, ConfigError, Scenario, builtin_names, load_scenario
+from rrmpc.orchestrator.scenario import AUV_METHODS, CLOCKS, ConfigError, Scenario, builtin_names, load_scenario
 
 
 class CliError(Exception):
@@ -134,13 +134,13 @@ def _default_out(scn: Scenario) -> Path:
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
              launch: str = "local", listen: str | None = None) -> dict[str, Any]:
     """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
-    from orchestrator.runner import Orchestrator, RunError
+    from rrmpc.orchestrator.runner import Orchestrator, RunError
 
     if args.in_process:
         _execute_in_process(scn, out)
     else:
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
-        from wire.session import ConfigError as ZenohConfigError
+        from rrmpc.wire.session import ConfigError as ZenohConfigError
 
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
@@ -159,29 +159,29 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
 def _figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
     """The system's figures of one run, or of several methods overlaid."""
     if scn.system == "auv":
-        from orchestrator.figures import compare_figures
+        from rrmpc.orchestrator.figures import compare_figures
     else:
-        from orchestrator.fleet_figures import fleet_compare_figures as compare_figures
+        from rrmpc.orchestrator.fleet_figures import fleet_compare_figures as compare_figures
     compare_figures(scn, runs, out_dir)
 
 
 def _execute_in_process(scn: Scenario, out: Path) -> None:
-    from attacker.build import attack_plan_from_scenario
+    from rrmpc.attacker.build import attack_plan_from_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.toml").write_text(scn.to_toml())
     t0 = time.monotonic()
     if scn.system == "auv":
-        from orchestrator.harness import run_in_process
-        from orchestrator.metrics import auv_metrics
+        from rrmpc.orchestrator.harness import run_in_process
+        from rrmpc.orchestrator.metrics import auv_metrics
 
         rec = run_in_process(scn)
         dt = scn.auv["sample_period_s"]
         metrics = auv_metrics(scn, rec.arrays(dt), rec.solve_ms, time.monotonic() - t0)
     else:
-        from agents.build import fleet_designs
-        from orchestrator.fleet_recording import fleet_metrics
-        from orchestrator.harness import run_fleet_in_process
+        from rrmpc.agents.build import fleet_designs
+        from rrmpc.orchestrator.fleet_recording import fleet_metrics
+        from rrmpc.orchestrator.harness import run_fleet_in_process
 
         rec = run_fleet_in_process(scn)
         dt = scn.data["fleet"]["sample_period_s"]
@@ -215,8 +215,8 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from wire.keys import validate_run_id
-    from wire.session import ConfigError as ZenohConfigError, zenoh_config
+    from rrmpc.wire.keys import validate_run_id
+    from rrmpc.wire.session import ConfigError as ZenohConfigError, zenoh_config
 
     scn = _resolve(args, args.method)
     if args.run_id is not None:
@@ -236,7 +236,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from orchestrator.generate import fleet_scenario
+    from rrmpc.orchestrator.generate import fleet_scenario
 
     if (args.alpha is None) != (args.gamma is None):
         raise CliError("--alpha and --gamma go together")
@@ -255,7 +255,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from orchestrator.design import DesignError, run_design
+    from rrmpc.orchestrator.design import DesignError, run_design
 
     try:
         return run_design(args.scenario, args.out, args.json, args.campaign, args.seed, args.grid,

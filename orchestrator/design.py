@@ -31,7 +31,7 @@ from unittest import mock
 
 import numpy as np
 
-from orchestrator.scenario import Scenario, scenario_from_dict
+from rrmpc.orchestrator.scenario import Scenario, scenario_from_dict
 
 REGION_KIND_OF_METHOD = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
 
@@ -60,8 +60,8 @@ def _jsonable(v: Any) -> Any:
 # --------------------------------------------------------------------------- regions
 def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...] | None = None) -> dict[int, dict]:
     """{agent: {kind: RegionGrid}} for the three constraint types (or `kinds`)."""
-    from agents.region import KINDS, FirstProblemFeasibility
-    from plant.build import vehicle_params_from_scenario
+    from rrmpc.agents.region import KINDS, FirstProblemFeasibility
+    from rrmpc.plant.build import vehicle_params_from_scenario
 
     fleet = scn.data["fleet"]
     params = vehicle_params_from_scenario(scn.data)
@@ -75,8 +75,8 @@ def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...]
 
 
 def region_summary(regs: dict[int, dict], scn: Scenario) -> dict[str, Any]:
-    from agents.region import KIND_LABELS, box_area
-    from plant.build import vehicle_params_from_scenario
+    from rrmpc.agents.region import KIND_LABELS, box_area
+    from rrmpc.plant.build import vehicle_params_from_scenario
 
     params = vehicle_params_from_scenario(scn.data)
     agents = {}
@@ -108,7 +108,7 @@ def region_figure(regs: dict[int, dict], scn: Scenario, path: Path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    from agents.region import KIND_LABELS
+    from rrmpc.agents.region import KIND_LABELS
 
     m = len(regs)
     cols = min(m, 4)
@@ -235,7 +235,7 @@ def format_table(report: dict[str, Any]) -> str:
 
 # --------------------------------------------------------------------------- campaign
 def _base_designs(scn: Scenario) -> list:
-    from agents.build import fleet_designs
+    from rrmpc.agents.build import fleet_designs
 
     return fleet_designs(scn.data)
 
@@ -243,7 +243,7 @@ def _base_designs(scn: Scenario) -> list:
 def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n_a: int, steps: int,
                       eps: list[float]) -> Scenario:
     """Run r's modified copy of `scn` (see the module docstring)."""
-    from agents.region import sample_in_region
+    from rrmpc.agents.region import sample_in_region
 
     rng = np.random.default_rng([int(seed), int(r)])
     data = copy.deepcopy(scn.data)
@@ -277,10 +277,10 @@ def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n
 
 def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, grid: int = 41,
                  progress: bool = True, regs: dict[int, dict] | None = None) -> dict[str, Any]:
-    import agents.build as build
-    from agents.build import fleet_n_a
-    from agents.theory import check_conditions
-    from orchestrator.harness import run_fleet_in_process
+    import rrmpc.agents.build as build
+    from rrmpc.agents.build import fleet_n_a
+    from rrmpc.agents.theory import check_conditions
+    from rrmpc.orchestrator.harness import run_fleet_in_process
 
     designs = _base_designs(scn)
     n_a = fleet_n_a(scn.data)
@@ -362,8 +362,8 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
 # --------------------------------------------------------------------------- the command
 def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | None, seed: int, grid: int,
                steps: int, no_regions: bool = False) -> int:
-    from agents.theory import design_report
-    from orchestrator.scenario import load_scenario
+    from rrmpc.agents.theory import design_report
+    from rrmpc.orchestrator.scenario import load_scenario
 
     scn = load_scenario(scenario)
     if scn.system != "fleet":

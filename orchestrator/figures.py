@@ -21,11 +21,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.build import reference_from_spec  # noqa: E402
-from agents.reference import reference_states  # noqa: E402
-from orchestrator.metrics import position_errors  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
-from plant.auv_model import AuvParams  # noqa: E402
+from rrmpc.agents.build import reference_from_spec  # noqa: E402
+from rrmpc.agents.reference import reference_states  # noqa: E402
+from rrmpc.orchestrator.metrics import position_errors  # noqa: E402
+from rrmpc.orchestrator.scenario import Scenario  # noqa: E402
+from rrmpc.plant.auv_model import AuvParams  # noqa: E402
 
 COLOURS = {"proposed": "tab:blue", "proposed-tau": "tab:green", "standard": "tab:red"}
 

@@ -17,8 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from orchestrator.figures import load_trajectory, save_figure  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
+from rrmpc.orchestrator.figures import load_trajectory, save_figure  # noqa: E402
+from rrmpc.orchestrator.scenario import Scenario  # noqa: E402
 
 METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":"}
 
@@ -40,7 +40,7 @@ def fleet_compare_figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -
 
 
 def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) -> list[Path]:
-    from agents.build import fleet_designs
+    from rrmpc.agents.build import fleet_designs
 
     designs = fleet_designs(scn.data)
     vehicles = scn.data["fleet"]["vehicles"]

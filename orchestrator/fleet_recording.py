@@ -135,8 +135,8 @@ class FleetSink:
     """Turns the per-step reports of the fleet roles into the FleetRecorder (runner side)."""
 
     def __init__(self, scn: Any) -> None:
-        from agents.build import fleet_designs
-        from attacker.build import edges_of
+        from rrmpc.agents.build import fleet_designs
+        from rrmpc.attacker.build import edges_of
 
         self.scn = scn
         self.dt = scn.data["fleet"]["sample_period_s"]
@@ -161,7 +161,7 @@ class FleetSink:
                 "dropped": sorted(dropped)}
 
     def check(self, phase: str, body: dict[str, Any]) -> None:
-        from orchestrator.status import check_fleet_phase
+        from rrmpc.orchestrator.status import check_fleet_phase
 
         check_fleet_phase(phase, body, self.rec.m)
 

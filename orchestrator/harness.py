@@ -11,15 +11,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.build import auv_controller_from_scenario, control_record
-from attacker.build import attack_plan_from_scenario
-from orchestrator.recording import AuvRecorder
-from orchestrator.scenario import Scenario
-from plant.build import actuate_auv, auv_plant_from_scenario
-from wire.keys import AUV_CA, AUV_SC
+from rrmpc.agents.build import auv_controller_from_scenario, control_record
+from rrmpc.attacker.build import attack_plan_from_scenario
+from rrmpc.orchestrator.recording import AuvRecorder
+from rrmpc.orchestrator.scenario import Scenario
+from rrmpc.plant.build import actuate_auv, auv_plant_from_scenario
+from rrmpc.wire.keys import AUV_CA, AUV_SC
 
 if TYPE_CHECKING:
-    from orchestrator.fleet_recording import FleetRecorder
+    from rrmpc.orchestrator.fleet_recording import FleetRecorder
 
 
 def run_in_process(scn: Scenario) -> AuvRecorder:
@@ -52,16 +52,16 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
     (k_generated, j) order, then solves or switches to (3.13), then sends its torques on
     veh/i/ca and its lengthened states on veh/i->j), actuate (buffers, saturation, (3.1)).
     """
-    from agents.build import (
+    from rrmpc.agents.build import (
         fleet_designs,
         vehicle_control_record,
         vehicle_controller_from_scenario,
         vehicle_torque_sequence,
     )
-    from attacker.build import edges_of
-    from orchestrator.fleet_recording import FleetRecorder
-    from plant.build import actuate_fleet, fleet_plant_from_scenario
-    from wire.keys import neighbour_edge, vehicle_edge
+    from rrmpc.attacker.build import edges_of
+    from rrmpc.orchestrator.fleet_recording import FleetRecorder
+    from rrmpc.plant.build import actuate_fleet, fleet_plant_from_scenario
+    from rrmpc.wire.keys import neighbour_edge, vehicle_edge
 
     vehicles = scn.data["fleet"]["vehicles"]
     m = len(vehicles)

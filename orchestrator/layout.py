@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from wire.keys import (
+from rrmpc.wire.keys import (
     AUV_CA,
     AUV_SC,
     ROLE_ATTACKER,
@@ -43,11 +43,11 @@ class Layout:
 def role_module(role: str) -> tuple[str, list[str]]:
     """The Python module that runs a role, and its extra arguments."""
     if role == ROLE_PLANT:
-        return "plant.node", []
+        return "rrmpc.plant.node", []
     if role == ROLE_ATTACKER:
-        return "attacker.node", []
+        return "rrmpc.attacker.node", []
     if role.startswith("controller/"):
-        return "agents.node", ["--role", role]
+        return "rrmpc.agents.node", ["--role", role]
     raise ValueError(f"unknown role {role!r}")
 
 

@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.reference import reference_matrix
-from agents.build import reference_from_spec
-from orchestrator.scenario import Scenario
-from plant.actuator_buffer import SOURCE_EXHAUSTED
+from rrmpc.agents.reference import reference_matrix
+from rrmpc.agents.build import reference_from_spec
+from rrmpc.orchestrator.scenario import Scenario
+from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
 
 
 def position_errors(scn: Scenario, t: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -145,7 +145,7 @@ class AuvSink:
                 "control": {kk: v for kk, v in (control or {}).items() if kk != "torque_sequence"}}
 
     def check(self, phase: str, body: dict[str, Any]) -> None:
-        from orchestrator.status import check_auv_phase
+        from rrmpc.orchestrator.status import check_auv_phase
 
         check_auv_phase(phase, body)
 
@@ -155,7 +155,7 @@ class AuvSink:
                 "infeasible": int(self.rec.hard_infeasible[:n].sum())}
 
     def finish(self, out_dir: Path, wall_s: float) -> dict[str, Any]:
-        from orchestrator.metrics import auv_metrics
+        from rrmpc.orchestrator.metrics import auv_metrics
 
         self.rec.save(out_dir, self.dt)
         metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
@@ -167,6 +167,6 @@ def make_sink(scn: Any) -> Any:
     """The recording side of a run for the scenario's system."""
     if scn.system == "auv":
         return AuvSink(scn)
-    from orchestrator.fleet_recording import FleetSink
+    from rrmpc.orchestrator.fleet_recording import FleetSink
 
     return FleetSink(scn)

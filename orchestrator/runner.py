@@ -34,15 +34,15 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from attacker.build import attack_plan_from_scenario
-from orchestrator.layout import Layout, layout_for, role_module
-from orchestrator.progress import Progress
-from orchestrator.recording import EventLog, make_sink
-from orchestrator.scenario import Scenario
-from orchestrator.status import check_status
-from wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
-from wire.packets import PacketError, decode_control, encode_control
-from wire.session import free_tcp_endpoint, open_session, zenoh_config
+from rrmpc.attacker.build import attack_plan_from_scenario
+from rrmpc.orchestrator.layout import Layout, layout_for, role_module
+from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.recording import EventLog, make_sink
+from rrmpc.orchestrator.scenario import Scenario
+from rrmpc.orchestrator.status import check_status
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
+from rrmpc.wire.packets import PacketError, decode_control, encode_control
+from rrmpc.wire.session import free_tcp_endpoint, open_session, zenoh_config
 
 
 class RunError(RuntimeError):

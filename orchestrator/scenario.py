@@ -155,7 +155,7 @@ def _attack_rules(key: str, v: Any) -> list[dict[str, Any]]:
     if not isinstance(v, list) or not all(isinstance(r, dict) for r in v):
         raise ConfigError(f"{key}: expected an array of tables ([[attack.rules]])")
     # Imported here: the attacker's schedule code validates the rule bodies.
-    from attacker.schedules import ScheduleError, schedule_from_dict
+    from rrmpc.attacker.schedules import ScheduleError, schedule_from_dict
 
     rules = []
     for n, rule in enumerate(v, start=1):
@@ -354,9 +354,9 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
         raise ConfigError(f"scenario.method: expected one of {', '.join(methods)} for system '{system}', got {method!r}")
     if system == "fleet":
         _resolve_topology(data)
-    from attacker.build import edges_of
-    from attacker.core import expand_selector
-    from attacker.schedules import ScheduleError
+    from rrmpc.attacker.build import edges_of
+    from rrmpc.attacker.core import expand_selector
+    from rrmpc.attacker.schedules import ScheduleError
 
     for n, rule in enumerate(data["attack"]["rules"], start=1):
         for sel in rule["edges"]:
@@ -418,7 +418,7 @@ def generate_topology(kind: str, m: int, p: float = 0.3, seed: int = 0) -> list[
 
 
 def builtin_names() -> list[str]:
-    files = resources.files("orchestrator.scenarios")
+    files = resources.files("rrmpc.orchestrator.scenarios")
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
@@ -426,7 +426,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     """A built-in name (see `rrmpc scenarios`) or a path to a TOML file."""
     path = Path(name_or_path)
     if name_or_path in builtin_names():
-        text_ = resources.files("orchestrator.scenarios").joinpath(f"{name_or_path}.toml").read_text()
+        text_ = resources.files("rrmpc.orchestrator.scenarios").joinpath(f"{name_or_path}.toml").read_text()
         source = f"built-in scenario '{name_or_path}'"
     elif path.suffix == ".toml" or path.exists() or "/" in name_or_path:
         if not path.is_file():

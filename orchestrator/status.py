@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from orchestrator.layout import MODE_PREFIX
-from wire.keys import validate_edge, validate_role
-from wire.packets import PacketError
+from rrmpc.orchestrator.layout import MODE_PREFIX
+from rrmpc.wire.keys import validate_edge, validate_role
+from rrmpc.wire.packets import PacketError
 
 _PHASES = {"sense", "mode", "control", "actuate"}
 
@@ -103,7 +103,7 @@ def _check_auv_actuation(rec: Any) -> None:
 
 
 def _check_auv_control(rec: Any) -> None:
-    from orchestrator.recording import CONTROL_STATUS
+    from rrmpc.orchestrator.recording import CONTROL_STATUS
 
     if rec is None:
         return

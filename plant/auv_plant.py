@@ -1,6 +1,6 @@
 """The true AUV (section 2.2.1 and 2.4.1): continuous-time physics, disturbances, saturation.
 
-Pure core of the plant role: no transport. `plant.node` wraps it with Zenoh.
+Pure core of the plant role: no transport. `rrmpc.plant.node` wraps it with Zenoh.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.auv_model import NF, NX, AuvParams, integrate_zoh
+from rrmpc.plant.auv_model import NF, NX, AuvParams, integrate_zoh
 
 
 @dataclass(frozen=True)

@@ -6,13 +6,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
-from plant.auv_model import AuvParams
-from plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
+from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
+from rrmpc.plant.auv_model import AuvParams
+from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
 
 if TYPE_CHECKING:
-    from plant.fleet_model import VehicleParams
-    from plant.fleet_plant import FleetPlant
+    from rrmpc.plant.fleet_model import VehicleParams
+    from rrmpc.plant.fleet_plant import FleetPlant
 
 
 def buffer_mode_for(method: str) -> str:
@@ -41,7 +41,7 @@ def auv_plant_from_scenario(data: dict[str, Any]) -> tuple[AuvPlant, ActuatorBuf
 
 def vehicle_params_from_scenario(data: dict[str, Any]) -> list["VehicleParams"]:
     """Table 3.1-style parameters of every vehicle, in agent order (1-based ids)."""
-    from plant.fleet_model import VehicleParams
+    from rrmpc.plant.fleet_model import VehicleParams
 
     fleet = data["fleet"]
     return [
@@ -60,7 +60,7 @@ def vehicle_params_from_scenario(data: dict[str, Any]) -> list["VehicleParams"]:
 
 def fleet_plant_from_scenario(data: dict[str, Any]) -> tuple["FleetPlant", list[ActuatorBuffer]]:
     """The vehicles of (3.1) and one actuator buffer per vehicle (its veh/i/ca packets)."""
-    from plant.fleet_plant import Disturbance, FleetPlant
+    from rrmpc.plant.fleet_plant import Disturbance, FleetPlant
 
     vehicles = data["fleet"]["vehicles"]
     plant = FleetPlant(

@@ -1,6 +1,6 @@
 """The true fleet plant of chapter 3: M vehicles (3.1), their disturbances, the actuator saturation.
 
-Pure and transport-free (`plant.node` or a test wraps it). Per step k:
+Pure and transport-free (`rrmpc.plant.node` or a test wraps it). Per step k:
 
     x_i(k+1) = f_i(x_i(k), sat_i(u_i(k))) + [0, w_i(k)],   w_i(k) = a_i sin(omega_i k + phase_i)
 
@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from plant.fleet_model import NX, THESIS_VEHICLES, VehicleParams, vehicle_step
+from rrmpc.plant.fleet_model import NX, THESIS_VEHICLES, VehicleParams, vehicle_step
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Zenoh adapter of the plant role: `python -m plant.node --run-id RUN [--connect EP]`.
+"""Zenoh adapter of the plant role: `python -m rrmpc.plant.node --run-id RUN [--connect EP]`.
 
 Per step k (DESIGN.md section 3), for the AUV (chapter 2):
   tick(k, "sense")    the sensor publishes x(k) on tx(auv/sc)
@@ -16,13 +16,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from orchestrator.scenario import Scenario, scenario_from_text
-from plant.actuator_buffer import ActuatorBuffer
-from plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
-from wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
-from wire.packets import PacketError, decode
-from wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
-from wire.session import zenoh_config_from_args
+from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
+from rrmpc.plant.actuator_buffer import ActuatorBuffer
+from rrmpc.plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
+from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
+from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
+from rrmpc.wire.session import zenoh_config_from_args
 
 
 class PlantLoop:
@@ -129,4 +129,4 @@ def main(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    run_role(main, role_arg_parser("plant.node", "The plant: physics, actuator buffers, sensors."))
+    run_role(main, role_arg_parser("rrmpc.plant.node", "The plant: physics, actuator buffers, sensors."))

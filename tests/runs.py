@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-RRMPC = [sys.executable, "-m", "orchestrator"]
+RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]
 
 
 def rrmpc(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:

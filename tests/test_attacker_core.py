@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from attacker.core import AttackerCore, AttackPlan, SelectorError, edge_stream, expand_selector
-from attacker.schedules import ScheduleError
+from rrmpc.attacker.core import AttackerCore, AttackPlan, SelectorError, edge_stream, expand_selector
+from rrmpc.attacker.schedules import ScheduleError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -193,7 +193,7 @@ def test_determinism_across_processes():
     here = AttackPlan(DET_RULES, FLEET, steps=400, seed=12345).to_json()
     code = (
         "import json, sys\n"
-        "from attacker.core import AttackPlan\n"
+        "from rrmpc.attacker.core import AttackPlan\n"
         "rules, edges = json.loads(sys.argv[1]), json.loads(sys.argv[2])\n"
         "print(json.dumps(AttackPlan(rules, edges, steps=400, seed=12345).to_json()))\n"
     )

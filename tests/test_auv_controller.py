@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.auv_controller import AuvController, ControlOutput
-from agents.auv_mpc import AuvMpcConfig
-from agents.reference import SineReference, reference_matrix
-from plant.actuator_buffer import ActuatorBuffer
-from plant.auv_model import AuvParams
-from plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
+from rrmpc.agents.auv_controller import AuvController, ControlOutput
+from rrmpc.agents.auv_mpc import AuvMpcConfig
+from rrmpc.agents.reference import SineReference, reference_matrix
+from rrmpc.plant.actuator_buffer import ActuatorBuffer
+from rrmpc.plant.auv_model import AuvParams
+from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 
 X0 = np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0])
 STEPS = 300
@@ -145,11 +145,11 @@ def test_shifted_and_zero_fallbacks(monkeypatch: pytest.MonkeyPatch) -> None:
 
 _DETERMINISM_SNIPPET = """
 import hashlib, numpy as np
-from agents.auv_controller import AuvController
-from agents.auv_mpc import AuvMpcConfig
-from agents.reference import SineReference
-from plant.auv_model import AuvParams
-from plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
+from rrmpc.agents.auv_controller import AuvController
+from rrmpc.agents.auv_mpc import AuvMpcConfig
+from rrmpc.agents.reference import SineReference
+from rrmpc.plant.auv_model import AuvParams
+from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 ctrl = AuvController(AuvMpcConfig(formulation={form!r}), AuvParams(), SineReference())
 plant = AuvPlant(AuvPlantConfig(), np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0]))
 h = hashlib.sha256()

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.scenario import ConfigError, builtin_names, load_scenario, scenario_from_text
+from rrmpc.orchestrator.scenario import ConfigError, builtin_names, load_scenario, scenario_from_text
 
-RRMPC = [sys.executable, "-m", "orchestrator"]
+RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]
 TIMEOUT_S = 180
 
 BASE = '[scenario]\nsystem = "auv"\n'

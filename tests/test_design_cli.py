@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cli import main
+from rrmpc.orchestrator.cli import main
 
 QUANTITIES = ("A", "B", "K", "P", "P_1_3", "Q_star", "eps", "L_f", "c", "rho", "u_max", "N_a", "N_p", "xi", "zeta",
               "beta_interval", "omega_star_level", "fused_xi_interval", "Q_ji", "coupling")
@@ -69,9 +69,9 @@ def test_small_campaign_writes_report(tmp_path: Path) -> None:
 
 def test_campaign_counterexample_is_a_runnable_scenario(tmp_path: Path) -> None:
     """A run whose promise is broken is saved with Scenario.to_toml and loads back."""
-    from orchestrator.design import campaign_scenario, regions
-    from agents.build import fleet_designs
-    from orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.design import campaign_scenario, regions
+    from rrmpc.agents.build import fleet_designs
+    from rrmpc.orchestrator.scenario import load_scenario
 
     scn = load_scenario("fleet-thesis")
     d = fleet_designs(scn.data)
@@ -91,7 +91,7 @@ def test_campaign_counterexample_is_a_runnable_scenario(tmp_path: Path) -> None:
     (["design", "fleet-thesis", "--grid", "1"], "--grid must be in"),
 ])
 def test_bad_input_one_line(argv: list[str], needle: str, tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "orchestrator", *argv, "--out", str(tmp_path / "o")],
+    proc = subprocess.run([sys.executable, "-m", "rrmpc.orchestrator", *argv, "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

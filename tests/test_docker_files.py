@@ -157,8 +157,8 @@ def default(value: str) -> str:
 
 def expected_roles(scenario: str) -> dict[str, str]:
     """role -> module, as the orchestrator waits for them (orchestrator/layout.py)."""
-    from orchestrator.layout import layout_for, role_module
-    from orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.layout import layout_for, role_module
+    from rrmpc.orchestrator.scenario import load_scenario
 
     return {role: role_module(role)[0] for role in layout_for(load_scenario(scenario).data).roles}
 
@@ -193,7 +193,7 @@ def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
 
 
 def test_default_method_fits_the_system(demo, services):
-    from orchestrator.scenario import AUV_METHODS, FLEET_METHODS
+    from rrmpc.orchestrator.scenario import AUV_METHODS, FLEET_METHODS
 
     method = default(option(argv(services["orchestrator"]), "--method"))
     assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method
@@ -218,13 +218,15 @@ def test_role_commands_run_the_design_role_packages(services):
         assert args[:2] == ["python", "-m"], (service, args)
         module = args[2]
         assert module.endswith(".node"), (service, module)
-        top = module.split(".")[0]
-        assert top in DESIGN_ROLE_PACKAGES and top in packaged, module
+        root, top = module.split(".")[:2]
+        assert root == "rrmpc", module
+        assert top in DESIGN_ROLE_PACKAGES and f"rrmpc.{top}" in packaged, module
+        assert pyproject["tool"]["setuptools"]["package-dir"][f"rrmpc.{top}"] == top, top
         assert (ROOT / top / "__init__.py").is_file(), top
     orch = argv(services["orchestrator"])
     assert orch[:2] == ["rrmpc", "run"], orch
     script = pyproject["project"]["scripts"]["rrmpc"]
-    assert script.split(".")[0] == "orchestrator", script
+    assert script.split(".")[:2] == ["rrmpc", "orchestrator"], script
     assert option(orch, "--launch") == "external"
 
 

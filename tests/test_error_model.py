@@ -10,16 +10,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.auv_mpc import state_from_error
-from agents.error_model import (
+from rrmpc.agents.auv_mpc import state_from_error
+from rrmpc.agents.error_model import (
     error_dynamics,
     error_state,
     tau_from_torque,
     thesis_torque_from_tau,
     torque_from_tau,
 )
-from agents.reference import CircleReference, SineReference, reference_matrix
-from plant.auv_model import AuvParams, auv_xdot, rk4
+from rrmpc.agents.reference import CircleReference, SineReference, reference_matrix
+from rrmpc.plant.auv_model import AuvParams, auv_xdot, rk4
 
 P = AuvParams()
 SAMPLES = 250

@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from plant.fleet_model import THESIS_VEHICLES, VehicleParams, input_from_torque, torque_from_input, vehicle_step
-from plant.fleet_plant import (
+from rrmpc.plant.fleet_model import THESIS_VEHICLES, VehicleParams, input_from_torque, torque_from_input, vehicle_step
+from rrmpc.plant.fleet_plant import (
     THESIS_INITIAL_STATES,
     THESIS_NEIGHBOURS,
     Disturbance,

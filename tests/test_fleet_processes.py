@@ -19,13 +19,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.runs import RRMPC, assert_identical, load_npz, rrmpc
+from runs import RRMPC, assert_identical, load_npz, rrmpc
 
-from agents.build import fleet_designs
-from orchestrator.fleet_recording import fleet_metrics
-from orchestrator.generate import fleet_scenario
-from orchestrator.harness import run_fleet_in_process
-from orchestrator.scenario import load_scenario
+from rrmpc.agents.build import fleet_designs
+from rrmpc.orchestrator.fleet_recording import fleet_metrics
+from rrmpc.orchestrator.generate import fleet_scenario
+from rrmpc.orchestrator.harness import run_fleet_in_process
+from rrmpc.orchestrator.scenario import load_scenario
 
 @pytest.fixture(scope="module")
 def fleet_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:

@@ -40,13 +40,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from wire.keys import AUV_CA, AUV_SC, Keys
-from wire.packets import PacketError, decode, decode_control
-from wire.session import free_tcp_endpoint, open_session, zenoh_config
+from rrmpc.wire.keys import AUV_CA, AUV_SC, Keys
+from rrmpc.wire.packets import PacketError, decode, decode_control
+from rrmpc.wire.session import free_tcp_endpoint, open_session, zenoh_config
 
 pytestmark = [pytest.mark.process]
 
-RRMPC = [sys.executable, "-m", "orchestrator"]
+RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]
 TIMEOUT_S = 180
 SCENARIO = "auv-short-dos"
 STEPS = 150

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.runs import RRMPC, assert_identical, load_npz, rrmpc
+from runs import RRMPC, assert_identical, load_npz, rrmpc
 
-from orchestrator.harness import run_in_process
-from orchestrator.scenario import load_scenario
+from rrmpc.orchestrator.harness import run_in_process
+from rrmpc.orchestrator.scenario import load_scenario
 
 pytestmark = [pytest.mark.process]
 

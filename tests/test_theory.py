@@ -13,9 +13,9 @@ import logging
 import numpy as np
 import pytest
 
-from agents.build import fleet_designs
-from agents.region import KINDS, FirstProblemFeasibility, box_area, constraint_bounds
-from agents.theory import (
+from rrmpc.agents.build import fleet_designs
+from rrmpc.agents.region import KINDS, FirstProblemFeasibility, box_area, constraint_bounds
+from rrmpc.agents.theory import (
     THESIS,
     bound_c_j,
     check_conditions,
@@ -24,9 +24,9 @@ from agents.theory import (
     theorem_quantities,
     violated,
 )
-from orchestrator.scenario import load_scenario, scenario_from_dict
-from plant.build import vehicle_params_from_scenario
-from plant.fleet_model import vehicle_step
+from rrmpc.orchestrator.scenario import load_scenario, scenario_from_dict
+from rrmpc.plant.build import vehicle_params_from_scenario
+from rrmpc.plant.fleet_model import vehicle_step
 
 
 @pytest.fixture(scope="module")

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.fleet_design import design_vehicle
-from agents.vehicle_controller import VehicleController, VehicleOutput, config_for_method
-from agents.vehicle_mpc import VehicleMpcConfig
-from plant.fleet_model import THESIS_VEHICLES
-from plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant, thesis_disturbances
+from rrmpc.agents.fleet_design import design_vehicle
+from rrmpc.agents.vehicle_controller import VehicleController, VehicleOutput, config_for_method
+from rrmpc.agents.vehicle_mpc import VehicleMpcConfig
+from rrmpc.plant.fleet_model import THESIS_VEHICLES
+from rrmpc.plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant, thesis_disturbances
 
 N_A = 3
 N_P = 10

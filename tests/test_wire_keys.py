@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import zenoh
 
-from wire import keys
-from wire.keys import (
+from rrmpc.wire import keys
+from rrmpc.wire.keys import (
     Keys,
     neighbour_edge,
     parse_neighbour_edge,

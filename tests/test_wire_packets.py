@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wire.packets import (
+from rrmpc.wire.packets import (
     SCHEMA_VERSION,
     DataPacket,
     DropCounter,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import zenoh
 
-from wire.keys import Keys, neighbour_edge
-from wire.packets import DataPacket, decode, encode
-from wire.session import (
+from rrmpc.wire.keys import Keys, neighbour_edge
+from rrmpc.wire.packets import DataPacket, decode, encode
+from rrmpc.wire.session import (
     ConfigError,
     add_zenoh_args,
     free_tcp_endpoint,

@@ -29,7 +29,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from wire import keys as _keys
+from rrmpc.wire import keys as _keys
 
 __all__ = [
     "SCHEMA_VERSION",

@@ -27,9 +27,9 @@ from typing import Any, Callable, NoReturn
 
 import zenoh
 
-from wire.keys import Keys, validate_role, validate_run_id
-from wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
-from wire.session import ConfigError, add_zenoh_args, open_session
+from rrmpc.wire.keys import Keys, validate_role, validate_run_id
+from rrmpc.wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
+from rrmpc.wire.session import ConfigError, add_zenoh_args, open_session
 
 log = logging.getLogger("rrmpc.role")
 
