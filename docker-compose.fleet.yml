@@ -43,7 +43,7 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.plant.node --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role plant --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -56,7 +56,7 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.attacker.node --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -69,7 +69,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh1
-    command: python -m rrmpc.agents.node --run-id compose-fleet --role controller/veh/1 --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -82,7 +82,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh2
-    command: python -m rrmpc.agents.node --run-id compose-fleet --role controller/veh/2 --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -95,7 +95,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh3
-    command: python -m rrmpc.agents.node --run-id compose-fleet --role controller/veh/3 --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -108,7 +108,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh4
-    command: python -m rrmpc.agents.node --run-id compose-fleet --role controller/veh/4 --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:

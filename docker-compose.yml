@@ -40,7 +40,7 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.plant.node --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -53,7 +53,7 @@ services:
     pull_policy: never
     init: true
     hostname: controller
-    command: python -m rrmpc.agents.node --run-id compose --role controller/auv --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:
@@ -66,7 +66,7 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.attacker.node --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tcp/orchestrator:7447
     networks:
       - rrmpc
     depends_on:

@@ -12,6 +12,7 @@ from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
 from rrmpc.agents.reference import CircleReference, Reference, SineReference
 from rrmpc.plant.auv_model import AuvParams
+from rrmpc.wire.messages import AuvControlRecord, VehicleControlRecord
 
 if TYPE_CHECKING:
     from rrmpc.agents.fleet_design import VehicleDesign
@@ -52,16 +53,16 @@ def auv_controller_from_scenario(data: dict[str, Any]) -> AuvController:
     return AuvController(auv_mpc_config_from_scenario(data), AuvParams(), reference_from_spec(data["auv"]["reference"]))
 
 
-def control_record(out: ControlOutput) -> dict[str, Any]:
-    """The part of a ControlOutput the orchestrator records, in plain msgpack types."""
-    return {
-        "status": out.status,
-        "hard_infeasible": bool(out.hard_infeasible),
-        "iterations": int(out.iterations),
-        "cost": _finite_or_none(out.cost),
-        "solve_ms": 1e3 * float(out.solve_time_s),
-        "torque_sequence": np.asarray(out.torque_sequence, dtype=float).tolist(),
-    }
+def control_record(out: ControlOutput) -> AuvControlRecord:
+    """The part of a ControlOutput the orchestrator records."""
+    return AuvControlRecord(
+        status=out.status,
+        hard_infeasible=bool(out.hard_infeasible),
+        iterations=int(out.iterations),
+        cost=_finite_or_none(out.cost),
+        solve_ms=1e3 * float(out.solve_time_s),
+        torque_sequence=np.asarray(out.torque_sequence, dtype=float),
+    )
 
 
 # ----------------------------------------------------------------------------- fleet (chapter 3)
@@ -79,18 +80,35 @@ def fleet_n_a(data: dict[str, Any]) -> int:
 
 
 def fleet_designs(data: dict[str, Any]) -> list["VehicleDesign"]:
-    """Terminal ingredients of every vehicle (see `vehicle_design`).
-
-    The design depends on [fleet] alone and takes about a second (verified eps search), so
-    it is computed once per distinct [fleet] table in a process: the runner's recording,
-    the metrics and the figures of a run share it. Designs are frozen, hence shareable."""
-    return list(_fleet_designs_cached(json.dumps(data["fleet"], sort_keys=True)))
+    """Terminal ingredients of every vehicle (see `vehicle_design`), in agent order."""
+    return [vehicle_design_of(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1)]
 
 
-@functools.lru_cache(maxsize=16)
-def _fleet_designs_cached(fleet_json: str) -> tuple["VehicleDesign", ...]:
-    data = {"fleet": json.loads(fleet_json)}
-    return tuple(vehicle_design(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1))
+#: The keys of [fleet] and of a vehicle's table that its design depends on (not, e.g., x(0),
+#: N_i or Q_ji), so runs that differ only in those share one design.
+_FLEET_DESIGN_KEYS = ("sample_period_s", "position_limit_m", "velocity_limit_mps", "q_diag", "r", "gain_k", "epsilon",
+                      "horizon_steps")
+_VEHICLE_DESIGN_KEYS = ("mass_kg", "drag_coeff", "tire_radius_m", "torque_limit_nm")
+
+
+def vehicle_design_of(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
+    """`vehicle_design`, computed once per distinct design input and agent in a process.
+
+    The design takes about a second (verified eps search); a vehicle controller process
+    computes only its own, and the recording, metrics, figures and in-process runs of a
+    process share them. Designs are frozen, hence shareable."""
+    fleet = data["fleet"]
+    veh = fleet["vehicles"][agent_id - 1]
+    key = {"fleet": {k: fleet[k] for k in _FLEET_DESIGN_KEYS},
+           "vehicle": {**{k: veh[k] for k in _VEHICLE_DESIGN_KEYS}, "rho": abs(veh["disturbance"]["amplitude"])}}
+    return _vehicle_design_cached(json.dumps(key, sort_keys=True))
+
+
+@functools.lru_cache(maxsize=1024)
+def _vehicle_design_cached(key_json: str) -> "VehicleDesign":
+    key = json.loads(key_json)
+    vehicle = {**key["vehicle"], "disturbance": {"amplitude": key["vehicle"]["rho"]}}
+    return vehicle_design({"fleet": {**key["fleet"], "vehicles": [vehicle]}}, 1)
 
 
 def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
@@ -128,20 +146,20 @@ def vehicle_controller_from_scenario(data: dict[str, Any], agent_id: int,
     return VehicleController(agent_id, params, design, config, veh["neighbors"])
 
 
-def vehicle_control_record(out: "VehicleOutput") -> dict[str, Any]:
-    """The part of a VehicleOutput the orchestrator records, in plain msgpack types."""
-    return {
-        "u0": float(out.u0),
-        "torque": float(out.torque),
-        "mode": out.mode,
-        "status": str(out.status),
-        "hard_infeasible": bool(out.hard_infeasible),
-        "iterations": int(out.iterations),
-        "cost": _finite_or_none(out.cost),
-        "solve_ms": 1e3 * float(out.solve_time_s),
-        "buffer_exhausted": int(out.buffer_exhausted),
-        "in_terminal": bool(out.in_terminal),
-    }
+def vehicle_control_record(out: "VehicleOutput") -> VehicleControlRecord:
+    """The part of a VehicleOutput the orchestrator records."""
+    return VehicleControlRecord(
+        u0=float(out.u0),
+        torque=float(out.torque),
+        mode=out.mode,
+        status=str(out.status),
+        hard_infeasible=bool(out.hard_infeasible),
+        iterations=int(out.iterations),
+        cost=_finite_or_none(out.cost),
+        solve_ms=1e3 * float(out.solve_time_s),
+        buffer_exhausted=int(out.buffer_exhausted),
+        in_terminal=bool(out.in_terminal),
+    )
 
 
 def _finite_or_none(v: float) -> float | None:

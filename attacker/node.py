@@ -1,61 +1,50 @@
-"""Zenoh adapter of the attacker proxy: `python -m rrmpc.attacker.node --run-id RUN [--connect EP]`.
+"""The attacker proxy's node: the only subscriber of every tx key.
 
-The proxy is the only subscriber of every tx key. For each packet it reads the edge from
-the key and the step k from the packet, asks the seeded plan whether the edge is jammed
-at k, and either republishes the original bytes unchanged on the edge's rx key or drops
-them. It reports each decision on the control plane (the orchestrator's barrier and
-ground truth); receivers never see these reports.
+For each packet it reads the edge from the key and the step k from the packet, asks the
+seeded plan whether the edge is jammed at k, and either republishes the original bytes
+unchanged on the edge's rx key or drops them. It reports each decision on the control
+plane (the orchestrator's barrier and ground truth); receivers never see these reports.
+The node is transport-free: it talks through a `RoleRuntime` over any bus.
 """
 
 from __future__ import annotations
 
-import argparse
-
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
-from rrmpc.orchestrator.scenario import scenario_from_text
-from rrmpc.wire.keys import ROLE_ATTACKER
 from rrmpc.wire.packets import PacketError, decode
-from rrmpc.wire.runtime import RoleRuntime, pid, role_arg_parser, run_role
-from rrmpc.wire.session import zenoh_config_from_args
+from rrmpc.wire.runtime import Node, RoleRuntime
 
 
-def main(args: argparse.Namespace) -> None:
-    rt = RoleRuntime(ROLE_ATTACKER, args.run_id, zenoh_config_from_args(args))
-    try:
-        info = rt.fetch_scenario()
-        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
-        core = AttackerCore(attack_plan_from_scenario(scn.data))
-        rt.subscribe(rt.keys.tx_all(), "tx")
-        rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
-        while True:
-            item = rt.next()
-            if item is None:
-                continue
-            if item.tag == "tx":
-                try:
-                    edge = rt.keys.edge_from_tx_key(item.key)
-                except ValueError as exc:
-                    rt.drops.drop(item.key, str(exc), code="bad_key")
-                    continue
-                try:
-                    # Only the header matters here; full validation happens at the receiver too.
-                    pkt = decode(item.payload, run_id=rt.keys.run_id, edge=edge, max_past_steps=None)
-                except PacketError as exc:
-                    rt.drops.drop(edge, exc)
-                    rt.status("drop", edge=edge, reason=exc.reason)
-                    continue
-                forwarded = bool(core.forward(edge, pkt.k))
-                if forwarded:
-                    rt.publish(rt.keys.rx(edge), item.payload)
-                rt.status("decision", edge=edge, k=pkt.k, forwarded=forwarded)
-                continue
-            msg = rt.control(item)
-            if msg is not None and msg[0] == "stop":
-                return
-    finally:
-        rt.close()
+class AttackerNode(Node):
+    """The attacker proxy over a bus.
 
+    Parameters
+    ----------
+    rt : RoleRuntime
+        The attacker's runtime.
+    core : AttackerCore
+        The forward/drop decision of the seeded attack plan.
+    """
 
-if __name__ == "__main__":
-    run_role(main, role_arg_parser("rrmpc.attacker.node", "The attacker proxy: forwards or drops every packet."))
+    def __init__(self, rt: RoleRuntime, core: AttackerCore) -> None:
+        super().__init__(rt)
+        self.core = core
+        rt.subscribe(rt.keys.tx_all(), self.on_packet)
+
+    def on_packet(self, key: str, payload: bytes) -> None:
+        rt = self.rt
+        try:
+            edge = rt.keys.edge_from_tx_key(key)
+        except ValueError as exc:
+            rt.drops.drop(key, str(exc), code="bad_key")
+            return
+        try:
+            # Only the header matters here; full validation happens at the receiver too.
+            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, max_past_steps=None)
+        except PacketError as exc:
+            rt.drops.drop(edge, exc)
+            rt.status("drop", edge=edge, reason=exc.reason)
+            return
+        forwarded = bool(self.core.forward(edge, pkt.k))
+        if forwarded:
+            rt.publish(rt.keys.rx(edge), payload)
+        rt.status("decision", edge=edge, k=pkt.k, forwarded=forwarded)

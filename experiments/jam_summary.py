@@ -61,7 +61,7 @@ def clock_origin(samples: list[tuple[float, int]], delta: float, frac: float) ->
     return min(t - (n - 1 + frac) * delta for t, n in samples)
 
 
-_LATE = re.compile(r"^(\S+ \S+),(\d+) plant\.node WARNING dropped packet on auv/ca: step (\d+) is in the past")
+_LATE = re.compile(r"^(\S+ \S+),(\d+) \S+ WARNING dropped packet on auv/ca: step (\d+) is in the past")
 
 
 def late_arrivals(log: Path, t0: float, delta: float, frac: float) -> dict[int, float]:

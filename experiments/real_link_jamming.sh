@@ -216,11 +216,11 @@ run_one() {  # run_one NAME METHOD on|off
     kill -0 "$orch" 2>/dev/null || break
     sleep 0.1
   done
-  "$PY" -m rrmpc.plant.node --run-id "$rid" --mode client --connect "$ENDPOINT" >"$dir/logs/plant.log" 2>&1 &
+  "$PY" -m rrmpc.orchestrator.role --role plant --run-id "$rid" --mode client --connect "$ENDPOINT" >"$dir/logs/plant.log" 2>&1 &
   plant=$!; PIDS+=("$plant")
-  "$PY" -m rrmpc.attacker.node --run-id "$rid" --mode client --connect "$ENDPOINT" >"$dir/logs/attacker.log" 2>&1 &
+  "$PY" -m rrmpc.orchestrator.role --role attacker --run-id "$rid" --mode client --connect "$ENDPOINT" >"$dir/logs/attacker.log" 2>&1 &
   attacker=$!; PIDS+=("$attacker")
-  ip netns exec "$NS" "$PY" -m rrmpc.agents.node --run-id "$rid" --role controller/auv --mode client \
+  ip netns exec "$NS" "$PY" -m rrmpc.orchestrator.role --run-id "$rid" --role controller/auv --mode client \
     --connect "$ENDPOINT" >"$dir/logs/controller_auv.log" 2>&1 &
   ctrl=$!; PIDS+=("$ctrl")
   jammer "$dir" "$orch" "$mode" &

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from rrmpc.orchestrator.scenario import AUV_METHODS, CLOCKS, ConfigError, Scenario, builtin_names, load_scenario
+from rrmpc.orchestrator.system import system_of
 
 
 class CliError(Exception):
@@ -158,46 +159,21 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
 
 def _figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
     """The system's figures of one run, or of several methods overlaid."""
-    if scn.system == "auv":
-        from rrmpc.orchestrator.figures import compare_figures
-    else:
-        from rrmpc.orchestrator.fleet_figures import fleet_compare_figures as compare_figures
-    compare_figures(scn, runs, out_dir)
+    system_of(scn).figures(scn, runs, out_dir)
 
 
 def _execute_in_process(scn: Scenario, out: Path) -> None:
     from rrmpc.attacker.build import attack_plan_from_scenario
+    from rrmpc.orchestrator.harness import run_in_process
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.toml").write_text(scn.to_toml())
     t0 = time.monotonic()
-    if scn.system == "auv":
-        from rrmpc.orchestrator.harness import run_in_process
-        from rrmpc.orchestrator.metrics import auv_metrics
-
-        rec = run_in_process(scn)
-        dt = scn.auv["sample_period_s"]
-        metrics = auv_metrics(scn, rec.arrays(dt), rec.solve_ms, time.monotonic() - t0)
-    else:
-        from rrmpc.agents.build import fleet_designs
-        from rrmpc.orchestrator.fleet_recording import fleet_metrics
-        from rrmpc.orchestrator.harness import run_fleet_in_process
-
-        rec = run_fleet_in_process(scn)
-        dt = scn.data["fleet"]["sample_period_s"]
-        metrics = fleet_metrics(scn, rec.arrays(dt), rec.solve_ms, time.monotonic() - t0, fleet_designs(scn.data))
-    rec.save(out, dt)
+    sink = run_in_process(scn)
+    metrics = sink.finish(out, time.monotonic() - t0)
     (out / "attacks.json").write_text(json.dumps({"plan": attack_plan_from_scenario(scn.data).to_json()}, indent=1))
     metrics.update({"complete": True, "error": None, "clock": "lockstep", "in_process": True})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-
-
-SUMMARY_KEYS = {
-    "auv": ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations", "buffer_exhausted_steps",
-            "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s"),
-    "fleet": ("ds_mean_m", "dv_mean_mps", "dual_mode_step", "final_in_omega_star", "attacked_edge_steps",
-              "state_violations", "input_violations", "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s"),
-}
 
 
 def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
@@ -210,7 +186,7 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
             return "[" + ",".join("T" if x is True else "F" if x is False else str(x) for x in v) + "]"
         return str(v)
 
-    body = "  ".join(f"{k}={f(m.get(k))}" for k in SUMMARY_KEYS[scn.system])
+    body = "  ".join(f"{k}={f(m.get(k))}" for k in system_of(scn).summary_keys)
     print(f"{scn.name}/{m['method']}: {body}  -> {out}")
 
 
@@ -278,9 +254,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         results[m] = _execute(scenarios[m], out / m, args)
     if not args.no_figures:
         _figures(scenarios[methods[0]], {m: out / m for m in methods}, out)
-    system = scenarios[methods[0]].system
-    table = {m: {k: r.get(k) for k in SUMMARY_KEYS[system]} for m, r in results.items()}
-    headline = "pos_rmse_m" if system == "auv" else "ds_mean_m"
+    system = system_of(scenarios[methods[0]])
+    table = {m: {k: r.get(k) for k in system.summary_keys} for m, r in results.items()}
+    headline = system.headline
     base = results[methods[0]][headline]
     for m in methods:
         r = results[m][headline]

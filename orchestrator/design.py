@@ -7,7 +7,7 @@
    three robustness constraints (agents.region), figure `region_of_attraction.png`, areas
    in `design.json`.
 3. With --campaign N: N closed loops **in-process** through the pure cores
-   (orchestrator.harness.run_fleet_in_process, the oracle the Zenoh runs are tested
+   (orchestrator.harness.run_in_process, the oracle the Zenoh runs are tested
    against), each on a modified copy of the scenario: initial states drawn inside the
    computed region of the scenario method's constraint, a random sinusoidal disturbance
    per vehicle with amplitude <= rho_i, and an independent random frequency-duration
@@ -27,7 +27,6 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
-from unittest import mock
 
 import numpy as np
 
@@ -277,10 +276,9 @@ def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n
 
 def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, grid: int = 41,
                  progress: bool = True, regs: dict[int, dict] | None = None) -> dict[str, Any]:
-    import rrmpc.agents.build as build
     from rrmpc.agents.build import fleet_n_a
     from rrmpc.agents.theory import check_conditions
-    from rrmpc.orchestrator.harness import run_fleet_in_process
+    from rrmpc.orchestrator.harness import run_in_process
 
     designs = _base_designs(scn)
     n_a = fleet_n_a(scn.data)
@@ -299,48 +297,47 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
     runs = []
     t0 = time.monotonic()
     n_inf = n_omega = 0
-    with mock.patch.object(build, "fleet_designs", lambda data: designs):
-        for r in range(n):
-            s = campaign_scenario(scn, r, seed, regs, n_a, steps, [d.eps for d in designs])
-            rec = run_fleet_in_process(s)
-            arr = rec.arrays(s.data["fleet"]["sample_period_s"])
-            x = arr["x"]
-            V = np.einsum("mi,mij,mj->m", x[-1], P, x[-1])
-            in_omega = [bool(v <= o) for v, o in zip(V, omega)]
-            hard = arr["hard_infeasible"].astype(bool)
-            infeasible_agents = [int(i + 1) for i in np.flatnonzero(hard.any(axis=0))]
-            any_inf = bool(hard.any())
-            all_omega = all(in_omega)
-            n_inf += any_inf
-            n_omega += all_omega
-            broken = []
-            if thm1_holds and any_inf:
-                broken.append("Theorem 1 (recursive feasibility): hard-infeasible solve")
-            if thm2_holds and not all_omega:
-                broken.append("Theorem 2 (convergence to Omega*): not in Omega* at the end")
-            row = {"run": r, "initial_states": [v["initial_state"] for v in s.data["fleet"]["vehicles"]],
-                   "hard_infeasible_solves": int(hard.sum()), "infeasible_agents": infeasible_agents,
-                   "first_infeasible_step": int(np.argmax(hard.any(axis=1))) if any_inf else None,
-                   "final_in_omega_star": in_omega, "final_V": [float(v) for v in V],
-                   "state_violations": int(arr["state_violation"].sum()), "attacked_edge_steps": int(arr["edge_jammed"].sum()),
-                   "counterexample": broken}
-            if broken:
-                cex_dir.mkdir(parents=True, exist_ok=True)
-                path = cex_dir / f"run-{r:04d}.toml"
-                path.write_text(f"# counterexample: {'; '.join(broken)}\n# campaign of {scn.name}, seed {seed}, run {r}\n"
-                                + s.to_toml())
-                row["saved"] = str(path)
-            runs.append(row)
-            if progress:
-                el = time.monotonic() - t0
-                sys.stderr.write(f"\rcampaign {scn.name}: run {r + 1}/{n}  infeasible {n_inf}  all-in-Omega* {n_omega}"
-                                 f"  counterexamples {sum(bool(x['counterexample']) for x in runs)}  {el:5.0f}s")
-                sys.stderr.flush()
+    # campaign runs differ from the base in x(0), disturbances and attacks, not in its designs
+    for r in range(n):
+        s = campaign_scenario(scn, r, seed, regs, n_a, steps, [d.eps for d in designs])
+        arr = run_in_process(s).arrays()
+        x = arr["x"]
+        V = np.einsum("mi,mij,mj->m", x[-1], P, x[-1])
+        in_omega = [bool(v <= o) for v, o in zip(V, omega)]
+        hard = arr["hard_infeasible"].astype(bool)
+        infeasible_agents = [int(i + 1) for i in np.flatnonzero(hard.any(axis=0))]
+        any_inf = bool(hard.any())
+        all_omega = all(in_omega)
+        n_inf += any_inf
+        n_omega += all_omega
+        broken = []
+        if thm1_holds and any_inf:
+            broken.append("Theorem 1 (recursive feasibility): hard-infeasible solve")
+        if thm2_holds and not all_omega:
+            broken.append("Theorem 2 (convergence to Omega*): not in Omega* at the end")
+        row = {"run": r, "initial_states": [v["initial_state"] for v in s.data["fleet"]["vehicles"]],
+               "hard_infeasible_solves": int(hard.sum()), "infeasible_agents": infeasible_agents,
+               "first_infeasible_step": int(np.argmax(hard.any(axis=1))) if any_inf else None,
+               "final_in_omega_star": in_omega, "final_V": [float(v) for v in V],
+               "state_violations": int(arr["state_violation"].sum()), "attacked_edge_steps": int(arr["edge_jammed"].sum()),
+               "counterexample": broken}
+        if broken:
+            cex_dir.mkdir(parents=True, exist_ok=True)
+            path = cex_dir / f"run-{r:04d}.toml"
+            path.write_text(f"# counterexample: {'; '.join(broken)}\n# campaign of {scn.name}, seed {seed}, run {r}\n"
+                            + s.to_toml())
+            row["saved"] = str(path)
+        runs.append(row)
+        if progress:
+            el = time.monotonic() - t0
+            sys.stderr.write(f"\rcampaign {scn.name}: run {r + 1}/{n}  infeasible {n_inf}  all-in-Omega* {n_omega}"
+                             f"  counterexamples {sum(bool(x['counterexample']) for x in runs)}  {el:5.0f}s")
+            sys.stderr.flush()
     if progress:
         sys.stderr.write("\n")
     report = {
         "scenario": scn.name, "method": method, "runs": n, "seed": seed, "steps_per_run": steps, "N_a": n_a,
-        "execution": "in-process pure cores (orchestrator.harness.run_fleet_in_process), lockstep",
+        "execution": "in-process pure cores (orchestrator.harness.run_in_process), lockstep",
         "initial_states": f"uniform over the feasible cells of the {kind} region grid ({grid}x{grid}), re-verified",
         "disturbance": "w_i = a sin(omega k + phase), a ~ U[0, rho_i], omega ~ U[0, pi], phase ~ U[0, 2 pi)",
         "attacks": "per neighbour edge j->i: frequency-duration, gamma ~ U[0.05, 0.6], alpha ~ U[1, N_a (1-gamma)]",

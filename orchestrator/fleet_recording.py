@@ -16,6 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from rrmpc.wire.keys import ROLE_PLANT, vehicle_controller_role
+from rrmpc.wire.messages import FleetActuationRecord, VehicleControlRecord, from_wire
+
 FLEET_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "feedback_fallback": 3, "feedback": 4}
 MODES = {"mpc": 0, "feedback": 1}
 
@@ -43,26 +46,26 @@ class FleetRecorder:
         self.solve_ms = np.full(shape, np.nan)
         self.completed = 0
 
-    def add_control(self, k: int, i: int, rec: dict[str, Any] | None) -> None:
+    def add_control(self, k: int, i: int, rec: VehicleControlRecord | None) -> None:
         """Agent i's (0-based) control record of step k; None: it sent nothing."""
         if rec is None:
             return
-        self.mode[k, i] = MODES[rec["mode"]]
-        self.control_status[k, i] = FLEET_STATUS.get(rec["status"], FLEET_STATUS["optimal"])
-        self.hard_infeasible[k, i] = bool(rec["hard_infeasible"])
-        self.iterations[k, i] = int(rec["iterations"])
-        self.cost[k, i] = np.nan if rec["cost"] is None else float(rec["cost"])
-        self.in_terminal[k, i] = bool(rec["in_terminal"])
-        self.buffer_exhausted[k, i] = int(rec["buffer_exhausted"])
-        self.solve_ms[k, i] = float(rec["solve_ms"]) if rec["mode"] == "mpc" else np.nan
+        self.mode[k, i] = MODES[rec.mode]
+        self.control_status[k, i] = FLEET_STATUS.get(rec.status, FLEET_STATUS["optimal"])
+        self.hard_infeasible[k, i] = rec.hard_infeasible
+        self.iterations[k, i] = rec.iterations
+        self.cost[k, i] = np.nan if rec.cost is None else rec.cost
+        self.in_terminal[k, i] = rec.in_terminal
+        self.buffer_exhausted[k, i] = rec.buffer_exhausted
+        self.solve_ms[k, i] = rec.solve_ms if rec.mode == "mpc" else np.nan
 
-    def add_actuation(self, k: int, rec: dict[str, Any]) -> None:
-        self.T_commanded[k] = rec["T_commanded"]
-        self.T_applied[k] = rec["T_applied"]
-        self.saturated[k] = rec["saturated"]
-        self.state_violation[k] = rec["state_violation"]
-        self.source[k] = rec["source"]
-        self.x[k + 1] = np.asarray(rec["x_next"], dtype=float).reshape(self.m, 2)
+    def add_actuation(self, k: int, rec: FleetActuationRecord) -> None:
+        self.T_commanded[k] = rec.T_commanded
+        self.T_applied[k] = rec.T_applied
+        self.saturated[k] = rec.saturated
+        self.state_violation[k] = rec.state_violation
+        self.source[k] = rec.source
+        self.x[k + 1] = rec.x_next.reshape(self.m, 2)
         self.completed = k + 1
 
     def add_attacks(self, k: int, dropped: set[str]) -> None:
@@ -150,20 +153,26 @@ class FleetSink:
         return self.rec.completed
 
     def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
-        act = done[("plant", "actuate")]["record"]
+        act = from_wire(FleetActuationRecord, done[(ROLE_PLANT, "actuate")]["record"], {"m": self.rec.m})
         for i in range(self.rec.m):
-            body = done.get((f"controller/veh/{i + 1}", "control"))
-            self.rec.add_control(k, i, body.get("control") if body else None)
+            body = done.get((vehicle_controller_role(i + 1), "control"))
+            raw = body.get("control") if body else None
+            self.rec.add_control(k, i, None if raw is None else from_wire(VehicleControlRecord, raw))
         self.rec.add_attacks(k, dropped)
         self.rec.add_actuation(k, act)
-        self.late_packets = int(act.get("late_packets", 0))
-        return {"x": self.rec.x[k + 1], "T_applied": act["T_applied"], "mode": self.rec.mode[k],
+        self.late_packets = act.late_packets
+        return {"x": self.rec.x[k + 1], "T_applied": act.T_applied, "mode": self.rec.mode[k],
                 "dropped": sorted(dropped)}
 
     def check(self, phase: str, body: dict[str, Any]) -> None:
-        from rrmpc.orchestrator.status import check_fleet_phase
+        """The fleet's records: the plant's actuation of all m vehicles, each controller's record."""
+        if phase == "actuate":
+            from_wire(FleetActuationRecord, body.get("record"), {"m": self.rec.m})
+        elif phase == "control" and body.get("control") is not None:
+            from_wire(VehicleControlRecord, body["control"])
 
-        check_fleet_phase(phase, body, self.rec.m)
+    def arrays(self) -> dict[str, np.ndarray]:
+        return self.rec.arrays(self.dt)
 
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed

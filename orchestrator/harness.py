@@ -1,113 +1,60 @@
-"""The same closed loop as a distributed lockstep run, in one process through the pure cores.
+"""A lockstep run in one process: the very same nodes and conductor, composed on a memory bus.
 
-This is the test oracle for determinism: for one scenario and seed, `run_in_process`
-must give a `trajectory.npz` bit-identical to `rrmpc run` over Zenoh. The order of
-operations per step mirrors the lockstep phases of orchestrator.runner exactly.
+The in-process harness has no node logic of its own. It builds every role's node through
+the system registry, exactly as each role process does, wires them and the orchestrator's
+`Conductor` to one `MemoryBus`, and drives the lockstep clock; "waiting" for a phase is
+draining the bus. Every message still goes through the wire codec. So for one scenario
+and seed, `run_in_process` gives a recording bit-identical to `rrmpc run` over Zenoh: the
+determinism tests compare one implementation on two buses.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
-import numpy as np
-
-from rrmpc.agents.build import auv_controller_from_scenario, control_record
-from rrmpc.attacker.build import attack_plan_from_scenario
-from rrmpc.orchestrator.recording import AuvRecorder
+from rrmpc.orchestrator.conductor import Conductor, RunError
 from rrmpc.orchestrator.scenario import Scenario
-from rrmpc.plant.build import actuate_auv, auv_plant_from_scenario
-from rrmpc.wire.keys import AUV_CA, AUV_SC
+from rrmpc.orchestrator.system import Sink, system_of
+from rrmpc.wire.bus import MemoryBus
+from rrmpc.wire.keys import Keys
+from rrmpc.wire.runtime import RoleRuntime
 
-if TYPE_CHECKING:
-    from rrmpc.orchestrator.fleet_recording import FleetRecorder
-
-
-def run_in_process(scn: Scenario) -> AuvRecorder:
-    plant, buffer = auv_plant_from_scenario(scn.data)
-    controller = auv_controller_from_scenario(scn.data)
-    plan = attack_plan_from_scenario(scn.data)
-    rec = AuvRecorder(scn.steps, plant.measure(), scn.auv["mpc"]["horizon_steps"])
-    for k in range(scn.steps):
-        # sense: x(k) over auv/sc
-        sc_dropped = plan.jammed(AUV_SC, k)
-        measurement = None if sc_dropped else plant.measure()
-        # control: F^a(.|k) over auv/ca
-        out = controller.step(k, measurement)
-        ca_dropped = out is not None and plan.jammed(AUV_CA, k)
-        if out is not None and not ca_dropped:
-            buffer.receive(k, np.asarray(out.torque_sequence, dtype=float))
-        # actuate: (2.24)/(2.25), saturation, physics
-        act = actuate_auv(plant, buffer, k)
-        rec.add_control(k, None if out is None else control_record(out))
-        rec.add_attacks(k, sc_dropped, ca_dropped)
-        rec.add_actuation(k, act)
-    return rec
+#: The run id of in-process runs (no other run can share a memory bus).
+IN_PROCESS_RUN_ID = "in-process"
 
 
-def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
-    """The fleet loop of orchestrator.runner's lockstep phases, through the pure cores.
+def run_in_process(scn: Scenario) -> Sink:
+    """Run ``scn`` to the end in lockstep on a memory bus; returns its recording.
 
-    Per step: sense (x_i(k) over veh/i/sc), mode (flags (3.12) of every agent),
-    control (agent i receives every neighbour sequence generated at k-1 or before, in
-    (k_generated, j) order, then solves or switches to (3.13), then sends its torques on
-    veh/i/ca and its lengthened states on veh/i->j), actuate (buffers, saturation, (3.1)).
+    Parameters
+    ----------
+    scn : Scenario
+        The resolved scenario (its clock is taken as lockstep).
+
+    Returns
+    -------
+    Sink
+        The system's recording of every step (``arrays()``, ``finish(out_dir, wall_s)``).
     """
-    from rrmpc.agents.build import (
-        fleet_designs,
-        vehicle_control_record,
-        vehicle_controller_from_scenario,
-        vehicle_torque_sequence,
-    )
-    from rrmpc.attacker.build import edges_of
-    from rrmpc.orchestrator.fleet_recording import FleetRecorder
-    from rrmpc.plant.build import actuate_fleet, fleet_plant_from_scenario
-    from rrmpc.wire.keys import neighbour_edge, vehicle_edge
+    if scn.clock != "lockstep":
+        raise ValueError("the in-process harness runs only the lockstep clock")
+    system = system_of(scn)
+    layout = system.layout(scn)
+    bus = MemoryBus()
+    sink = system.sink(scn)
+    conductor = Conductor(Keys(IN_PROCESS_RUN_ID), bus, layout, sink, scn.steps)
+    runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus) for role in layout.roles]
+    for rt in runtimes:
+        system.build_node(rt.role, rt, scn)
+        rt.ready()
 
-    vehicles = scn.data["fleet"]["vehicles"]
-    m = len(vehicles)
-    plant, buffers = fleet_plant_from_scenario(scn.data)
-    designs = fleet_designs(scn.data)
-    controllers = [vehicle_controller_from_scenario(scn.data, i, designs[i - 1]) for i in range(1, m + 1)]
-    listeners = {i: [j for j in range(1, m + 1) if i in vehicles[j - 1]["neighbors"]] for i in range(1, m + 1)}
-    plan = attack_plan_from_scenario(scn.data)
-    rec = FleetRecorder(scn.steps, plant.measure(), edges_of(scn.data))
-    pending: dict[int, list[tuple[int, int, np.ndarray]]] = {i: [] for i in range(1, m + 1)}
-    for k in range(scn.steps):
-        dropped: set[str] = set()
-        x_all = plant.measure()
-        xs: dict[int, np.ndarray | None] = {}
-        for i in range(1, m + 1):
-            edge = vehicle_edge(i, "sc")
-            if plan.jammed(edge, k):
-                dropped.add(edge)
-                xs[i] = None
-            else:
-                xs[i] = x_all[i - 1].copy()
-        flags = [xs[i] is not None and controllers[i - 1].in_terminal(xs[i]) for i in range(1, m + 1)]
-        all_in = all(flags)
-        for i in range(1, m + 1):
-            ctl = controllers[i - 1]
-            for kg, j, seq in sorted((p for p in pending[i] if p[0] <= k - 1), key=lambda p: (p[0], p[1])):
-                ctl.receive(j, kg, seq)
-            pending[i] = [p for p in pending[i] if p[0] > k - 1]
-            if xs[i] is None:
-                rec.add_control(k, i - 1, None)
-                continue
-            out = ctl.step(k, xs[i], all_in)
-            torques = vehicle_torque_sequence(out, ctl.params)
-            ca = vehicle_edge(i, "ca")
-            if plan.jammed(ca, k):
-                dropped.add(ca)
-            else:
-                buffers[i - 1].receive(k, torques.reshape(-1, 1))
-            for j in listeners[i]:
-                edge = neighbour_edge(i, j)
-                if plan.jammed(edge, k):
-                    dropped.add(edge)
-                else:
-                    pending[j].append((k, i, np.asarray(out.lengthened_states, dtype=float).copy()))
-            rec.add_control(k, i - 1, vehicle_control_record(out))
-        act = actuate_fleet(plant, buffers, k)
-        rec.add_attacks(k, dropped)
-        rec.add_actuation(k, act)
-    return rec
+    def wait(done: Callable[[], bool], what: str, _timeout_s: float) -> None:
+        bus.drain()
+        if not done():
+            raise RunError(f"in-process run stalled waiting for {what}")
+
+    wait(conductor.all_ready, "every role to be ready", 0.0)
+    conductor.run_lockstep(wait, 0.0)
+    conductor.stop("done")
+    bus.drain()
+    return sink

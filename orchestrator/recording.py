@@ -8,14 +8,16 @@ scenario and seed in lockstep; wall-clock diagnostics (solve times) go to `timin
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-# Controller status codes in the recording (ControlOutput.status, or none sent).
-CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero": 3}
+from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_CONTROLLER_AUV, ROLE_PLANT
+from rrmpc.wire.messages import AUV_CONTROL_STATUS, AuvActuationRecord, AuvControlRecord, from_wire
+
+#: Controller status codes in the recording (ControlOutput.status, or none sent).
+CONTROL_STATUS = AUV_CONTROL_STATUS
 
 
 class AuvRecorder:
@@ -41,27 +43,27 @@ class AuvRecorder:
         self.solve_ms = np.full(steps, np.nan)
         self.completed = 0  # steps fully recorded
 
-    def add_control(self, k: int, out: dict[str, Any] | None) -> None:
+    def add_control(self, k: int, out: AuvControlRecord | None) -> None:
         """The controller's output at step k (None: nothing was sent)."""
         if out is None:
             return
-        self.control_status[k] = CONTROL_STATUS[out["status"]]
-        self.hard_infeasible[k] = bool(out["hard_infeasible"])
-        self.iterations[k] = int(out["iterations"])
-        self.cost[k] = np.nan if out["cost"] is None else float(out["cost"])
-        seq = np.asarray(out["torque_sequence"], dtype=float)
+        self.control_status[k] = CONTROL_STATUS[out.status]
+        self.hard_infeasible[k] = out.hard_infeasible
+        self.iterations[k] = out.iterations
+        self.cost[k] = np.nan if out.cost is None else out.cost
+        seq = out.torque_sequence
         n = min(seq.shape[0], self.horizon)
         self.torque_sequence[k, :n] = seq[:n]
-        self.solve_ms[k] = float(out["solve_ms"])
+        self.solve_ms[k] = out.solve_ms
 
-    def add_actuation(self, k: int, rec: dict[str, Any]) -> None:
+    def add_actuation(self, k: int, rec: AuvActuationRecord) -> None:
         """The plant's step k: commanded/applied torque, its source, and x(k+1)."""
-        self.F_commanded[k] = rec["F_commanded"]
-        self.F_applied[k] = rec["F_applied"]
-        self.saturated[k] = bool(rec["saturated"])
-        self.source[k] = int(rec["source"])
-        self.ca_received[k] = bool(rec["fresh"])
-        self.x[k + 1] = rec["x_next"]
+        self.F_commanded[k] = rec.F_commanded
+        self.F_applied[k] = rec.F_applied
+        self.saturated[k] = rec.saturated
+        self.source[k] = rec.source
+        self.ca_received[k] = rec.fresh
+        self.x[k + 1] = rec.x_next
         self.completed = k + 1
 
     def add_attacks(self, k: int, sc_jammed: bool, ca_jammed: bool) -> None:
@@ -93,31 +95,6 @@ class AuvRecorder:
         np.savez(out_dir / "timing.npz", solve_ms=self.solve_ms[: self.completed])
 
 
-class EventLog:
-    """events.jsonl: one JSON object per line, flushed as written so a crash loses nothing."""
-
-    def __init__(self, path: Path) -> None:
-        self._f = path.open("a", buffering=1)
-
-    def write(self, kind: str, **fields: Any) -> None:
-        self._f.write(json.dumps({"event": kind, **fields}, default=_json_default) + "\n")
-
-    def close(self) -> None:
-        self._f.close()
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
 class AuvSink:
     """Turns the per-step reports of the AUV roles into the AuvRecorder (runner side)."""
 
@@ -133,21 +110,27 @@ class AuvSink:
 
     def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
         """Step k from the phase reports `done[(role, phase)]` and the channels dropped at k."""
-        ctrl = done.get(("controller/auv", "control"))
-        control = ctrl.get("control") if ctrl else None
-        act = done[("plant", "actuate")]["record"]
+        ctrl = done.get((ROLE_CONTROLLER_AUV, "control"))
+        raw = ctrl.get("control") if ctrl else None
+        control = None if raw is None else from_wire(AuvControlRecord, raw)
+        act = from_wire(AuvActuationRecord, done[(ROLE_PLANT, "actuate")]["record"])
         self.rec.add_control(k, control)
-        self.rec.add_attacks(k, "auv/sc" in dropped, "auv/ca" in dropped)
+        self.rec.add_attacks(k, AUV_SC in dropped, AUV_CA in dropped)
         self.rec.add_actuation(k, act)
-        self.late_packets = int(act.get("late_packets", 0))
-        return {"x": self.rec.x[k + 1], "F_applied": act["F_applied"], "source": act["source"],
-                "saturated": act["saturated"], "sc_jammed": "auv/sc" in dropped, "ca_jammed": "auv/ca" in dropped,
-                "control": {kk: v for kk, v in (control or {}).items() if kk != "torque_sequence"}}
+        self.late_packets = act.late_packets
+        return {"x": self.rec.x[k + 1], "F_applied": act.F_applied, "source": act.source,
+                "saturated": act.saturated, "sc_jammed": AUV_SC in dropped, "ca_jammed": AUV_CA in dropped,
+                "control": {kk: v for kk, v in (raw or {}).items() if kk != "torque_sequence"}}
 
     def check(self, phase: str, body: dict[str, Any]) -> None:
-        from rrmpc.orchestrator.status import check_auv_phase
+        """The AUV's records: the plant's actuation, the controller's control record (or none)."""
+        if phase == "actuate":
+            from_wire(AuvActuationRecord, body.get("record"))
+        elif phase == "control" and body.get("control") is not None:
+            from_wire(AuvControlRecord, body["control"])
 
-        check_auv_phase(phase, body)
+    def arrays(self) -> dict[str, np.ndarray]:
+        return self.rec.arrays(self.dt)
 
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed
@@ -161,12 +144,3 @@ class AuvSink:
         metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
         metrics["late_packets"] = self.late_packets
         return metrics
-
-
-def make_sink(scn: Any) -> Any:
-    """The recording side of a run for the scenario's system."""
-    if scn.system == "auv":
-        return AuvSink(scn)
-    from rrmpc.orchestrator.fleet_recording import FleetSink
-
-    return FleetSink(scn)

@@ -9,6 +9,15 @@ import numpy as np
 from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from rrmpc.plant.auv_model import AuvParams
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
+from rrmpc.wire.keys import AUV_CA, AUV_SC, vehicle_edge
+from rrmpc.wire.messages import (
+    AuvActuationRecord,
+    AuvCommand,
+    AuvMeasurement,
+    FleetActuationRecord,
+    VehicleCommand,
+    VehicleMeasurement,
+)
 
 if TYPE_CHECKING:
     from rrmpc.plant.fleet_model import VehicleParams
@@ -75,18 +84,18 @@ def fleet_plant_from_scenario(data: dict[str, Any]) -> tuple["FleetPlant", list[
     return plant, buffers
 
 
-def actuate_auv(plant: AuvPlant, buffer: ActuatorBuffer, k: int) -> dict[str, Any]:
+def actuate_auv(plant: AuvPlant, buffer: ActuatorBuffer, k: int) -> AuvActuationRecord:
     """Step k at the actuator: the buffer's torque (2.24)/(2.25), saturation (2.19), the
-    physics to x(k+1). The record (plain types) is what the plant reports and the
-    recording stores; the in-process harness calls the same function."""
+    physics to x(k+1): the record the plant reports and the recording stores."""
     F_cmd, source = buffer.command(k)
     F_app, sat = saturate(F_cmd, plant.config.params)
     x_next = plant.step(F_app)
-    return {"F_commanded": F_cmd.tolist(), "F_applied": F_app.tolist(), "saturated": sat, "source": source,
-            "fresh": source == SOURCE_FRESH, "x_next": x_next.tolist(), "exhausted_total": buffer.exhausted_steps}
+    return AuvActuationRecord(F_commanded=F_cmd, F_applied=F_app, saturated=sat, source=source,
+                              fresh=source == SOURCE_FRESH, x_next=x_next, exhausted_total=buffer.exhausted_steps,
+                              late_packets=0)
 
 
-def actuate_fleet(plant: "FleetPlant", buffers: list[ActuatorBuffer], k: int) -> dict[str, Any]:
+def actuate_fleet(plant: "FleetPlant", buffers: list[ActuatorBuffer], k: int) -> FleetActuationRecord:
     """Step k of every vehicle: buffered torques, u = T/(M R), saturation and (3.1) inside
     FleetPlant.step; which vehicles saturated or left X at this step."""
     commands = [buf.command(k) for buf in buffers]
@@ -94,7 +103,60 @@ def actuate_fleet(plant: "FleetPlant", buffers: list[ActuatorBuffer], k: int) ->
     sat_before, viol_before = plant.input_saturations.copy(), plant.state_violations.copy()
     x_next = plant.step(np.array([T / (p.mass_kg * p.tire_radius_m) for T, p in zip(T_cmd, plant.params)]))
     limits = np.array([p.torque_limit_nm for p in plant.params])
-    return {"T_commanded": T_cmd.tolist(), "T_applied": np.clip(T_cmd, -limits, limits).tolist(),
-            "saturated": [bool(s) for s in plant.input_saturations > sat_before],
-            "state_violation": [bool(v) for v in plant.state_violations > viol_before],
-            "source": [int(c[1]) for c in commands], "x_next": x_next.tolist()}
+    return FleetActuationRecord(T_commanded=T_cmd, T_applied=np.clip(T_cmd, -limits, limits),
+                                saturated=plant.input_saturations > sat_before,
+                                state_violation=plant.state_violations > viol_before,
+                                source=np.array([int(c[1]) for c in commands]), x_next=x_next, late_packets=0)
+
+
+class AuvPlantCore:
+    """The AUV plant as the plant node drives it: sensor auv/sc, actuator auv/ca (chapter 2).
+
+    Parameters
+    ----------
+    plant : AuvPlant
+        The truth model (2.1)-(2.4) with disturbances.
+    buffer : ActuatorBuffer
+        The packet transmission buffer of (2.24)/(2.25) (or none, for `standard`).
+    """
+
+    command = AuvCommand
+
+    def __init__(self, plant: AuvPlant, buffer: ActuatorBuffer) -> None:
+        self.plant, self.buffer = plant, buffer
+        self.sample_period_s = plant.config.sample_period_s
+        self.actuators = {AUV_CA: buffer}
+
+    def measure(self) -> dict[str, AuvMeasurement]:
+        return {AUV_SC: AuvMeasurement(self.plant.measure())}
+
+    def actuate(self, k: int) -> AuvActuationRecord:
+        return actuate_auv(self.plant, self.buffer, k)
+
+
+class FleetPlantCore:
+    """The vehicles of (3.1) as the plant node drives them: veh/i/sc and veh/i/ca per vehicle.
+
+    Parameters
+    ----------
+    plant : FleetPlant
+        Every vehicle's truth model with its disturbance.
+    buffers : list of ActuatorBuffer
+        One actuator buffer per vehicle, in agent order.
+    sample_period_s : float
+        T_c (s).
+    """
+
+    command = VehicleCommand
+
+    def __init__(self, plant: "FleetPlant", buffers: list[ActuatorBuffer], sample_period_s: float) -> None:
+        self.plant, self.buffers = plant, buffers
+        self.sample_period_s = sample_period_s
+        self.actuators = {vehicle_edge(i, "ca"): buf for i, buf in enumerate(buffers, start=1)}
+
+    def measure(self) -> dict[str, VehicleMeasurement]:
+        x = self.plant.measure()
+        return {vehicle_edge(i, "sc"): VehicleMeasurement(x[i - 1]) for i in range(1, self.plant.n_agents + 1)}
+
+    def actuate(self, k: int) -> FleetActuationRecord:
+        return actuate_fleet(self.plant, self.buffers, k)

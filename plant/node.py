@@ -1,132 +1,96 @@
-"""Zenoh adapter of the plant role: `python -m rrmpc.plant.node --run-id RUN [--connect EP]`.
+"""The plant's node: sensors out, actuator packets in, physics on the clock.
 
-Per step k (DESIGN.md section 3), for the AUV (chapter 2):
-  tick(k, "sense")    the sensor publishes x(k) on tx(auv/sc)
-  rx(auv/ca)          a torque sequence stamped k arrives (unless jammed): into the buffer
-  tick(k, "actuate")  the buffer picks F(k) (2.24)/(2.25), saturates, the physics step to x(k+1)
-and for the fleet (chapter 3) the same per vehicle i on veh/i/sc and veh/i/ca, the
-vehicles of (3.1) stepping together.
+Per step k (DESIGN.md section 3), for every system:
+  tick(k, "sense")    each sensor publishes its measurement x(k) on its edge's tx key
+                      (AUV: auv/sc; fleet: veh/i/sc for every vehicle i)
+  rx(<ca edge>)       a command sequence stamped k arrives (unless jammed): into that
+                      edge's actuator buffer
+  tick(k, "actuate")  the buffers pick the inputs ((2.24)/(2.25) for the AUV), saturation,
+                      the physics step to x(k+1)
 A packet stamped for a step already actuated is late: dropped and counted (a deadline miss).
+The node is transport-free: it talks through a `RoleRuntime` over any bus.
 """
 
 from __future__ import annotations
 
-import argparse
-from typing import Any, Callable
+import dataclasses
+from typing import Any, Protocol
 
 import numpy as np
 
-from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
-from rrmpc.plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
-from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
+from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
 from rrmpc.wire.packets import PacketError, decode
-from rrmpc.wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
-from rrmpc.wire.session import zenoh_config_from_args
+from rrmpc.wire.runtime import Node, RoleRuntime
 
 
-class PlantLoop:
-    """The event loop shared by both systems: actuator packets in, clock ticks in."""
+class PlantCore(Protocol):
+    """What the plant node drives: a system's physics, sensors and actuator buffers."""
 
-    def __init__(self, rt: RoleRuntime, dt: float, buffers: dict[str, ActuatorBuffer], array: str,
-                 shape: tuple[int | None, ...]) -> None:
-        self.rt, self.dt, self.buffers = rt, dt, buffers
-        self.array, self.expected = array, {array: shape}
+    #: Sampling period delta (s); a packet of step k is stamped k * delta.
+    sample_period_s: float
+    #: Actuator buffer of every controller->actuator edge.
+    actuators: dict[str, ActuatorBuffer]
+    #: The declaration of the actuator packets (`rrmpc.wire.messages`): one array, the sequence.
+    command: type
+
+    def measure(self) -> dict[str, Any]:
+        """The measurement message of every sensor edge at the current step, in publication order."""
+
+    def actuate(self, k: int) -> Any:
+        """Step k at the actuators and the physics; the actuation record the plant reports
+        (a `rrmpc.wire.messages` declaration with a ``late_packets`` field)."""
+
+
+class PlantNode(Node):
+    """The plant role over a bus.
+
+    Parameters
+    ----------
+    rt : RoleRuntime
+        The plant's runtime.
+    core : PlantCore
+        The system's physics, sensors and buffers.
+    """
+
+    def __init__(self, rt: RoleRuntime, core: PlantCore) -> None:
+        super().__init__(rt)
+        self.core = core
+        self.expected = payload_shapes(core.command)
+        (self.command_array,) = self.expected
         self.actuated = -1  # last step actuated
         self.late = 0  # actuator packets that missed their deadline
-        for edge in buffers:
-            rt.subscribe(rt.keys.rx(edge), "ca")
+        for edge in core.actuators:
+            rt.subscribe(rt.keys.rx(edge), self.on_actuator_packet)
 
-    def sensor(self, edge: str, k: int, x: np.ndarray) -> None:
-        self.rt.send(edge, k, k * self.dt, {"x": x})
-
-    def on_actuator_packet(self, item: Inbound) -> None:
-        edge = self.rt.keys.edge_from_rx_key(item.key)  # subscribed per edge: always valid
+    def on_actuator_packet(self, key: str, payload: bytes) -> None:
+        rt = self.rt
+        edge = rt.keys.edge_from_rx_key(key)  # subscribed per edge: always valid
         try:
-            if edge not in self.buffers:
+            if edge not in self.core.actuators:
                 raise PacketError(f"no actuator listens on {edge}", "edge_mismatch")
-            pkt = decode(item.payload, run_id=self.rt.keys.run_id, edge=edge, k_now=self.actuated + 1,
+            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, k_now=self.actuated + 1,
                          max_past_steps=0, max_future_steps=1, expected=self.expected)
+            seq = np.asarray(pkt.arrays[self.command_array], dtype=float)
+            self.core.actuators[edge].receive(pkt.k, seq.reshape(seq.shape[0], -1))
         except (PacketError, ValueError) as exc:
             reason = exc.reason if isinstance(exc, PacketError) else str(exc)
             if isinstance(exc, PacketError) and exc.code == "past_step":
                 self.late += 1  # arrived after its actuation deadline
-            self.rt.drops.drop(edge, reason)
-            self.rt.status("drop", edge=edge, reason=reason)
+            rt.drops.drop(edge, reason)
+            rt.status("drop", edge=edge, reason=reason)
             return
-        seq = np.asarray(pkt.arrays[self.array], dtype=float)
-        self.buffers[edge].receive(pkt.k, seq.reshape(seq.shape[0], -1))
-        self.rt.status("received", edge=edge, k=pkt.k)
+        rt.status("received", edge=edge, k=pkt.k)
 
-    def run(self, sense: Callable[[int], dict[str, bool]], actuate: Callable[[int], dict[str, Any]]) -> None:
-        while True:
-            item = self.rt.next()
-            if item is None:
-                continue
-            if item.tag == "ca":
-                self.on_actuator_packet(item)
-                continue
-            msg = self.rt.control(item)
-            if msg is None:
-                continue
-            kind, body = msg
-            if kind == "stop":
-                return
-            if kind != "tick":
-                continue
-            k, phase = int(body["k"]), body["phase"]
-            if phase == "sense":
-                self.rt.status("phase_done", k=k, phase=phase, sent=sense(k))
-            elif phase == "actuate":
-                record = actuate(k)
-                self.actuated = k
-                record["late_packets"] = self.late
-                self.rt.status("phase_done", k=k, phase=phase, sent={}, record=record)
-
-
-def run_auv(rt: RoleRuntime, scn: Scenario) -> None:
-    plant, buffer = auv_plant_from_scenario(scn.data)
-    loop = PlantLoop(rt, plant.config.sample_period_s, {AUV_CA: buffer}, "F", (None, 3))
-
-    def sense(k: int) -> dict[str, bool]:
-        loop.sensor(AUV_SC, k, plant.measure())
-        return {AUV_SC: True}
-
-    def actuate(k: int) -> dict[str, Any]:
-        return actuate_auv(plant, buffer, k)
-
-    rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
-    loop.run(sense, actuate)
-
-
-def run_fleet(rt: RoleRuntime, scn: Scenario) -> None:
-    plant, buffers = fleet_plant_from_scenario(scn.data)
-    m = plant.n_agents
-    ca = {vehicle_edge(i, "ca"): buffers[i - 1] for i in range(1, m + 1)}
-    loop = PlantLoop(rt, scn.data["fleet"]["sample_period_s"], ca, "T", (None,))
-
-    def sense(k: int) -> dict[str, bool]:
-        x = plant.measure()
-        for i in range(1, m + 1):
-            loop.sensor(vehicle_edge(i, "sc"), k, x[i - 1])
-        return {vehicle_edge(i, "sc"): True for i in range(1, m + 1)}
-
-    def actuate(k: int) -> dict[str, Any]:
-        return actuate_fleet(plant, buffers, k)
-
-    rt.status("ready", pid=pid(), zid=str(rt.session.zid()))
-    loop.run(sense, actuate)
-
-
-def main(args: argparse.Namespace) -> None:
-    rt = RoleRuntime(ROLE_PLANT, args.run_id, zenoh_config_from_args(args))
-    try:
-        info = rt.fetch_scenario()
-        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
-        (run_auv if scn.system == "auv" else run_fleet)(rt, scn)
-    finally:
-        rt.close()
-
-
-if __name__ == "__main__":
-    run_role(main, role_arg_parser("rrmpc.plant.node", "The plant: physics, actuator buffers, sensors."))
+    def on_tick(self, k: int, phase: str) -> None:
+        rt = self.rt
+        if phase == "sense":
+            sent = {}
+            for edge, measurement in self.core.measure().items():
+                rt.send(edge, k, k * self.core.sample_period_s, payload_arrays(measurement))
+                sent[edge] = True
+            rt.status("phase_done", k=k, phase=phase, sent=sent)
+        elif phase == "actuate":
+            record = dataclasses.replace(self.core.actuate(k), late_packets=self.late)
+            self.actuated = k
+            rt.status("phase_done", k=k, phase=phase, sent={}, record=to_wire(record))

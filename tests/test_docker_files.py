@@ -156,11 +156,13 @@ def default(value: str) -> str:
 
 
 def expected_roles(scenario: str) -> dict[str, str]:
-    """role -> module, as the orchestrator waits for them (orchestrator/layout.py)."""
-    from rrmpc.orchestrator.layout import layout_for, role_module
+    """role -> module, as the orchestrator waits for them (the system's layout)."""
+    from rrmpc.orchestrator.runner import ROLE_MODULE
     from rrmpc.orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.system import system_of
 
-    return {role: role_module(role)[0] for role in layout_for(load_scenario(scenario).data).roles}
+    scn = load_scenario(scenario)
+    return {role: ROLE_MODULE for role in system_of(scn).layout(scn).roles}
 
 
 # --- compose files ---------------------------------------------------------
@@ -186,10 +188,7 @@ def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
     for service, role in SERVICE_ROLES[demo].items():
         args = argv(services[service])
         assert args[:3] == ["python", "-m", roles[role]], (service, args)
-        if role.startswith("controller/"):
-            assert option(args, "--role") == role, service
-        else:
-            assert "--role" not in args, service   # plant and attacker know their role
+        assert option(args, "--role") == role, service
 
 
 def test_default_method_fits_the_system(demo, services):
@@ -217,10 +216,10 @@ def test_role_commands_run_the_design_role_packages(services):
         args = argv(svc)
         assert args[:2] == ["python", "-m"], (service, args)
         module = args[2]
-        assert module.endswith(".node"), (service, module)
-        root, top = module.split(".")[:2]
-        assert root == "rrmpc", module
-        assert top in DESIGN_ROLE_PACKAGES and f"rrmpc.{top}" in packaged, module
+        assert module == "rrmpc.orchestrator.role", (service, module)
+    # The role packages of the design are installed under the rrmpc import root.
+    for top in DESIGN_ROLE_PACKAGES:
+        assert f"rrmpc.{top}" in packaged, top
         assert pyproject["tool"]["setuptools"]["package-dir"][f"rrmpc.{top}"] == top, top
         assert (ROOT / top / "__init__.py").is_file(), top
     orch = argv(services["orchestrator"])

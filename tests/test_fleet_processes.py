@@ -24,7 +24,7 @@ from runs import RRMPC, assert_identical, load_npz, rrmpc
 from rrmpc.agents.build import fleet_designs
 from rrmpc.orchestrator.fleet_recording import fleet_metrics
 from rrmpc.orchestrator.generate import fleet_scenario
-from rrmpc.orchestrator.harness import run_fleet_in_process
+from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenario import load_scenario
 
 @pytest.fixture(scope="module")
@@ -59,14 +59,13 @@ def test_fleet_lockstep_is_bit_identical_and_equals_harness(fleet_runs: list[Pat
     a, b = (load_npz(d / "trajectory.npz") for d in fleet_runs)
     assert_identical(a, b)
     scn = load_scenario("fleet-thesis").with_overrides(steps=60)
-    rec = run_fleet_in_process(scn)
-    np.savez(tmp_path / "h.npz", **rec.arrays(0.3))
+    np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
     assert_identical(a, load_npz(tmp_path / "h.npz"))
 
 
 def _metrics(scn) -> dict:
-    rec = run_fleet_in_process(scn)
-    return fleet_metrics(scn, rec.arrays(0.3), rec.solve_ms, 0.0, fleet_designs(scn.data))
+    sink = run_in_process(scn)
+    return fleet_metrics(scn, sink.arrays(), sink.rec.solve_ms, 0.0, fleet_designs(scn.data))
 
 
 def test_fleet_thesis_acceptance_numbers() -> None:

@@ -45,8 +45,7 @@ def test_lockstep_runs_are_bit_identical(two_runs: tuple[Path, Path]) -> None:
 
 def test_distributed_run_equals_in_process_harness(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
     scn = load_scenario("auv-long-dos").with_overrides(steps=80)
-    rec = run_in_process(scn)
-    np.savez(tmp_path / "harness.npz", **rec.arrays(scn.auv["sample_period_s"]))
+    np.savez(tmp_path / "harness.npz", **run_in_process(scn).arrays())
     assert_identical(load_npz(two_runs[0] / "trajectory.npz"), load_npz(tmp_path / "harness.npz"))
     # The attack really happened: some torque packets were dropped and the buffer replayed.
     traj = load_npz(two_runs[0] / "trajectory.npz")

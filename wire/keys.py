@@ -19,6 +19,8 @@ Edges are the attackable links, with canonical string ids:
 ``veh/<j>-><i>``   vehicle j's predicted sequence to vehicle i
 ``veh/<i>/ca``     vehicle i controller -> actuator
 ``veh/<i>/sc``     vehicle i sensor -> controller
+``<sys>/<link>``   an edge of another (plug-in) system, e.g. ``di/ca``:
+                   two lower-case chunks, the first not ``auv`` or ``veh``
 =================  =================================================
 
 Vehicle ids are 1-based positive integers written without leading zeros, so
@@ -49,6 +51,7 @@ __all__ = [
     "vehicle_edge",
     "parse_vehicle_edge",
     "vehicle_controller_role",
+    "MODE_PREFIX",
 ]
 
 ROOT = "rrmpc"
@@ -69,6 +72,12 @@ _VEHICLE_RE = re.compile(rf"veh/({_ID})/(ca|sc)")
 # Safe key chunk: excludes the Zenoh wildcards/specials * $ ? # and '@' (verbatim chunks).
 _SEGMENT_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 _MAX_ROLE_LEN = 128
+_PLUGIN_EDGE_RE = re.compile(r"([a-z][a-z0-9_]{0,31})/[a-z][a-z0-9_]{0,31}")
+_BUILTIN_NAMESPACES = ("auv", "veh")
+
+#: Channel name of a vehicle controller's dual-mode flag (3.12) on the control plane:
+#: ``mode:<role>`` (never attacked, so not an edge).
+MODE_PREFIX = "mode:"
 
 
 def validate_run_id(run_id: object) -> str:
@@ -129,9 +138,13 @@ def validate_edge(edge: object) -> str:
         return edge
     if parse_neighbour_edge(edge) is not None or parse_vehicle_edge(edge) is not None:
         return edge
+    plugin = _PLUGIN_EDGE_RE.fullmatch(edge)
+    if plugin is not None and plugin.group(1) not in _BUILTIN_NAMESPACES:
+        return edge
     shown = edge if len(edge) <= 80 else edge[:77] + "..."
     raise ValueError(
-        f"invalid edge {shown!r}: expected auv/ca, auv/sc, veh/<j>-><i>, veh/<i>/ca or veh/<i>/sc"
+        f"invalid edge {shown!r}: expected auv/ca, auv/sc, veh/<j>-><i>, veh/<i>/ca, veh/<i>/sc "
+        "or <system>/<link>"
     )
 
 

@@ -18,29 +18,19 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import queue
 import signal
 import sys
 import time
-from dataclasses import dataclass
 from typing import Any, Callable, NoReturn
 
 import zenoh
 
+from rrmpc.wire.bus import Bus, Handler, ZenohBus
 from rrmpc.wire.keys import Keys, validate_role, validate_run_id
 from rrmpc.wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
-from rrmpc.wire.session import ConfigError, add_zenoh_args, open_session
+from rrmpc.wire.session import ConfigError, add_zenoh_args
 
 log = logging.getLogger("rrmpc.role")
-
-
-@dataclass(frozen=True)
-class Inbound:
-    """One sample taken off the wire: which subscription, its key, its raw bytes."""
-
-    tag: str
-    key: str
-    payload: bytes
 
 
 class Stop(Exception):
@@ -48,33 +38,33 @@ class Stop(Exception):
 
 
 class RoleRuntime:
-    """Session, liveliness token, status publisher and a single-threaded inbox for one role."""
+    """One role's view of the bus: its keys, its status channel, its data sends, its drop counter.
 
-    def __init__(self, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0) -> None:
+    Parameters
+    ----------
+    role : str
+        The role name (``plant``, ``attacker``, ``controller/auv``, ``controller/veh/<i>``, ...).
+    run_id : str
+        The run every key lives under.
+    bus : Bus
+        The transport (`ZenohBus` in a role process, `MemoryBus` in the in-process harness).
+    zid : str
+        The transport's id of this role, reported in its "ready" message.
+    """
+
+    def __init__(self, role: str, run_id: str, bus: Bus, zid: str = "memory") -> None:
         self.role = validate_role(role)
         self.keys = Keys(validate_run_id(run_id))
-        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.bus = bus
+        self.zid = zid
         self.drops = DropCounter(logger=logging.getLogger(f"rrmpc.{role}"))
-        self.stopping = False
-        self.session = _open_with_retry(config, connect_timeout_s)
-        self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
-        self._status = self.session.declare_publisher(self.keys.status(self.role))
-        self._publishers: dict[str, Any] = {}
-        self._subscribers: list[Any] = []
-        self.subscribe(self.keys.clock(), "clock")
+        self.finished = False  # set by the node on the clock's "stop"
 
-    # -- wiring -----------------------------------------------------------------
-    def subscribe(self, key: str, tag: str) -> None:
-        def on_sample(sample: zenoh.Sample) -> None:
-            self.inbox.put(Inbound(tag, str(sample.key_expr), sample.payload.to_bytes()))
-
-        self._subscribers.append(self.session.declare_subscriber(key, on_sample))
+    def subscribe(self, key: str, handler: Handler) -> None:
+        self.bus.subscribe(key, handler)
 
     def publish(self, key: str, payload: bytes) -> None:
-        pub = self._publishers.get(key)
-        if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(key)
-        pub.put(payload)
+        self.bus.publish(key, payload)
 
     def send(self, edge: str, k: int, t_gen: float, arrays: dict[str, Any], meta: dict[str, Any] | None = None) -> None:
         """Publish this role's data packet for step k on the edge's tx key (the attacker's side)."""
@@ -83,49 +73,102 @@ class RoleRuntime:
         self.publish(self.keys.tx(edge), encode(packet))
 
     def status(self, kind: str, **body: Any) -> None:
-        self._status.put(encode_control(kind, body, self.keys.run_id))
+        self.publish(self.keys.status(self.role), encode_control(kind, body, self.keys.run_id))
 
-    def fetch_scenario(self, timeout_s: float = 30.0) -> dict[str, Any]:
-        """Ask the orchestrator for the resolved scenario (retried until it answers)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not self.stopping:
-            for reply in self.session.get(self.keys.scenario(), timeout=2.0):
-                if reply.ok is None:
-                    continue
-                try:
-                    kind, body = decode_control(reply.ok.payload.to_bytes(), self.keys.run_id)
-                except PacketError as exc:
-                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}") from None
-                if kind == "scenario":
-                    return body
-            time.sleep(0.2)
-        raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
+    def ready(self) -> None:
+        """Tell the orchestrator this role is wired and waits for the clock."""
+        self.status("ready", pid=os.getpid(), zid=self.zid)
 
-    def control(self, item: Inbound) -> tuple[str, dict[str, Any]] | None:
+    def control(self, key: str, payload: bytes) -> tuple[str, dict[str, Any]] | None:
         """Decode a control-plane message; a bad one is dropped and counted, never raised.
 
         The clock's own kinds are checked beyond the envelope: a "tick" needs an int
         ``k >= 0`` and a known ``phase``, a "stop" an optional string ``reason``.
         """
         try:
-            kind, body = decode_control(item.payload, self.keys.run_id)
+            kind, body = decode_control(payload, self.keys.run_id)
             _check_clock_body(kind, body)
         except PacketError as exc:
-            self.drops.drop(item.key, exc)
+            self.drops.drop(key, exc)
             return None
         return kind, body
 
-    def next(self, timeout_s: float = 0.2) -> Inbound | None:
-        try:
-            return self.inbox.get(timeout=timeout_s)
-        except queue.Empty:
-            return None
 
-    def close(self) -> None:
-        for sub in self._subscribers:
-            sub.undeclare()
-        self._token.undeclare()
-        self.session.close()
+class Node:
+    """Base of every role's node: listens to the clock, ends on "stop", hands ticks to `on_tick`.
+
+    Parameters
+    ----------
+    rt : RoleRuntime
+        The role's runtime; the node subscribes its handlers there.
+    """
+
+    def __init__(self, rt: RoleRuntime) -> None:
+        self.rt = rt
+        rt.subscribe(rt.keys.clock(), self.on_clock)
+
+    def on_clock(self, key: str, payload: bytes) -> None:
+        msg = self.rt.control(key, payload)
+        if msg is None:
+            return
+        kind, body = msg
+        if kind == "stop":
+            self.rt.finished = True
+        elif kind == "tick":
+            self.on_tick(int(body["k"]), str(body["phase"]))
+
+    def on_tick(self, k: int, phase: str) -> None:
+        """Step k's phase began (lockstep) or its wall-clock instant came (realtime)."""
+
+
+class ZenohRole:
+    """A role process's Zenoh side, as a context manager: bus, liveliness token, runtime.
+
+    Parameters
+    ----------
+    role, run_id : str
+        As for `RoleRuntime`.
+    config : zenoh.Config
+        The session's configuration.
+    connect_timeout_s : float
+        How long to retry reaching the router.
+    """
+
+    def __init__(self, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0) -> None:
+        keys = Keys(validate_run_id(run_id))
+        self.bus = ZenohBus(config, connect_timeout_s)
+        try:
+            self.bus.declare_token(keys.alive(validate_role(role)))
+            self.rt = RoleRuntime(role, run_id, self.bus, zid=self.bus.zid())
+        except BaseException:
+            self.bus.close()
+            raise
+
+    def __enter__(self) -> ZenohRole:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.bus.close()
+
+    def fetch_scenario(self, timeout_s: float = 30.0) -> dict[str, Any]:
+        """Ask the orchestrator for the resolved scenario (retried until it answers)."""
+        keys = self.rt.keys
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for payload in self.bus.query(keys.scenario(), timeout_s=2.0):
+                try:
+                    kind, body = decode_control(payload, keys.run_id)
+                except PacketError as exc:
+                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}") from None
+                if kind == "scenario":
+                    return body
+            time.sleep(0.2)
+        raise ConfigError(f"no orchestrator answered on {keys.scenario()} within {timeout_s:.0f} s")
+
+    def serve(self) -> None:
+        """Run the role's handlers until the clock says "stop"."""
+        while not self.rt.finished:
+            self.bus.dispatch(0.2)
 
 
 #: Phases a "tick" may announce: every phase orchestrator.runner drives (AUV: sense, control,
@@ -146,18 +189,6 @@ def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
     elif kind == "stop":
         if set(body) - {"reason"} or not isinstance(body.get("reason", ""), str):
             raise PacketError("malformed stop message", "bad_body")
-
-
-def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:
-    """Clients may start before the router listens (compose, manual launch): retry."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            return open_session(config)
-        except Exception as exc:  # zenoh raises ZError with a message; keep it to one line
-            if time.monotonic() > deadline:
-                raise ConfigError(f"cannot open the Zenoh session: {str(exc).splitlines()[0]}") from None
-            time.sleep(0.5)
 
 
 def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -195,6 +226,3 @@ def run_role(main: Callable[[argparse.Namespace], None], parser: argparse.Argume
         sys.exit(1)
     sys.exit(0)
 
-
-def pid() -> int:
-    return os.getpid()

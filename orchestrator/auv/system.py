@@ -1,0 +1,59 @@
+"""The AUV as a `System`: plant, remote controller and attacker proxy; phases sense, control, actuate."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from rrmpc.agents.build import auv_controller_from_scenario
+from rrmpc.agents.node import AuvControllerNode
+from rrmpc.attacker.build import attack_plan_from_scenario
+from rrmpc.attacker.core import AttackerCore
+from rrmpc.attacker.node import AttackerNode
+from rrmpc.orchestrator.recording import AuvSink
+from rrmpc.orchestrator.system import Layout
+from rrmpc.plant.build import AuvPlantCore, auv_plant_from_scenario
+from rrmpc.plant.node import PlantNode
+from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT
+from rrmpc.wire.runtime import Node, RoleRuntime
+
+
+class AuvSystem:
+    """Chapter 2: the AUV tracks a reference through the remote controller (Algorithm 1)."""
+
+    name = "auv"
+    summary_keys = ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations", "buffer_exhausted_steps",
+                    "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s")
+    headline = "pos_rmse_m"
+
+    def layout(self, scn: Any) -> Layout:
+        return Layout(
+            roles=(ROLE_PLANT, ROLE_CONTROLLER_AUV, ROLE_ATTACKER),
+            phases=(("sense", (ROLE_PLANT,)), ("control", (ROLE_CONTROLLER_AUV,)), ("actuate", (ROLE_PLANT,))),
+            receivers={AUV_SC: (ROLE_CONTROLLER_AUV,), AUV_CA: (ROLE_PLANT,)},
+        )
+
+    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
+        if role == ROLE_PLANT:
+            return PlantNode(rt, AuvPlantCore(*auv_plant_from_scenario(scn.data)))
+        if role == ROLE_ATTACKER:
+            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn.data)))
+        if role == ROLE_CONTROLLER_AUV:
+            return AuvControllerNode(rt, auv_controller_from_scenario(scn.data), scn.auv["sample_period_s"],
+                                     realtime=scn.clock == "realtime")
+        raise ValueError(f"unknown role {role!r} of an AUV run")
+
+    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+        """The AUV has no start-up findings of its own."""
+
+    def sink(self, scn: Any) -> AuvSink:
+        return AuvSink(scn)
+
+    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+        from rrmpc.orchestrator.figures import compare_figures  # the plotting stack only when asked
+
+        compare_figures(scn, runs, out_dir)
+
+
+SYSTEM = AuvSystem()

@@ -1,0 +1,197 @@
+"""The orchestrator's side of a run, transport-free: the clock, the step book, the recording.
+
+A `Conductor` publishes clock ticks and takes every role's status messages off the bus it
+is given; the same object runs a distributed run (over `ZenohBus`, in `runner`) and an
+in-process one (over `MemoryBus`, in `harness`). Only *waiting* differs: the runner pumps
+Zenoh's queue until a condition holds, the harness drains the memory bus.
+
+lockstep  per step k, the system's phases (AUV: sense, control, actuate; the fleet adds
+          mode), each a barrier: a phase ends when every participant said it is done, every
+          packet it sent has the attacker's decision, and every forwarded packet was
+          acknowledged by its receiver. So no packet is lost except by the attack
+          schedule, and the run is a pure function of scenario and seed. Receivers never
+          learn about the attack: they only see that a packet stamped k did not arrive
+          before the next phase (Remark 2).
+realtime  ticks at wall-clock times k delta (sense) and (k + deadline_fraction) delta
+          (actuate); whatever has not arrived by then is lost, whoever lost it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rrmpc.orchestrator.events import EventLog
+from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.status import check_status
+from rrmpc.orchestrator.system import Layout, Sink
+from rrmpc.wire.bus import Bus
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
+from rrmpc.wire.packets import PacketError, decode_control, encode_control
+
+#: ``wait(done, what, timeout_s)``: return once ``done()`` holds, or raise `RunError` naming ``what``.
+Wait = Callable[[Callable[[], bool], str, float], None]
+
+
+class RunError(RuntimeError):
+    """A run that cannot go on; the message is one line and names the cause."""
+
+
+@dataclass
+class StepBook:
+    """What the orchestrator has heard about each (role, step, phase) and (channel, step)."""
+
+    layout: Layout
+    done: dict[tuple[str, int, str], dict[str, Any]] = field(default_factory=dict)
+    decisions: dict[tuple[str, int], bool] = field(default_factory=dict)
+    received: set[tuple[str, int, str]] = field(default_factory=set)
+
+    def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
+        """Every role reported the phase done, every packet it sent on an attackable edge has
+        the attacker's decision, and every delivered packet was acknowledged by its receivers."""
+        for role in roles:
+            body = self.done.get((role, k, phase))
+            if body is None:
+                return False
+            for channel, sent in body.get("sent", {}).items():
+                if not sent:
+                    continue
+                if self.layout.attackable(channel):
+                    forwarded = self.decisions.get((channel, k))
+                    if forwarded is None:
+                        return False
+                    if not forwarded:
+                        continue
+                for receiver in self.layout.receivers.get(channel, ()):
+                    if (channel, k, receiver) not in self.received:
+                        return False
+        return True
+
+    def forget(self, k: int) -> None:
+        """Drop step k's entries once recorded (keeps the book small on long runs)."""
+        for key in [key for key in self.done if key[1] == k]:
+            del self.done[key]
+        for key in [key for key in self.decisions if key[1] == k]:
+            del self.decisions[key]
+        self.received = {r for r in self.received if r[1] != k}
+
+
+class Conductor:
+    """Clock out, status in, recording, over any bus.
+
+    Parameters
+    ----------
+    keys : Keys
+        The run's keys.
+    bus : Bus
+        Where ticks go and status messages come from.
+    layout : Layout
+        The run's roles and phases.
+    sink : Sink
+        The system's recording.
+    steps : int
+        Steps to run.
+    events : EventLog or None
+        ``events.jsonl``, if the run writes one.
+    progress : Progress or None
+        The progress line, if shown.
+    """
+
+    def __init__(self, keys: Keys, bus: Bus, layout: Layout, sink: Sink, steps: int, *,
+                 events: EventLog | None = None, progress: Progress | None = None) -> None:
+        self.keys, self.bus, self.layout, self.sink, self.steps = keys, bus, layout, sink, steps
+        self.events, self.progress = events, progress
+        self.book = StepBook(layout)
+        self.ready: dict[str, dict[str, Any]] = {}
+        self.applied: list[dict[str, Any]] = []
+        self.drops: list[dict[str, Any]] = []
+        self.overruns = 0
+        bus.subscribe(keys.status_all(), self.on_status)
+
+    # ------------------------------------------------------------------ inbound
+    def on_status(self, key: str, payload: bytes) -> None:
+        try:
+            role = self.keys.role_from_status_key(key)
+            if role not in self.layout.roles:
+                raise PacketError(f"status from unknown role {role!r}", "unknown_role")
+            kind, body = decode_control(payload, self.keys.run_id)
+            check_status(kind, body, self.sink.check)
+        except (PacketError, ValueError) as exc:
+            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc))
+            return
+        if kind == "ready":
+            self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
+        elif kind == "phase_done":
+            self.book.done[(role, body["k"], body["phase"])] = body
+        elif kind == "decision":
+            edge, k, fwd = body["edge"], body["k"], body["forwarded"]
+            self.book.decisions[(edge, k)] = fwd
+            self.applied.append({"edge": edge, "k": k, "forwarded": fwd})
+        elif kind == "received":
+            self.book.received.add((body["edge"], body["k"], role))
+        elif kind == "drop":
+            self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"]})
+            if self.events is not None:
+                self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"])
+        elif kind == "error":
+            raise RunError(f"role {role} failed: {body['message']}")
+
+    def drop(self, key: str, reason: str) -> None:
+        """A control-plane message the orchestrator itself could not use: count and log it."""
+        self.drops.append({"role": ROLE_ORCHESTRATOR, "key": key, "reason": reason})
+        if self.events is not None:
+            self.events.write("drop", role=ROLE_ORCHESTRATOR, key=key, reason=reason)
+
+    # ------------------------------------------------------------------ clock
+    def all_ready(self) -> bool:
+        return all(r in self.ready for r in self.layout.roles)
+
+    def tick(self, k: int, phase: str) -> None:
+        self.bus.publish(self.keys.clock(), encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id))
+
+    def stop(self, reason: str) -> None:
+        self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id))
+
+    def run_lockstep(self, wait: Wait, phase_timeout_s: float) -> None:
+        for k in range(self.steps):
+            for phase, roles in self.layout.phases:
+                self.tick(k, phase)
+                wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'", phase_timeout_s)
+            self.record_step(k)
+
+    def run_realtime(self, pump: Callable[[float], None], wait: Wait, deadline_fraction: float) -> None:
+        """Wall-clock ticks; ``pump(timeout_s)`` handles what arrives meanwhile."""
+        dt = self.sink.dt
+
+        def wait_until(t: float) -> None:
+            while True:
+                left = t - time.monotonic()
+                if left <= 0:
+                    return
+                pump(min(left, 0.05))
+
+        t0 = time.monotonic() + 0.2
+        for k in range(self.steps):
+            wait_until(t0 + k * dt)
+            self.tick(k, "sense")
+            wait_until(t0 + (k + deadline_fraction) * dt)
+            self.tick(k, "actuate")
+            wait(lambda: (ROLE_PLANT, k, "actuate") in self.book.done, f"step {k} actuation", 30.0)
+            if time.monotonic() > t0 + (k + 1) * dt:
+                self.overruns += 1
+            self.record_step(k)
+        wait_until(time.monotonic() + 2 * dt)  # late controller reports
+
+    # ------------------------------------------------------------------ recording
+    def record_step(self, k: int) -> None:
+        done = {(role, phase): body for (role, kk, phase), body in self.book.done.items() if kk == k}
+        dropped = {ch for (ch, kk), fwd in self.book.decisions.items() if kk == k and not fwd}
+        summary = self.sink.record(k, done, dropped)
+        if self.events is not None:
+            self.events.write("step", k=k, **summary)
+        if self.progress is not None:
+            self.progress.update(k + 1, **self.sink.progress_fields())
+        self.book.forget(k)
+

@@ -1,0 +1,99 @@
+"""The vehicle fleet as a `System`: plant, one controller per vehicle, attacker; phases sense, mode, control, actuate."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
+from rrmpc.agents.node import VehicleControllerNode
+from rrmpc.agents.theory import log_startup_warnings
+from rrmpc.attacker.build import attack_plan_from_scenario
+from rrmpc.attacker.core import AttackerCore
+from rrmpc.attacker.node import AttackerNode
+from rrmpc.orchestrator.fleet_recording import FleetSink
+from rrmpc.orchestrator.system import Layout
+from rrmpc.plant.build import FleetPlantCore, fleet_plant_from_scenario
+from rrmpc.plant.node import PlantNode
+from rrmpc.wire.keys import (
+    MODE_PREFIX,
+    ROLE_ATTACKER,
+    ROLE_PLANT,
+    neighbour_edge,
+    vehicle_controller_role,
+    vehicle_edge,
+)
+from rrmpc.wire.runtime import Node, RoleRuntime
+
+
+def _listeners(vehicles: list[dict[str, Any]], i: int) -> list[int]:
+    """The agents that receive from agent i (those with i in their N_j)."""
+    return [j for j, veh in enumerate(vehicles, start=1) if i in veh["neighbors"]]
+
+
+class FleetSystem:
+    """Chapter 3: distributed MPC of a vehicle fleet (Algorithm 2), one process per vehicle."""
+
+    name = "fleet"
+    summary_keys = ("ds_mean_m", "dv_mean_mps", "dual_mode_step", "final_in_omega_star", "attacked_edge_steps",
+                    "state_violations", "input_violations", "infeasible_solves", "solve_ms_p50", "solve_ms_p99",
+                    "wall_s")
+    headline = "ds_mean_m"
+
+    def layout(self, scn: Any) -> Layout:
+        vehicles = scn.data["fleet"]["vehicles"]
+        controllers = tuple(vehicle_controller_role(i) for i in range(1, len(vehicles) + 1))
+        receivers: dict[str, tuple[str, ...]] = {}
+        for i, veh in enumerate(vehicles, start=1):
+            me = vehicle_controller_role(i)
+            receivers[vehicle_edge(i, "sc")] = (me,)
+            receivers[vehicle_edge(i, "ca")] = (ROLE_PLANT,)
+            for j in veh["neighbors"]:
+                receivers[neighbour_edge(j, i)] = (me,)
+            receivers[MODE_PREFIX + me] = tuple(c for c in controllers if c != me)
+        return Layout(
+            roles=(ROLE_PLANT, *controllers, ROLE_ATTACKER),
+            phases=(("sense", (ROLE_PLANT,)), ("mode", controllers), ("control", controllers),
+                    ("actuate", (ROLE_PLANT,))),
+            receivers=receivers,
+        )
+
+    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
+        fleet = scn.data["fleet"]
+        if role == ROLE_PLANT:
+            plant, buffers = fleet_plant_from_scenario(scn.data)
+            return PlantNode(rt, FleetPlantCore(plant, buffers, fleet["sample_period_s"]))
+        if role == ROLE_ATTACKER:
+            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn.data)))
+        i = self._agent(role, scn)
+        vehicles = fleet["vehicles"]
+        controller = vehicle_controller_from_scenario(scn.data, i, vehicle_design_of(scn.data, i))
+        roles = [vehicle_controller_role(j) for j in range(1, len(vehicles) + 1)]
+        return VehicleControllerNode(rt, controller, i, roles, vehicles[i - 1]["neighbors"], _listeners(vehicles, i),
+                                     fleet["sample_period_s"], realtime=scn.clock == "realtime")
+
+    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+        """Every vehicle controller logs the theorem conditions its design fails (agents.theory)."""
+        if role not in (ROLE_PLANT, ROLE_ATTACKER):
+            i = self._agent(role, scn)
+            log_startup_warnings(scn.data, i, vehicle_design_of(scn.data, i), log)
+
+    def sink(self, scn: Any) -> FleetSink:
+        return FleetSink(scn)
+
+    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+        from rrmpc.orchestrator.fleet_figures import fleet_compare_figures  # the plotting stack only when asked
+
+        fleet_compare_figures(scn, runs, out_dir)
+
+    @staticmethod
+    def _agent(role: str, scn: Any) -> int:
+        m = len(scn.data["fleet"]["vehicles"])
+        for i in range(1, m + 1):
+            if role == vehicle_controller_role(i):
+                return i
+        raise ValueError(f"unknown role {role!r} of a fleet run with vehicles 1..{m}")
+
+
+SYSTEM = FleetSystem()

@@ -1,0 +1,152 @@
+"""A system is a plug-in of the orchestrator: the AUV (chapter 2), the fleet (chapter 3), the next one.
+
+The orchestrator, the in-process harness, the recording and the CLI know systems only
+through the `System` protocol below; nothing outside `registry()` asks which system a
+scenario is. A system says
+
+* which role processes a run has and how a lockstep step is cut into phases (`Layout`);
+* how to build each role's node from the scenario (`System.build_node`);
+* how the per-step reports become a recording and metrics (`Sink`), and its figures.
+
+Adding a system means writing one module that implements `System` and registering it:
+built-ins are listed in `BUILTIN`; others are named in the environment variable
+``RRMPC_SYSTEMS`` (``module:attribute`` entries separated by commas), which every role
+process inherits from the orchestrator, so all of a run's processes see the same registry.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from rrmpc.wire.keys import MODE_PREFIX
+from rrmpc.wire.runtime import Node, RoleRuntime
+
+#: Environment variable naming plug-in systems: ``module:attribute[,module:attribute...]``.
+SYSTEMS_ENV = "RRMPC_SYSTEMS"
+
+#: The built-in systems, as ``module:attribute``.
+BUILTIN = ("rrmpc.orchestrator.auv.system:SYSTEM", "rrmpc.orchestrator.fleet.system:SYSTEM")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The processes of a run and the phases of one lockstep step.
+
+    Attributes
+    ----------
+    roles : tuple of str
+        Every role process, in launch order.
+    phases : tuple of (str, tuple of str)
+        The phases of one step, in order, each with the roles that act in it.
+    receivers : dict of str to tuple of str
+        For every channel a packet can travel on, the roles that acknowledge it:
+        attackable edges (their packets need the attacker's decision) and control-plane
+        channels named ``mode:<role>`` (never attacked).
+    """
+
+    roles: tuple[str, ...]
+    phases: tuple[tuple[str, tuple[str, ...]], ...]
+    receivers: dict[str, tuple[str, ...]]
+
+    @staticmethod
+    def attackable(channel: str) -> bool:
+        return not channel.startswith(MODE_PREFIX)
+
+
+class Sink(Protocol):
+    """The recording side of a run: per-step reports in, `trajectory.npz` and metrics out."""
+
+    #: Sampling period of the recording (s).
+    dt: float
+
+    @property
+    def completed(self) -> int:
+        """Steps fully recorded so far."""
+
+    def check(self, phase: str, body: dict[str, Any]) -> None:
+        """Raise ``PacketError`` unless a "phase_done" body carries well-formed records."""
+
+    def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
+        """Record step k from ``done[(role, phase)]`` bodies and the channels dropped at k;
+        returns the step's summary for ``events.jsonl``."""
+
+    def progress_fields(self) -> dict[str, int]:
+        """Counters shown on the progress line."""
+
+    def arrays(self) -> dict[str, Any]:
+        """The recording so far, as the arrays of ``trajectory.npz``."""
+
+    def finish(self, out_dir: Path, wall_s: float) -> dict[str, Any]:
+        """Write the recording into ``out_dir``; return the metrics of ``metrics.json``."""
+
+
+class System(Protocol):
+    """What a system provides to the orchestrator (see the module docstring)."""
+
+    #: The value of ``[scenario].system``.
+    name: str
+    #: Metrics shown in the one-line summary of a run, and the one a comparison ranks by.
+    summary_keys: tuple[str, ...]
+    headline: str
+
+    def layout(self, scn: Any) -> Layout:
+        """The roles and lockstep phases of a run of ``scn``."""
+
+    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
+        """The node of ``role`` for ``scn``, wired to ``rt`` (any bus)."""
+
+    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+        """Findings a role process reports once at start (e.g. theorem conditions)."""
+
+    def sink(self, scn: Any) -> Sink:
+        """A fresh recording of a run of ``scn``."""
+
+    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+        """The figures of one run, or of several methods overlaid, into ``out_dir``."""
+
+
+_registry: dict[str, System] | None = None
+
+
+def registry() -> dict[str, System]:
+    """Every known system by name: the built-ins, then those named in ``RRMPC_SYSTEMS``."""
+    global _registry
+    if _registry is None:
+        found: dict[str, System] = {}
+        extra = [s.strip() for s in os.environ.get(SYSTEMS_ENV, "").split(",") if s.strip()]
+        for spec in (*BUILTIN, *extra):
+            system = _load(spec)
+            found[system.name] = system
+        _registry = found
+    return _registry
+
+
+def register(system: System) -> None:
+    """Add ``system`` to this process's registry (role processes need ``RRMPC_SYSTEMS``)."""
+    registry()[system.name] = system
+
+
+def system_of(scn: Any) -> System:
+    """The system that runs scenario ``scn`` (its ``[scenario].system``)."""
+    return get(scn.system)
+
+
+def get(name: str) -> System:
+    systems = registry()
+    if name not in systems:
+        raise ValueError(f"unknown system {name!r} (known: {', '.join(sorted(systems))})")
+    return systems[name]
+
+
+def _load(spec: str) -> System:
+    module_name, _, attr = spec.partition(":")
+    try:
+        obj: Any = getattr(importlib.import_module(module_name), attr or "SYSTEM")
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"{SYSTEMS_ENV}: cannot load system {spec!r}: {exc}") from None
+    return obj() if isinstance(obj, type) else obj  # type: ignore[no-any-return]
