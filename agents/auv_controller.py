@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig, Status
-from rrmpc.agents.reference import Reference
-from rrmpc.plant.auv_model import NF, NX, AuvParams
+from rrmpc.models.auv import NF, NX, AuvParams
+from rrmpc.models.reference import Reference
 
 
 @dataclass(frozen=True)

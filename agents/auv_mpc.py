@@ -68,12 +68,12 @@ from rrmpc.agents.error_model import (
     torque_from_tau,
 )
 from rrmpc.agents.ipopt import ipopt_options
-from rrmpc.agents.reference import Reference, reference_matrix
-from rrmpc.plant.auv_model import NF, NX, AuvParams, auv_xdot
+from rrmpc.models.auv import NF, NX, AuvParams, auv_xdot
+from rrmpc.models.reference import Reference, reference_matrix
 
 Formulation = Literal["force", "tau"]
 Status = Literal["optimal", "soft", "shifted", "zero"]
-NREF = 9  # rows of agents.reference.reference_matrix
+NREF = 9  # rows of models.reference.reference_matrix
 
 
 @dataclass(frozen=True)

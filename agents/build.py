@@ -10,8 +10,8 @@ import numpy as np
 
 from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
-from rrmpc.agents.reference import CircleReference, Reference, SineReference
-from rrmpc.plant.auv_model import AuvParams
+from rrmpc.models.auv import AuvParams
+from rrmpc.models.reference import CircleReference, Reference, SineReference
 
 if TYPE_CHECKING:
     from rrmpc.agents.fleet_design import VehicleDesign
@@ -97,7 +97,7 @@ def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
     """Agent i's terminal ingredients: K (DLQR, or [fleet].gain_k), P (Assumption 6), a
     verified eps (or [fleet].epsilon, still checked), Omega_i* of Theorem 2."""
     from rrmpc.agents.fleet_design import design_vehicle
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.models.fleet import vehicle_params_from_scenario
 
     fleet = data["fleet"]
     v = fleet["vehicles"][agent_id - 1]
@@ -113,7 +113,7 @@ def vehicle_controller_from_scenario(data: dict[str, Any], agent_id: int,
     """Agent i's controller for the scenario's method (DESIGN.md section 5)."""
     from rrmpc.agents.vehicle_controller import VehicleController
     from rrmpc.agents.vehicle_mpc import config_for_method
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.models.fleet import vehicle_params_from_scenario
 
     fleet = data["fleet"]
     veh = fleet["vehicles"][agent_id - 1]
@@ -153,7 +153,7 @@ def _finite_or_none(v: float) -> float | None:
 def vehicle_torque_sequence(out: "VehicleOutput", params: Any) -> np.ndarray:
     """The torques T = M R u of agent i's input sequence, as sent on veh/i/ca; row 0 is
     exactly the applied torque u_i(k) of the output."""
-    from rrmpc.plant.fleet_model import torque_from_input
+    from rrmpc.models.fleet import torque_from_input
 
     torques = np.array([torque_from_input(u, params) for u in out.inputs], dtype=float)
     torques[0] = out.torque

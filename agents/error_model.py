@@ -2,7 +2,7 @@
 and the torque transform (2.14)/(2.23) with its inverse.
 
 Pure functions, valid for numpy arrays and CasADi symbols alike. `ref` is one column of
-`agents.reference.reference_matrix`, i.e. the values of REFERENCE_FIELDS at one time:
+`models.reference.reference_matrix`, i.e. the values of REFERENCE_FIELDS at one time:
 (x_r, y_r, psi_r, u_r, v_r, r_r, u_r', v_r', r_r').
 
 Errata applied (DESIGN.md section 6, proved by tests/test_error_model.py):
@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.plant.auv_model import AuvParams, _abs, _ops, _stack, body_accelerations
+from rrmpc.models import ops
+from rrmpc.models.auv import AuvParams, body_accelerations
 
-# Row indices into a reference column (agents.reference.REFERENCE_FIELDS).
+# Row indices into a reference column (models.reference.REFERENCE_FIELDS).
 X_R, Y_R, PSI_R, U_R, V_R, R_R, DU_R, DV_R, DR_R = range(9)
 
 
@@ -50,12 +51,12 @@ def error_state(x: Any, ref: Any) -> Any:
     psi_e is not wrapped here; callers with numeric states shift psi by a multiple of
     2 pi first (see `align_heading`).
     """
-    m = _ops(x)
+    m = ops.ops(x)
     dx, dy = ref[X_R] - x[0], ref[Y_R] - x[1]
     psi = x[2]
     psi_e = ref[PSI_R] - psi
     c, s = m.cos(psi_e), m.sin(psi_e)
-    return _stack(
+    return ops.stack(
         [
             m.cos(psi) * dx + m.sin(psi) * dy,
             -m.sin(psi) * dx + m.cos(psi) * dy,
@@ -77,7 +78,7 @@ def align_heading(x: np.ndarray, psi_r: float) -> np.ndarray:
 
 def body_velocities(e: Any, ref: Any) -> tuple[Any, Any, Any]:
     """Invert (2.10): u = u_e + u_r cos(psi_e) - v_r sin(psi_e), v = v_e + u_r sin + v_r cos, r = r_e + r_r."""
-    m = _ops(e)
+    m = ops.ops(e)
     c, s = m.cos(e[2]), m.sin(e[2])
     u = e[3] + ref[U_R] * c - ref[V_R] * s
     v = e[4] + ref[U_R] * s + ref[V_R] * c
@@ -93,7 +94,7 @@ def error_dynamics(e: Any, tau: Any, ref: Any) -> Any:
     The kinematic lines are exact (no small-angle approximation is needed).
     """
     r_r = ref[R_R]
-    return _stack(
+    return ops.stack(
         [
             e[1] * r_r - e[3] + e[1] * e[5],
             -e[0] * r_r - e[4] - e[0] * e[5],
@@ -108,7 +109,7 @@ def error_dynamics(e: Any, tau: Any, ref: Any) -> Any:
 
 def reference_terms(e: Any, ref: Any) -> tuple[Any, Any, Any]:
     """The parts of (2.11) that do not come from the plant: e_v' = v_body' - (these)."""
-    m = _ops(e)
+    m = ops.ops(e)
     c, s, r_e = m.cos(e[2]), m.sin(e[2]), e[5]
     a_u = ref[DU_R] * c + ref[U_R] * s * r_e - ref[DV_R] * s + ref[V_R] * c * r_e
     a_v = ref[DU_R] * s - ref[U_R] * c * r_e + ref[DV_R] * c + ref[V_R] * s * r_e
@@ -121,10 +122,10 @@ def torque_from_tau(e: Any, tau: Any, ref: Any, p: AuvParams) -> Any:
     Mu, Mv, Mr = p.inertia_surge_kg, p.inertia_sway_kg, p.inertia_yaw_kgm2
     u, v, r = body_velocities(e, ref)
     a_u, a_v, a_r = reference_terms(e, ref)
-    F_u = -Mv * v * r + p.drag_lin_surge_kg_s * u + p.drag_quad_surge_kg_m * u * _abs(u) + Mu * (a_u + tau[0])
-    F_v = Mu * u * r + p.drag_lin_sway_kg_s * v + p.drag_quad_sway_kg_m * v * _abs(v) + Mv * (a_v + tau[1])
-    F_r = -(Mu - Mv) * u * v + p.drag_lin_yaw_kgm2_s * r + p.drag_quad_yaw_kgm2 * r * _abs(r) + Mr * (a_r + tau[2])
-    return _stack([F_u, F_v, F_r], e)
+    F_u = -Mv * v * r + p.drag_lin_surge_kg_s * u + p.drag_quad_surge_kg_m * u * ops.abs(u) + Mu * (a_u + tau[0])
+    F_v = Mu * u * r + p.drag_lin_sway_kg_s * v + p.drag_quad_sway_kg_m * v * ops.abs(v) + Mv * (a_v + tau[1])
+    F_r = -(Mu - Mv) * u * v + p.drag_lin_yaw_kgm2_s * r + p.drag_quad_yaw_kgm2 * r * ops.abs(r) + Mr * (a_r + tau[2])
+    return ops.stack([F_u, F_v, F_r], e)
 
 
 def tau_from_torque(e: Any, F: Any, ref: Any, p: AuvParams) -> Any:
@@ -132,26 +133,26 @@ def tau_from_torque(e: Any, F: Any, ref: Any, p: AuvParams) -> Any:
     u, v, r = body_velocities(e, ref)
     du, dv, dr = body_accelerations(u, v, r, F, p)
     a_u, a_v, a_r = reference_terms(e, ref)
-    return _stack([du - a_u, dv - a_v, dr - a_r], e)
+    return ops.stack([du - a_u, dv - a_v, dr - a_r], e)
 
 
 def thesis_torque_from_tau(e: Any, tau: Any, ref: Any, p: AuvParams) -> Any:
     """(2.23) exactly as printed, signs errors included; kept only to measure the erratum."""
-    m = _ops(e)
+    m = ops.ops(e)
     Mu, Mv, Mr = p.inertia_surge_kg, p.inertia_sway_kg, p.inertia_yaw_kgm2
     c, s = m.cos(e[2]), m.sin(e[2])
     u, v, r = body_velocities(e, ref)
     r_e = e[5]
     F_u = (
-        Mv * v * r - p.drag_lin_surge_kg_s * u - p.drag_quad_surge_kg_m * u * _abs(u)
+        Mv * v * r - p.drag_lin_surge_kg_s * u - p.drag_quad_surge_kg_m * u * ops.abs(u)
         + Mu * (-ref[DU_R] * c - ref[U_R] * s * r_e + ref[DV_R] * s - ref[V_R] * c * r_e) + Mu * tau[0]
     )
     F_v = (
-        -Mu * u * r - p.drag_lin_sway_kg_s * v - p.drag_quad_sway_kg_m * v * _abs(v)
+        -Mu * u * r - p.drag_lin_sway_kg_s * v - p.drag_quad_sway_kg_m * v * ops.abs(v)
         + Mv * (-ref[DU_R] * s + ref[U_R] * c * r_e - ref[DV_R] * c - ref[V_R] * s * r_e) + Mv * tau[1]
     )
-    F_r = (Mu - Mv) * u * v - p.drag_lin_yaw_kgm2_s * r - p.drag_quad_yaw_kgm2 * r * _abs(r) - Mr * tau[2]
-    return _stack([F_u, F_v, F_r], e)
+    F_r = (Mu - Mv) * u * v - p.drag_lin_yaw_kgm2_s * r - p.drag_quad_yaw_kgm2 * r * ops.abs(r) - Mr * tau[2]
+    return ops.stack([F_u, F_v, F_r], e)
 
 
 __all__ = [

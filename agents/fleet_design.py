@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 
 _IPOPT_QUIET = {
     "ipopt.print_level": 0,

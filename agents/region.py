@@ -44,7 +44,7 @@ import numpy as np
 from rrmpc.agents.fleet_design import VehicleDesign
 from rrmpc.agents.ipopt import ipopt_options
 from rrmpc.agents.vehicle_mpc import VehicleMpc, VehicleMpcConfig
-from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 
 RegionKind = Literal["shrinking", "proposed", "fused", "terminal"]
 KINDS: tuple[RegionKind, ...] = ("shrinking", "proposed", "fused")

@@ -255,7 +255,7 @@ def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDe
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
             from rrmpc.agents.region import FirstProblemFeasibility
-            from rrmpc.plant.build import vehicle_params_from_scenario
+            from rrmpc.models.fleet import vehicle_params_from_scenario
 
             kind = {"fused": "fused", "standard": None}.get(method, "proposed")
             x0 = np.array(vehicles[i - 1]["initial_state"], float)
@@ -336,7 +336,7 @@ def design_report(scenario_data: dict[str, Any], designs: list[VehicleDesign] | 
     """Every quantity of issue 4 per vehicle, beside the thesis's value, and every condition."""
     from rrmpc.agents.build import fleet_designs
     from rrmpc.agents.fleet_design import design_vehicle
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.models.fleet import vehicle_params_from_scenario
 
     designs = designs or fleet_designs(scenario_data)
     dmap = {i: d for i, d in enumerate(designs, start=1)}

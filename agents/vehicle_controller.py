@@ -41,7 +41,7 @@ from rrmpc.agents.vehicle_mpc import (
     VehicleMpcConfig,
     config_for_method,
 )
-from rrmpc.plant.fleet_model import NX, VehicleParams, torque_from_input
+from rrmpc.models.fleet import NX, VehicleParams, torque_from_input
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ import numpy as np
 
 from rrmpc.agents.fleet_design import VehicleDesign
 from rrmpc.agents.ipopt import ipopt_options
-from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
+from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 
 Constraint = Literal["proposed", "fused", "terminal"]
 NeighbourPolicy = Literal["lengthened", "zero"]

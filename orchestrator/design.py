@@ -61,7 +61,7 @@ def _jsonable(v: Any) -> Any:
 def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...] | None = None) -> dict[int, dict]:
     """{agent: {kind: RegionGrid}} for the three constraint types (or `kinds`)."""
     from rrmpc.agents.region import KINDS, FirstProblemFeasibility
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.models.fleet import vehicle_params_from_scenario
 
     fleet = scn.data["fleet"]
     params = vehicle_params_from_scenario(scn.data)
@@ -76,7 +76,7 @@ def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...]
 
 def region_summary(regs: dict[int, dict], scn: Scenario) -> dict[str, Any]:
     from rrmpc.agents.region import KIND_LABELS, box_area
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.models.fleet import vehicle_params_from_scenario
 
     params = vehicle_params_from_scenario(scn.data)
     agents = {}

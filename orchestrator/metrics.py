@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.agents.reference import reference_matrix
 from rrmpc.agents.build import reference_from_spec
+from rrmpc.models.reference import reference_matrix
 from rrmpc.orchestrator.scenario import Scenario
 from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
 

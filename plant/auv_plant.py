@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rrmpc.plant.auv_model import NF, NX, AuvParams, integrate_zoh
+from rrmpc.models.auv import NF, NX, AuvParams, integrate_zoh
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rrmpc.models.auv import AuvParams
+from rrmpc.models.fleet import vehicle_params_from_scenario
 from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
-from rrmpc.plant.auv_model import AuvParams
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
 
 if TYPE_CHECKING:
-    from rrmpc.plant.fleet_model import VehicleParams
     from rrmpc.plant.fleet_plant import FleetPlant
 
 
@@ -37,25 +37,6 @@ def auv_plant_from_scenario(data: dict[str, Any]) -> tuple[AuvPlant, ActuatorBuf
         exhausted_fallback=auv["buffer_exhausted"],
     )
     return plant, buffer
-
-
-def vehicle_params_from_scenario(data: dict[str, Any]) -> list["VehicleParams"]:
-    """Table 3.1-style parameters of every vehicle, in agent order (1-based ids)."""
-    from rrmpc.plant.fleet_model import VehicleParams
-
-    fleet = data["fleet"]
-    return [
-        VehicleParams(
-            mass_kg=v["mass_kg"],
-            drag_coeff=v["drag_coeff"],
-            tire_radius_m=v["tire_radius_m"],
-            torque_limit_nm=v["torque_limit_nm"],
-            sample_period_s=fleet["sample_period_s"],
-            position_limit_m=fleet["position_limit_m"],
-            velocity_limit_mps=fleet["velocity_limit_mps"],
-        )
-        for v in fleet["vehicles"]
-    ]
 
 
 def fleet_plant_from_scenario(data: dict[str, Any]) -> tuple["FleetPlant", list[ActuatorBuffer]]:

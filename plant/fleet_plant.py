@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rrmpc.plant.fleet_model import NX, THESIS_VEHICLES, VehicleParams, vehicle_step
+from rrmpc.models.fleet import NX, THESIS_VEHICLES, VehicleParams, vehicle_step
 
 
 @dataclass(frozen=True)

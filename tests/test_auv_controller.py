@@ -15,9 +15,9 @@ import pytest
 
 from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
-from rrmpc.agents.reference import SineReference, reference_matrix
+from rrmpc.models.auv import AuvParams
+from rrmpc.models.reference import SineReference, reference_matrix
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
-from rrmpc.plant.auv_model import AuvParams
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 
 X0 = np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0])
@@ -147,8 +147,8 @@ _DETERMINISM_SNIPPET = """
 import hashlib, numpy as np
 from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.auv_mpc import AuvMpcConfig
-from rrmpc.agents.reference import SineReference
-from rrmpc.plant.auv_model import AuvParams
+from rrmpc.models.auv import AuvParams
+from rrmpc.models.reference import SineReference
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 ctrl = AuvController(AuvMpcConfig(formulation={form!r}), AuvParams(), SineReference())
 plant = AuvPlant(AuvPlantConfig(), np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0]))

@@ -18,8 +18,9 @@ from rrmpc.agents.error_model import (
     thesis_torque_from_tau,
     torque_from_tau,
 )
-from rrmpc.agents.reference import CircleReference, SineReference, reference_matrix
-from rrmpc.plant.auv_model import AuvParams, auv_xdot, rk4
+from rrmpc.models.auv import AuvParams, auv_xdot
+from rrmpc.models.integrate import rk4
+from rrmpc.models.reference import CircleReference, SineReference, reference_matrix
 
 P = AuvParams()
 SAMPLES = 250

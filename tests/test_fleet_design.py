@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from rrmpc.agents.fleet_design import design_vehicle, dlqr, dlyap, linearise, lipschitz_constant, n_a_from, sqrtm_spd
-from rrmpc.plant.fleet_model import THESIS_VEHICLES, vehicle_step
+from rrmpc.models.fleet import THESIS_VEHICLES, vehicle_step
 
 THESIS_K = np.array([0.80, 1.62])
 THESIS_P = np.array([[2.23, 0.63], [0.63, 4.69]])

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from rrmpc.plant.fleet_model import THESIS_VEHICLES, VehicleParams, input_from_torque, torque_from_input, vehicle_step
+from rrmpc.models.fleet import THESIS_VEHICLES, VehicleParams, input_from_torque, torque_from_input, vehicle_step
 from rrmpc.plant.fleet_plant import (
     THESIS_INITIAL_STATES,
     THESIS_NEIGHBOURS,

@@ -13,7 +13,7 @@ import pytest
 from rrmpc.agents.fleet_design import design_vehicle
 from rrmpc.agents.vehicle_controller import VehicleController, VehicleOutput, config_for_method
 from rrmpc.agents.vehicle_mpc import VehicleMpcConfig
-from rrmpc.plant.fleet_model import THESIS_VEHICLES
+from rrmpc.models.fleet import THESIS_VEHICLES
 from rrmpc.plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant, thesis_disturbances
 
 N_A = 3

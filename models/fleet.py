@@ -29,6 +29,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rrmpc.models import ops
+
 STATE_NAMES = ("s", "v")
 STATE_UNITS = ("m", "m/s")
 NX = 2
@@ -75,10 +77,6 @@ THESIS_VEHICLES: tuple[VehicleParams, ...] = (
 )
 
 
-def _is_casadi(z: Any) -> bool:
-    return isinstance(z, (ca.SX, ca.MX, ca.DM))
-
-
 def vehicle_step(x: Any, u: Any, p: VehicleParams, w: Any = 0.0) -> Any:
     """One sampling period of (3.1) with the model of section 3.5.1:
 
@@ -91,12 +89,32 @@ def vehicle_step(x: Any, u: Any, p: VehicleParams, w: Any = 0.0) -> Any:
     s, v = x[0], x[1]
     T = p.sample_period_s
     c = p.drag_coeff / p.mass_kg
-    absv = ca.fabs(v) if _is_casadi(v) else np.abs(v)
+    absv = ops.abs(v)
     s_next = s + T * v
     v_next = v + T * (u - c * v * absv) + w
-    if _is_casadi(x) or _is_casadi(u) or _is_casadi(w):
+    if ops.is_casadi(x) or ops.is_casadi(u) or ops.is_casadi(w):
         return ca.vertcat(s_next, v_next)
     return np.array([s_next, v_next], dtype=float)
+
+
+def vehicle_params_from_scenario(data: dict[str, Any]) -> list[VehicleParams]:
+    """Table 3.1-style parameters of every vehicle, in agent order (1-based ids).
+
+    `data` is the resolved scenario tree (its ``fleet`` table with one entry per vehicle).
+    """
+    fleet = data["fleet"]
+    return [
+        VehicleParams(
+            mass_kg=v["mass_kg"],
+            drag_coeff=v["drag_coeff"],
+            tire_radius_m=v["tire_radius_m"],
+            torque_limit_nm=v["torque_limit_nm"],
+            sample_period_s=fleet["sample_period_s"],
+            position_limit_m=fleet["position_limit_m"],
+            velocity_limit_mps=fleet["velocity_limit_mps"],
+        )
+        for v in fleet["vehicles"]
+    ]
 
 
 def torque_from_input(u: Any, p: VehicleParams) -> Any:
@@ -118,5 +136,6 @@ __all__ = [
     "VehicleParams",
     "input_from_torque",
     "torque_from_input",
+    "vehicle_params_from_scenario",
     "vehicle_step",
 ]

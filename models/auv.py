@@ -26,8 +26,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import casadi as ca
 import numpy as np
+
+from rrmpc.models import ops
+from rrmpc.models.integrate import rk4
 
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
@@ -59,21 +61,6 @@ class AuvParams:
         return lo, hi
 
 
-def _ops(z: Any) -> Any:
-    """Pick the math namespace (numpy or casadi) for the operand."""
-    return ca if isinstance(z, (ca.SX, ca.MX, ca.DM)) else np
-
-
-def _abs(z: Any) -> Any:
-    return ca.fabs(z) if isinstance(z, (ca.SX, ca.MX, ca.DM)) else np.abs(z)
-
-
-def _stack(items: list[Any], like: Any) -> Any:
-    if isinstance(like, (ca.SX, ca.MX, ca.DM)):
-        return ca.vertcat(*items)
-    return np.array(items, dtype=float)
-
-
 def body_accelerations(u: Any, v: Any, r: Any, F: Any, p: AuvParams) -> tuple[Any, Any, Any]:
     """Body-frame accelerations of (2.4a)-(2.4c) without disturbance.
 
@@ -82,9 +69,9 @@ def body_accelerations(u: Any, v: Any, r: Any, F: Any, p: AuvParams) -> tuple[An
     r' = ((M_u - M_v) u v - N_r r - D_r r|r| + F_r) / M_r
     """
     Mu, Mv, Mr = p.inertia_surge_kg, p.inertia_sway_kg, p.inertia_yaw_kgm2
-    du = (Mv * v * r - p.drag_lin_surge_kg_s * u - p.drag_quad_surge_kg_m * u * _abs(u) + F[0]) / Mu
-    dv = (-Mu * u * r - p.drag_lin_sway_kg_s * v - p.drag_quad_sway_kg_m * v * _abs(v) + F[1]) / Mv
-    dr = ((Mu - Mv) * u * v - p.drag_lin_yaw_kgm2_s * r - p.drag_quad_yaw_kgm2 * r * _abs(r) + F[2]) / Mr
+    du = (Mv * v * r - p.drag_lin_surge_kg_s * u - p.drag_quad_surge_kg_m * u * ops.abs(u) + F[0]) / Mu
+    dv = (-Mu * u * r - p.drag_lin_sway_kg_s * v - p.drag_quad_sway_kg_m * v * ops.abs(v) + F[1]) / Mv
+    dr = ((Mu - Mv) * u * v - p.drag_lin_yaw_kgm2_s * r - p.drag_quad_yaw_kgm2 * r * ops.abs(r) + F[2]) / Mr
     return du, dv, dr
 
 
@@ -95,10 +82,10 @@ def auv_xdot(x: Any, F: Any, p: AuvParams, w: Any = (0.0, 0.0)) -> Any:
     [u', v', r'] from (2.4) plus the additive disturbances [w_x, w_y, 0]
     (Assumption 2: w_psi = 0).
     """
-    m = _ops(x)
+    m = ops.ops(x)
     psi, u, v, r = x[2], x[3], x[4], x[5]
     du, dv, dr = body_accelerations(u, v, r, F, p)
-    return _stack(
+    return ops.stack(
         [
             u * m.cos(psi) - v * m.sin(psi),
             u * m.sin(psi) + v * m.cos(psi),
@@ -109,15 +96,6 @@ def auv_xdot(x: Any, F: Any, p: AuvParams, w: Any = (0.0, 0.0)) -> Any:
         ],
         x,
     )
-
-
-def rk4(f: Callable[[Any, float], Any], x: Any, t: float, h: float) -> Any:
-    """One classical Runge-Kutta step of x' = f(x, t) from t to t + h."""
-    k1 = f(x, t)
-    k2 = f(x + 0.5 * h * k1, t + 0.5 * h)
-    k3 = f(x + 0.5 * h * k2, t + 0.5 * h)
-    k4 = f(x + h * k3, t + h)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def integrate_zoh(
