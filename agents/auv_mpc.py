@@ -69,6 +69,7 @@ from rrmpc.agents.error_model import (
 )
 from rrmpc.agents.ipopt import ipopt_options
 from rrmpc.models.auv import NF, NX, AuvParams, auv_xdot
+from rrmpc.models.integrate import rk4, rk4_stages
 from rrmpc.models.reference import Reference, reference_matrix
 
 Formulation = Literal["force", "tau"]
@@ -220,12 +221,12 @@ class AuvMpc:
         """x(t + delta) of (2.5) under F held, by M RK4 substeps."""
         h = self.config.sample_period_s / self.M
         p = self.params
-        for _ in range(self.M):
-            k1 = auv_xdot(x, F, p)
-            k2 = auv_xdot(x + 0.5 * h * k1, F, p)
-            k3 = auv_xdot(x + 0.5 * h * k2, F, p)
-            k4 = auv_xdot(x + h * k3, F, p)
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+        def f(z, _t):  # autonomous: F is held over the period
+            return auv_xdot(z, F, p)
+
+        for i in range(self.M):
+            x = rk4(f, x, i * h, h)
         return x
 
     def _step_error(self, e, tau, rr_fine, n):
@@ -239,11 +240,7 @@ class AuvMpc:
 
         for i in range(self.M):
             j = 2 * (n * self.M + i)
-            k1 = f(e, j)
-            k2 = f(e + 0.5 * h * k1, j + 1)
-            k3 = f(e + 0.5 * h * k2, j + 1)
-            k4 = f(e + h * k3, j + 2)
-            e = e + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            e = rk4_stages(f, e, h, j, j + 1, j + 2)  # stages at the samples j, j + 1 (twice), j + 2
         return e
 
     def _build(self) -> None:
