@@ -15,23 +15,23 @@ import logging
 
 from rrmpc.orchestrator.scenario import scenario_from_text
 from rrmpc.orchestrator.system import system_of
-from rrmpc.wire.runtime import ZenohRole, role_arg_parser, run_role
+from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 
 
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
-    with ZenohRole(args.role, args.run_id, zenoh_config_from_args(args)) as proc:
-        info = proc.fetch_scenario()
+    with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args)) as rt:
+        info = rt.fetch_scenario()
         scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
         system = system_of(scn)
         roles = system.layout(scn).roles
         if args.role not in roles:
             raise ValueError(f"role {args.role} is not part of this '{scn.system}' run (roles: {', '.join(roles)})")
         system.startup_checks(args.role, scn, logging.getLogger(f"rrmpc.{args.role}"))
-        system.build_node(args.role, proc.rt, scn)
-        proc.rt.ready()
-        proc.serve()
+        system.build_node(args.role, rt, scn)
+        rt.ready()
+        rt.serve()
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -22,7 +22,7 @@ import pytest
 from runs import RRMPC, assert_identical, load_npz, rrmpc
 
 from rrmpc.agents.build import fleet_designs
-from rrmpc.orchestrator.fleet_recording import fleet_metrics
+from rrmpc.orchestrator.fleet.recording import fleet_metrics
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenario import load_scenario

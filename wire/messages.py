@@ -1,9 +1,10 @@
 """Typed per-step messages: each declared once, its encoding and validation derived from it.
 
 A message is a frozen dataclass whose fields are scalars (``bool``, ``int``, ``float``,
-``float | None``, ``str``) or arrays declared with `array` (element kind and shape; a
-shape entry is a fixed length, ``None`` for any length >= 1, or a size name such as
-``"m"`` given when decoding). The producer builds the dataclass and sends `to_wire`; the
+``float | None``, ``str``, the latter optionally ``Annotated`` with `Choices`) or arrays
+``Annotated[np.ndarray, Array(kind, *shape)]`` (element kind and shape; a shape entry is a
+fixed length, ``None`` for any length >= 1, or a size name such as ``"m"`` given when
+decoding). The producer builds the dataclass and sends `to_wire`; the
 checker and the recorder both use `from_wire`, which validates every field against the
 declaration, so the three can never disagree on what a record holds.
 
@@ -17,7 +18,7 @@ import functools
 import types
 import typing
 from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
 
@@ -29,22 +30,27 @@ M = TypeVar("M")
 Dim = int | str | None
 
 
+class Array:
+    """An array field's declaration: element kind (bool, int or float) and shape (nested lists on the wire)."""
+
+    def __init__(self, kind: type, *shape: Dim) -> None:
+        self.kind, self.shape = kind, tuple(shape)
+
+
+class Choices:
+    """A string field's allowed values."""
+
+    def __init__(self, *options: str) -> None:
+        self.options = tuple(options)
+
+
 @dataclasses.dataclass(frozen=True)
-class ArraySpec:
-    """An array field: element kind (bool, int or float) and shape."""
-
-    kind: type
-    shape: tuple[Dim, ...]
-
-
-def array(kind: type, *shape: Dim) -> Any:
-    """Declare a dataclass field holding an array of ``kind`` with ``shape`` (a tuple of lists on the wire)."""
-    return dataclasses.field(metadata={"array": ArraySpec(kind, tuple(shape))})
-
-
-def choice(*options: str) -> Any:
-    """Declare a string field restricted to ``options``."""
-    return dataclasses.field(metadata={"choices": tuple(options)})
+class _Field:
+    name: str
+    base: Any  # the scalar type, or np.ndarray
+    optional: bool
+    array: Array | None
+    choices: tuple[str, ...] | None
 
 
 def to_wire(message: Any) -> dict[str, Any]:
@@ -61,16 +67,14 @@ def to_wire(message: Any) -> dict[str, Any]:
         Field name to plain value.
     """
     out: dict[str, Any] = {}
-    for f, hint in _fields(type(message)):
+    for f in _fields(type(message)):
         value = getattr(message, f.name)
-        spec = f.metadata.get("array")
-        if spec is not None:
-            out[f.name] = np.asarray(value, dtype=spec.kind).tolist()
-        elif value is None or hint is str:
+        if f.array is not None:
+            out[f.name] = np.asarray(value, dtype=f.array.kind).tolist()
+        elif value is None or f.base is str:
             out[f.name] = value
         else:
-            base = next(a for a in typing.get_args(hint) if a is not type(None)) if typing.get_args(hint) else hint
-            out[f.name] = base(value)  # numpy scalars to plain bool/int/float
+            out[f.name] = f.base(value)  # numpy scalars to plain bool/int/float
     return out
 
 
@@ -100,14 +104,14 @@ def from_wire(cls: type[M], body: object, sizes: Mapping[str, int] | None = None
     if not isinstance(body, dict):
         raise _bad(f"{name} is not a map")
     fields = _fields(cls)
-    unknown = set(body) - {f.name for f, _ in fields}
+    unknown = set(body) - {f.name for f in fields}
     if unknown:
         raise _bad(f"{name} has unknown fields {sorted(map(str, unknown))!r:.60}")
     values: dict[str, Any] = {}
-    for f, hint in fields:
+    for f in fields:
         if f.name not in body:
             raise _bad(f"{name} lacks '{f.name}'")
-        values[f.name] = _check(name, f, hint, body[f.name], sizes or {})
+        values[f.name] = _check(f, body[f.name], sizes or {})
     return cls(**values)
 
 
@@ -116,9 +120,21 @@ def _bad(what: str) -> PacketError:
 
 
 @functools.cache
-def _fields(cls: type) -> tuple[tuple[dataclasses.Field[Any], Any], ...]:
-    hints = typing.get_type_hints(cls)
-    return tuple((f, hints[f.name]) for f in dataclasses.fields(cls))
+def _fields(cls: type) -> tuple[_Field, ...]:
+    hints = typing.get_type_hints(cls, include_extras=True)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint, extras = hints[f.name], ()
+        if typing.get_origin(hint) is typing.Annotated:
+            hint, *rest = typing.get_args(hint)
+            extras = tuple(rest)
+        args = typing.get_args(hint)
+        optional = isinstance(hint, types.UnionType) and type(None) in args
+        base = next(a for a in args if a is not type(None)) if optional else hint
+        array_ = next((e for e in extras if isinstance(e, Array)), None)
+        choices = next((e.options for e in extras if isinstance(e, Choices)), None)
+        out.append(_Field(f.name, base, optional, array_, choices))
+    return tuple(out)
 
 
 def _is_int(v: object) -> bool:
@@ -133,24 +149,20 @@ _SCALAR = {bool: (lambda v: isinstance(v, bool), "a bool"), int: (_is_int, "an i
            float: (_is_num, "a number"), str: (lambda v: isinstance(v, str), "a string")}
 
 
-def _check(name: str, f: dataclasses.Field[Any], hint: Any, value: object, sizes: Mapping[str, int]) -> Any:
-    spec = f.metadata.get("array")
-    if spec is not None:
-        return _check_array(name, f.name, spec, value, sizes)
-    optional = isinstance(hint, types.UnionType) and type(None) in typing.get_args(hint)
-    base = next(a for a in typing.get_args(hint) if a is not type(None)) if optional else hint
-    if optional and value is None:
+def _check(f: _Field, value: object, sizes: Mapping[str, int]) -> Any:
+    if f.array is not None:
+        return _check_array(f.name, f.array, value, sizes)
+    if f.optional and value is None:
         return None
-    ok, what = _SCALAR[base]
+    ok, what = _SCALAR[f.base]
     if not ok(value):
-        raise _bad(f"'{f.name}' is not {what}{' or nil' if optional else ''}")
-    choices = f.metadata.get("choices")
-    if choices is not None and value not in choices:
-        raise _bad(f"'{f.name}' {value!r:.40} is not one of {', '.join(choices)}")
-    return float(value) if base is float else value  # type: ignore[arg-type]
+        raise _bad(f"'{f.name}' is not {what}{' or nil' if f.optional else ''}")
+    if f.choices is not None and value not in f.choices:
+        raise _bad(f"'{f.name}' {value!r:.40} is not one of {', '.join(f.choices)}")
+    return float(value) if f.base is float else value  # type: ignore[arg-type]
 
 
-def _check_array(name: str, field: str, spec: ArraySpec, value: object, sizes: Mapping[str, int]) -> np.ndarray:
+def _check_array(field: str, spec: Array, value: object, sizes: Mapping[str, int]) -> np.ndarray:
     ok, what = _SCALAR[spec.kind]
 
     def walk(v: object, depth: int) -> None:
@@ -182,35 +194,35 @@ def _shape_text(shape: tuple[Dim, ...], sizes: Mapping[str, int]) -> str:
 class AuvMeasurement:
     """auv/sc: the AUV's state x(k) = (x, y, psi, u, v, r) [m, m, rad, m/s, m/s, rad/s]."""
 
-    x: np.ndarray = array(float, 6)
+    x: Annotated[np.ndarray, Array(float, 6)]
 
 
 @dataclasses.dataclass(frozen=True)
 class AuvCommand:
     """auv/ca: the whole predicted torque sequence F^a(.|k), one row (X, Y, N) [N, N, N m] per step."""
 
-    F: np.ndarray = array(float, None, 3)
+    F: Annotated[np.ndarray, Array(float, None, 3)]
 
 
 @dataclasses.dataclass(frozen=True)
 class VehicleMeasurement:
     """veh/i/sc: vehicle i's state x_i(k) = (s, v) [m, m/s] (deviation from its set point)."""
 
-    x: np.ndarray = array(float, 2)
+    x: Annotated[np.ndarray, Array(float, 2)]
 
 
 @dataclasses.dataclass(frozen=True)
 class VehicleCommand:
     """veh/i/ca: vehicle i's torque sequence T = M R u [N m], row 0 the torque of step k."""
 
-    T: np.ndarray = array(float, None)
+    T: Annotated[np.ndarray, Array(float, None)]
 
 
 @dataclasses.dataclass(frozen=True)
 class NeighbourSequence:
     """veh/j->i: agent j's lengthened state sequence x_j^l(.|k) of (3.9), N + N_a + 1 rows."""
 
-    x: np.ndarray = array(float, "length", 2)
+    x: Annotated[np.ndarray, Array(float, "length", 2)]
 
 
 def payload_shapes(cls: type, sizes: Mapping[str, int] | None = None) -> dict[str, tuple[int | None, ...]]:
@@ -230,15 +242,15 @@ def payload_shapes(cls: type, sizes: Mapping[str, int] | None = None) -> dict[st
     """
     sizes = sizes or {}
     out: dict[str, tuple[int | None, ...]] = {}
-    for f, _hint in _fields(cls):
-        spec: ArraySpec = f.metadata["array"]
-        out[f.name] = tuple(sizes[d] if isinstance(d, str) else d for d in spec.shape)
+    for f in _fields(cls):
+        assert f.array is not None, f"{cls.__name__}.{f.name} is not an array"
+        out[f.name] = tuple(sizes[d] if isinstance(d, str) else d for d in f.array.shape)
     return out
 
 
 def payload_arrays(message: Any) -> dict[str, np.ndarray]:
     """The arrays of a data-packet message, as `RoleRuntime.send` takes them."""
-    return {f.name: np.asarray(getattr(message, f.name), dtype=float) for f, _ in _fields(type(message))}
+    return {f.name: np.asarray(getattr(message, f.name), dtype=float) for f in _fields(type(message))}
 
 
 # ----------------------------------------------------------------------------- phase records
@@ -252,24 +264,24 @@ AUV_CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero":
 class AuvControlRecord:
     """The AUV controller's step k: how (2.18) was solved and the sequence it sent."""
 
-    status: str = choice(*(s for s in AUV_CONTROL_STATUS if s != "none"))
+    status: Annotated[str, Choices(*(s for s in AUV_CONTROL_STATUS if s != "none"))]
     hard_infeasible: bool
     iterations: int
     cost: float | None
     solve_ms: float
-    torque_sequence: np.ndarray = array(float, None, 3)
+    torque_sequence: Annotated[np.ndarray, Array(float, None, 3)]
 
 
 @dataclasses.dataclass(frozen=True)
 class AuvActuationRecord:
     """The AUV actuator and physics at step k: (2.24)/(2.25), saturation (2.19), x(k+1)."""
 
-    F_commanded: np.ndarray = array(float, 3)
-    F_applied: np.ndarray = array(float, 3)
+    F_commanded: Annotated[np.ndarray, Array(float, 3)]
+    F_applied: Annotated[np.ndarray, Array(float, 3)]
     saturated: bool
     source: int
     fresh: bool
-    x_next: np.ndarray = array(float, 6)
+    x_next: Annotated[np.ndarray, Array(float, 6)]
     exhausted_total: int
     late_packets: int
 
@@ -280,7 +292,7 @@ class VehicleControlRecord:
 
     u0: float
     torque: float
-    mode: str = choice("mpc", "feedback")
+    mode: Annotated[str, Choices("mpc", "feedback")]
     status: str
     hard_infeasible: bool
     iterations: int
@@ -294,10 +306,10 @@ class VehicleControlRecord:
 class FleetActuationRecord:
     """Every vehicle's actuator and (3.1) at step k (m vehicles)."""
 
-    T_commanded: np.ndarray = array(float, "m")
-    T_applied: np.ndarray = array(float, "m")
-    saturated: np.ndarray = array(bool, "m")
-    state_violation: np.ndarray = array(bool, "m")
-    source: np.ndarray = array(int, "m")
-    x_next: np.ndarray = array(float, "m", 2)
+    T_commanded: Annotated[np.ndarray, Array(float, "m")]
+    T_applied: Annotated[np.ndarray, Array(float, "m")]
+    saturated: Annotated[np.ndarray, Array(bool, "m")]
+    state_violation: Annotated[np.ndarray, Array(bool, "m")]
+    source: Annotated[np.ndarray, Array(int, "m")]
+    x_next: Annotated[np.ndarray, Array(float, "m", 2)]
     late_packets: int

@@ -1,8 +1,9 @@
-"""The thin Zenoh plumbing every role process shares.
+"""A role's runtime over a bus, the base of every node, and a role process's entry helpers.
 
-A role process (plant, controller, attacker) is a pure core driven by one event loop:
-Zenoh callbacks only push raw samples into a queue, and the main thread handles them one
-by one, so a role's behaviour never depends on Zenoh's thread scheduling.
+A node (plant, controller, attacker) is a class whose member handlers react to messages;
+it talks only through its `RoleRuntime`, which stands on a `rrmpc.wire.bus.Bus`: Zenoh in
+a role process (`RoleRuntime.join`: own session and liveliness token, handlers run one at
+a time on the main thread), memory in the in-process harness.
 
 Protocol of the control plane (never attacked; DESIGN.md section 2-3):
 
@@ -59,6 +60,73 @@ class RoleRuntime:
         self.zid = zid
         self.drops = DropCounter(logger=logging.getLogger(f"rrmpc.{role}"))
         self.finished = False  # set by the node on the clock's "stop"
+        self._owned: ZenohBus | None = None
+
+    @classmethod
+    def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0) -> RoleRuntime:
+        """A role process's runtime: its own Zenoh session and liveliness token.
+
+        Use it as a context manager (``with RoleRuntime.join(...) as rt:``): leaving the
+        block closes the session, which also withdraws the token.
+
+        Parameters
+        ----------
+        role, run_id : str
+            As for the constructor.
+        config : zenoh.Config
+            The session's configuration.
+        connect_timeout_s : float
+            How long to retry reaching the router.
+
+        Returns
+        -------
+        RoleRuntime
+            The runtime, owning its `ZenohBus`.
+        """
+        keys = Keys(validate_run_id(run_id))
+        bus = ZenohBus(config, connect_timeout_s)
+        try:
+            bus.declare_token(keys.alive(validate_role(role)))
+            rt = cls(role, run_id, bus, zid=bus.zid())
+        except BaseException:
+            bus.close()
+            raise
+        rt._owned = bus
+        return rt
+
+    def __enter__(self) -> RoleRuntime:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._owned is not None:
+            self._owned.close()
+            self._owned = None
+
+    def fetch_scenario(self, timeout_s: float = 30.0) -> dict[str, Any]:
+        """Ask the orchestrator for the resolved scenario (retried until it answers)."""
+        bus = self._zenoh()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for payload in bus.query(self.keys.scenario(), timeout_s=2.0):
+                try:
+                    kind, body = decode_control(payload, self.keys.run_id)
+                except PacketError as exc:
+                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}") from None
+                if kind == "scenario":
+                    return body
+            time.sleep(0.2)
+        raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
+
+    def serve(self) -> None:
+        """Run the role's handlers until the clock says "stop"."""
+        bus = self._zenoh()
+        while not self.finished:
+            bus.dispatch(0.2)
+
+    def _zenoh(self) -> ZenohBus:
+        if not isinstance(self.bus, ZenohBus):
+            raise TypeError("only a runtime over Zenoh fetches its scenario or serves a process")
+        return self.bus
 
     def subscribe(self, key: str, handler: Handler) -> None:
         self.bus.subscribe(key, handler)
@@ -119,56 +187,6 @@ class Node:
 
     def on_tick(self, k: int, phase: str) -> None:
         """Step k's phase began (lockstep) or its wall-clock instant came (realtime)."""
-
-
-class ZenohRole:
-    """A role process's Zenoh side, as a context manager: bus, liveliness token, runtime.
-
-    Parameters
-    ----------
-    role, run_id : str
-        As for `RoleRuntime`.
-    config : zenoh.Config
-        The session's configuration.
-    connect_timeout_s : float
-        How long to retry reaching the router.
-    """
-
-    def __init__(self, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0) -> None:
-        keys = Keys(validate_run_id(run_id))
-        self.bus = ZenohBus(config, connect_timeout_s)
-        try:
-            self.bus.declare_token(keys.alive(validate_role(role)))
-            self.rt = RoleRuntime(role, run_id, self.bus, zid=self.bus.zid())
-        except BaseException:
-            self.bus.close()
-            raise
-
-    def __enter__(self) -> ZenohRole:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.bus.close()
-
-    def fetch_scenario(self, timeout_s: float = 30.0) -> dict[str, Any]:
-        """Ask the orchestrator for the resolved scenario (retried until it answers)."""
-        keys = self.rt.keys
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for payload in self.bus.query(keys.scenario(), timeout_s=2.0):
-                try:
-                    kind, body = decode_control(payload, keys.run_id)
-                except PacketError as exc:
-                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}") from None
-                if kind == "scenario":
-                    return body
-            time.sleep(0.2)
-        raise ConfigError(f"no orchestrator answered on {keys.scenario()} within {timeout_s:.0f} s")
-
-    def serve(self) -> None:
-        """Run the role's handlers until the clock says "stop"."""
-        while not self.rt.finished:
-            self.bus.dispatch(0.2)
 
 
 #: Phases a "tick" may announce: every phase orchestrator.runner drives (AUV: sense, control,

@@ -11,7 +11,7 @@ from rrmpc.agents.node import AuvControllerNode
 from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
-from rrmpc.orchestrator.recording import AuvSink
+from rrmpc.orchestrator.auv.recording import AuvSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import AuvPlantCore, auv_plant_from_scenario
 from rrmpc.plant.node import PlantNode
@@ -51,7 +51,7 @@ class AuvSystem:
         return AuvSink(scn)
 
     def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
-        from rrmpc.orchestrator.figures import compare_figures  # the plotting stack only when asked
+        from rrmpc.orchestrator.auv.figures import compare_figures  # the plotting stack only when asked
 
         compare_figures(scn, runs, out_dir)
 

@@ -12,7 +12,7 @@ from rrmpc.agents.theory import log_startup_warnings
 from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
-from rrmpc.orchestrator.fleet_recording import FleetSink
+from rrmpc.orchestrator.fleet.recording import FleetSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import FleetPlantCore, fleet_plant_from_scenario
 from rrmpc.plant.node import PlantNode
@@ -83,7 +83,7 @@ class FleetSystem:
         return FleetSink(scn)
 
     def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
-        from rrmpc.orchestrator.fleet_figures import fleet_compare_figures  # the plotting stack only when asked
+        from rrmpc.orchestrator.fleet.figures import fleet_compare_figures  # the plotting stack only when asked
 
         fleet_compare_figures(scn, runs, out_dir)
 

@@ -138,7 +138,7 @@ class AuvSink:
                 "infeasible": int(self.rec.hard_infeasible[:n].sum())}
 
     def finish(self, out_dir: Path, wall_s: float) -> dict[str, Any]:
-        from rrmpc.orchestrator.metrics import auv_metrics
+        from rrmpc.orchestrator.auv.metrics import auv_metrics
 
         self.rec.save(out_dir, self.dt)
         metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
