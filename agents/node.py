@@ -47,7 +47,8 @@ from rrmpc.wire.keys import (
     vehicle_controller_role,
     vehicle_edge,
 )
-from rrmpc.wire.packets import PacketError, decode, encode_control
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode, encode_control
 from rrmpc.wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 

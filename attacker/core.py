@@ -24,7 +24,7 @@ any canonical id            itself, e.g. ``veh/2->1``
 
 Agent ids are 1-based without leading zeros.  A malformed selector, or one that
 matches no edge of the scenario, is a :class:`SelectorError` (a
-:class:`~attacker.schedules.ScheduleError`) with a one-line message.
+:class:`~rrmpc.wire.errors.ScheduleError`) with a one-line message.
 
 Randomness: for rule r (0-based) and edge e the schedule is drawn with
 ``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r, crc32(e))))``,
@@ -47,14 +47,13 @@ import numpy as np
 from rrmpc.attacker.schedules import (
     FrequencyDurationSchedule,
     Schedule,
-    ScheduleError,
     run_lengths,
     schedule_from_dict,
 )
+from rrmpc.wire.errors import ScheduleError, SelectorError
 from rrmpc.wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_edge
 
 __all__ = [
-    "SelectorError",
     "expand_selector",
     "edge_stream",
     "AttackPlan",
@@ -69,10 +68,6 @@ _ANY = rf"(\*|{_ID})"
 _FLEET_RE = re.compile(rf"(?:veh/)?{_ANY}->(?:veh/)?{_ANY}")
 _AGENT_RE = re.compile(rf"agent:({_ID})")
 _LOOP_RE = re.compile(rf"veh/{_ANY}/(ca|sc)")
-
-
-class SelectorError(ScheduleError):
-    """A malformed edge selector, or one that matches no edge of the scenario."""
 
 
 def _show(v: Any) -> str:

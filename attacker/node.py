@@ -15,7 +15,8 @@ from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.orchestrator.scenario import scenario_from_text
 from rrmpc.wire.keys import ROLE_ATTACKER
-from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode
 from rrmpc.wire.runtime import RoleRuntime, pid, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 

@@ -58,8 +58,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from rrmpc.wire.errors import ScheduleError
+
 __all__ = [
-    "ScheduleError",
     "Schedule",
     "IntervalsSchedule",
     "BoundedRandomSchedule",
@@ -74,10 +75,6 @@ __all__ = [
 
 #: Absolute tolerance of the (3.8) check (float arithmetic on alpha, gamma).
 A7_TOL = 1e-9
-
-
-class ScheduleError(ValueError):
-    """A bad attack configuration; the message is one line and names the key."""
 
 
 # ---------------------------------------------------------------------------

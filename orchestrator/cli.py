@@ -20,11 +20,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from rrmpc.orchestrator.scenario import AUV_METHODS, CLOCKS, ConfigError, Scenario, builtin_names, load_scenario
-
-
-class CliError(Exception):
-    """Bad command-line input: exit code 2 with this one line."""
+from rrmpc.orchestrator.scenario import AUV_METHODS, CLOCKS, Scenario, builtin_names, load_scenario
+from rrmpc.wire.errors import CliError, ConfigError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -134,13 +131,14 @@ def _default_out(scn: Scenario) -> Path:
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
              launch: str = "local", listen: str | None = None) -> dict[str, Any]:
     """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
-    from rrmpc.orchestrator.runner import Orchestrator, RunError
+    from rrmpc.orchestrator.runner import Orchestrator
+    from rrmpc.wire.errors import RunError
 
     if args.in_process:
         _execute_in_process(scn, out)
     else:
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
-        from rrmpc.wire.session import ConfigError as ZenohConfigError
+        from rrmpc.wire.errors import ZenohConfigError
 
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
@@ -216,7 +214,8 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from rrmpc.wire.keys import validate_run_id
-    from rrmpc.wire.session import ConfigError as ZenohConfigError, zenoh_config
+    from rrmpc.wire.errors import ZenohConfigError
+    from rrmpc.wire.session import zenoh_config
 
     scn = _resolve(args, args.method)
     if args.run_id is not None:
@@ -255,7 +254,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from rrmpc.orchestrator.design import DesignError, run_design
+    from rrmpc.orchestrator.design import run_design
+    from rrmpc.wire.errors import DesignError
 
     try:
         return run_design(args.scenario, args.out, args.json, args.campaign, args.seed, args.grid,

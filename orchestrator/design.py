@@ -32,12 +32,9 @@ from unittest import mock
 import numpy as np
 
 from rrmpc.orchestrator.scenario import Scenario, scenario_from_dict
+from rrmpc.wire.errors import DesignError
 
 REGION_KIND_OF_METHOD = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
-
-
-class DesignError(ValueError):
-    """Bad input for the design command (exit 2, one line)."""
 
 
 def _jsonable(v: Any) -> Any:

@@ -41,12 +41,9 @@ from rrmpc.orchestrator.recording import EventLog, make_sink
 from rrmpc.orchestrator.scenario import Scenario
 from rrmpc.orchestrator.status import check_status
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
-from rrmpc.wire.packets import PacketError, decode_control, encode_control
+from rrmpc.wire.errors import PacketError, RunError
+from rrmpc.wire.packets import decode_control, encode_control
 from rrmpc.wire.session import free_tcp_endpoint, open_session, zenoh_config
-
-
-class RunError(RuntimeError):
-    """A run that cannot go on; the message is one line and names the cause."""
 
 
 @dataclass

@@ -18,10 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
-
-
-class ConfigError(ValueError):
-    """A one-line, specific configuration error (exit code 2 at the CLI)."""
+from rrmpc.wire.errors import ConfigError, ScheduleError
 
 
 SYSTEMS = ("auv", "fleet")
@@ -155,7 +152,7 @@ def _attack_rules(key: str, v: Any) -> list[dict[str, Any]]:
     if not isinstance(v, list) or not all(isinstance(r, dict) for r in v):
         raise ConfigError(f"{key}: expected an array of tables ([[attack.rules]])")
     # Imported here: the attacker's schedule code validates the rule bodies.
-    from rrmpc.attacker.schedules import ScheduleError, schedule_from_dict
+    from rrmpc.attacker.schedules import schedule_from_dict
 
     rules = []
     for n, rule in enumerate(v, start=1):
@@ -356,7 +353,6 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>") -> Scenario:
         _resolve_topology(data)
     from rrmpc.attacker.build import edges_of
     from rrmpc.attacker.core import expand_selector
-    from rrmpc.attacker.schedules import ScheduleError
 
     for n, rule in enumerate(data["attack"]["rules"], start=1):
         for sel in rule["edges"]:

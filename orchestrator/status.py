@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 from rrmpc.orchestrator.layout import MODE_PREFIX
 from rrmpc.wire.keys import validate_edge, validate_role
-from rrmpc.wire.packets import PacketError
+from rrmpc.wire.errors import PacketError
 
 _PHASES = {"sense", "mode", "control", "actuate"}
 

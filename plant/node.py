@@ -20,7 +20,8 @@ from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge
-from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode
 from rrmpc.wire.runtime import Inbound, RoleRuntime, pid, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 

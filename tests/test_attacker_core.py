@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrmpc.attacker.core import AttackerCore, AttackPlan, SelectorError, edge_stream, expand_selector
-from rrmpc.attacker.schedules import ScheduleError
+from rrmpc.attacker.core import AttackerCore, AttackPlan, edge_stream, expand_selector
+from rrmpc.wire.errors import ScheduleError, SelectorError
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,11 +11,11 @@ from rrmpc.attacker.schedules import (
     BoundedRandomSchedule,
     FrequencyDurationSchedule,
     IntervalsSchedule,
-    ScheduleError,
     run_lengths,
     satisfies_assumption7,
     schedule_from_dict,
 )
+from rrmpc.wire.errors import ScheduleError
 
 
 def rng(seed=0):

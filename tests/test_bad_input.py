@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from rrmpc.orchestrator.scenario import ConfigError, builtin_names, load_scenario, scenario_from_text
+from rrmpc.orchestrator.scenario import builtin_names, load_scenario, scenario_from_text
+from rrmpc.wire.errors import ConfigError
 
 RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]
 TIMEOUT_S = 180

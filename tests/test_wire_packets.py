@@ -11,11 +11,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from rrmpc.wire.errors import PacketError
 from rrmpc.wire.packets import (
     SCHEMA_VERSION,
     DataPacket,
     DropCounter,
-    PacketError,
     decode,
     decode_control,
     encode,

@@ -14,8 +14,8 @@ import zenoh
 
 from rrmpc.wire.keys import Keys, neighbour_edge
 from rrmpc.wire.packets import DataPacket, decode, encode
+from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.session import (
-    ConfigError,
     add_zenoh_args,
     free_tcp_endpoint,
     open_session,

@@ -30,12 +30,12 @@ import msgpack
 import numpy as np
 
 from rrmpc.wire import keys as _keys
+from rrmpc.wire.errors import PacketError
 
 __all__ = [
     "SCHEMA_VERSION",
     "MAX_NDIM",
     "MAX_ARRAY_SIZE",
-    "PacketError",
     "DataPacket",
     "encode",
     "decode",
@@ -62,19 +62,6 @@ _F64 = np.dtype("<f8")
 
 Shape = tuple[int | None, ...]
 MetaValue = int | float | str | bool
-
-
-class PacketError(ValueError):
-    """A packet failed validation; ``reason`` is a short human line, ``code`` its category.
-
-    ``code`` is stable and low-cardinality (used as a metrics key), ``reason``
-    carries the specifics (step numbers, shapes) for the log line.
-    """
-
-    def __init__(self, reason: str, code: str = "invalid") -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.code = code
 
 
 def _short(value: object, limit: int = 40) -> str:

@@ -28,8 +28,9 @@ from typing import Any, Callable, NoReturn
 import zenoh
 
 from rrmpc.wire.keys import Keys, validate_role, validate_run_id
-from rrmpc.wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
-from rrmpc.wire.session import ConfigError, add_zenoh_args, open_session
+from rrmpc.wire.packets import DataPacket, DropCounter, decode_control, encode, encode_control
+from rrmpc.wire.errors import ConfigError, PacketError, Stop
+from rrmpc.wire.session import add_zenoh_args, open_session
 
 log = logging.getLogger("rrmpc.role")
 
@@ -41,10 +42,6 @@ class Inbound:
     tag: str
     key: str
     payload: bytes
-
-
-class Stop(Exception):
-    """Raised inside a role loop to end it cleanly."""
 
 
 class RoleRuntime:

@@ -20,10 +20,11 @@ from pathlib import Path
 
 import zenoh
 
+from rrmpc.wire.errors import ZenohConfigError
+
 __all__ = [
     "MODES",
     "CONFIG_ENV",
-    "ConfigError",
     "add_zenoh_args",
     "zenoh_config_from_args",
     "zenoh_config",
@@ -36,10 +37,6 @@ CONFIG_ENV = "ZENOH_CONFIG"
 
 # zenoh errors end with " at /path/to/file.rs:123." — noise for a one-line reason.
 _RUST_LOCATION_RE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
-
-
-class ConfigError(Exception):
-    """Bad Zenoh configuration (file, mode, endpoint); the message is one line."""
 
 
 _JSON5_MSG_RE = re.compile(r'Json5Err\(Message \{ msg: "(.*?)", location')
@@ -85,7 +82,7 @@ def _insert(conf: zenoh.Config, path: str, value: object) -> None:
     try:
         conf.insert_json5(path, json.dumps(value))
     except zenoh.ZError as exc:
-        raise ConfigError(f"invalid zenoh setting {path}={json.dumps(value)}: {_one_line(exc)}") from None
+        raise ZenohConfigError(f"invalid zenoh setting {path}={json.dumps(value)}: {_one_line(exc)}") from None
 
 
 def zenoh_config(
@@ -99,7 +96,7 @@ def zenoh_config(
     ``config_file=None`` falls back to ``$ZENOH_CONFIG`` when set. ``mode=None``
     keeps the file's mode (Zenoh's default: peer). Multicast scouting is
     disabled unless the file mentions ``multicast`` (then the file decides).
-    Raises ``ConfigError`` on a missing/invalid file, mode or endpoint.
+    Raises ``ZenohConfigError`` on a missing/invalid file, mode or endpoint.
     """
     if config_file is None:
         config_file = os.environ.get(CONFIG_ENV) or None
@@ -109,11 +106,11 @@ def zenoh_config(
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
-            raise ConfigError(f"cannot read zenoh config {path}: {exc.strerror or exc}") from None
+            raise ZenohConfigError(f"cannot read zenoh config {path}: {exc.strerror or exc}") from None
         try:
             conf = zenoh.Config.from_json5(text)
         except zenoh.ZError as exc:
-            raise ConfigError(f"invalid zenoh config {path}: {_one_line(exc)}") from None
+            raise ZenohConfigError(f"invalid zenoh config {path}: {_one_line(exc)}") from None
         # A textual check is enough: the file either says something about multicast or not.
         file_sets_multicast = re.search(r"\bmulticast\b", text) is not None
     else:
@@ -122,10 +119,10 @@ def zenoh_config(
         _insert(conf, "scouting/multicast/enabled", False)
     if mode is not None:
         if mode not in MODES:
-            raise ConfigError(f"invalid zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
+            raise ZenohConfigError(f"invalid zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
         _insert(conf, "mode", mode)
     if isinstance(connect, str) or isinstance(listen, str):
-        raise ConfigError("connect/listen must be sequences of endpoints, not a single str")
+        raise ZenohConfigError("connect/listen must be sequences of endpoints, not a single str")
     if connect:
         _insert(conf, "connect/endpoints", list(connect))
     if listen:
@@ -136,12 +133,12 @@ def zenoh_config(
 def open_session(config: zenoh.Config) -> zenoh.Session:
     """``zenoh.open(config)``; use as a context manager so the session is closed on exit.
 
-    Raises ``ConfigError`` (one line) when Zenoh refuses, e.g. a listen port in use.
+    Raises ``ZenohConfigError`` (one line) when Zenoh refuses, e.g. a listen port in use.
     """
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
-        raise ConfigError(f"cannot open zenoh session: {_one_line(exc)}") from None
+        raise ZenohConfigError(f"cannot open zenoh session: {_one_line(exc)}") from None
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
