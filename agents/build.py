@@ -72,7 +72,7 @@ def fleet_n_a(data: dict[str, Any]) -> int:
     n_a = data["fleet"]["n_a"]
     if n_a != "auto":
         return int(n_a)
-    from rrmpc.attacker.build import attack_plan_from_scenario
+    from rrmpc.scenario import attack_plan_from_scenario
 
     plan = attack_plan_from_scenario(data)
     return int(max(plan.n_a or 0, plan.longest_burst))

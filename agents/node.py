@@ -37,7 +37,7 @@ from rrmpc.agents.build import (
 )
 from rrmpc.agents.theory import log_startup_warnings
 from rrmpc.orchestrator.layout import MODE_PREFIX
-from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
+from rrmpc.scenario import Scenario, scenario_from_text
 from rrmpc.wire.keys import (
     AUV_CA,
     AUV_SC,

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import argparse
 
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
-from rrmpc.orchestrator.scenario import scenario_from_text
+from rrmpc.scenario import attack_plan_from_scenario, scenario_from_text
 from rrmpc.wire.keys import ROLE_ATTACKER
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.packets import decode

@@ -30,7 +30,7 @@ RUN pip install --no-cache-dir --no-index --no-deps --no-build-isolation /tmp/sr
  && rm -rf /tmp/src \
  && pip check \
  && pip freeze --all > /opt/rrmpc/requirements.lock \
- && python -c "import zenoh, casadi, numpy, msgpack, matplotlib, rrmpc.agents, rrmpc.plant, rrmpc.attacker, rrmpc.orchestrator, rrmpc.wire"
+ && python -c "import zenoh, casadi, numpy, msgpack, matplotlib, rrmpc.agents, rrmpc.plant, rrmpc.attacker, rrmpc.orchestrator, rrmpc.scenario, rrmpc.wire"
 # Last, so a new revision changes only metadata. The image has no git, so
 # the revision is handed in: build-image.sh passes `git rev-parse HEAD`
 # (+"-dirty" when the sources differ from it).

@@ -58,7 +58,7 @@ rm -rf "$ctx/src"; mkdir -p "$ctx/src"
 cp "$root/pyproject.toml" "$ctx/src/"
 if [[ -f "$root/README.md" ]]; then cp "$root/README.md" "$ctx/src/"
 else echo "# rrmpc" >"$ctx/src/README.md"; fi   # pyproject names it as the readme
-for pkg in agents plant attacker orchestrator wire; do
+for pkg in agents plant attacker orchestrator scenario wire; do
     cp -r "$root/$pkg" "$ctx/src/$pkg"
 done
 find "$ctx/src" \( -name __pycache__ -o -name '*.pyc' \) -prune -exec rm -rf {} +
@@ -70,7 +70,7 @@ printf '%s\n' 'rootfs-*' 'rootfs.*' 'debootstrap.log' 'wheels/.stamp' >"$ctx/.do
 
 # --- 4. image ----------------------------------------------------------------
 rev="$(git -C "$root" rev-parse HEAD 2>/dev/null || echo unknown)"
-if [[ -n "$(git -C "$root" status --porcelain -- agents plant attacker orchestrator wire pyproject.toml 2>/dev/null)" ]]; then
+if [[ -n "$(git -C "$root" status --porcelain -- agents plant attacker orchestrator scenario wire pyproject.toml 2>/dev/null)" ]]; then
     rev="$rev-dirty"
 fi
 old_id="$(docker image inspect -f '{{.Id}}' "$image" 2>/dev/null || true)"

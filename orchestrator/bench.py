@@ -18,7 +18,7 @@ import numpy as np
 
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.runner import Orchestrator
-from rrmpc.orchestrator.scenario import load_scenario
+from rrmpc.orchestrator.scenarios import load_scenario
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from rrmpc.orchestrator.scenario import AUV_METHODS, CLOCKS, Scenario, builtin_names, load_scenario
+from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
+from rrmpc.scenario import AUV_METHODS, CLOCKS, Scenario
 from rrmpc.wire.errors import CliError, ConfigError
 
 
@@ -164,7 +165,7 @@ def _figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
 
 
 def _execute_in_process(scn: Scenario, out: Path) -> None:
-    from rrmpc.attacker.build import attack_plan_from_scenario
+    from rrmpc.scenario import attack_plan_from_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.toml").write_text(scn.to_toml())

@@ -31,7 +31,7 @@ from unittest import mock
 
 import numpy as np
 
-from rrmpc.orchestrator.scenario import Scenario, scenario_from_dict
+from rrmpc.scenario import Scenario, scenario_from_dict
 from rrmpc.wire.errors import DesignError
 
 REGION_KIND_OF_METHOD = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
@@ -360,7 +360,7 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
 def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | None, seed: int, grid: int,
                steps: int, no_regions: bool = False) -> int:
     from rrmpc.agents.theory import design_report
-    from rrmpc.orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.scenarios import load_scenario
 
     scn = load_scenario(scenario)
     if scn.system != "fleet":

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from rrmpc.agents.build import reference_from_spec  # noqa: E402
 from rrmpc.agents.reference import reference_states  # noqa: E402
 from rrmpc.orchestrator.metrics import position_errors  # noqa: E402
-from rrmpc.orchestrator.scenario import Scenario  # noqa: E402
+from rrmpc.scenario import Scenario  # noqa: E402
 from rrmpc.plant.auv_model import AuvParams  # noqa: E402
 
 COLOURS = {"proposed": "tab:blue", "proposed-tau": "tab:green", "standard": "tab:red"}

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rrmpc.orchestrator.figures import load_trajectory, save_figure  # noqa: E402
-from rrmpc.orchestrator.scenario import Scenario  # noqa: E402
+from rrmpc.scenario import Scenario  # noqa: E402
 
 METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":"}
 

@@ -136,7 +136,7 @@ class FleetSink:
 
     def __init__(self, scn: Any) -> None:
         from rrmpc.agents.build import fleet_designs
-        from rrmpc.attacker.build import edges_of
+        from rrmpc.scenario import edges_of
 
         self.scn = scn
         self.dt = scn.data["fleet"]["sample_period_s"]

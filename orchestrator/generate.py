@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.orchestrator.scenario import TOPOLOGIES, Scenario, generate_topology, scenario_from_dict
+from rrmpc.scenario import TOPOLOGIES, Scenario, generate_topology, scenario_from_dict
 
 TABLE_3_1 = (  # mass_kg, drag_coeff, tire_radius_m, torque_limit_nm
     (1000.0, 0.99, 0.30, 1300.0),

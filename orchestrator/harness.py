@@ -12,10 +12,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rrmpc.agents.build import auv_controller_from_scenario, control_record
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.orchestrator.recording import AuvRecorder
-from rrmpc.orchestrator.scenario import Scenario
 from rrmpc.plant.build import actuate_auv, auv_plant_from_scenario
+from rrmpc.scenario import Scenario, attack_plan_from_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC
 
 if TYPE_CHECKING:
@@ -58,7 +57,7 @@ def run_fleet_in_process(scn: Scenario) -> "FleetRecorder":
         vehicle_controller_from_scenario,
         vehicle_torque_sequence,
     )
-    from rrmpc.attacker.build import edges_of
+    from rrmpc.scenario import edges_of
     from rrmpc.orchestrator.fleet_recording import FleetRecorder
     from rrmpc.plant.build import actuate_fleet, fleet_plant_from_scenario
     from rrmpc.wire.keys import neighbour_edge, vehicle_edge

@@ -8,7 +8,7 @@ import numpy as np
 
 from rrmpc.agents.reference import reference_matrix
 from rrmpc.agents.build import reference_from_spec
-from rrmpc.orchestrator.scenario import Scenario
+from rrmpc.scenario import Scenario
 from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
 
 

@@ -34,12 +34,11 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.orchestrator.layout import Layout, layout_for, role_module
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.recording import EventLog, make_sink
-from rrmpc.orchestrator.scenario import Scenario
 from rrmpc.orchestrator.status import check_status
+from rrmpc.scenario import Scenario, attack_plan_from_scenario
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.errors import PacketError, RunError
 from rrmpc.wire.packets import decode_control, encode_control

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from rrmpc.orchestrator.scenario import Scenario, scenario_from_text
+from rrmpc.scenario import Scenario, scenario_from_text
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.plant.build import actuate_auv, actuate_fleet, auv_plant_from_scenario, fleet_plant_from_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_PLANT, vehicle_edge

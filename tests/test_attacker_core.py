@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrmpc.attacker.core import AttackerCore, AttackPlan, edge_stream, expand_selector
+from rrmpc.attacker.core import AttackerCore
+from rrmpc.scenario.attacks import AttackPlan, edge_stream, expand_selector
 from rrmpc.wire.errors import ScheduleError, SelectorError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,7 +194,7 @@ def test_determinism_across_processes():
     here = AttackPlan(DET_RULES, FLEET, steps=400, seed=12345).to_json()
     code = (
         "import json, sys\n"
-        "from rrmpc.attacker.core import AttackPlan\n"
+        "from rrmpc.scenario.attacks import AttackPlan\n"
         "rules, edges = json.loads(sys.argv[1]), json.loads(sys.argv[2])\n"
         "print(json.dumps(AttackPlan(rules, edges, steps=400, seed=12345).to_json()))\n"
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rrmpc.attacker.schedules import (
+from rrmpc.scenario.schedules import (
     BernoulliSchedule,
     BoundedRandomSchedule,
     FrequencyDurationSchedule,

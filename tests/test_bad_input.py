@@ -3,7 +3,7 @@
 Issue acceptance: an unknown scenario key, a wrong type, a missing file, a bad flag each
 give a one-line reason on stderr (``rrmpc: error: ...``) and exit code 2, and no run
 directory is filled in. Every case is checked twice: fast, through
-``orchestrator.scenario.scenario_from_text`` (or ``load_scenario``), and end to end through
+``rrmpc.scenario.scenario_from_text`` (or ``load_scenario``), and end to end through
 the real CLI as a subprocess (``python -m orchestrator``).
 """
 
@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from rrmpc.orchestrator.scenario import builtin_names, load_scenario, scenario_from_text
+from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
+from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.errors import ConfigError
 
 RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]

@@ -71,7 +71,7 @@ def test_campaign_counterexample_is_a_runnable_scenario(tmp_path: Path) -> None:
     """A run whose promise is broken is saved with Scenario.to_toml and loads back."""
     from rrmpc.orchestrator.design import campaign_scenario, regions
     from rrmpc.agents.build import fleet_designs
-    from rrmpc.orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.scenarios import load_scenario
 
     scn = load_scenario("fleet-thesis")
     d = fleet_designs(scn.data)

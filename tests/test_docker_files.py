@@ -158,7 +158,7 @@ def default(value: str) -> str:
 def expected_roles(scenario: str) -> dict[str, str]:
     """role -> module, as the orchestrator waits for them (orchestrator/layout.py)."""
     from rrmpc.orchestrator.layout import layout_for, role_module
-    from rrmpc.orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.scenarios import load_scenario
 
     return {role: role_module(role)[0] for role in layout_for(load_scenario(scenario).data).roles}
 
@@ -193,7 +193,7 @@ def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
 
 
 def test_default_method_fits_the_system(demo, services):
-    from rrmpc.orchestrator.scenario import AUV_METHODS, FLEET_METHODS
+    from rrmpc.scenario import AUV_METHODS, FLEET_METHODS
 
     method = default(option(argv(services["orchestrator"]), "--method"))
     assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method

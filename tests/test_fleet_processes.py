@@ -25,7 +25,7 @@ from rrmpc.agents.build import fleet_designs
 from rrmpc.orchestrator.fleet_recording import fleet_metrics
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.harness import run_fleet_in_process
-from rrmpc.orchestrator.scenario import load_scenario
+from rrmpc.orchestrator.scenarios import load_scenario
 
 @pytest.fixture(scope="module")
 def fleet_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:

@@ -22,7 +22,7 @@ import pytest
 from runs import RRMPC, assert_identical, load_npz, rrmpc
 
 from rrmpc.orchestrator.harness import run_in_process
-from rrmpc.orchestrator.scenario import load_scenario
+from rrmpc.orchestrator.scenarios import load_scenario
 
 pytestmark = [pytest.mark.process]
 

@@ -24,7 +24,8 @@ from rrmpc.agents.theory import (
     theorem_quantities,
     violated,
 )
-from rrmpc.orchestrator.scenario import load_scenario, scenario_from_dict
+from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.scenario import scenario_from_dict
 from rrmpc.plant.build import vehicle_params_from_scenario
 from rrmpc.plant.fleet_model import vehicle_step
 

@@ -4,7 +4,7 @@ A schedule is a frozen, validated description of an attack on ONE edge over the
 discrete steps ``k = 0 .. steps-1``.  ``schedule.jammed(steps, rng)`` draws a
 boolean array; ``True`` at ``k`` means the edge is jammed at step ``k``, i.e. the
 attacker proxy drops every packet stamped ``k`` on that edge.  All randomness
-comes from the ``rng`` passed in (see ``attacker.core.AttackPlan`` for how it is
+comes from the ``rng`` passed in (see ``rrmpc.scenario.attacks.AttackPlan`` for how it is
 derived), so a schedule object itself is pure data.
 
 Kinds (the ``kind`` key of an ``[[attack.rules]]`` table):

@@ -1,0 +1,335 @@
+"""The attack model of a scenario: edge selectors, the seeded `AttackPlan`, `[[attack.rules]]`.
+
+The plan is a pure function of the resolved scenario (rules, attackable edges, steps,
+seed): the attacker proxy drops by it, the controllers size their sequences by its N_a
+(Remark 3), the recording stores it as ground truth. Transport-free.
+
+Edge selectors (the ``edges = [...]`` of an ``[[attack.rules]]`` table) are
+matched against the canonical edge ids of the scenario (``wire.keys``):
+
+==========================  ====================================================
+selector                    matches
+==========================  ====================================================
+``auv/ca``, ``auv/sc``      that AUV edge
+``j->i``                    neighbour link from agent j to agent i (``veh/j->i``)
+``*->i`` / ``j->*``         every neighbour link into i / out of j
+``*->*``                    every neighbour link
+``agent:i``                 every neighbour link into or out of i (Remark 4: an
+                            attack on the agent blocks receiving and
+                            broadcasting); NOT its own ``ca``/``sc`` loop
+``veh/i/ca``, ``veh/i/sc``  vehicle i's own controller->actuator / sensor->controller
+``veh/*/ca``, ``veh/*/sc``  that link of every vehicle
+any canonical id            itself, e.g. ``veh/2->1``
+==========================  ====================================================
+
+Agent ids are 1-based without leading zeros.  A malformed selector, or one that
+matches no edge of the scenario, is a :class:`SelectorError` (a
+:class:`~rrmpc.wire.errors.ScheduleError`) with a one-line message.
+
+Randomness: for rule r (0-based) and edge e the schedule is drawn with
+``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r, crc32(e))))``,
+so every (rule, edge) pair has its own independent stream, the table does not
+depend on the order of the edge list or on which other edges a rule selects,
+and the same (rules, edges, steps, seed) give identical tables in every process.
+Several rules on one edge are OR-ed.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+from rrmpc.scenario.checks import Spec
+from rrmpc.scenario.schedules import (
+    FrequencyDurationSchedule,
+    Schedule,
+    run_lengths,
+    schedule_from_dict,
+)
+from rrmpc.wire.errors import ConfigError, ScheduleError, SelectorError
+from rrmpc.wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_edge
+
+__all__ = [
+    "ATTACKS_FORMAT",
+    "expand_selector",
+    "edge_stream",
+    "AttackPlan",
+    "attack_rules",
+    "ATTACK_SPEC",
+    "AttackRule",
+    "check_selectors",
+    "edges_of",
+    "attack_plan_from_scenario",
+]
+
+ATTACKS_FORMAT = "rrmpc.attacks/1"
+
+_ID = r"[1-9][0-9]{0,5}"
+_ANY = rf"(\*|{_ID})"
+_FLEET_RE = re.compile(rf"(?:veh/)?{_ANY}->(?:veh/)?{_ANY}")
+_AGENT_RE = re.compile(rf"agent:({_ID})")
+_LOOP_RE = re.compile(rf"veh/{_ANY}/(ca|sc)")
+
+
+def _show(v: Any) -> str:
+    text = repr(v).replace("\n", " ")
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def expand_selector(selector: str, edges: Iterable[str]) -> list[str]:
+    """The edges of ``edges`` that ``selector`` selects, in the order of ``edges``.
+
+    Raises :class:`SelectorError` for a malformed selector or one that matches nothing.
+    """
+    edges = list(edges)
+    if not isinstance(selector, str):
+        raise SelectorError(f"edge selector must be a string, got {_show(selector)}")
+
+    def want_ids(pat: str):
+        return None if pat == "*" else int(pat)
+
+    m_fleet = _FLEET_RE.fullmatch(selector)
+    m_agent = _AGENT_RE.fullmatch(selector)
+    m_loop = _LOOP_RE.fullmatch(selector)
+    if selector in (AUV_CA, AUV_SC):
+        hits = [e for e in edges if e == selector]
+    elif m_fleet:
+        src, dst = want_ids(m_fleet.group(1)), want_ids(m_fleet.group(2))
+        hits = []
+        for e in edges:
+            ji = parse_neighbour_edge(e)
+            if ji and (src is None or ji[0] == src) and (dst is None or ji[1] == dst):
+                hits.append(e)
+    elif m_agent:
+        a = int(m_agent.group(1))
+        hits = [e for e in edges if (ji := parse_neighbour_edge(e)) and a in ji]
+    elif m_loop:
+        who, link = want_ids(m_loop.group(1)), m_loop.group(2)
+        hits = []
+        for e in edges:
+            il = parse_vehicle_edge(e)
+            if il and il[1] == link and (who is None or il[0] == who):
+                hits.append(e)
+    else:
+        raise SelectorError(
+            f"malformed edge selector {_show(selector)}: expected auv/ca, auv/sc, 'j->i', "
+            "'*->i', 'j->*', '*->*', 'agent:i', veh/i/ca or veh/i/sc (1-based ids)")
+    hits = list(OrderedDict.fromkeys(hits))
+    if not hits:
+        raise SelectorError(f"edge selector {_show(selector)} matches no edge of this scenario")
+    return hits
+
+
+def edge_stream(seed: int, rule_index: int, edge: str) -> np.random.Generator:
+    """The generator for (seed, 0-based rule index, edge): stable across processes and runs."""
+    ss = np.random.SeedSequence(entropy=int(seed),
+                                spawn_key=(int(rule_index), zlib.crc32(edge.encode("utf-8"))))
+    return np.random.default_rng(ss)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+class AttackPlan:
+    """The seeded ground truth: which edge is jammed at which step.
+
+    ``rules`` are ``[[attack.rules]]`` tables (dicts with ``edges`` and the
+    schedule keys, see :mod:`rrmpc.scenario.schedules`), ``edges`` the canonical edge
+    ids of the scenario, ``steps`` the run length, ``seed`` a non-negative int.
+    Errors are :class:`ScheduleError` prefixed with the 1-based rule number.
+    """
+
+    def __init__(self, rules: list[dict], edges: list[str], steps: int, seed: int) -> None:
+        if not _is_int(steps) or steps < 0:
+            raise ScheduleError(f"attack plan: steps must be an integer >= 0, got {_show(steps)}")
+        if not _is_int(seed) or seed < 0:
+            raise ScheduleError(f"attack plan: seed must be an integer >= 0, got {_show(seed)}")
+        if not isinstance(edges, (list, tuple)) or not all(isinstance(e, str) for e in edges):
+            raise ScheduleError("attack plan: edges must be a list of edge id strings")
+        if len(set(edges)) != len(edges):
+            raise ScheduleError("attack plan: duplicate edge ids in the scenario's edge list")
+        if rules is None:
+            rules = []
+        if not isinstance(rules, (list, tuple)):
+            raise ScheduleError(f"attack rules must be a list of tables, got {type(rules).__name__}")
+        self.steps = int(steps)
+        self.seed = int(seed)
+        self.edges: list[str] = list(edges)
+        self.rules: list[dict] = [copy.deepcopy(r) for r in rules]
+        self.schedules: list[Schedule] = []
+        self.rule_edges: list[list[str]] = []
+        self._table: dict[str, np.ndarray] = {e: np.zeros(self.steps, dtype=bool)
+                                              for e in self.edges}
+        for r, rule in enumerate(self.rules):
+            n = r + 1
+            sched = schedule_from_dict(rule, rule=n)
+            if "edges" not in rule:
+                raise ScheduleError(f"attack rule {n}: missing key 'edges'")
+            selected: list[str] = []
+            for sel in rule["edges"]:
+                try:
+                    selected.extend(expand_selector(sel, self.edges))
+                except SelectorError as exc:
+                    raise SelectorError(f"attack rule {n}: {exc}") from None
+            selected = list(OrderedDict.fromkeys(selected))
+            self.schedules.append(sched)
+            self.rule_edges.append(selected)
+            for e in selected:
+                self._table[e] |= sched.jammed(self.steps, edge_stream(self.seed, r, e))
+        for a in self._table.values():
+            a.setflags(write=False)
+
+    # -- queries -------------------------------------------------------------
+
+    def jammed(self, edge: str, k: int) -> bool:
+        """True iff packets stamped ``k`` on ``edge`` are dropped (False outside 0..steps-1 or unknown edge)."""
+        a = self._table.get(edge)
+        if a is None or not _is_int(k) or not 0 <= k < self.steps:
+            return False
+        return bool(a[k])
+
+    def table(self) -> dict[str, np.ndarray]:
+        """``{edge: bool array of length steps}`` for every edge of the scenario (copies)."""
+        return {e: a.copy() for e, a in self._table.items()}
+
+    def attacked_steps(self, edge: str) -> int:
+        """Number of jammed steps of ``edge`` (0 for an unknown edge)."""
+        a = self._table.get(edge)
+        return 0 if a is None else int(a.sum())
+
+    @property
+    def attacked_edge_steps(self) -> int:
+        """Sum over edges of jammed steps."""
+        return int(sum(int(a.sum()) for a in self._table.values()))
+
+    def intervals(self, edge: str) -> list[tuple[int, int]]:
+        """Run-length encoding of ``edge``'s jammed steps: ``[(start, duration), ...]``."""
+        a = self._table.get(edge)
+        return [] if a is None else run_lengths(a)
+
+    @property
+    def longest_burst(self) -> int:
+        """Longest run of consecutive jammed steps actually drawn, over all edges (0 if none)."""
+        return max((d for e in self.edges for _, d in self.intervals(e)), default=0)
+
+    @property
+    def n_a(self) -> int | None:
+        """Attack-duration bound N_a of the plan.
+
+        With at least one frequency-duration rule: the max over those rules of
+        Remark 3's ``N_a = ceil(alpha/(1-gamma))`` (a bound on every burst a
+        single such rule draws).  Otherwise the longest burst actually drawn
+        (:attr:`longest_burst`, 0 if nothing was jammed).  ``None`` when there
+        are no rules.  Caveat: several rules OR-ed on one edge can merge into a
+        burst longer than any rule's N_a; compare with :attr:`longest_burst`.
+        """
+        if not self.schedules:
+            return None
+        fd = [s.n_a for s in self.schedules if isinstance(s, FrequencyDurationSchedule)]
+        return max(fd) if fd else self.longest_burst
+
+    def to_json(self) -> dict[str, Any]:
+        """Ground truth for ``attacks.json`` (plain JSON types only)."""
+        rules = []
+        for sched, rule, sel in zip(self.schedules, self.rules, self.rule_edges):
+            d = {"edges": list(rule.get("edges", [])), **sched.to_dict(), "matched_edges": list(sel)}
+            if isinstance(sched, FrequencyDurationSchedule):
+                d["n_a"] = sched.n_a
+            rules.append(d)
+        return {
+            "format": ATTACKS_FORMAT,
+            "seed": self.seed,
+            "steps": self.steps,
+            "rules": rules,
+            "edges": {
+                e: {"intervals": [[s, d] for s, d in self.intervals(e)],
+                    "attacked_steps": self.attacked_steps(e)}
+                for e in self.edges
+            },
+            "attacked_edge_steps": self.attacked_edge_steps,
+            "longest_burst": self.longest_burst,
+            "n_a": self.n_a,
+        }
+
+
+# ----------------------------------------------------------------------------- [attack] section
+def attack_rules(key: str, v: Any) -> list[dict[str, Any]]:
+    """Checker of ``[[attack.rules]]``: each rule's ``edges`` and schedule keys (not yet the
+    selectors, which need the scenario's edges: see `check_selectors`)."""
+    if not isinstance(v, list) or not all(isinstance(r, dict) for r in v):
+        raise ConfigError(f"{key}: expected an array of tables ([[attack.rules]])")
+    rules = []
+    for n, rule in enumerate(v, start=1):
+        rule = dict(rule)
+        edges = rule.pop("edges", None)
+        if not isinstance(edges, list) or not edges or not all(isinstance(e, str) for e in edges):
+            raise ConfigError(f"attack rule {n}: 'edges' must be a non-empty list of strings")
+        try:
+            schedule_from_dict(rule)
+        except ScheduleError as exc:
+            raise ConfigError(f"attack rule {n}: {exc}") from None
+        rules.append({"edges": list(edges), **rule})
+    return rules
+
+
+#: The keys of the [attack] table.
+ATTACK_SPEC: Spec = {"rules": (attack_rules, [])}
+
+
+@dataclass(frozen=True)
+class AttackRule:
+    """One validated ``[[attack.rules]]`` table.
+
+    Attributes
+    ----------
+    edges : tuple of str
+        The rule's edge selectors, as written (see the module docstring).
+    schedule : Schedule
+        Which steps the selected edges are jammed at (drawn per edge, seeded).
+    """
+
+    edges: tuple[str, ...]
+    schedule: Schedule
+
+    @classmethod
+    def from_rule(cls, rule: dict[str, Any], n: int | None = None) -> "AttackRule":
+        """From a validated rule table (`n`, 1-based, prefixes error messages)."""
+        return cls(tuple(rule["edges"]), schedule_from_dict(rule, rule=n))
+
+def check_selectors(rules: list[dict[str, Any]], edges: list[str]) -> None:
+    """Every selector of every rule matches an edge of `edges`, else ConfigError naming the rule."""
+    for n, rule in enumerate(rules, start=1):
+        for sel in rule["edges"]:
+            try:
+                expand_selector(sel, edges)
+            except ScheduleError as exc:
+                raise ConfigError(f"attack rule {n}: {exc}") from None
+
+
+def edges_of(data: Any) -> list[str]:
+    """Every attackable edge of a resolved scenario tree (or a Scenario), in canonical order.
+
+    AUV: auv/sc, auv/ca. Fleet: per vehicle i its veh/i/sc and veh/i/ca, and veh/j->i for
+    every j in N_i (agent j's sequence to agent i). Other systems: their schema's `edges`.
+    """
+    if not isinstance(data, dict):
+        return list(data.edges)
+    from rrmpc.scenario.registry import SYSTEMS
+
+    schema = SYSTEMS[data["scenario"]["system"]]
+    return schema.edges(schema.to_config(data[schema.section]))
+
+
+def attack_plan_from_scenario(data: Any) -> AttackPlan:
+    """The seeded plan of a resolved scenario tree (or a Scenario)."""
+    if not isinstance(data, dict):
+        return data.attack_plan()
+    rules = [dict(r) for r in data["attack"]["rules"]]
+    return AttackPlan(rules, edges_of(data), data["scenario"]["steps"], data["scenario"]["seed"])

@@ -1,0 +1,101 @@
+"""The sections every scenario has: ``[scenario]`` (what to run) and ``[realtime]``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rrmpc.scenario.checks import REQUIRED, Spec, choice, integer, number, text
+
+__all__ = [
+    "CLOCKS",
+    "SINE_DISTURBANCE",
+    "scenario_spec",
+    "REALTIME_SPEC",
+    "RunConfig",
+    "RealtimeConfig",
+]
+
+#: The values of [scenario].clock.
+CLOCKS = ("lockstep", "realtime")
+
+#: A sinusoidal disturbance ``amplitude sin(omega t + phase)`` (units per system).
+SINE_DISTURBANCE: Spec = {"amplitude": (number(0.0), 0.0), "omega": (number(), 0.0), "phase": (number(), 0.0)}
+
+
+def scenario_spec(systems: tuple[str, ...]) -> Spec:
+    """The keys of [scenario] when `systems` are the known values of ``system``."""
+    return {
+        "name": (text, "custom"),
+        "description": (text, ""),
+        "system": (choice(*systems), REQUIRED),
+        "steps": (integer(1, 10_000_000), 600),
+        "seed": (integer(0, 2**63 - 1), 1),
+        "clock": (choice(*CLOCKS), "lockstep"),
+        "method": (text, "proposed"),
+    }
+
+
+#: The keys of [realtime].
+REALTIME_SPEC: Spec = {
+    "deadline_fraction": (number(0.05, 1.0), 0.9),
+    "startup_timeout_s": (number(1.0), 60.0),
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The validated ``[scenario]`` table: what to run, how long, with which seed.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name (run directories, figure titles).
+    description : str
+        One line for ``rrmpc scenarios``.
+    system : str
+        The controlled system (a key of the system registry, e.g. "auv", "fleet").
+    steps : int
+        Number of sampling steps k = 0 .. steps-1.
+    seed : int
+        Seed of every random draw of the run (attack plan streams).
+    clock : str
+        "lockstep" (phases as barriers) or "realtime" (wall-clock deadlines).
+    method : str
+        The control method, one of the system's methods.
+    """
+
+    name: str
+    description: str
+    system: str
+    steps: int
+    seed: int
+    clock: str
+    method: str
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "RunConfig":
+        """From the validated [scenario] table."""
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """The validated ``[realtime]`` table (used by the realtime clock only).
+
+    Attributes
+    ----------
+    deadline_fraction : float
+        Where in the sample period delta the realtime clock's deadline tick of step k
+        falls: at (k + deadline_fraction) delta.
+    startup_timeout_s : float
+        Seconds the orchestrator waits for every role to be ready.
+    """
+
+    deadline_fraction: float
+    startup_timeout_s: float
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "RealtimeConfig":
+        """From the validated [realtime] table."""
+        return cls(**d)

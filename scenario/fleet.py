@@ -1,0 +1,247 @@
+"""The ``[fleet]`` section (chapter 3): schema, typed configs and the fleet's attackable edges.
+
+Defaults are the thesis's values (section 3.5). The communication graph is resolved at
+load time (`rrmpc.scenario.topology`), so a loaded fleet lists every N_i explicitly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rrmpc.scenario.checks import REQUIRED, Spec, auto_or, choice, integer, is_int, number, table, validate_table, vector
+from rrmpc.scenario.common import SINE_DISTURBANCE
+from rrmpc.scenario.systems import SystemSchema
+from rrmpc.scenario.topology import TOPOLOGIES, resolve_topology
+from rrmpc.wire.errors import ConfigError
+from rrmpc.wire.keys import neighbour_edge, vehicle_edge
+
+__all__ = [
+    "FLEET_METHODS",
+    "MAX_VEHICLES",
+    "VEHICLE_SPEC",
+    "FLEET_SPEC",
+    "VehicleDisturbance",
+    "VehicleConfig",
+    "FleetConfig",
+    "fleet_edges",
+    "FLEET_SYSTEM",
+]
+
+#: The values of [scenario].method for the fleet.
+FLEET_METHODS = ("proposed", "robust-only", "standard", "fused")
+#: Largest fleet a scenario may declare.
+MAX_VEHICLES = 64
+
+
+def _neighbors(key: str, v: Any) -> list[int]:
+    if not isinstance(v, list) or not all(is_int(j) for j in v):
+        raise ConfigError(f"{key}: expected a list of agent ids (integers), got {v!r}")
+    if len(set(v)) != len(v):
+        raise ConfigError(f"{key}: an agent is listed twice in {v}")
+    return list(v)
+
+
+#: The keys of one [[fleet.vehicles]] table.
+VEHICLE_SPEC: Spec = {
+    "mass_kg": (number(0.0, open_lo=True), REQUIRED),
+    "drag_coeff": (number(0.0), REQUIRED),
+    "tire_radius_m": (number(0.0, open_lo=True), REQUIRED),
+    "torque_limit_nm": (number(0.0, open_lo=True), REQUIRED),
+    "initial_state": (vector(2), REQUIRED),
+    "neighbors": (_neighbors, None),
+    "disturbance": (table(SINE_DISTURBANCE), {}),
+}
+
+
+def _vehicles(key: str, v: Any) -> list[dict[str, Any]]:
+    if not isinstance(v, list) or not v or not all(isinstance(t, dict) for t in v):
+        raise ConfigError(f"{key}: expected a non-empty array of tables ([[fleet.vehicles]])")
+    if len(v) > MAX_VEHICLES:
+        raise ConfigError(f"{key}: at most {MAX_VEHICLES} vehicles, got {len(v)}")
+    return [validate_table(f"{key}[{n}]", t, VEHICLE_SPEC) for n, t in enumerate(v, start=1)]
+
+
+#: The keys of [fleet].
+FLEET_SPEC: Spec = {
+    "vehicles": (_vehicles, REQUIRED),
+    "topology": (choice(*TOPOLOGIES), "explicit"),
+    "topology_seed": (integer(0), 0),
+    "random_edge_probability": (number(0.0, 1.0), 0.3),
+    "coupling_weight": (number(0.0), 0.022),
+    "sample_period_s": (number(0.0, open_lo=True), 0.3),
+    "horizon_steps": (integer(1, 100), 10),
+    "q_diag": (vector(2, 0.0), [1.1, 1.1]),
+    "r": (number(0.0), 1.0),
+    "zeta": (number(0.0, 1.0), 0.25),
+    "xi": (number(0.0, 1.0, open_lo=True), 0.91),
+    "epsilon": (auto_or(number(0.0, open_lo=True)), 0.70),
+    "gain_k": (auto_or(vector(2)), "auto"),
+    "n_a": (auto_or(integer(0, 1000)), "auto"),
+    "position_limit_m": (number(0.0, open_lo=True), 1.5),
+    "velocity_limit_mps": (number(0.0, open_lo=True), 1.5),
+}
+
+
+# ----------------------------------------------------------------------------- typed configs
+def _auto(v: Any) -> Any:
+    return None if v == "auto" else v
+
+
+@dataclass(frozen=True)
+class VehicleDisturbance:
+    """w_i(k) = amplitude sin(omega k + phase), added to the velocity (k is the step index).
+
+    Attributes
+    ----------
+    amplitude_mps : float
+        Amplitude, m/s per step; |amplitude| is the disturbance bound rho_i.
+    omega_rad_per_step : float
+        Angular frequency, rad per sampling step.
+    phase_rad : float
+        Phase, rad.
+    """
+
+    amplitude_mps: float
+    omega_rad_per_step: float
+    phase_rad: float
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One validated ``[[fleet.vehicles]]`` table (agent i is the i-th, 1-based).
+
+    Attributes
+    ----------
+    mass_kg : float
+        Mass M_i.
+    drag_coeff : float
+        Drag coefficient C_i, N s^2 / m^2.
+    tire_radius_m : float
+        Tire radius R_i.
+    torque_limit_nm : float
+        |T_i| <= torque_limit_nm.
+    initial_state : tuple of float
+        x_i(0) = (position_m, velocity_mps).
+    neighbors : tuple of int
+        N_i: the agents whose sequences agent i receives (1-based, resolved).
+    disturbance : VehicleDisturbance
+        The disturbance on the velocity.
+    """
+
+    mass_kg: float
+    drag_coeff: float
+    tire_radius_m: float
+    torque_limit_nm: float
+    initial_state: tuple[float, float]
+    neighbors: tuple[int, ...]
+    disturbance: VehicleDisturbance
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "VehicleConfig":
+        """From a validated, resolved [[fleet.vehicles]] table."""
+        dist = d["disturbance"]
+        return cls(d["mass_kg"], d["drag_coeff"], d["tire_radius_m"], d["torque_limit_nm"],
+                   tuple(d["initial_state"]),  # type: ignore[arg-type]
+                   tuple(d["neighbors"]),
+                   VehicleDisturbance(dist["amplitude"], dist["omega"], dist["phase"]))
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """The validated, resolved ``[fleet]`` section. None stands for "auto" (design step).
+
+    Attributes
+    ----------
+    vehicles : tuple of VehicleConfig
+        The agents, in id order (agent i is ``vehicles[i - 1]``).
+    topology : str
+        Always "explicit" once loaded (a generated graph is written into the neighbours).
+    topology_seed : int
+        Seed the graph was generated with (random topology).
+    random_edge_probability : float
+        Edge probability the graph was generated with (random topology).
+    coupling_weight : float
+        lambda_max(Q_ji), the weight of the coupling cost of (3.10).
+    sample_period_s : float
+        Sampling period T_c.
+    horizon_steps : int
+        Prediction horizon N_p.
+    q_diag : tuple of float
+        Diagonal of the state weight Q (2 entries).
+    r : float
+        Input weight R.
+    zeta : float
+        State-constraint shrink of (3.11c), in [0, 1].
+    xi : float
+        Terminal shrink factor of (3.11d), in (0, 1].
+    epsilon : float or None
+        Terminal level eps; None = the largest verified level (design step).
+    gain_k : tuple of float or None
+        Terminal gain K (1x2); None = DLQR.
+    n_a : int or None
+        N_a, the lengthening of (3.9); None = from the attack rules (Remark 3).
+    position_limit_m : float
+        |s_i| <= position_limit_m.
+    velocity_limit_mps : float
+        |v_i| <= velocity_limit_mps.
+    """
+
+    vehicles: tuple[VehicleConfig, ...]
+    topology: str
+    topology_seed: int
+    random_edge_probability: float
+    coupling_weight: float
+    sample_period_s: float
+    horizon_steps: int
+    q_diag: tuple[float, ...]
+    r: float
+    zeta: float
+    xi: float
+    epsilon: float | None
+    gain_k: tuple[float, ...] | None
+    n_a: int | None
+    position_limit_m: float
+    velocity_limit_mps: float
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "FleetConfig":
+        """From the validated, resolved [fleet] table."""
+        gain_k = _auto(d["gain_k"])
+        return cls(
+            vehicles=tuple(VehicleConfig.from_section(v) for v in d["vehicles"]),
+            topology=d["topology"],
+            topology_seed=d["topology_seed"],
+            random_edge_probability=d["random_edge_probability"],
+            coupling_weight=d["coupling_weight"],
+            sample_period_s=d["sample_period_s"],
+            horizon_steps=d["horizon_steps"],
+            q_diag=tuple(d["q_diag"]),
+            r=d["r"],
+            zeta=d["zeta"],
+            xi=d["xi"],
+            epsilon=_auto(d["epsilon"]),
+            gain_k=None if gain_k is None else tuple(gain_k),
+            n_a=_auto(d["n_a"]),
+            position_limit_m=d["position_limit_m"],
+            velocity_limit_mps=d["velocity_limit_mps"],
+        )
+
+    @property
+    def size(self) -> int:
+        """Number of agents m."""
+        return len(self.vehicles)
+
+
+def fleet_edges(config: FleetConfig) -> list[str]:
+    """Per vehicle i: veh/i/sc, veh/i/ca, then veh/j->i for every j in N_i."""
+    edges = []
+    for i, veh in enumerate(config.vehicles, start=1):
+        edges += [vehicle_edge(i, "sc"), vehicle_edge(i, "ca")]
+        edges += [neighbour_edge(j, i) for j in veh.neighbors]
+    return edges
+
+
+#: The vehicle fleet of chapter 3 as a scenario system.
+FLEET_SYSTEM = SystemSchema(name="fleet", section="fleet", methods=FLEET_METHODS, spec=FLEET_SPEC,
+                            to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology)

@@ -1,0 +1,54 @@
+"""The plug-in point of the scenario layer: one `SystemSchema` per controlled system.
+
+A system (the AUV of chapter 2, the vehicle fleet of chapter 3, ...) contributes its
+TOML section, its methods, the spec of its keys, how to turn the validated section into
+a frozen typed config, and its attackable edges. The loader takes the schemas from a
+mapping (`rrmpc.scenario.registry.SYSTEMS` by default), so adding a system means adding
+a schema, not editing the loader.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from rrmpc.scenario.checks import Check, Spec, table
+
+__all__ = ["SystemSchema"]
+
+
+@dataclass(frozen=True)
+class SystemSchema:
+    """How one system's section of a scenario is validated and typed.
+
+    Attributes
+    ----------
+    name : str
+        The value of ``[scenario].system``.
+    section : str
+        The TOML table of the system's keys (e.g. ``"auv"`` for ``[auv]``).
+    methods : tuple of str
+        The values ``[scenario].method`` may take for this system.
+    spec : Spec
+        ``{key: (check, default)}`` of the section.
+    to_config : callable
+        ``to_config(section) -> config``: the validated (and resolved) section as a frozen
+        typed config.
+    edges : callable
+        ``edges(config) -> list[str]``: the attackable edge ids, in canonical order.
+    resolve : callable or None
+        ``resolve(section)``: fill-ins that need the whole validated section (e.g. the
+        fleet's generated graph), in place; raises ConfigError. None = nothing to do.
+    """
+
+    name: str
+    section: str
+    methods: tuple[str, ...]
+    spec: Spec
+    to_config: Callable[[dict[str, Any]], Any]
+    edges: Callable[[Any], list[str]]
+    resolve: Callable[[dict[str, Any]], None] | None = None
+
+    def check(self) -> Check:
+        """The checker of the whole section (a table of `spec`; `resolve` runs later)."""
+        return table(self.spec)
