@@ -40,7 +40,8 @@ from rrmpc.wire.messages import (
     payload_shapes,
     to_wire,
 )
-from rrmpc.wire.packets import PacketError, decode, encode_control
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode, encode_control
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 

@@ -10,7 +10,8 @@ The node is transport-free: it talks through a `RoleRuntime` over any bus.
 from __future__ import annotations
 
 from rrmpc.attacker.core import AttackerCore
-from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 

@@ -29,14 +29,11 @@ from rrmpc.orchestrator.status import check_status
 from rrmpc.orchestrator.system import Layout, Sink
 from rrmpc.wire.bus import Bus
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
-from rrmpc.wire.packets import PacketError, decode_control, encode_control
+from rrmpc.wire.errors import PacketError, RunError
+from rrmpc.wire.packets import decode_control, encode_control
 
 #: ``wait(done, what, timeout_s)``: return once ``done()`` holds, or raise `RunError` naming ``what``.
 Wait = Callable[[Callable[[], bool], str, float], None]
-
-
-class RunError(RuntimeError):
-    """A run that cannot go on; the message is one line and names the cause."""
 
 
 @dataclass

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from rrmpc.orchestrator.conductor import Conductor, RunError
-from rrmpc.orchestrator.scenario import Scenario
+from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.system import Sink, system_of
+from rrmpc.scenario import Scenario
 from rrmpc.wire.bus import MemoryBus
+from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.runtime import RoleRuntime
 

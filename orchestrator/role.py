@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import logging
 
-from rrmpc.orchestrator.scenario import scenario_from_text
 from rrmpc.orchestrator.system import system_of
+from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 

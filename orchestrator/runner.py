@@ -22,13 +22,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from rrmpc.attacker.build import attack_plan_from_scenario
-from rrmpc.orchestrator.conductor import Conductor, RunError
+from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import EventLog
 from rrmpc.orchestrator.progress import Progress
-from rrmpc.orchestrator.scenario import Scenario
 from rrmpc.orchestrator.system import system_of
+from rrmpc.scenario import Scenario, attack_plan_from_scenario
 from rrmpc.wire.bus import ZenohBus
+from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.packets import encode_control
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config

@@ -20,7 +20,8 @@ import numpy as np
 
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
-from rrmpc.wire.packets import PacketError, decode
+from rrmpc.wire.errors import PacketError
+from rrmpc.wire.packets import decode
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 

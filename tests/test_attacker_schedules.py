@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from rrmpc.attacker.schedules import (
+from rrmpc.scenario.schedules import (
     BernoulliSchedule,
     BoundedRandomSchedule,
     FrequencyDurationSchedule,
     IntervalsSchedule,
-    ScheduleError,
     run_lengths,
     satisfies_assumption7,
     schedule_from_dict,
 )
+from rrmpc.wire.errors import ScheduleError
 
 
 def rng(seed=0):

@@ -158,7 +158,7 @@ def default(value: str) -> str:
 def expected_roles(scenario: str) -> dict[str, str]:
     """role -> module, as the orchestrator waits for them (the system's layout)."""
     from rrmpc.orchestrator.runner import ROLE_MODULE
-    from rrmpc.orchestrator.scenario import load_scenario
+    from rrmpc.orchestrator.scenarios import load_scenario
     from rrmpc.orchestrator.system import system_of
 
     scn = load_scenario(scenario)
@@ -192,7 +192,7 @@ def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
 
 
 def test_default_method_fits_the_system(demo, services):
-    from rrmpc.orchestrator.scenario import AUV_METHODS, FLEET_METHODS
+    from rrmpc.scenario import AUV_METHODS, FLEET_METHODS
 
     method = default(option(argv(services["orchestrator"]), "--method"))
     assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method

@@ -25,7 +25,8 @@ from rrmpc.agents.theory import (
     violated,
 )
 from rrmpc.models.fleet import vehicle_params_from_scenario, vehicle_step
-from rrmpc.orchestrator.scenario import load_scenario, scenario_from_dict
+from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.scenario import scenario_from_dict
 
 
 @pytest.fixture(scope="module")

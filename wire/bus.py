@@ -25,7 +25,8 @@ from typing import Any, Protocol
 
 import zenoh
 
-from rrmpc.wire.session import ConfigError, open_session
+from rrmpc.wire.errors import ZenohConfigError
+from rrmpc.wire.session import open_session
 
 #: A subscription's handler: ``handler(key, payload)``.
 Handler = Callable[[str, bytes], None]
@@ -167,7 +168,7 @@ def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:
     """Clients may start before the router listens (compose, manual launch): retry.
 
     With ``timeout_s <= 0`` (a router opening its own endpoint) there is one attempt, and
-    its `ConfigError` says why it failed."""
+    its `ZenohConfigError` says why it failed."""
     if timeout_s <= 0:
         return open_session(config)
     deadline = time.monotonic() + timeout_s
@@ -176,5 +177,5 @@ def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:
             return open_session(config)
         except Exception as exc:  # zenoh raises ZError with a message; keep it to one line
             if time.monotonic() > deadline:
-                raise ConfigError(f"cannot open the Zenoh session: {str(exc).splitlines()[0]}") from None
+                raise ZenohConfigError(f"cannot open the Zenoh session: {str(exc).splitlines()[0]}") from None
             time.sleep(0.5)

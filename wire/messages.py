@@ -22,7 +22,7 @@ from typing import Annotated, Any, TypeVar
 
 import numpy as np
 
-from rrmpc.wire.packets import PacketError
+from rrmpc.wire.errors import PacketError
 
 M = TypeVar("M")
 

@@ -28,14 +28,11 @@ import zenoh
 
 from rrmpc.wire.bus import Bus, Handler, ZenohBus
 from rrmpc.wire.keys import Keys, validate_role, validate_run_id
-from rrmpc.wire.packets import DataPacket, DropCounter, PacketError, decode_control, encode, encode_control
-from rrmpc.wire.session import ConfigError, add_zenoh_args
+from rrmpc.wire.errors import ConfigError, PacketError, Stop
+from rrmpc.wire.packets import DataPacket, DropCounter, decode_control, encode, encode_control
+from rrmpc.wire.session import add_zenoh_args
 
 log = logging.getLogger("rrmpc.role")
-
-
-class Stop(Exception):
-    """Raised inside a role loop to end it cleanly."""
 
 
 class RoleRuntime:

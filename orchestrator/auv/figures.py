@@ -26,7 +26,7 @@ from rrmpc.models.auv import AuvParams  # noqa: E402
 from rrmpc.models.reference import reference_states  # noqa: E402
 from rrmpc.orchestrator.auv.metrics import position_errors  # noqa: E402
 from rrmpc.orchestrator.figures import load_trajectory, save_figure  # noqa: E402
-from rrmpc.orchestrator.scenario import Scenario  # noqa: E402
+from rrmpc.scenario import Scenario  # noqa: E402
 
 COLOURS = {"proposed": "tab:blue", "proposed-tau": "tab:green", "standard": "tab:red"}
 

@@ -8,13 +8,13 @@ from typing import Any
 
 from rrmpc.agents.build import auv_controller_from_scenario
 from rrmpc.agents.node import AuvControllerNode
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
 from rrmpc.orchestrator.auv.recording import AuvSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import AuvPlantCore, auv_plant_from_scenario
 from rrmpc.plant.node import PlantNode
+from rrmpc.scenario import attack_plan_from_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT
 from rrmpc.wire.runtime import Node, RoleRuntime
 

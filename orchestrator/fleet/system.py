@@ -9,13 +9,13 @@ from typing import Any
 from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import log_startup_warnings
-from rrmpc.attacker.build import attack_plan_from_scenario
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
 from rrmpc.orchestrator.fleet.recording import FleetSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import FleetPlantCore, fleet_plant_from_scenario
 from rrmpc.plant.node import PlantNode
+from rrmpc.scenario import attack_plan_from_scenario
 from rrmpc.wire.keys import (
     MODE_PREFIX,
     ROLE_ATTACKER,
