@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from rrmpc.orchestrator.system import system_of
+from rrmpc.orchestrator.system import registry, system_of
 from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
@@ -23,6 +23,7 @@ def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
     with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args)) as rt:
         info = rt.fetch_scenario()
+        registry()  # every system's section is known to the loader
         scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
         system = system_of(scn)
         roles = system.layout(scn).roles

@@ -6,7 +6,8 @@ scenario is. A system says
 
 * which role processes a run has and how a lockstep step is cut into phases (`Layout`);
 * how to build each role's node from the scenario (`System.build_node`);
-* how the per-step reports become a recording and metrics (`Sink`), and its figures.
+* how the per-step reports become a recording and metrics (`Sink`), and its figures;
+* its scenario section (`rrmpc.scenario.SystemSchema`: keys, methods, typed config, edges).
 
 Adding a system means writing one module that implements `System` and registering it:
 built-ins are listed in `BUILTIN`; others are named in the environment variable
@@ -23,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from rrmpc.scenario import SYSTEMS as SCENARIO_SYSTEMS
+from rrmpc.scenario import SystemSchema, register_system
+from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import MODE_PREFIX
 from rrmpc.wire.runtime import Node, RoleRuntime
 
@@ -90,6 +94,8 @@ class System(Protocol):
 
     #: The value of ``[scenario].system``.
     name: str
+    #: Its scenario section: keys, defaults, methods, typed config, attackable edges.
+    schema: SystemSchema
     #: Metrics shown in the one-line summary of a run, and the one a comparison ranks by.
     summary_keys: tuple[str, ...]
     headline: str
@@ -119,16 +125,27 @@ def registry() -> dict[str, System]:
     if _registry is None:
         found: dict[str, System] = {}
         extra = [s.strip() for s in os.environ.get(SYSTEMS_ENV, "").split(",") if s.strip()]
-        for spec in (*BUILTIN, *extra):
-            system = _load(spec)
-            found[system.name] = system
         _registry = found
+        try:
+            for spec in (*BUILTIN, *extra):
+                register(_load(spec))
+        except ConfigError:
+            _registry = None
+            raise
     return _registry
 
 
 def register(system: System) -> None:
-    """Add ``system`` to this process's registry (role processes need ``RRMPC_SYSTEMS``)."""
-    registry()[system.name] = system
+    """Add ``system`` to this process's registry and its section to the scenario loader.
+
+    Role processes learn of a system registered this way only through ``RRMPC_SYSTEMS``.
+    """
+    systems = registry()
+    if system.name in systems:
+        return
+    if system.name not in SCENARIO_SYSTEMS:
+        register_system(system.schema)
+    systems[system.name] = system
 
 
 def system_of(scn: Any) -> System:
@@ -139,7 +156,7 @@ def system_of(scn: Any) -> System:
 def get(name: str) -> System:
     systems = registry()
     if name not in systems:
-        raise ValueError(f"unknown system {name!r} (known: {', '.join(sorted(systems))})")
+        raise ConfigError(f"unknown system {name!r} (known: {', '.join(sorted(systems))})")
     return systems[name]
 
 
@@ -148,5 +165,5 @@ def _load(spec: str) -> System:
     try:
         obj: Any = getattr(importlib.import_module(module_name), attr or "SYSTEM")
     except (ImportError, AttributeError) as exc:
-        raise ValueError(f"{SYSTEMS_ENV}: cannot load system {spec!r}: {exc}") from None
+        raise ConfigError(f"{SYSTEMS_ENV}: cannot load system {spec!r}: {exc}") from None
     return obj() if isinstance(obj, type) else obj  # type: ignore[no-any-return]

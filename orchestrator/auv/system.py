@@ -15,6 +15,7 @@ from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import AuvPlantCore, auv_plant_from_scenario
 from rrmpc.plant.node import PlantNode
 from rrmpc.scenario import attack_plan_from_scenario
+from rrmpc.scenario.auv import AUV_SYSTEM
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT
 from rrmpc.wire.runtime import Node, RoleRuntime
 
@@ -25,6 +26,7 @@ class AuvSystem:
     name = "auv"
     summary_keys = ("pos_rmse_m", "pos_max_err_m", "attacked_steps", "torque_violations", "buffer_exhausted_steps",
                     "infeasible_solves", "solve_ms_p50", "solve_ms_p99", "wall_s")
+    schema = AUV_SYSTEM
     headline = "pos_rmse_m"
 
     def layout(self, scn: Any) -> Layout:

@@ -16,6 +16,7 @@ from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import FleetPlantCore, fleet_plant_from_scenario
 from rrmpc.plant.node import PlantNode
 from rrmpc.scenario import attack_plan_from_scenario
+from rrmpc.scenario.fleet import FLEET_SYSTEM
 from rrmpc.wire.keys import (
     MODE_PREFIX,
     ROLE_ATTACKER,
@@ -39,6 +40,7 @@ class FleetSystem:
     summary_keys = ("ds_mean_m", "dv_mean_mps", "dual_mode_step", "final_in_omega_star", "attacked_edge_steps",
                     "state_violations", "input_violations", "infeasible_solves", "solve_ms_p50", "solve_ms_p99",
                     "wall_s")
+    schema = FLEET_SYSTEM
     headline = "ds_mean_m"
 
     def layout(self, scn: Any) -> Layout:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from rrmpc.orchestrator.system import registry
 from rrmpc.scenario import Scenario, scenario_from_path, scenario_from_text
 from rrmpc.wire.errors import ConfigError
 
@@ -18,7 +19,8 @@ def builtin_names() -> list[str]:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """A built-in name (see `rrmpc scenarios`) or a path to a TOML file."""
+    """A built-in name (see `rrmpc scenarios`) or a path to a TOML file, of any registered system."""
+    registry()  # every system's section is known to the loader
     path = Path(name_or_path)
     if name_or_path in builtin_names():
         text_ = resources.files(__name__).joinpath(f"{name_or_path}.toml").read_text()
