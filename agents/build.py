@@ -1,9 +1,12 @@
-"""Build the controller's pure core from a resolved scenario tree (orchestrator.scenario)."""
+"""Build the controllers' pure cores from the typed scenario configs (rrmpc.scenario).
+
+The builders take the typed sections (`AuvConfig`, `FleetConfig`) and the method; the
+`*_from_scenario` forms take a `Scenario` (or its resolved tree) for the orchestrator.
+"""
 
 from __future__ import annotations
 
 import functools
-import json
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -12,44 +15,58 @@ from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
 from rrmpc.agents.reference import CircleReference, Reference, SineReference
 from rrmpc.plant.auv_model import AuvParams
+from rrmpc.scenario import AuvConfig, CircleReferenceConfig, FleetConfig, ReferenceConfig, Scenario, as_scenario
 
 if TYPE_CHECKING:
     from rrmpc.agents.fleet_design import VehicleDesign
     from rrmpc.agents.vehicle_controller import VehicleController, VehicleOutput
 
 
-def reference_from_spec(spec: dict[str, Any]) -> Reference:
-    if spec["kind"] == "sine":
-        return SineReference(spec["speed_mps"], spec["amplitude_m"], spec["time_constant_s"])
-    return CircleReference(spec["radius_m"], spec["speed_mps"])
+def reference_from_config(ref: ReferenceConfig) -> Reference:
+    """The reference path of [auv].reference."""
+    if isinstance(ref, CircleReferenceConfig):
+        return CircleReference(ref.radius_m, ref.speed_mps)
+    return SineReference(ref.speed_mps, ref.amplitude_m, ref.time_constant_s)
 
 
-def auv_mpc_config_from_scenario(data: dict[str, Any]) -> AuvMpcConfig:
+def auv_mpc_config(auv: AuvConfig, method: str) -> AuvMpcConfig:
     """Method -> formulation and constraints (DESIGN.md section 5):
 
     proposed      robustness constraints (2.18c)/(2.18d), formulation from [auv].formulation
     proposed-tau  the same with the thesis's tau-input error model (the faithful one)
     standard      no robustness constraint (zeta = 0, xi = 1), same formulation as proposed
     """
-    auv, method = data["auv"], data["scenario"]["method"]
-    mpc = auv["mpc"]
+    mpc = auv.mpc
     return AuvMpcConfig(
-        formulation="tau" if method == "proposed-tau" else auv["formulation"],
+        formulation="tau" if method == "proposed-tau" else auv.formulation,  # type: ignore[arg-type]
         robust=method != "standard",
-        sample_period_s=auv["sample_period_s"],
-        horizon_steps=mpc["horizon_steps"],
-        weight_error=tuple(mpc["q_diag"]),
-        weight_tau=tuple(mpc["r_diag"]),
-        weight_terminal=tuple(mpc["p_diag"]),
-        terminal_level_eps=mpc["epsilon"],
-        terminal_shrink_xi=mpc["xi"],
-        state_shrink_zeta=mpc["zeta"],
-        error_bound_m_rad=mpc["c_e"],
+        sample_period_s=auv.sample_period_s,
+        horizon_steps=mpc.horizon_steps,
+        weight_error=mpc.q_diag,
+        weight_tau=mpc.r_diag,
+        weight_terminal=mpc.p_diag,
+        terminal_level_eps=mpc.epsilon,
+        terminal_shrink_xi=mpc.xi,
+        state_shrink_zeta=mpc.zeta,
+        error_bound_m_rad=mpc.c_e,
     )
 
 
-def auv_controller_from_scenario(data: dict[str, Any]) -> AuvController:
-    return AuvController(auv_mpc_config_from_scenario(data), AuvParams(), reference_from_spec(data["auv"]["reference"]))
+def auv_mpc_config_from_scenario(scn: Scenario | dict[str, Any]) -> AuvMpcConfig:
+    """`auv_mpc_config` of an AUV scenario (or its resolved tree)."""
+    scn = as_scenario(scn)
+    return auv_mpc_config(scn.auv_config, scn.method)
+
+
+def auv_controller(auv: AuvConfig, method: str) -> AuvController:
+    """The AUV controller of chapter 2 for `method`."""
+    return AuvController(auv_mpc_config(auv, method), AuvParams(), reference_from_config(auv.reference))
+
+
+def auv_controller_from_scenario(scn: Scenario | dict[str, Any]) -> AuvController:
+    """`auv_controller` of an AUV scenario (or its resolved tree)."""
+    scn = as_scenario(scn)
+    return auv_controller(scn.auv_config, scn.method)
 
 
 def control_record(out: ControlOutput) -> dict[str, Any]:
@@ -65,67 +82,75 @@ def control_record(out: ControlOutput) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- fleet (chapter 3)
-def fleet_n_a(data: dict[str, Any]) -> int:
+def fleet_n_a(scn: Scenario | dict[str, Any]) -> int:
     """N_a, the lengthening of (3.9): [fleet].n_a, or from the attack rules (Remark 3):
     ceil(alpha/(1 - gamma)) of frequency-duration rules, else the longest burst scheduled
     (the larger of the two when rules mix); 0 without attacks."""
-    n_a = data["fleet"]["n_a"]
-    if n_a != "auto":
+    scn = as_scenario(scn)
+    n_a = scn.fleet_config.n_a
+    if n_a is not None:
         return int(n_a)
-    from rrmpc.scenario import attack_plan_from_scenario
-
-    plan = attack_plan_from_scenario(data)
+    plan = scn.attack_plan()
     return int(max(plan.n_a or 0, plan.longest_burst))
 
 
-def fleet_designs(data: dict[str, Any]) -> list["VehicleDesign"]:
+def _fleet_config(fleet: FleetConfig | Scenario | dict[str, Any]) -> FleetConfig:
+    return fleet if isinstance(fleet, FleetConfig) else as_scenario(fleet).fleet_config
+
+
+def fleet_designs(fleet: FleetConfig | Scenario | dict[str, Any]) -> list["VehicleDesign"]:
     """Terminal ingredients of every vehicle (see `vehicle_design`).
 
     The design depends on [fleet] alone and takes about a second (verified eps search), so
-    it is computed once per distinct [fleet] table in a process: the runner's recording,
-    the metrics and the figures of a run share it. Designs are frozen, hence shareable."""
-    return list(_fleet_designs_cached(json.dumps(data["fleet"], sort_keys=True)))
+    it is computed once per distinct [fleet] section in a process: the runner's recording,
+    the metrics and the figures of a run share it. Designs are frozen, hence shareable.
+    `fleet` is the typed section, or a Scenario (or its resolved tree)."""
+    return list(_fleet_designs_cached(_fleet_config(fleet)))
 
 
 @functools.lru_cache(maxsize=16)
-def _fleet_designs_cached(fleet_json: str) -> tuple["VehicleDesign", ...]:
-    data = {"fleet": json.loads(fleet_json)}
-    return tuple(vehicle_design(data, i) for i in range(1, len(data["fleet"]["vehicles"]) + 1))
+def _fleet_designs_cached(fleet: FleetConfig) -> tuple["VehicleDesign", ...]:
+    return tuple(vehicle_design(fleet, i) for i in range(1, fleet.size + 1))
 
 
-def vehicle_design(data: dict[str, Any], agent_id: int) -> "VehicleDesign":
+def vehicle_design(fleet: FleetConfig, agent_id: int) -> "VehicleDesign":
     """Agent i's terminal ingredients: K (DLQR, or [fleet].gain_k), P (Assumption 6), a
     verified eps (or [fleet].epsilon, still checked), Omega_i* of Theorem 2."""
     from rrmpc.agents.fleet_design import design_vehicle
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.plant.build import vehicle_params
 
-    fleet = data["fleet"]
-    v = fleet["vehicles"][agent_id - 1]
-    K = None if fleet["gain_k"] == "auto" else np.array([fleet["gain_k"]], dtype=float)
-    eps = None if fleet["epsilon"] == "auto" else float(fleet["epsilon"])
-    return design_vehicle(vehicle_params_from_scenario(data)[agent_id - 1], Q=np.diag(fleet["q_diag"]), R=fleet["r"],
-                          rho=abs(v["disturbance"]["amplitude"]), K=K, horizon_steps=fleet["horizon_steps"],
+    v = fleet.vehicles[agent_id - 1]
+    K = None if fleet.gain_k is None else np.array([fleet.gain_k], dtype=float)
+    eps = None if fleet.epsilon is None else float(fleet.epsilon)
+    return design_vehicle(vehicle_params(fleet)[agent_id - 1], Q=np.diag(fleet.q_diag), R=fleet.r,
+                          rho=abs(v.disturbance.amplitude_mps), K=K, horizon_steps=fleet.horizon_steps,
                           eps_override=eps)
 
 
-def vehicle_controller_from_scenario(data: dict[str, Any], agent_id: int,
-                                     design: "VehicleDesign | None" = None) -> "VehicleController":
-    """Agent i's controller for the scenario's method (DESIGN.md section 5)."""
+def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
+                       design: "VehicleDesign | None" = None) -> "VehicleController":
+    """Agent i's controller for `method` (DESIGN.md section 5) with sequences lengthened by `n_a`."""
     from rrmpc.agents.vehicle_controller import VehicleController
     from rrmpc.agents.vehicle_mpc import config_for_method
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.plant.build import vehicle_params
 
-    fleet = data["fleet"]
-    veh = fleet["vehicles"][agent_id - 1]
-    params = vehicle_params_from_scenario(data)[agent_id - 1]
+    veh = fleet.vehicles[agent_id - 1]
+    params = vehicle_params(fleet)[agent_id - 1]
     if design is None:
-        design = vehicle_design(data, agent_id)
+        design = vehicle_design(fleet, agent_id)
     config = config_for_method(
-        data["scenario"]["method"], fleet_n_a(data), fleet["coupling_weight"],
-        horizon_steps=fleet["horizon_steps"], q_diag=tuple(fleet["q_diag"]), r=fleet["r"],
-        zeta=fleet["zeta"], xi=fleet["xi"],
+        method, n_a, fleet.coupling_weight,
+        horizon_steps=fleet.horizon_steps, q_diag=fleet.q_diag, r=fleet.r,
+        zeta=fleet.zeta, xi=fleet.xi,
     )
-    return VehicleController(agent_id, params, design, config, veh["neighbors"])
+    return VehicleController(agent_id, params, design, config, list(veh.neighbors))
+
+
+def vehicle_controller_from_scenario(scn: Scenario | dict[str, Any], agent_id: int,
+                                     design: "VehicleDesign | None" = None) -> "VehicleController":
+    """`vehicle_controller` of a fleet scenario (or its resolved tree): its method and N_a."""
+    scn = as_scenario(scn)
+    return vehicle_controller(scn.fleet_config, agent_id, scn.method, fleet_n_a(scn), design)
 
 
 def vehicle_control_record(out: "VehicleOutput") -> dict[str, Any]:

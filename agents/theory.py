@@ -9,7 +9,7 @@ Condition ids (stable; `source` says whether the thesis states it or we derived 
 
   asm6.input             Assumption 6, 2nd bullet: K x in U on Omega(eps)        thesis
   asm6.decrease          Assumption 6, 1st bullet: V(f(x,-Kx)) - V(x) <= -|x|^2_Q* thesis
-  asm6.omega_in_X        Omega(eps) inside X (issue 4)                            thesis
+  asm6.omega_in_X        Omega(eps) inside X                                      thesis
   asm8.x0_feasible       Assumption 8: P_i feasible from x_i(0) (phase-1 NLP)     thesis
   thm1.xi_interval (3.21a)   scenario xi inside (3.21a)                           thesis
   thm1.zeta_bound (3.21b)    scenario zeta >= (3.21b)                             thesis
@@ -50,6 +50,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from rrmpc.agents.fleet_design import VehicleDesign, clyap
+from rrmpc.scenario import Scenario, as_scenario
 
 # Section 3.5.1's printed values (None: the thesis prints none).
 THESIS = {
@@ -177,21 +178,24 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def _agent_inputs(data: dict[str, Any]) -> dict[str, Any]:
+def _agent_inputs(scn: Scenario) -> dict[str, Any]:
     from rrmpc.agents.build import fleet_n_a
 
-    fleet = data["fleet"]
-    return {"N": int(fleet["horizon_steps"]), "zeta": float(fleet["zeta"]), "xi": float(fleet["xi"]),
-            "w": float(fleet["coupling_weight"]), "Q": np.diag(fleet["q_diag"]), "n_a": fleet_n_a(data),
-            "method": data["scenario"]["method"]}
+    fleet = scn.fleet_config
+    return {"N": int(fleet.horizon_steps), "zeta": float(fleet.zeta), "xi": float(fleet.xi),
+            "w": float(fleet.coupling_weight), "Q": np.diag(fleet.q_diag), "n_a": fleet_n_a(scn),
+            "method": scn.method}
 
 
-def coupling_bounds(data: dict[str, Any], designs: dict[int, VehicleDesign], i: int) -> dict[str, Any]:
-    """B_i, c_j(k_S) per neighbour j and k_S = 0..N_a, (3.24) and its (3.27) form, Remark 7's c_j."""
-    s = _agent_inputs(data)
+def coupling_bounds(scn: Scenario | dict[str, Any], designs: dict[int, VehicleDesign], i: int) -> dict[str, Any]:
+    """B_i, c_j(k_S) per neighbour j and k_S = 0..N_a, (3.24) and its (3.27) form, Remark 7's c_j.
+
+    `scn` is a fleet Scenario (or its resolved tree)."""
+    scn = as_scenario(scn)
+    s = _agent_inputs(scn)
     N, zeta, xi, w = s["N"], s["zeta"], s["xi"], s["w"]
     di = designs[i]
-    nbrs = list(data["fleet"]["vehicles"][i - 1]["neighbors"])
+    nbrs = list(scn.fleet_config.vehicles[i - 1].neighbors)
     lmin_i = di.lambda_min_sqrt_P
     B = bound_B(di.lipschitz, di.rho, s["Q"], zeta, di.c, N)
     cj: dict[int, list[float]] = {}
@@ -219,25 +223,28 @@ def coupling_bounds(data: dict[str, Any], designs: dict[int, VehicleDesign], i: 
     }
 
 
-def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDesign] | None = None,
+def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, VehicleDesign] | None = None,
                      agents: Sequence[int] | None = None, initial_feasibility: bool = True) -> list[Condition]:
     """Every condition of module docstring for the given agents (default all) of a fleet scenario.
 
-    `designs` maps agent id -> VehicleDesign (computed with agents.build.vehicle_design when
-    missing; a neighbour's design is needed for thm2/rem7 and computed if absent).
+    `scenario` is a Scenario (or its resolved tree). `designs` maps agent id -> VehicleDesign
+    (computed with agents.build.vehicle_design when missing; a neighbour's design is needed
+    for thm2/rem7 and computed if absent).
     """
     from rrmpc.agents.build import vehicle_design
 
-    if scenario_data["scenario"]["system"] != "fleet":
+    scn = as_scenario(scenario)
+    if scn.system != "fleet":
         raise ValueError("the conditions of chapter 3 apply to fleet scenarios")
-    vehicles = scenario_data["fleet"]["vehicles"]
+    fleet = scn.fleet_config
+    vehicles = fleet.vehicles
     agents = list(range(1, len(vehicles) + 1)) if agents is None else list(agents)
     designs = dict(designs or {})
     for i in agents:
-        for j in [i, *vehicles[i - 1]["neighbors"]]:
+        for j in [i, *vehicles[i - 1].neighbors]:
             if j not in designs:
-                designs[j] = vehicle_design(scenario_data, j)
-    s = _agent_inputs(scenario_data)
+                designs[j] = vehicle_design(fleet, j)
+    s = _agent_inputs(scn)
     method, N, zeta, xi = s["method"], s["N"], s["zeta"], s["xi"]
     thm1, rem7 = method in THM1_METHODS, method == "fused"
     out: list[Condition] = []
@@ -255,12 +262,12 @@ def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDe
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
             from rrmpc.agents.region import FirstProblemFeasibility
-            from rrmpc.plant.build import vehicle_params_from_scenario
+            from rrmpc.plant.build import vehicle_params
 
             kind = {"fused": "fused", "standard": None}.get(method, "proposed")
-            x0 = np.array(vehicles[i - 1]["initial_state"], float)
+            x0 = np.array(vehicles[i - 1].initial_state, float)
             if kind is not None:
-                viol = FirstProblemFeasibility(vehicle_params_from_scenario(scenario_data)[i - 1], d, kind, N, zeta,
+                viol = FirstProblemFeasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta,
                                                xi).violation(x0)
                 add("asm8.x0_feasible", viol <= 1e-7,
                     f"P_{i} ({kind}) from x({i})(0) = {x0.tolist()}: least largest relative violation {viol:.3g}")
@@ -278,7 +285,7 @@ def check_conditions(scenario_data: dict[str, Any], designs: dict[int, VehicleDe
             source="derived", applies=thm1)
         blo, bhi = q["beta_interval"]
         add("thm2.beta_interval", blo <= bhi, f"beta interval [{_fmt(blo)}, {_fmt(bhi)}]", applies=method != "standard")
-        cb = coupling_bounds(scenario_data, designs, i)
+        cb = coupling_bounds(scn, designs, i)
         add("thm2.coupling (3.24)", cb["lhs_worst"] < cb["rhs_3_24"],
             f"need sum_j lambda_max(Q_ji) c_j = {_fmt(cb['lhs_worst'])} (worst k_S in 0..{s['n_a']}) < "
             f"eps^2 lambda_min(Q) - B = {_fmt(cb['rhs_3_24'])}; admissible lambda_max(Q_ji) < "
@@ -304,14 +311,15 @@ def violated(conditions: Sequence[Condition]) -> list[Condition]:
     return [c for c in conditions if c.applies and not c.ok]
 
 
-def startup_warnings(scenario_data: dict[str, Any], agent: int, design: VehicleDesign | None = None) -> list[str]:
+def startup_warnings(scenario_data: Scenario | dict[str, Any], agent: int,
+                     design: VehicleDesign | None = None) -> list[str]:
     """The lines a vehicle controller logs at start-up: `agent i violates <id>: <detail>`."""
     designs = {agent: design} if design is not None else None
     return [f"agent {c.agent} violates {c.id}: {c.detail}"
             for c in violated(check_conditions(scenario_data, designs, agents=[agent]))]
 
 
-def log_startup_warnings(scenario_data: dict[str, Any], agent: int, design: VehicleDesign | None = None,
+def log_startup_warnings(scenario_data: Scenario | dict[str, Any], agent: int, design: VehicleDesign | None = None,
                          logger: Any = None) -> list[str]:
     """Log `startup_warnings` at WARNING (never raises: a failed check is itself logged)."""
     import logging
@@ -332,18 +340,19 @@ def _m(a: np.ndarray) -> list:
     return np.asarray(a, float).tolist()
 
 
-def design_report(scenario_data: dict[str, Any], designs: list[VehicleDesign] | None = None) -> dict[str, Any]:
-    """Every quantity of issue 4 per vehicle, beside the thesis's value, and every condition."""
+def design_report(scenario_data: Scenario | dict[str, Any], designs: list[VehicleDesign] | None = None) -> dict[str, Any]:
+    """Every design quantity per vehicle, beside the thesis's value, and every condition."""
     from rrmpc.agents.build import fleet_designs
     from rrmpc.agents.fleet_design import design_vehicle
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.plant.build import vehicle_params
 
-    designs = designs or fleet_designs(scenario_data)
+    scn = as_scenario(scenario_data)
+    fleet = scn.fleet_config
+    designs = designs or fleet_designs(fleet)
     dmap = {i: d for i, d in enumerate(designs, start=1)}
-    s = _agent_inputs(scenario_data)
-    fleet = scenario_data["fleet"]
-    params = vehicle_params_from_scenario(scenario_data)
-    conds = check_conditions(scenario_data, dmap)
+    s = _agent_inputs(scn)
+    params = vehicle_params(fleet)
+    conds = check_conditions(scn, dmap)
     agents = []
     for i, d in enumerate(designs, start=1):
         auto = design_vehicle(params[i - 1], Q=d.Q, R=d.R, rho=d.rho, K=d.K, horizon_steps=s["N"])
@@ -356,13 +365,13 @@ def design_report(scenario_data: dict[str, Any], designs: list[VehicleDesign] | 
         agents.append({
             "agent": i,
             "A": _m(d.A), "B": _m(d.B.ravel()),
-            "K": {"ours": _m(d.K.ravel()), "thesis": THESIS["K"], "source": "gain_k" if fleet["gain_k"] != "auto" else "DLQR"},
+            "K": {"ours": _m(d.K.ravel()), "thesis": THESIS["K"], "source": "gain_k" if fleet.gain_k is not None else "DLQR"},
             "P": {"ours": _m(d.P), "kappa_margin": d.lyapunov_margin, "ours_kappa_1": _m(P1), "thesis": THESIS["P"],
                   "thesis_residual_eigs": _m(np.linalg.eigvalsh(Ak.T @ P_th @ Ak - P_th + d.Q_star)),
                   "thesis_decrease_W_eigs": _m(np.linalg.eigvalsh(P_th - Ak.T @ P_th @ Ak))},
             "P_1_3": p13_comparison(d),
             "Q_star": _m(d.Q_star),
-            "eps": {"scenario": d.eps, "setting": fleet["epsilon"], "largest_verified": auto.eps,
+            "eps": {"scenario": d.eps, "setting": "auto" if fleet.epsilon is None else fleet.epsilon, "largest_verified": auto.eps,
                     "limits": dict(auto.eps_limits), "thesis": THESIS["eps"]},
             "L_f": {"ours": d.lipschitz, "thesis": THESIS["L_f"][i - 1] if i <= 4 else None},
             "c": d.c, "rho": d.rho, "u_max": d.input_limit, "N_a": s["n_a"], "N_p": s["N"],
@@ -374,10 +383,10 @@ def design_report(scenario_data: dict[str, Any], designs: list[VehicleDesign] | 
             "omega_star_level": q["omega_star_level"], "omega_star_level_with_thesis_P_eps": q_th["omega_star_level"],
             "fused_xi_interval": q["fused_xi_interval"],
             "Q_ji": {"scenario": s["w"], "thesis": THESIS["Q_ji"]},
-            "coupling": coupling_bounds(scenario_data, dmap, i),
+            "coupling": coupling_bounds(scn, dmap, i),
         })
     return {
-        "scenario": scenario_data["scenario"]["name"], "method": s["method"], "N_p": s["N"], "N_a": s["n_a"],
+        "scenario": scn.name, "method": s["method"], "N_p": s["N"], "N_a": s["n_a"],
         "agents": agents,
         "conditions": [c.to_dict() for c in conds],
         "violated": [c.to_dict() for c in violated(conds)],

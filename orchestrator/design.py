@@ -58,10 +58,10 @@ def _jsonable(v: Any) -> Any:
 def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...] | None = None) -> dict[int, dict]:
     """{agent: {kind: RegionGrid}} for the three constraint types (or `kinds`)."""
     from rrmpc.agents.region import KINDS, FirstProblemFeasibility
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.plant.build import vehicle_params
 
     fleet = scn.data["fleet"]
-    params = vehicle_params_from_scenario(scn.data)
+    params = vehicle_params(scn.fleet_config)
     out: dict[int, dict] = {}
     for i, d in enumerate(designs, start=1):
         out[i] = {}
@@ -73,9 +73,9 @@ def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...]
 
 def region_summary(regs: dict[int, dict], scn: Scenario) -> dict[str, Any]:
     from rrmpc.agents.region import KIND_LABELS, box_area
-    from rrmpc.plant.build import vehicle_params_from_scenario
+    from rrmpc.plant.build import vehicle_params
 
-    params = vehicle_params_from_scenario(scn.data)
+    params = vehicle_params(scn.fleet_config)
     agents = {}
     for i, by_kind in regs.items():
         area = box_area(params[i - 1])
@@ -234,7 +234,7 @@ def format_table(report: dict[str, Any]) -> str:
 def _base_designs(scn: Scenario) -> list:
     from rrmpc.agents.build import fleet_designs
 
-    return fleet_designs(scn.data)
+    return fleet_designs(scn.fleet_config)
 
 
 def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n_a: int, steps: int,
@@ -280,12 +280,12 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
     from rrmpc.orchestrator.harness import run_fleet_in_process
 
     designs = _base_designs(scn)
-    n_a = fleet_n_a(scn.data)
+    n_a = fleet_n_a(scn)
     method = scn.method
     kind = REGION_KIND_OF_METHOD[method]
     if regs is None or any(kind not in v for v in regs.values()):
         regs = regions(scn, designs, grid, kinds=(kind,))
-    conds = check_conditions(scn.data, {i: d for i, d in enumerate(designs, start=1)}, initial_feasibility=False)
+    conds = check_conditions(scn, {i: d for i, d in enumerate(designs, start=1)}, initial_feasibility=False)
     thm1_ids = list(dict.fromkeys(c.id for c in conds if c.applies and c.id.startswith(("asm6.", "thm1.", "rem7.xi"))))
     thm2_ids = list(dict.fromkeys(c.id for c in conds if c.applies and c.id.startswith(("thm2.", "rem7."))))
     thm1_holds = all(c.ok for c in conds if c.id in thm1_ids) and method != "standard"
@@ -379,7 +379,7 @@ def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | N
     except OSError as exc:
         raise DesignError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
     designs = _base_designs(scn)
-    report = design_report(scn.data, designs)
+    report = design_report(scn, designs)
     regs = None
     if not no_regions:
         regs = regions(scn, designs, grid)

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rrmpc.agents.build import reference_from_spec  # noqa: E402
+from rrmpc.agents.build import reference_from_config  # noqa: E402
 from rrmpc.agents.reference import reference_states  # noqa: E402
 from rrmpc.orchestrator.metrics import position_errors  # noqa: E402
 from rrmpc.scenario import Scenario  # noqa: E402
@@ -65,11 +65,10 @@ def compare_figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> list
 
 
 def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) -> list[Path]:
-    dt = scn.auv["sample_period_s"]
-    ref_spec = scn.auv["reference"]
+    dt = scn.auv_config.sample_period_s
     first = next(iter(data.values()))
     t_all = max((d["t"] for d in data.values()), key=len)
-    ref = reference_states(reference_from_spec(ref_spec), t_all)
+    ref = reference_states(reference_from_config(scn.auv_config.reference), t_all)
     attacked = first["sc_jammed"] | first["ca_jammed"]
     title = f"{scn.name}: " + ", ".join(data)
     files = []

@@ -7,14 +7,14 @@ from typing import Any
 import numpy as np
 
 from rrmpc.agents.reference import reference_matrix
-from rrmpc.agents.build import reference_from_spec
+from rrmpc.agents.build import reference_from_config
 from rrmpc.scenario import Scenario
 from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
 
 
 def position_errors(scn: Scenario, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """|| (x, y)(t_k) - (x_r, y_r)(t_k) || for every recorded state."""
-    ref = reference_matrix(reference_from_spec(scn.auv["reference"]), t)
+    ref = reference_matrix(reference_from_config(scn.auv_config.reference), t)
     return np.hypot(x[:, 0] - ref[0], x[:, 1] - ref[1])
 
 

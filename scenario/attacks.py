@@ -116,6 +116,8 @@ def expand_selector(selector: str, edges: Iterable[str]) -> list[str]:
             il = parse_vehicle_edge(e)
             if il and il[1] == link and (who is None or il[0] == who):
                 hits.append(e)
+    elif selector in edges:  # any canonical id of the scenario (e.g. a plug-in system's edge)
+        hits = [selector]
     else:
         raise SelectorError(
             f"malformed edge selector {_show(selector)}: expected auv/ca, auv/sc, 'j->i', "
