@@ -29,6 +29,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rrmpc.scenario import FleetConfig, Scenario, as_scenario
+
 from rrmpc.models import ops
 
 STATE_NAMES = ("s", "v")
@@ -97,24 +99,36 @@ def vehicle_step(x: Any, u: Any, p: VehicleParams, w: Any = 0.0) -> Any:
     return np.array([s_next, v_next], dtype=float)
 
 
-def vehicle_params_from_scenario(data: dict[str, Any]) -> list[VehicleParams]:
+def vehicle_params(fleet: FleetConfig) -> list[VehicleParams]:
     """Table 3.1-style parameters of every vehicle, in agent order (1-based ids).
 
-    `data` is the resolved scenario tree (its ``fleet`` table with one entry per vehicle).
+    Parameters
+    ----------
+    fleet : FleetConfig
+        The typed ``[fleet]`` section.
+
+    Returns
+    -------
+    list of VehicleParams
+        One entry per vehicle.
     """
-    fleet = data["fleet"]
     return [
         VehicleParams(
-            mass_kg=v["mass_kg"],
-            drag_coeff=v["drag_coeff"],
-            tire_radius_m=v["tire_radius_m"],
-            torque_limit_nm=v["torque_limit_nm"],
-            sample_period_s=fleet["sample_period_s"],
-            position_limit_m=fleet["position_limit_m"],
-            velocity_limit_mps=fleet["velocity_limit_mps"],
+            mass_kg=v.mass_kg,
+            drag_coeff=v.drag_coeff,
+            tire_radius_m=v.tire_radius_m,
+            torque_limit_nm=v.torque_limit_nm,
+            sample_period_s=fleet.sample_period_s,
+            position_limit_m=fleet.position_limit_m,
+            velocity_limit_mps=fleet.velocity_limit_mps,
         )
-        for v in fleet["vehicles"]
+        for v in fleet.vehicles
     ]
+
+
+def vehicle_params_from_scenario(scn: Scenario | dict[str, Any]) -> list[VehicleParams]:
+    """`vehicle_params` of a fleet scenario (or its resolved tree)."""
+    return vehicle_params(as_scenario(scn).fleet_config)
 
 
 def torque_from_input(u: Any, p: VehicleParams) -> Any:
