@@ -69,6 +69,7 @@ from rrmpc.agents.error_model import (
 )
 from rrmpc.agents.ipopt import ipopt_options
 from rrmpc.agents.reference import Reference, reference_matrix
+from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.plant.auv_model import NF, NX, AuvParams, auv_xdot
 
 Formulation = Literal["force", "tau"]
@@ -101,6 +102,7 @@ class AuvMpcConfig:
     soft_max_iter: int = 400  # IPOPT iterations, soft NLP
     tol: float = 1.0e-8  # IPOPT tol
     output_clip_tolerance_n: float = 1.0e-3  # |F| beyond a bound by at most this is numerical, clipped
+    solver: SolverSettings = SolverSettings()  # solver path (agents.solvers); default IPOPT, as above
 
     def __post_init__(self) -> None:
         if self.formulation not in ("force", "tau"):
@@ -145,6 +147,15 @@ class MpcSolution:
     iterations: int  # IPOPT iterations, hard + soft
     cost: float  # objective of the NLP whose solution is used; nan for shifted/zero
     solve_time_s: float  # wall clock, diagnostic only
+    solver_path: str = "ipopt"  # what solved the hard NLP: "ipopt", "ipopt-compiled", "sqp", "sqp->ipopt" (fallback)
+
+
+# Scaling of the non-default solver paths (agents.solvers), from the physical ranges: the
+# states are O(1) in SI units (m, rad, m/s, rad/s); the torques (box (2.19) [-5500, 9000])
+# are solved in kN; the virtual inputs tau of (2.20) in tens (|tau| <= 310).
+STATE_SCALE = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+TORQUE_SCALE_N = 1.0e3
+TAU_SCALE = 10.0
 
 
 def state_from_error(e, ref):
@@ -170,7 +181,7 @@ def _solver_options(max_iter: int, tol: float) -> dict:
 class _Nlp:
     """One built NLP and its layout (slices into w and g)."""
 
-    solver: ca.Function
+    solver: NlpSolver
     lbx: np.ndarray
     ubx: np.ndarray
     lbg: np.ndarray
@@ -336,7 +347,14 @@ class AuvMpc:
             gg = ca.vertcat(*g)
             nlp = {"x": w, "p": p, "f": obj, "g": gg}
             opts = _solver_options(c.soft_max_iter if soft else c.max_iter, c.tol)
-            solver = ca.nlpsol("auv_mpc_soft" if soft else "auv_mpc", "ipopt", nlp, opts)
+            n_z, n_u = NX * (N + 1), NF * N
+            u_scale = TORQUE_SCALE_N if c.formulation == "force" else TAU_SCALE
+            x_scale = np.concatenate([np.tile(STATE_SCALE, N + 1), np.full(n_u, u_scale),
+                                      np.ones(int(w.numel()) - n_z - n_u)])
+            g_scale = np.ones(int(gg.numel()))
+            if with_torque:  # the F(e_n, tau_n) rows are newtons
+                g_scale[blocks[-1][0] : blocks[-1][0] + NF * N] = TORQUE_SCALE_N
+            solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, c.solver, Scaling(x_scale, g_scale))
             return _Nlp(
                 solver=solver,
                 lbx=lbw,
@@ -476,6 +494,7 @@ class AuvMpc:
             w0[:NX] = x0
 
         ok, status_str, iters, w, lam_x, lam_g, f = self._run(self._hard, p, w0, lam_x0, lam_g0)
+        solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
         hard_infeasible = not ok
         status: Status
         if ok:
@@ -524,6 +543,7 @@ class AuvMpc:
             iterations=iters,
             cost=cost,
             solve_time_s=time.perf_counter() - t0,
+            solver_path=solver_path,
         )
 
     def _evaluate_sequence(self, p: np.ndarray, x0: np.ndarray, F: np.ndarray):

@@ -42,6 +42,7 @@ import numpy as np
 
 from rrmpc.agents.fleet_design import VehicleDesign
 from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.plant.fleet_model import NX, VehicleParams, vehicle_step
 
 Constraint = Literal["proposed", "fused", "terminal"]
@@ -70,6 +71,7 @@ class VehicleMpcConfig:
     soft_max_iter: int = 400
     tol: float = 1.0e-8
     method: str = ""  # label only (config_for_method fills it)
+    solver: SolverSettings = SolverSettings()  # solver path (agents.solvers); default IPOPT, as above
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 1:
@@ -128,6 +130,7 @@ class MpcResult:
     iterations: int  # IPOPT iterations, hard + soft
     cost: float  # objective of the NLP used (nan for shifted / feedback fallback)
     solve_time_s: float  # wall clock, diagnostic only
+    solver_path: str = "ipopt"  # what solved the hard NLP: "ipopt", "ipopt-compiled", "sqp", "sqp->ipopt" (fallback)
 
 
 def _solver_options(max_iter: int, tol: float) -> dict:
@@ -136,7 +139,7 @@ def _solver_options(max_iter: int, tol: float) -> dict:
 
 @dataclass
 class _Nlp:
-    solver: ca.Function
+    solver: NlpSolver
     lbx: np.ndarray
     ubx: np.ndarray
     lbg: np.ndarray
@@ -217,7 +220,10 @@ class VehicleMpc:
                 w, f, g = U, obj, gexpr
                 lbx, ubx = np.full(N, -self.u_max), np.full(N, self.u_max)
             opts = _solver_options(cfg.soft_max_iter if soft else cfg.max_iter, cfg.tol)
-            solver = ca.nlpsol("vehicle_mpc_soft" if soft else "vehicle_mpc", "ipopt", {"x": w, "p": p, "f": f, "g": g}, opts)
+            # scaling of the non-default solver paths: u in units of u_max (states, slacks O(1))
+            scale = Scaling(np.concatenate([np.full(N, self.u_max), np.ones(m if soft else 0)]), np.ones(m))
+            solver = build_solver("vehicle_mpc_soft" if soft else "vehicle_mpc", {"x": w, "p": p, "f": f, "g": g}, opts,
+                                  cfg.solver, scale)
             return _Nlp(solver, lbx, ubx, np.full(m, -np.inf), bnd.copy(), m if soft else 0)
 
         self._hard = assemble(False)
@@ -282,6 +288,7 @@ class VehicleMpc:
         p = self.parameters(x, neighbour_seqs, weights)
         u0, _ = self._guess(k, x)
         ok, st, iters, w, f = self._run(self._hard, p, u0)
+        solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
         hard_infeasible = not ok
         status: MpcStatus = "optimal"
         if not ok:
@@ -308,6 +315,7 @@ class VehicleMpc:
             iterations=iters,
             cost=float(f),
             solve_time_s=time.perf_counter() - t0,
+            solver_path=solver_path,
         )
 
 

@@ -1,0 +1,366 @@
+"""Solver paths behind the controllers' one interface: IPOPT (default), compiled IPOPT, SQP.
+
+Every MPC builds its NLPs with `build_solver(name, nlp, ipopt_opts, settings, scaling)`
+and calls the returned `NlpSolver` exactly like a CasADi ``nlpsol`` Function
+(``solver(x0=..., p=..., lbx=..., ...)``, then ``solver.stats()``). `SolverSettings`
+chooses the path:
+
+``"ipopt"`` (default) -- ``nlpsol(..., "ipopt")`` on the NLP as built, the SX virtual
+machine evaluates the functions. With scaling off (the default for this path) the
+returned object calls that Function with the caller's arguments unchanged, so results are
+bit-identical to building the nlpsol directly.
+
+``"ipopt-compiled"`` -- the same IPOPT problem, but the NLP functions (f, g, their
+gradient, Jacobian and Lagrangian Hessian) are generated as C by CasADi, compiled with
+``gcc -O1 -shared -fPIC`` and loaded with ``nlpsol(name, "ipopt", "lib.so", opts)``. The
+shared library is cached in ``$RRMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/rrmpc``, else
+``~/.cache/rrmpc``, keyed by a SHA-256 of the serialized NLP Function, the options, the
+compiler command and the CasADi version; written to a temporary file and renamed, so
+concurrent processes may share the directory (the loser of a race compiles once more and
+renames an identical file over it). A changed NLP (another horizon, weight, bound layout
+inside g) has another key, so a stale library is never loaded.
+
+``"sqp"`` -- ``nlpsol(..., "sqpmethod", {"qpsol": "qrqp" | "osqp"})`` with the exact
+Hessian, on the scaled NLP, warm-started from the caller's primal/dual guess. If it does
+not converge (``stats()["success"]`` false or a non-finite result), the IPOPT solver of the
+same (unscaled) problem is called from the same warm start and its result is returned;
+``stats()`` then has ``fallback=True``, ``solver_path="sqp->ipopt"`` and ``iter_count`` =
+SQP + IPOPT iterations.
+
+Scaling is a change of variables, declared once per MPC from its physical ranges
+(`Scaling`): w = D_x w_s, g_s = g / D_g. The objective is not scaled. Bounds, primal and
+dual warm starts are mapped in and out by the wrapper, so callers always see the physical
+problem. ``SolverSettings.scale`` None means the path's default: off for the two IPOPT
+paths (IPOPT scales gradients itself; off keeps "ipopt" bit-identical and
+"ipopt-compiled" identical to it up to the compiler's floating point), on for "sqp"
+(unscaled, torques in newtons make the QPs badly conditioned and SQP fails often).
+
+Determinism: no option of any path depends on wall-clock time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+SolverPath = Literal["ipopt", "ipopt-compiled", "sqp"]
+QpSolver = Literal["qrqp", "osqp"]
+PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp")
+QP_SOLVERS: tuple[str, ...] = ("qrqp", "osqp")
+
+log = logging.getLogger(__name__)
+
+# Libraries compiled by this process (a diagnostic; the cache test reads it in a subprocess).
+compilations: list[Path] = []
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """How a controller's NLPs are solved. The defaults give today's IPOPT results bit for bit.
+
+    Attributes
+    ----------
+    path : {"ipopt", "ipopt-compiled", "sqp"}
+        Solver path. "ipopt": CasADi's SX virtual machine evaluates the NLP functions for
+        IPOPT. "ipopt-compiled": the same functions as C compiled into a cached shared
+        library. "sqp": CasADi's ``sqpmethod`` with a sparse QP solver, IPOPT as fallback.
+    scale : bool or None
+        Solve the scaled NLP (the MPC's declared `Scaling`). None: the path's default,
+        False for "ipopt" and "ipopt-compiled", True for "sqp".
+    qpsol : {"qrqp", "osqp"}
+        QP solver of the "sqp" path: "qrqp" (CasADi's active-set, exact) or "osqp" (ADMM).
+    sqp_max_iter : int
+        SQP iterations before the path gives up and falls back to IPOPT.
+    sqp_tol_pr : float
+        SQP primal infeasibility tolerance (max constraint violation of the scaled NLP).
+    sqp_tol_du : float
+        SQP dual infeasibility tolerance (inf-norm of the Lagrangian gradient, scaled NLP).
+    qp_tol : float
+        Absolute and relative tolerance given to OSQP (unused by qrqp).
+    fallback_to_ipopt : bool
+        On an SQP failure, solve the same problem with IPOPT from the same warm start.
+    compiler : str
+        C compiler of the "ipopt-compiled" path (looked up on PATH).
+    compiler_flags : tuple of str
+        Flags added to ``-shared -fPIC``; part of the cache key.
+    """
+
+    path: SolverPath = "ipopt"
+    scale: bool | None = None
+    qpsol: QpSolver = "qrqp"
+    sqp_max_iter: int = 50
+    sqp_tol_pr: float = 1.0e-8
+    sqp_tol_du: float = 1.0e-8
+    qp_tol: float = 1.0e-8
+    fallback_to_ipopt: bool = True
+    compiler: str = "gcc"
+    compiler_flags: tuple[str, ...] = ("-O1",)
+
+    def __post_init__(self) -> None:
+        if self.path not in PATHS:
+            raise ValueError(f"solver path must be one of {', '.join(PATHS)}, got {self.path!r}")
+        if self.qpsol not in QP_SOLVERS:
+            raise ValueError(f"qpsol must be one of {', '.join(QP_SOLVERS)}, got {self.qpsol!r}")
+        if self.sqp_max_iter < 1 or self.sqp_tol_pr <= 0 or self.sqp_tol_du <= 0 or self.qp_tol <= 0:
+            raise ValueError("sqp_max_iter and the tolerances must be positive")
+        object.__setattr__(self, "compiler_flags", tuple(self.compiler_flags))
+
+    @property
+    def scaled(self) -> bool:
+        """Whether the NLP is solved in scaled variables on this path."""
+        return (self.path == "sqp") if self.scale is None else bool(self.scale)
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Change of variables w = x * w_s, g_s = g / g (elementwise; 1 where not declared).
+
+    Attributes
+    ----------
+    x : numpy.ndarray
+        Positive scale of every decision variable (physical unit per scaled unit, e.g. 1e3
+        for a torque in kN).
+    g : numpy.ndarray or None
+        Positive scale of every constraint row; None: all ones.
+    """
+
+    x: np.ndarray
+    g: np.ndarray | None = None
+
+    @staticmethod
+    def identity(n_x: int, n_g: int) -> "Scaling":
+        return Scaling(np.ones(n_x), np.ones(n_g))
+
+
+def cache_dir() -> Path:
+    """``$RRMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/rrmpc``, else ``~/.cache/rrmpc``."""
+    env = os.environ.get("RRMPC_CACHE_DIR")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "rrmpc"
+
+
+def sqp_options(settings: SolverSettings) -> dict[str, Any]:
+    """nlpsol options of the "sqp" path: quiet, exact Hessian, fixed iteration limits."""
+    if settings.qpsol == "qrqp":
+        qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False, "print_info": False,
+                                   "error_on_fail": False}
+    else:
+        # polish off: OSQP prints a line on every polish that finds no active set, even when quiet
+        qp_opts = {"osqp": {"verbose": False, "eps_abs": settings.qp_tol, "eps_rel": settings.qp_tol,
+                            "polish": False, "max_iter": 20000},
+                   "warm_start_primal": True, "warm_start_dual": True, "error_on_fail": False}
+    return {
+        "qpsol": settings.qpsol,
+        "qpsol_options": qp_opts,
+        "max_iter": int(settings.sqp_max_iter),
+        "tol_pr": float(settings.sqp_tol_pr),
+        "tol_du": float(settings.sqp_tol_du),
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "print_time": False,
+        "error_on_fail": False,
+        "verbose_init": False,
+        "show_eval_warnings": False,
+    }
+
+
+class NlpSolver:
+    """A built NLP solver on one path; called like a CasADi nlpsol Function.
+
+    ``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=, lam_x0=, lam_g0=)`` returns a dict with
+    "x", "f", "g", "lam_x", "lam_g" of the physical (unscaled) problem; ``stats()`` the
+    stats of the last call with at least "return_status", "iter_count", "success", plus
+    "solver_path" (which solver produced the result) and "fallback".
+    """
+
+    def __init__(self, name: str, nlp: dict, ipopt_opts: dict[str, Any], settings: SolverSettings,
+                 scaling: Scaling | None = None) -> None:
+        self.name = name
+        self.settings = settings
+        self.n_x = int(nlp["x"].numel())
+        self.n_g = int(nlp["g"].numel())
+        self.scaled = settings.scaled
+        self.compiled = False  # True if this build compiled a library (cache miss)
+        self.library: Path | None = None
+        self.solves = 0
+        self.fallbacks = 0
+        self._stats: dict[str, Any] = {}
+        if scaling is None:
+            scaling = Scaling.identity(self.n_x, self.n_g)
+        self._dx = np.asarray(scaling.x, float).reshape(-1)
+        self._dg = np.ones(self.n_g) if scaling.g is None else np.asarray(scaling.g, float).reshape(-1)
+        if self._dx.shape != (self.n_x,) or self._dg.shape != (self.n_g,):
+            raise ValueError(f"scaling must have {self.n_x} variable and {self.n_g} constraint entries")
+        if np.any(~(self._dx > 0)) or np.any(~(self._dg > 0)):
+            raise ValueError("scale factors must be positive")
+        solved = _scaled_nlp(nlp, self._dx, self._dg) if self.scaled else nlp
+        path = settings.path
+        self._fallback: ca.Function | None = None
+        if path == "ipopt":
+            self._main = ca.nlpsol(name, "ipopt", solved, ipopt_opts)
+        elif path == "ipopt-compiled":
+            self.library, self.compiled = compiled_library(name, solved, ipopt_opts, settings)
+            self._main = ca.nlpsol(name, "ipopt", str(self.library), ipopt_opts)
+        else:
+            self._main = ca.nlpsol(name, "sqpmethod", solved, sqp_options(settings))
+            if settings.fallback_to_ipopt:
+                self._fallback = ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts)
+        self._passthrough = not self.scaled and path != "sqp"
+
+    # ------------------------------------------------------------------ calls
+    def __call__(self, **args: Any) -> dict[str, Any]:
+        self.solves += 1
+        if self._passthrough:
+            sol = self._main(**args)
+            st = dict(self._main.stats())
+            st.setdefault("solver_path", self.settings.path)
+            st["fallback"] = False
+            self._stats = st
+            return sol
+        sol = self._main(**self._scale_in(args))
+        st = dict(self._main.stats())
+        out = self._scale_out(sol)
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
+        st["solver_path"] = self.settings.path
+        st["fallback"] = False
+        if not ok and self._fallback is not None:
+            self.fallbacks += 1
+            first_status, first_iters = str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
+            out = self._fallback(**args)
+            st = dict(self._fallback.stats())
+            st["iter_count"] = int(st.get("iter_count", 0)) + first_iters
+            st["solver_path"] = "sqp->ipopt"
+            st["fallback"] = True
+            st["sqp_return_status"] = first_status
+        self._stats = st
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        return self._stats
+
+    # ------------------------------------------------------------------ scaling maps
+    def _scale_in(self, args: dict[str, Any]) -> dict[str, Any]:
+        dx, dg = self._dx, self._dg
+        out: dict[str, Any] = {}
+        for key, val in args.items():
+            if val is None:
+                continue
+            v = np.asarray(ca.DM(val) if isinstance(val, ca.DM) else val, float).reshape(-1)
+            if key in ("x0", "lbx", "ubx"):
+                v = np.broadcast_to(v, (self.n_x,)) / dx
+            elif key in ("lbg", "ubg"):
+                v = np.broadcast_to(v, (self.n_g,)) / dg
+            elif key == "lam_x0":
+                v = np.broadcast_to(v, (self.n_x,)) * dx
+            elif key == "lam_g0":
+                v = np.broadcast_to(v, (self.n_g,)) * dg
+            out[key] = v
+        return out
+
+    def _scale_out(self, sol: dict[str, Any]) -> dict[str, Any]:
+        dx, dg = self._dx, self._dg
+        return {
+            "x": np.asarray(sol["x"], float).reshape(-1) * dx,
+            "f": float(sol["f"]),
+            "g": np.asarray(sol["g"], float).reshape(-1) * dg,
+            "lam_x": np.asarray(sol["lam_x"], float).reshape(-1) / dx,
+            "lam_g": np.asarray(sol["lam_g"], float).reshape(-1) / dg,
+            "lam_p": np.asarray(sol["lam_p"], float).reshape(-1),
+        }
+
+
+def build_solver(name: str, nlp: dict, ipopt_opts: dict[str, Any], settings: SolverSettings | None = None,
+                 scaling: Scaling | None = None) -> NlpSolver:
+    """The solver of `nlp` ({"x", "p", "f", "g"}, SX) on the path of `settings`.
+
+    `ipopt_opts` are the nlpsol options of the IPOPT paths (and of the SQP fallback);
+    `scaling` is used when ``settings.scaled`` (identity if None).
+    """
+    return NlpSolver(name, nlp, ipopt_opts, settings or SolverSettings(), scaling)
+
+
+# ---------------------------------------------------------------------- scaling
+def _scaled_nlp(nlp: dict, dx: np.ndarray, dg: np.ndarray) -> dict:
+    """The NLP in w_s = w / dx with constraints g / dg (SX substitution, same sparsity)."""
+    x, p = nlp["x"], nlp["p"]
+    xs = ca.SX.sym("w_s", x.numel())
+    fg = ca.Function("fg", [x, p], [nlp["f"], nlp["g"]])
+    f, g = fg(ca.DM(dx) * xs, p)
+    return {"x": xs, "p": p, "f": f, "g": g / ca.DM(dg)}
+
+
+# ---------------------------------------------------------------------- compiled IPOPT
+def cache_key(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings) -> str:
+    """SHA-256 (hex) of the serialized NLP, the options, the compiler command and CasADi's version."""
+    fn = ca.Function(name + "_nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+    h = hashlib.sha256()
+    h.update(f"casadi {ca.__version__}\n".encode())
+    h.update(json.dumps({"compiler": settings.compiler, "flags": list(settings.compiler_flags)}).encode())
+    h.update(json.dumps(opts, sort_keys=True, default=repr).encode())
+    h.update(fn.serialize().encode())
+    return h.hexdigest()
+
+
+def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings) -> tuple[Path, bool]:
+    """(path of the cached shared library of `nlp`'s IPOPT functions, whether it was compiled now)."""
+    key = cache_key(name, nlp, opts, settings)
+    directory = cache_dir()
+    lib = directory / f"{name}-{key[:24]}.so"
+    if lib.is_file():
+        return lib, False
+    cc = shutil.which(settings.compiler)
+    if cc is None:
+        raise RuntimeError(f"solver path 'ipopt-compiled' needs a C compiler: {settings.compiler!r} not found on PATH")
+    directory.mkdir(parents=True, exist_ok=True)
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    with tempfile.TemporaryDirectory(prefix="rrmpc-cg-") as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {})
+        cg.add(solver.oracle())
+        for fname in solver.get_function():
+            cg.add(solver.get_function(fname))
+        cg.generate(tmp + os.sep)
+        fd, tmp_lib = tempfile.mkstemp(prefix=f".{name}-", suffix=".so.tmp", dir=directory)
+        os.close(fd)
+        try:
+            cmd = [cc, *settings.compiler_flags, "-shared", "-fPIC", os.path.join(tmp, f"{name}.c"), "-o", tmp_lib, "-lm"]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode != 0:
+                last = (res.stderr.strip().splitlines() or ["no output"])[-1]
+                raise RuntimeError(f"compiling the NLP of {name!r} failed ({settings.compiler}): {last}")
+            os.replace(tmp_lib, lib)
+        finally:
+            if os.path.exists(tmp_lib):
+                os.unlink(tmp_lib)
+    compilations.append(lib)
+    log.info("compiled %s", lib)
+    return lib, True
+
+
+__all__ = [
+    "NlpSolver",
+    "PATHS",
+    "QP_SOLVERS",
+    "Scaling",
+    "SolverPath",
+    "SolverSettings",
+    "build_solver",
+    "cache_dir",
+    "cache_key",
+    "compilations",
+    "compiled_library",
+    "sqp_options",
+]

@@ -1,0 +1,238 @@
+"""Recorded MPC problem instances and the per-path solve-time benchmark (reported, never asserted).
+
+An instance is one call of `AuvMpc.solve` / `VehicleMpc.solve` captured in a short
+in-process closed loop on the default IPOPT path: the arguments (k, measured state,
+neighbour sequences) AND the MPC's warm-start memory just before the call (previous
+primal, duals, step, sequence). `solve_*_instance` restores that memory into any MPC built
+for the same problem and re-solves, so every solver path sees exactly the same problem
+and the same initial guess.
+
+AUV: thesis x(0), sine reference, thesis disturbances, the C-A link jammed in bursts
+(so warm starts are shifted by up to 8 steps, as in the DoS scenarios). Fleet: the four
+thesis vehicles with a seeded random DoS on every edge (bursts <= N_a).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from rrmpc.agents.auv_controller import AuvController
+from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig, MpcSolution
+from rrmpc.agents.fleet_design import design_vehicle
+from rrmpc.agents.reference import SineReference
+from rrmpc.agents.solvers import SolverSettings
+from rrmpc.agents.vehicle_controller import VehicleController, config_for_method
+from rrmpc.agents.vehicle_mpc import MpcResult, VehicleMpc
+from rrmpc.plant.actuator_buffer import ActuatorBuffer
+from rrmpc.plant.auv_model import AuvParams
+from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
+from rrmpc.plant.fleet_model import THESIS_VEHICLES
+from rrmpc.plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant
+
+AUV_X0 = np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0])
+AUV_JAM = [(10, 4), (20, 8), (35, 3), (45, 6), (60, 8), (75, 2), (85, 5)]  # (start, length) C-A bursts
+FLEET_N_A = 3
+
+# The benchmarked paths: name -> SolverSettings.
+PATHS: dict[str, SolverSettings] = {
+    "ipopt": SolverSettings(),
+    "ipopt-compiled": SolverSettings(path="ipopt-compiled"),
+    "sqp-qrqp": SolverSettings(path="sqp", qpsol="qrqp"),
+    "sqp-osqp": SolverSettings(path="sqp", qpsol="osqp"),
+}
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One recorded solve call: positional arguments and the MPC's warm-start memory."""
+
+    args: tuple
+    memory: dict[str, Any]
+
+
+_AUV_MEMORY = ("_prev_k", "_prev_w", "_prev_lam_x", "_prev_lam_g", "_prev_sequence")
+_VEH_MEMORY = ("_prev_k", "_prev_u")
+
+
+def _recording(mpc: Any, names: tuple[str, ...], out: list[Instance]) -> None:
+    solve = mpc.solve
+
+    def wrapped(*args):
+        out.append(Instance(copy.deepcopy(args), {n: copy.deepcopy(getattr(mpc, n)) for n in names}))
+        return solve(*args)
+
+    mpc.solve = wrapped
+
+
+def _restore(mpc: Any, inst: Instance) -> None:
+    for name, value in inst.memory.items():
+        setattr(mpc, name, copy.deepcopy(value))
+
+
+# ---------------------------------------------------------------------- AUV
+def auv_problem(formulation: str = "force", horizon_steps: int = 8) -> tuple[AuvMpcConfig, AuvParams, SineReference]:
+    return AuvMpcConfig(formulation=formulation, horizon_steps=horizon_steps), AuvParams(), SineReference()
+
+
+def record_auv_instances(steps: int = 60, formulation: str = "force", horizon_steps: int = 8) -> list[Instance]:
+    """The AuvMpc.solve calls of a `steps`-step closed loop under C-A bursts (default IPOPT path)."""
+    config, params, ref = auv_problem(formulation, horizon_steps)
+    ctrl = AuvController(config, params, ref)
+    out: list[Instance] = []
+    _recording(ctrl.mpc, _AUV_MEMORY, out)
+    plant = AuvPlant(AuvPlantConfig(params=params), AUV_X0)
+    buf = ActuatorBuffer(mode="proposed")
+    jammed = np.zeros(steps, bool)
+    for start, length in AUV_JAM:
+        jammed[start : start + length] = True
+    for k in range(steps):
+        res = ctrl.step(k, plant.measure())
+        if not jammed[k]:
+            buf.receive(k, res.torque_sequence)
+        F, _ = buf.command(k)
+        plant.step(saturate(F, params)[0])
+    return out
+
+
+def auv_mpc(settings: SolverSettings, formulation: str = "force", horizon_steps: int = 8) -> AuvMpc:
+    config, params, ref = auv_problem(formulation, horizon_steps)
+    return AuvMpc(replace(config, solver=settings), params, ref)
+
+
+def solve_auv_instance(mpc: AuvMpc, inst: Instance) -> MpcSolution:
+    _restore(mpc, inst)
+    return mpc.solve(*inst.args)
+
+
+# ---------------------------------------------------------------------- fleet
+def fleet_designs() -> list:
+    return [design_vehicle(p) for p in THESIS_VEHICLES]
+
+
+def record_vehicle_instances(steps: int = 40, seed: int = 1, designs: list | None = None) -> dict[int, list[Instance]]:
+    """Per agent, the VehicleMpc.solve calls of a `steps`-step fleet closed loop (proposed, random DoS)."""
+    designs = designs or fleet_designs()
+    # dual mode off while recording: every step solves P_i (with it the fleet latches to -K x early)
+    cfg = config_for_method("proposed", FLEET_N_A, THESIS_COUPLING_WEIGHT, dual_mode=False)
+    ctrls = {i: VehicleController(i, THESIS_VEHICLES[i - 1], designs[i - 1], cfg, list(THESIS_NEIGHBOURS[i]))
+             for i in range(1, 5)}
+    out: dict[int, list[Instance]] = {i: [] for i in ctrls}
+    for i, c in ctrls.items():
+        _recording(c.mpc, _VEH_MEMORY, out[i])
+    plant = FleetPlant.thesis()
+    rng = np.random.default_rng(seed)
+    for k in range(steps):
+        x = plant.measure()
+        all_in = all(ctrls[i].in_terminal(x[i - 1]) for i in ctrls)
+        outs = {i: ctrls[i].step(k, x[i - 1], all_in) for i in ctrls}
+        for i in ctrls:
+            for j in THESIS_NEIGHBOURS[i]:
+                if rng.random() > 0.2:
+                    ctrls[i].receive(j, k, outs[j].lengthened_states)
+        plant.step(np.array([outs[i].u0 for i in range(1, 5)]))
+    return out
+
+
+def vehicle_mpcs(settings: SolverSettings, designs: list | None = None, agents: tuple[int, ...] = (1, 2, 3, 4),
+                 horizon_steps: int | None = None) -> dict[int, VehicleMpc]:
+    """One VehicleMpc per thesis agent, built like VehicleController builds it."""
+    designs = designs or fleet_designs()
+    cfg = replace(config_for_method("proposed", FLEET_N_A, THESIS_COUPLING_WEIGHT), solver=settings)
+    if horizon_steps is not None:
+        cfg = replace(cfg, horizon_steps=horizon_steps)
+    return {i: VehicleController(i, THESIS_VEHICLES[i - 1], designs[i - 1], cfg, list(THESIS_NEIGHBOURS[i])).mpc
+            for i in agents}
+
+
+def solve_vehicle_instance(mpc: VehicleMpc, inst: Instance) -> MpcResult:
+    _restore(mpc, inst)
+    return mpc.solve(*inst.args)
+
+
+# ---------------------------------------------------------------------- benchmark
+def _interleaved(solvers: dict[str, Callable[[Instance], Any]], instances: list[Instance], repeats: int):
+    """Times [ms] per path (paths alternate per instance) and the results of an untimed warm-up pass."""
+    times: dict[str, list[float]] = {name: [] for name in solvers}
+    results = {name: [solve(inst) for inst in instances] for name, solve in solvers.items()}  # untimed warm-up pass
+    for _ in range(repeats):
+        for inst in instances:
+            for name, solve in solvers.items():
+                t0 = time.perf_counter()
+                solve(inst)
+                times[name].append(1e3 * (time.perf_counter() - t0))
+    return times, results
+
+
+def _row(name: str, ms: list[float], base_p50: float, base_p99: float, fallbacks: int, n: int, dev: float) -> str:
+    a = np.asarray(ms)
+    p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
+    return (f"{name:16s} {p50:8.3f} {p99:8.3f} {a.max():8.3f} {p50 / base_p50:7.2f} {p99 / base_p99:7.2f}"
+            f" {fallbacks:5d}/{n:<4d} {dev:10.2e}")
+
+
+def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, paths: dict[str, SolverSettings] | None = None) -> dict:
+    """Time every path on the same recorded AUV (N=8) and vehicle (N=10) instances; print a table."""
+    paths = paths or PATHS
+    report: dict[str, dict] = {}
+    header = (f"{'path':16s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'p50/ip':>7s} {'p99/ip':>7s}"
+              f" {'fallbk':>10s} {'max|dU|':>10s}")
+
+    # AUV, force formulation (the proposed method)
+    auv_inst = record_auv_instances(auv_steps)
+    mpcs = {name: auv_mpc(s) for name, s in paths.items()}
+    times, results = _interleaved({n: (lambda inst, m=m: solve_auv_instance(m, inst)) for n, m in mpcs.items()},
+                                  auv_inst, repeats)
+    ref = np.array([r.torque_sequence for r in results["ipopt"]])
+    print(f"AUV MPC (force, N=8), {len(auv_inst)} recorded instances x {repeats}; max|dU| = max |F - F_ipopt| [N]")
+    print(header)
+    base = np.percentile(times["ipopt"], 50), np.percentile(times["ipopt"], 99)
+    report["auv"] = {}
+    for name in paths:
+        dev = float(np.max(np.abs(np.array([r.torque_sequence for r in results[name]]) - ref)))
+        fb = sum(r.solver_path == "sqp->ipopt" for r in results[name])
+        print(_row(name, times[name], *base, fb, len(auv_inst), dev))
+        report["auv"][name] = _summary(times[name], base, fb, dev)
+
+    # fleet: every agent's problem, instances of all four agents
+    designs = fleet_designs()
+    veh_inst = record_vehicle_instances(fleet_steps, designs=designs)
+    flat = [(i, inst) for i, lst in veh_inst.items() for inst in lst]
+    vm = {name: vehicle_mpcs(s, designs) for name, s in paths.items()}
+    times, results = _interleaved({n: (lambda it, m=m: solve_vehicle_instance(m[it[0]], it[1])) for n, m in vm.items()},
+                                  flat, repeats)
+    ref = np.array([r.inputs for r in results["ipopt"]])
+    print(f"\nvehicle MPC (proposed, N=10), {len(flat)} recorded instances (4 agents) x {repeats}; max|dU| [m/s^2]")
+    print(header)
+    base = np.percentile(times["ipopt"], 50), np.percentile(times["ipopt"], 99)
+    report["vehicle"] = {}
+    for name in paths:
+        dev = float(np.max(np.abs(np.array([r.inputs for r in results[name]]) - ref)))
+        fb = sum(r.solver_path == "sqp->ipopt" for r in results[name])
+        print(_row(name, times[name], *base, fb, len(flat), dev))
+        report["vehicle"][name] = _summary(times[name], base, fb, dev)
+    return report
+
+
+def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: float) -> dict[str, float]:
+    a = np.asarray(ms)
+    p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
+    return {"p50_ms": p50, "p99_ms": p99, "max_ms": float(a.max()), "p50_ratio": p50 / base[0],
+            "p99_ratio": p99 / base[1], "fallbacks": fallbacks, "max_abs_dev": dev}
+
+
+__all__ = [
+    "Instance",
+    "PATHS",
+    "auv_mpc",
+    "benchmark",
+    "record_auv_instances",
+    "record_vehicle_instances",
+    "solve_auv_instance",
+    "solve_vehicle_instance",
+    "vehicle_mpcs",
+]
