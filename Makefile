@@ -34,6 +34,11 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m rrmpc.orchestrator.bench
 
+## bench-solvers: every solver path on the same recorded AUV and vehicle instances (reported, never asserted)
+.PHONY: bench-solvers
+bench-solvers: $(STAMP)
+	$(BIN)/python -m rrmpc.orchestrator.bench --solvers
+
 ## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
 .PHONY: jam-demo
 JAM_DEMO ?= runs/jam-demo

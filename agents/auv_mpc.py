@@ -47,6 +47,11 @@ solved. `MpcSolution.status` reports which one was used.
 
 Determinism: IPOPT with MUMPS, fixed options, no timing-based options (no max_cpu_time),
 so the same inputs give bit-identical outputs in any process.
+
+Solver path: `AuvMpcConfig.solver` (agents.solvers.SolverSettings), IPOPT by default. The
+other paths (compiled IPOPT, SQP with IPOPT fallback) solve the same NLPs; their scaling
+is declared here once (STATE_SCALE, TORQUE_SCALE_N, TAU_SCALE). `MpcSolution.solver_path`
+says what solved the hard NLP.
 """
 
 from __future__ import annotations

@@ -28,6 +28,10 @@ hard NLP is `hard_infeasible`.
 
 Warm start: the shifted previous solution (tail: -K x on the nominal rollout from the new
 x(k)). Determinism: IPOPT with MUMPS and fixed options, no timing-based options.
+
+Solver path: `VehicleMpcConfig.solver` (agents.solvers.SolverSettings), IPOPT by default;
+the non-default paths solve u in units of u_max. `MpcResult.solver_path` says what solved
+the hard NLP.
 """
 
 from __future__ import annotations

@@ -2,7 +2,11 @@
 
 * per-step solve time p50/p99 of each AUV formulation, in-process, same scenario and seed;
 * wall time of a 600-step distributed lockstep run against the same loop in one process,
-  reported as a ratio measured in this one invocation (the Zenoh/process overhead).
+  reported as a ratio measured in this one invocation (the Zenoh/process overhead);
+* `--solvers`: instead, every solver path (agents.solvers) timed on the same recorded AUV
+  (N=8) and vehicle (N=10) instances, interleaved in this one process: p50/p99/max and
+  the ratio to IPOPT of this run (orchestrator.solver_bench). The first build of the
+  "ipopt-compiled" path compiles the NLPs (minutes for the AUV; cached afterwards).
 """
 
 from __future__ import annotations
@@ -26,7 +30,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="auv-long-dos")
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--solvers", action="store_true", help="benchmark the solver paths instead")
+    ap.add_argument("--repeats", type=int, default=3, help="--solvers: timed passes over the instances")
     args = ap.parse_args(argv)
+    if args.solvers:
+        from rrmpc.orchestrator.solver_bench import benchmark
+
+        report = benchmark(auv_steps=min(args.steps, 100), fleet_steps=min(args.steps, 40), repeats=args.repeats)
+        if args.json:
+            args.json.write_text(json.dumps(report, indent=2))
+        return 0
     base = load_scenario(args.scenario).with_overrides(steps=args.steps)
     results: dict[str, dict[str, float]] = {}
     for method in ("proposed", "proposed-tau", "standard"):
