@@ -47,6 +47,11 @@ solved. `MpcSolution.status` reports which one was used.
 
 Determinism: IPOPT with MUMPS, fixed options, no timing-based options (no max_cpu_time),
 so the same inputs give bit-identical outputs in any process.
+
+Solver path: `AuvMpcConfig.solver` (agents.solvers.SolverSettings), IPOPT by default. The
+other paths (compiled IPOPT, SQP with IPOPT fallback) solve the same NLPs; their scaling
+is declared here once (STATE_SCALE, TORQUE_SCALE_N, TAU_SCALE). `MpcSolution.solver_path`
+says what solved the hard NLP.
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ from rrmpc.agents.error_model import (
     torque_from_tau,
 )
 from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.models.auv import NF, NX, AuvParams, auv_xdot
 from rrmpc.models.integrate import rk4, rk4_stages
 from rrmpc.models.reference import Reference, reference_matrix
@@ -102,6 +108,7 @@ class AuvMpcConfig:
     soft_max_iter: int = 400  # IPOPT iterations, soft NLP
     tol: float = 1.0e-8  # IPOPT tol
     output_clip_tolerance_n: float = 1.0e-3  # |F| beyond a bound by at most this is numerical, clipped
+    solver: SolverSettings = SolverSettings()  # solver path (agents.solvers); default IPOPT, as above
 
     def __post_init__(self) -> None:
         if self.formulation not in ("force", "tau"):
@@ -146,6 +153,15 @@ class MpcSolution:
     iterations: int  # IPOPT iterations, hard + soft
     cost: float  # objective of the NLP whose solution is used; nan for shifted/zero
     solve_time_s: float  # wall clock, diagnostic only
+    solver_path: str = "ipopt"  # what solved the hard NLP: "ipopt", "ipopt-compiled", "sqp", "sqp->ipopt" (fallback)
+
+
+# Scaling of the non-default solver paths (agents.solvers), from the physical ranges: the
+# states are O(1) in SI units (m, rad, m/s, rad/s); the torques (box (2.19) [-5500, 9000])
+# are solved in kN; the virtual inputs tau of (2.20) in tens (|tau| <= 310).
+STATE_SCALE = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+TORQUE_SCALE_N = 1.0e3
+TAU_SCALE = 10.0
 
 
 def state_from_error(e, ref):
@@ -171,7 +187,7 @@ def _solver_options(max_iter: int, tol: float) -> dict:
 class _Nlp:
     """One built NLP and its layout (slices into w and g)."""
 
-    solver: ca.Function
+    solver: NlpSolver
     lbx: np.ndarray
     ubx: np.ndarray
     lbg: np.ndarray
@@ -333,7 +349,14 @@ class AuvMpc:
             gg = ca.vertcat(*g)
             nlp = {"x": w, "p": p, "f": obj, "g": gg}
             opts = _solver_options(c.soft_max_iter if soft else c.max_iter, c.tol)
-            solver = ca.nlpsol("auv_mpc_soft" if soft else "auv_mpc", "ipopt", nlp, opts)
+            n_z, n_u = NX * (N + 1), NF * N
+            u_scale = TORQUE_SCALE_N if c.formulation == "force" else TAU_SCALE
+            x_scale = np.concatenate([np.tile(STATE_SCALE, N + 1), np.full(n_u, u_scale),
+                                      np.ones(int(w.numel()) - n_z - n_u)])
+            g_scale = np.ones(int(gg.numel()))
+            if with_torque:  # the F(e_n, tau_n) rows are newtons
+                g_scale[blocks[-1][0] : blocks[-1][0] + NF * N] = TORQUE_SCALE_N
+            solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, c.solver, Scaling(x_scale, g_scale))
             return _Nlp(
                 solver=solver,
                 lbx=lbw,
@@ -473,6 +496,7 @@ class AuvMpc:
             w0[:NX] = x0
 
         ok, status_str, iters, w, lam_x, lam_g, f = self._run(self._hard, p, w0, lam_x0, lam_g0)
+        solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
         hard_infeasible = not ok
         status: Status
         if ok:
@@ -521,6 +545,7 @@ class AuvMpc:
             iterations=iters,
             cost=cost,
             solve_time_s=time.perf_counter() - t0,
+            solver_path=solver_path,
         )
 
     def _evaluate_sequence(self, p: np.ndarray, x0: np.ndarray, F: np.ndarray):
