@@ -6,7 +6,6 @@ The builders take the typed sections (`AuvConfig`, `FleetConfig`) and the method
 
 from __future__ import annotations
 
-import functools
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -99,7 +98,7 @@ def _fleet_config(fleet: FleetConfig | Scenario | dict[str, Any]) -> FleetConfig
     return fleet if isinstance(fleet, FleetConfig) else as_scenario(fleet).fleet_config
 
 
-def fleet_designs(fleet: FleetConfig | Scenario | dict[str, Any]) -> list["VehicleDesign"]:
+def fleet_designs(fleet: FleetConfig | Scenario | dict[str, Any]) -> list[VehicleDesign]:
     """Terminal ingredients of every vehicle (see `vehicle_design`), in agent order.
 
     `fleet` is the typed section, or a Scenario (or its resolved tree)."""
@@ -107,10 +106,10 @@ def fleet_designs(fleet: FleetConfig | Scenario | dict[str, Any]) -> list["Vehic
     return [vehicle_design_of(cfg, i) for i in range(1, cfg.size + 1)]
 
 
-_DESIGNS: dict[tuple[Any, ...], "VehicleDesign"] = {}
+_DESIGNS: dict[tuple[Any, ...], VehicleDesign] = {}
 
 
-def vehicle_design_of(fleet: FleetConfig | Scenario | dict[str, Any], agent_id: int) -> "VehicleDesign":
+def vehicle_design_of(fleet: FleetConfig | Scenario | dict[str, Any], agent_id: int) -> VehicleDesign:
     """`vehicle_design`, computed once per distinct design input and agent in a process.
 
     The design takes about a second (verified eps search) and depends only on the vehicle's
@@ -129,7 +128,7 @@ def vehicle_design_of(fleet: FleetConfig | Scenario | dict[str, Any], agent_id: 
     return design
 
 
-def vehicle_design(fleet: FleetConfig, agent_id: int) -> "VehicleDesign":
+def vehicle_design(fleet: FleetConfig, agent_id: int) -> VehicleDesign:
     """Agent i's terminal ingredients: K (DLQR, or [fleet].gain_k), P (Assumption 6), a
     verified eps (or [fleet].epsilon, still checked), Omega_i* of Theorem 2."""
     from rrmpc.agents.fleet_design import design_vehicle
@@ -144,7 +143,7 @@ def vehicle_design(fleet: FleetConfig, agent_id: int) -> "VehicleDesign":
 
 
 def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
-                       design: "VehicleDesign | None" = None) -> "VehicleController":
+                       design: VehicleDesign | None = None) -> VehicleController:
     """Agent i's controller for `method` (DESIGN.md section 5) with sequences lengthened by `n_a`."""
     from rrmpc.agents.vehicle_controller import VehicleController
     from rrmpc.agents.vehicle_mpc import config_for_method
@@ -163,13 +162,13 @@ def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
 
 
 def vehicle_controller_from_scenario(scn: Scenario | dict[str, Any], agent_id: int,
-                                     design: "VehicleDesign | None" = None) -> "VehicleController":
+                                     design: VehicleDesign | None = None) -> VehicleController:
     """`vehicle_controller` of a fleet scenario (or its resolved tree): its method and N_a."""
     scn = as_scenario(scn)
     return vehicle_controller(scn.fleet_config, agent_id, scn.method, fleet_n_a(scn), design)
 
 
-def vehicle_control_record(out: "VehicleOutput") -> VehicleControlRecord:
+def vehicle_control_record(out: VehicleOutput) -> VehicleControlRecord:
     """The part of a VehicleOutput the orchestrator records."""
     return VehicleControlRecord(
         u0=float(out.u0),
@@ -191,7 +190,7 @@ def _finite_or_none(v: float) -> float | None:
     return v if np.isfinite(v) else None
 
 
-def vehicle_torque_sequence(out: "VehicleOutput", params: Any) -> np.ndarray:
+def vehicle_torque_sequence(out: VehicleOutput, params: Any) -> np.ndarray:
     """The torques T = M R u of agent i's input sequence, as sent on veh/i/ca; row 0 is
     exactly the applied torque u_i(k) of the output."""
     from rrmpc.models.fleet import torque_from_input

@@ -58,7 +58,8 @@ def linearise(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     return np.array(A, dtype=float), np.array(B, dtype=float).reshape(NX, 1)
 
 
-def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-13, max_iter: int = 100000) -> tuple[np.ndarray, np.ndarray]:
+def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-13,
+         max_iter: int = 100000) -> tuple[np.ndarray, np.ndarray]:
     """DLQR by value iteration of the discrete Riccati equation; returns (K, P) with u = -K x.
 
     P = Q + A^T P A - A^T P B (R + B^T P B)^{-1} B^T P A,  K = (R + B^T P B)^{-1} B^T P A.
@@ -165,13 +166,15 @@ class _TerminalChecker:
         v_exact = eps * math.sqrt(Pinv[1, 1])
         u_samp = float(np.max(np.abs(self.K @ X)))
         input_excess = max(u_exact, u_samp) - p.input_limit
-        box_excess = max(max(s_exact, float(np.max(np.abs(X[0])))) - p.position_limit_m, max(v_exact, float(np.max(np.abs(X[1])))) - p.velocity_limit_mps)
+        box_excess = max(max(s_exact, float(np.max(np.abs(X[0])))) - p.position_limit_m,
+                         max(v_exact, float(np.max(np.abs(X[1])))) - p.velocity_limit_mps)
         # bullet 1 (decrease): samples, then IPOPT from the worst samples and a fixed fan
         g = self._decrease_np(X)
         order = np.argsort(-g)[:4]
         worst = float(g[order[0]])
         worst_x = X[:, order[0]].copy()
-        starts = [(float(np.hypot(*np.linalg.solve(self.Pih, X[:, i])) / eps), float(np.arctan2(*np.linalg.solve(self.Pih, X[:, i])[::-1]))) for i in order]
+        starts = [(float(np.hypot(*np.linalg.solve(self.Pih, X[:, i])) / eps),
+                   float(np.arctan2(*np.linalg.solve(self.Pih, X[:, i])[::-1]))) for i in order]
         starts += [(1.0, th) for th in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
         for r0, th0 in starts:
             sol = self._nlp(x0=[min(max(r0, 1e-4), 1.0), th0], p=eps, lbx=[1e-4, -10.0], ubx=[1.0, 20.0])

@@ -29,6 +29,7 @@ import numpy as np
 from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.build import control_record, vehicle_control_record, vehicle_torque_sequence
 from rrmpc.agents.vehicle_controller import VehicleController
+from rrmpc.wire.errors import PacketError
 from rrmpc.wire.keys import AUV_CA, AUV_SC, MODE_PREFIX, neighbour_edge, parse_neighbour_edge, vehicle_edge
 from rrmpc.wire.messages import (
     AuvCommand,
@@ -40,7 +41,6 @@ from rrmpc.wire.messages import (
     payload_shapes,
     to_wire,
 )
-from rrmpc.wire.errors import PacketError
 from rrmpc.wire.packets import decode, encode_control
 from rrmpc.wire.runtime import Node, RoleRuntime
 

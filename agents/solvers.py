@@ -139,7 +139,7 @@ class Scaling:
     g: np.ndarray | None = None
 
     @staticmethod
-    def identity(n_x: int, n_g: int) -> "Scaling":
+    def identity(n_x: int, n_g: int) -> Scaling:
         return Scaling(np.ones(n_x), np.ones(n_g))
 
 

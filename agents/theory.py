@@ -44,8 +44,9 @@ k_S = 0..N_a and that is what is evaluated (the worst k_S decides).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -252,7 +253,7 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
         d = designs[i]
         chk = d.eps_check
         q = theorem_quantities(d.P, d.Q, d.Q_star, d.eps, d.lipschitz, d.rho, d.c, N)
-        add = lambda cid, ok, detail, source="thesis", applies=True: out.append(  # noqa: E731
+        add = lambda cid, ok, detail, source="thesis", applies=True, i=i: out.append(  # noqa: E731
             Condition(cid, i, bool(ok), detail, source, bool(applies)))
         add("asm6.input", chk.input_excess <= 0,
             f"max |K x| - u_max on Omega(eps={_fmt(d.eps)}) = {_fmt(chk.input_excess)} (u_max {_fmt(d.input_limit)})")

@@ -23,8 +23,9 @@ bounded by [-5500, 9000] each (section 2.4.1).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -29,9 +29,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from rrmpc.scenario import FleetConfig, Scenario, as_scenario
-
 from rrmpc.models import ops
+from rrmpc.scenario import FleetConfig, Scenario, as_scenario
 
 STATE_NAMES = ("s", "v")
 STATE_UNITS = ("m", "m/s")

@@ -8,7 +8,8 @@ bit-identical results to the integrators this replaces.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 def rk4_stages(f: Callable[[Any, Any], Any], x: Any, h: float, start: Any, mid: Any, end: Any) -> Any:

@@ -17,8 +17,9 @@ import secrets
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.system import system_of
@@ -190,8 +191,8 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from rrmpc.wire.keys import validate_run_id
     from rrmpc.wire.errors import ZenohConfigError
+    from rrmpc.wire.keys import validate_run_id
     from rrmpc.wire.session import zenoh_config
 
     scn = _resolve(args, args.method)

@@ -28,8 +28,8 @@ from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.status import check_status
 from rrmpc.orchestrator.system import Layout, Sink
 from rrmpc.wire.bus import Bus
-from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.errors import PacketError, RunError
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.packets import decode_control, encode_control
 
 #: ``wait(done, what, timeout_s)``: return once ``done()`` holds, or raise `RunError` naming ``what``.
@@ -155,7 +155,8 @@ class Conductor:
         for k in range(self.steps):
             for phase, roles in self.layout.phases:
                 self.tick(k, phase)
-                wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'", phase_timeout_s)
+                wait(lambda k=k, phase=phase, roles=roles: self.book.phase_complete(k, phase, roles),
+                     f"step {k} phase '{phase}'", phase_timeout_s)
             self.record_step(k)
 
     def run_realtime(self, pump: Callable[[float], None], wait: Wait, deadline_fraction: float) -> None:
@@ -175,7 +176,7 @@ class Conductor:
             self.tick(k, "sense")
             wait_until(t0 + (k + deadline_fraction) * dt)
             self.tick(k, "actuate")
-            wait(lambda: (ROLE_PLANT, k, "actuate") in self.book.done, f"step {k} actuation", 30.0)
+            wait(lambda k=k: (ROLE_PLANT, k, "actuate") in self.book.done, f"step {k} actuation", 30.0)
             if time.monotonic() > t0 + (k + 1) * dt:
                 self.overruns += 1
             self.record_step(k)

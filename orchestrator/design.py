@@ -80,7 +80,7 @@ def region_summary(regs: dict[int, dict], scn: Scenario) -> dict[str, Any]:
         area = box_area(params[i - 1])
         a = {kind: g.area(area) for kind, (g, _) in by_kind.items()}
         origin = {}
-        for kind, (g, chk) in by_kind.items():
+        for kind, (_grid, chk) in by_kind.items():
             origin[kind] = bool(chk.feasible(np.zeros(2)))
         order = sorted(a, key=lambda k: -a[k])
         only = {f"{k1}_not_{k2}": float(np.mean(g1.feasible & ~g2.feasible)) * area

@@ -16,22 +16,23 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig, MpcSolution
 from rrmpc.agents.fleet_design import design_vehicle
-from rrmpc.models.reference import SineReference
 from rrmpc.agents.solvers import SolverSettings
 from rrmpc.agents.vehicle_controller import VehicleController, config_for_method
 from rrmpc.agents.vehicle_mpc import MpcResult, VehicleMpc
-from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.models.auv import AuvParams
-from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 from rrmpc.models.fleet import THESIS_VEHICLES
+from rrmpc.models.reference import SineReference
+from rrmpc.plant.actuator_buffer import ActuatorBuffer
+from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 from rrmpc.plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant
 
 AUV_X0 = np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0])

@@ -10,11 +10,11 @@ in `rrmpc.wire.messages`.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from rrmpc.wire.keys import MODE_PREFIX
-from rrmpc.wire.keys import validate_edge, validate_role
 from rrmpc.wire.errors import PacketError
+from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
 
 _PHASES = {"sense", "mode", "control", "actuate"}
 

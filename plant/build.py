@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from rrmpc.models.auv import AuvParams
 from rrmpc.models.fleet import vehicle_params
+from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
 from rrmpc.scenario import AuvConfig, FleetConfig, Scenario, as_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, vehicle_edge
@@ -59,7 +59,7 @@ def auv_plant_from_scenario(scn: Scenario | dict[str, Any]) -> tuple[AuvPlant, A
     return auv_plant(scn.auv_config, scn.method)
 
 
-def fleet_plant(fleet: FleetConfig, method: str) -> tuple["FleetPlant", list[ActuatorBuffer]]:
+def fleet_plant(fleet: FleetConfig, method: str) -> tuple[FleetPlant, list[ActuatorBuffer]]:
     """The vehicles of (3.1) and one actuator buffer per vehicle (its veh/i/ca packets)."""
     from rrmpc.plant.fleet_plant import Disturbance, FleetPlant
 
@@ -75,7 +75,7 @@ def fleet_plant(fleet: FleetConfig, method: str) -> tuple["FleetPlant", list[Act
     return plant, buffers
 
 
-def fleet_plant_from_scenario(scn: Scenario | dict[str, Any]) -> tuple["FleetPlant", list[ActuatorBuffer]]:
+def fleet_plant_from_scenario(scn: Scenario | dict[str, Any]) -> tuple[FleetPlant, list[ActuatorBuffer]]:
     """`fleet_plant` of a fleet scenario (or its resolved tree)."""
     scn = as_scenario(scn)
     return fleet_plant(scn.fleet_config, scn.method)
@@ -92,7 +92,7 @@ def actuate_auv(plant: AuvPlant, buffer: ActuatorBuffer, k: int) -> AuvActuation
                               late_packets=0)
 
 
-def actuate_fleet(plant: "FleetPlant", buffers: list[ActuatorBuffer], k: int) -> FleetActuationRecord:
+def actuate_fleet(plant: FleetPlant, buffers: list[ActuatorBuffer], k: int) -> FleetActuationRecord:
     """Step k of every vehicle: buffered torques, u = T/(M R), saturation and (3.1) inside
     FleetPlant.step; which vehicles saturated or left X at this step."""
     commands = [buf.command(k) for buf in buffers]
@@ -146,7 +146,7 @@ class FleetPlantCore:
 
     command = VehicleCommand
 
-    def __init__(self, plant: "FleetPlant", buffers: list[ActuatorBuffer], sample_period_s: float) -> None:
+    def __init__(self, plant: FleetPlant, buffers: list[ActuatorBuffer], sample_period_s: float) -> None:
         self.plant, self.buffers = plant, buffers
         self.sample_period_s = sample_period_s
         self.actuators = {vehicle_edge(i, "ca"): buf for i, buf in enumerate(buffers, start=1)}

@@ -17,8 +17,8 @@ Thesis setup (section 3.5.1): `thesis_disturbances()`, `THESIS_INITIAL_STATES`,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -84,7 +84,7 @@ class FleetPlant:
         self.state_violations = np.zeros(m, dtype=int)  # new states x(k+1) outside the box
 
     @classmethod
-    def thesis(cls) -> "FleetPlant":
+    def thesis(cls) -> FleetPlant:
         return cls(THESIS_VEHICLES, THESIS_INITIAL_STATES, thesis_disturbances())
 
     @property

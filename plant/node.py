@@ -19,8 +19,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
-from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
 from rrmpc.wire.errors import PacketError
+from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
 from rrmpc.wire.packets import decode
 from rrmpc.wire.runtime import Node, RoleRuntime
 

@@ -40,8 +40,9 @@ import copy
 import re
 import zlib
 from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -301,7 +302,7 @@ class AttackRule:
     schedule: Schedule
 
     @classmethod
-    def from_rule(cls, rule: dict[str, Any], n: int | None = None) -> "AttackRule":
+    def from_rule(cls, rule: dict[str, Any], n: int | None = None) -> AttackRule:
         """From a validated rule table (`n`, 1-based, prefixes error messages)."""
         return cls(tuple(rule["edges"]), schedule_from_dict(rule, rule=n))
 

@@ -152,7 +152,7 @@ class AxisDisturbance:
     phase_rad: float
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "AxisDisturbance":
+    def from_section(cls, d: dict[str, Any]) -> AxisDisturbance:
         """From a validated {amplitude, omega, phase} table."""
         return cls(d["amplitude"], d["omega"], d["phase"])
 
@@ -207,7 +207,7 @@ class AuvMpcSettings:
     c_e: float
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "AuvMpcSettings":
+    def from_section(cls, d: dict[str, Any]) -> AuvMpcSettings:
         """From the validated [auv].mpc table."""
         return cls(d["horizon_steps"], tuple(d["q_diag"]), tuple(d["r_diag"]), tuple(d["p_diag"]),
                    d["epsilon"], d["xi"], d["zeta"], d["c_e"])
@@ -247,7 +247,7 @@ class AuvConfig:
     mpc: AuvMpcSettings
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "AuvConfig":
+    def from_section(cls, d: dict[str, Any]) -> AuvConfig:
         """From the validated [auv] table."""
         ref = d["reference"]
         reference: ReferenceConfig

@@ -74,7 +74,7 @@ class RunConfig:
     method: str
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "RunConfig":
+    def from_section(cls, d: dict[str, Any]) -> RunConfig:
         """From the validated [scenario] table."""
         return cls(**d)
 
@@ -96,6 +96,6 @@ class RealtimeConfig:
     startup_timeout_s: float
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "RealtimeConfig":
+    def from_section(cls, d: dict[str, Any]) -> RealtimeConfig:
         """From the validated [realtime] table."""
         return cls(**d)

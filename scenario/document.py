@@ -125,7 +125,7 @@ class Scenario:
         """The seeded attack plan (a pure function of the scenario)."""
         return AttackPlan([dict(r) for r in self.attack_rules], self.edges, self.steps, self.seed)
 
-    def with_overrides(self, **overrides: Any) -> "Scenario":
+    def with_overrides(self, **overrides: Any) -> Scenario:
         """A copy with [scenario] keys replaced (CLI --method/--seed/--steps/--clock), re-validated."""
         data = copy.deepcopy(self.data)
         for key, value in overrides.items():
@@ -210,6 +210,6 @@ def scenario_from_path(path: str | os.PathLike[str], systems: Mapping[str, Syste
     return scenario_from_text(text_, str(p), systems)
 
 
-def as_scenario(scn: "Scenario | dict[str, Any]") -> Scenario:
+def as_scenario(scn: Scenario | dict[str, Any]) -> Scenario:
     """`scn` itself, or a resolved tree (``Scenario.data``) validated again into a Scenario."""
     return scn if isinstance(scn, Scenario) else scenario_from_dict(scn, source="resolved scenario")

@@ -9,7 +9,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from rrmpc.scenario.checks import REQUIRED, Spec, auto_or, choice, integer, is_int, number, table, validate_table, vector
+from rrmpc.scenario.checks import (
+    REQUIRED,
+    Spec,
+    auto_or,
+    choice,
+    integer,
+    is_int,
+    number,
+    table,
+    validate_table,
+    vector,
+)
 from rrmpc.scenario.common import SINE_DISTURBANCE
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.topology import TOPOLOGIES, resolve_topology
@@ -138,7 +149,7 @@ class VehicleConfig:
     disturbance: VehicleDisturbance
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "VehicleConfig":
+    def from_section(cls, d: dict[str, Any]) -> VehicleConfig:
         """From a validated, resolved [[fleet.vehicles]] table."""
         dist = d["disturbance"]
         return cls(d["mass_kg"], d["drag_coeff"], d["tire_radius_m"], d["torque_limit_nm"],
@@ -205,7 +216,7 @@ class FleetConfig:
     velocity_limit_mps: float
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "FleetConfig":
+    def from_section(cls, d: dict[str, Any]) -> FleetConfig:
         """From the validated, resolved [fleet] table."""
         gain_k = _auto(d["gain_k"])
         return cls(

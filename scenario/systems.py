@@ -9,8 +9,9 @@ a schema, not editing the loader.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from rrmpc.scenario.checks import Check, Spec, table
 

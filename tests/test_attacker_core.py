@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 AUV = ["auv/ca", "auv/sc"]
 # fleet of 4: 1<-3, 2<-1, 3<-2, 4<-3, 3<-4, plus every vehicle's own loop
 FLEET = ["veh/3->1", "veh/1->2", "veh/2->3", "veh/4->3", "veh/3->4"] + [
-    f"veh/{i}/{l}" for i in range(1, 5) for l in ("ca", "sc")]
+    f"veh/{i}/{link}" for i in range(1, 5) for link in ("ca", "sc")]
 
 
 # -- selectors ---------------------------------------------------------------

@@ -31,7 +31,7 @@ def test_design_json_has_every_quantity_and_figure(design_dir: Path) -> None:
         assert a["K"]["thesis"] == [0.80, 1.62] and a["eps"]["thesis"] == 0.70
         assert set(a["coupling"]) >= {"B", "c_j", "k_S", "rhs_3_24", "max_uniform_Q_ji_3_24"}
         assert a["coupling"]["k_S"] == [0, 1, 2, 3]
-    for agent, r in rep["regions"]["agents"].items():
+    for _agent, r in rep["regions"]["agents"].items():
         assert set(r["area_m_mps"]) == {"shrinking", "proposed", "fused"}
         assert all(v > 0 for v in r["area_m_mps"].values())
         assert all(r["origin_feasible"].values())
@@ -69,8 +69,8 @@ def test_small_campaign_writes_report(tmp_path: Path) -> None:
 
 def test_campaign_counterexample_is_a_runnable_scenario(tmp_path: Path) -> None:
     """A run whose promise is broken is saved with Scenario.to_toml and loads back."""
-    from rrmpc.orchestrator.design import campaign_scenario, regions
     from rrmpc.agents.build import fleet_designs
+    from rrmpc.orchestrator.design import campaign_scenario, regions
     from rrmpc.orchestrator.scenarios import load_scenario
 
     scn = load_scenario("fleet-thesis")

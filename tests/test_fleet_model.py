@@ -80,7 +80,8 @@ def test_thesis_disturbances() -> None:
     for k in (0, 1, 7, 30):
         np.testing.assert_allclose(
             [d(k) for d in w],
-            [a * math.sin(math.pi * k / 15), a * math.cos(math.pi * k / 10), a * math.cos(math.pi * k / 5), a * math.cos(math.pi * k / 5 - math.pi / 4)],
+            [a * math.sin(math.pi * k / 15), a * math.cos(math.pi * k / 10), a * math.cos(math.pi * k / 5),
+             a * math.cos(math.pi * k / 5 - math.pi / 4)],
             atol=1e-15,
         )
 

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from runs import RRMPC, assert_identical, load_npz, rrmpc
 
 from rrmpc.agents.build import fleet_designs
@@ -26,6 +25,7 @@ from rrmpc.orchestrator.fleet.recording import fleet_metrics
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
+
 
 @pytest.fixture(scope="module")
 def fleet_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:

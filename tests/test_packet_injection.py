@@ -40,8 +40,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from rrmpc.wire.keys import AUV_CA, AUV_SC, Keys
 from rrmpc.wire.errors import PacketError
+from rrmpc.wire.keys import AUV_CA, AUV_SC, Keys
 from rrmpc.wire.packets import decode, decode_control
 from rrmpc.wire.session import free_tcp_endpoint, open_session, zenoh_config
 

@@ -10,12 +10,10 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
 from runs import RRMPC, assert_identical, load_npz
 
 HERE = Path(__file__).resolve().parent

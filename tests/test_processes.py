@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from runs import RRMPC, assert_identical, load_npz, rrmpc
 
 from rrmpc.orchestrator.harness import run_in_process

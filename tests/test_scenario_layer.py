@@ -32,7 +32,7 @@ def test_typed_configs_match_the_resolved_tree() -> None:
     assert cfg.disturbance.x.omega_rad_s == auv.data["auv"]["disturbance"]["x"]["omega"]
     assert auv.run.steps == auv.steps and auv.realtime.deadline_fraction == auv.data["realtime"]["deadline_fraction"]
     with pytest.raises(ConfigError, match="not FleetConfig"):
-        auv.fleet_config
+        _ = auv.fleet_config
     fleet = load_scenario("fleet-thesis").fleet_config
     assert isinstance(fleet, FleetConfig)
     assert [list(v.neighbors) for v in fleet.vehicles] == [

@@ -10,7 +10,8 @@ Tolerances (the IPOPT optimum is the reference; IPOPT's own tol is 1e-8):
   differently on another machine);
 * "sqp" (qrqp, osqp) and scaled IPOPT: another algorithm converging to the same local
   optimum: |dF| <= 0.5 N (3.5e-5 of the 14.5 kN torque range; measured <= 2.4e-2 N),
-  cost difference <= 1e-5 |J| + 1e-7 (IPOPT relaxes bounds by 1e-8 relative, SQP does not); vehicle |du| <= 1e-5 m/s^2 (u_max ~ 4.3; measured
+  cost difference <= 1e-5 |J| + 1e-7 (IPOPT relaxes bounds by 1e-8 relative, SQP does not);
+  vehicle |du| <= 1e-5 m/s^2 (u_max ~ 4.3; measured
   <= 1e-6). SQP failures fall back to IPOPT (then the result is IPOPT's).
 
 No assertion on time.

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import zenoh
 
+from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import Keys, neighbour_edge
 from rrmpc.wire.packets import DataPacket, decode, encode
-from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.session import (
     add_zenoh_args,
     free_tcp_endpoint,

@@ -22,13 +22,14 @@ import os
 import signal
 import sys
 import time
-from typing import Any, Callable, NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import zenoh
 
 from rrmpc.wire.bus import Bus, Handler, ZenohBus
-from rrmpc.wire.keys import Keys, validate_role, validate_run_id
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
+from rrmpc.wire.keys import Keys, validate_role, validate_run_id
 from rrmpc.wire.packets import DataPacket, DropCounter, decode_control, encode, encode_control
 from rrmpc.wire.session import add_zenoh_args
 

@@ -8,8 +8,8 @@ import numpy as np
 
 from rrmpc.agents.build import reference_from_config
 from rrmpc.models.reference import reference_matrix
-from rrmpc.scenario import Scenario
 from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
+from rrmpc.scenario import Scenario
 
 
 def position_errors(scn: Scenario, t: np.ndarray, x: np.ndarray) -> np.ndarray:
