@@ -59,7 +59,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -306,7 +306,8 @@ class AuvMpc:
         with_torque = c.formulation == "tau" and c.torque_bounds_in_nlp
 
         def assemble(soft: bool) -> _Nlp:
-            g, lbg, ubg, blocks = [], [], [], []
+            g: list[Any] = []
+            lbg, ubg, blocks = [], [], []
 
             def add(expr, lo, hi):
                 start = sum(int(x.numel()) for x in g)
@@ -523,6 +524,7 @@ class AuvMpc:
         else:
             if status == "shifted":
                 prev = self._prev_sequence
+                assert prev is not None  # "shifted" is chosen only when a previous sequence exists
                 idx = np.minimum(np.arange(self.N) + d, self.N - 1)
                 F = prev[idx].copy()
             else:

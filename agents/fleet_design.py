@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 
-_IPOPT_QUIET = {
+_IPOPT_QUIET: dict[str, Any] = {
     "ipopt.print_level": 0,
     "print_time": False,
     "ipopt.sb": "yes",

@@ -308,7 +308,7 @@ def cache_key(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettin
     """SHA-256 (hex) of the serialized NLP, the options, the compiler command and CasADi's version."""
     fn = ca.Function(name + "_nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     h = hashlib.sha256()
-    h.update(f"casadi {ca.__version__}\n".encode())
+    h.update(f"casadi {ca.__version__}\n".encode())  # type: ignore[attr-defined]
     h.update(json.dumps({"compiler": settings.compiler, "flags": list(settings.compiler_flags)}).encode())
     h.update(json.dumps(opts, sort_keys=True, default=repr).encode())
     h.update(fn.serialize().encode())

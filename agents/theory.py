@@ -54,7 +54,7 @@ from rrmpc.agents.fleet_design import VehicleDesign, clyap
 from rrmpc.scenario import Scenario, as_scenario
 
 # Section 3.5.1's printed values (None: the thesis prints none).
-THESIS = {
+THESIS: dict[str, Any] = {
     "K": [0.80, 1.62],
     "P": [[2.23, 0.63], [0.63, 4.69]],
     "eps": 0.70,
@@ -262,10 +262,10 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
         add("asm6.omega_in_X", chk.box_excess <= 0,
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
-            from rrmpc.agents.region import FirstProblemFeasibility
+            from rrmpc.agents.region import FirstProblemFeasibility, RegionKind
             from rrmpc.models.fleet import vehicle_params
 
-            kind = {"fused": "fused", "standard": None}.get(method, "proposed")
+            kind: RegionKind | None = {"fused": "fused", "standard": None}.get(method, "proposed")
             x0 = np.array(vehicles[i - 1].initial_state, float)
             if kind is not None:
                 viol = FirstProblemFeasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta,

@@ -40,7 +40,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -110,7 +110,7 @@ def config_for_method(method: str, n_a: int, coupling: float | Mapping[int, floa
     robust-only = constraint "proposed", zero sequences under DoS, no dual mode, N_a = 0;
     standard    = constraint "terminal", zero sequences under DoS, no dual mode, N_a = 0.
     """
-    table = {
+    table: dict[str, dict[str, Any]] = {
         "proposed": dict(constraint="proposed", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
         "fused": dict(constraint="fused", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
         "robust-only": dict(constraint="proposed", neighbour_policy="zero", dual_mode=False, n_a=0),
@@ -194,7 +194,7 @@ class VehicleMpc:
         X = [x0]
         for n in range(N):
             X.append(vehicle_step(X[-1], U[n], self.params))
-        obj = 0
+        obj: Any = 0
         for n in range(N):
             obj = obj + ca.bilin(Q, X[n], X[n]) + cfg.r * U[n] ** 2
             for s in range(S):

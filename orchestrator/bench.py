@@ -45,9 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     for method in ("proposed", "proposed-tau", "standard"):
         scn = base.with_overrides(method=method)
         t0 = time.monotonic()
-        rec = run_in_process(scn).rec
+        solve_ms = run_in_process(scn).solve_ms()
         wall = time.monotonic() - t0
-        ms = rec.solve_ms[np.isfinite(rec.solve_ms)]
+        ms = solve_ms[np.isfinite(solve_ms)]
         results[f"in-process/{method}"] = {"wall_s": wall, "solve_ms_p50": float(np.percentile(ms, 50)),
                                            "solve_ms_p99": float(np.percentile(ms, 99))}
     with tempfile.TemporaryDirectory() as tmp:

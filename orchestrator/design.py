@@ -30,10 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from rrmpc.agents.region import RegionKind
 from rrmpc.scenario import Scenario, scenario_from_dict
 from rrmpc.wire.errors import DesignError
 
-REGION_KIND_OF_METHOD = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
+REGION_KIND_OF_METHOD: dict[str, RegionKind] = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
 
 
 def _jsonable(v: Any) -> Any:
@@ -54,7 +55,7 @@ def _jsonable(v: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- regions
-def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[str, ...] | None = None) -> dict[int, dict]:
+def regions(scn: Scenario, designs: list, grid: int = 41, kinds: tuple[RegionKind, ...] | None = None) -> dict[int, dict]:
     """{agent: {kind: RegionGrid}} for the three constraint types (or `kinds`)."""
     from rrmpc.agents.region import KINDS, FirstProblemFeasibility
     from rrmpc.models.fleet import vehicle_params
@@ -291,7 +292,7 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
     omega = np.array([d.omega_star_level for d in designs])
     P = np.array([d.P for d in designs])
     cex_dir = out / "counterexamples"
-    runs = []
+    runs: list[dict[str, Any]] = []
     t0 = time.monotonic()
     n_inf = n_omega = 0
     # campaign runs differ from the base in x(0), disturbances and attacks, not in its designs

@@ -15,10 +15,11 @@ thesis vehicles with a seeded random DoS on every edge (bursts <= N_a).
 from __future__ import annotations
 
 import copy
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -76,23 +77,24 @@ def _restore(mpc: Any, inst: Instance) -> None:
 
 
 # ---------------------------------------------------------------------- AUV
-def auv_problem(formulation: str = "force", horizon_steps: int = 8) -> tuple[AuvMpcConfig, AuvParams, SineReference]:
+def auv_problem(formulation: Literal["force", "tau"] = "force", horizon_steps: int = 8) -> tuple[AuvMpcConfig, AuvParams, SineReference]:
     return AuvMpcConfig(formulation=formulation, horizon_steps=horizon_steps), AuvParams(), SineReference()
 
 
-def record_auv_instances(steps: int = 60, formulation: str = "force", horizon_steps: int = 8) -> list[Instance]:
+def record_auv_instances(steps: int = 60, formulation: Literal["force", "tau"] = "force", horizon_steps: int = 8) -> list[Instance]:
     """The AuvMpc.solve calls of a `steps`-step closed loop under C-A bursts (default IPOPT path)."""
     config, params, ref = auv_problem(formulation, horizon_steps)
     ctrl = AuvController(config, params, ref)
     out: list[Instance] = []
     _recording(ctrl.mpc, _AUV_MEMORY, out)
     plant = AuvPlant(AuvPlantConfig(params=params), AUV_X0)
-    buf = ActuatorBuffer(mode="proposed")
+    buf = ActuatorBuffer(mode="sequence")
     jammed = np.zeros(steps, bool)
     for start, length in AUV_JAM:
         jammed[start : start + length] = True
     for k in range(steps):
         res = ctrl.step(k, plant.measure())
+        assert res is not None  # the controller has a measurement at every step here
         if not jammed[k]:
             buf.receive(k, res.torque_sequence)
         F, _ = buf.command(k)
@@ -100,7 +102,7 @@ def record_auv_instances(steps: int = 60, formulation: str = "force", horizon_st
     return out
 
 
-def auv_mpc(settings: SolverSettings, formulation: str = "force", horizon_steps: int = 8) -> AuvMpc:
+def auv_mpc(settings: SolverSettings, formulation: Literal["force", "tau"] = "force", horizon_steps: int = 8) -> AuvMpc:
     config, params, ref = auv_problem(formulation, horizon_steps)
     return AuvMpc(replace(config, solver=settings), params, ref)
 
@@ -156,7 +158,13 @@ def solve_vehicle_instance(mpc: VehicleMpc, inst: Instance) -> MpcResult:
 
 
 # ---------------------------------------------------------------------- benchmark
-def _interleaved(solvers: dict[str, Callable[[Instance], Any]], instances: list[Instance], repeats: int):
+def _solve_flat(mpcs: dict[int, Any], item: tuple[int, Any]) -> Any:
+    """Solve one (agent, instance) pair of the flattened vehicle instances."""
+    return solve_vehicle_instance(mpcs[item[0]], item[1])
+
+
+def _interleaved(solvers: dict[str, Callable[[Any], Any]], instances: Sequence[Any],
+                 repeats: int) -> tuple[dict[str, list[float]], dict[str, list[Any]]]:
     """Times [ms] per path (paths alternate per instance) and the results of an untimed warm-up pass."""
     times: dict[str, list[float]] = {name: [] for name in solvers}
     results = {name: [solve(inst) for inst in instances] for name, solve in solvers.items()}  # untimed warm-up pass
@@ -186,7 +194,7 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     # AUV, force formulation (the proposed method)
     auv_inst = record_auv_instances(auv_steps)
     mpcs = {name: auv_mpc(s) for name, s in paths.items()}
-    times, results = _interleaved({n: (lambda inst, m=m: solve_auv_instance(m, inst)) for n, m in mpcs.items()},
+    times, results = _interleaved({n: functools.partial(solve_auv_instance, m) for n, m in mpcs.items()},
                                   auv_inst, repeats)
     ref = np.array([r.torque_sequence for r in results["ipopt"]])
     print(f"AUV MPC (force, N=8), {len(auv_inst)} recorded instances x {repeats}; max|dU| = max |F - F_ipopt| [N]")
@@ -204,7 +212,7 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     veh_inst = record_vehicle_instances(fleet_steps, designs=designs)
     flat = [(i, inst) for i, lst in veh_inst.items() for inst in lst]
     vm = {name: vehicle_mpcs(s, designs) for name, s in paths.items()}
-    times, results = _interleaved({n: (lambda it, m=m: solve_vehicle_instance(m[it[0]], it[1])) for n, m in vm.items()},
+    times, results = _interleaved({n: functools.partial(_solve_flat, m) for n, m in vm.items()},
                                   flat, repeats)
     ref = np.array([r.inputs for r in results["ipopt"]])
     print(f"\nvehicle MPC (proposed, N=10), {len(flat)} recorded instances (4 agents) x {repeats}; max|dU| [m/s^2]")

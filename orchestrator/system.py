@@ -85,6 +85,9 @@ class Sink(Protocol):
     def arrays(self) -> dict[str, Any]:
         """The recording so far, as the arrays of ``trajectory.npz``."""
 
+    def solve_ms(self) -> Any:
+        """Wall-clock solve times of the steps recorded so far (a diagnostic, not deterministic)."""
+
     def finish(self, out_dir: Path, wall_s: float) -> dict[str, Any]:
         """Write the recording into ``out_dir``; return the metrics of ``metrics.json``."""
 
@@ -166,4 +169,5 @@ def _load(spec: str) -> System:
         obj: Any = getattr(importlib.import_module(module_name), attr or "SYSTEM")
     except (ImportError, AttributeError) as exc:
         raise ConfigError(f"{SYSTEMS_ENV}: cannot load system {spec!r}: {exc}") from None
-    return obj() if isinstance(obj, type) else obj  # type: ignore[no-any-return]
+    system: System = obj() if isinstance(obj, type) else obj
+    return system

@@ -32,8 +32,9 @@ class PlantCore(Protocol):
     sample_period_s: float
     #: Actuator buffer of every controller->actuator edge.
     actuators: dict[str, ActuatorBuffer]
-    #: The declaration of the actuator packets (`rrmpc.wire.messages`): one array, the sequence.
-    command: type
+    @property
+    def command(self) -> type:
+        """The declaration of the actuator packets (`rrmpc.wire.messages`): one array, the sequence."""
 
     def measure(self) -> dict[str, Any]:
         """The measurement message of every sensor edge at the current step, in publication order."""

@@ -153,7 +153,7 @@ class VehicleConfig:
         """From a validated, resolved [[fleet.vehicles]] table."""
         dist = d["disturbance"]
         return cls(d["mass_kg"], d["drag_coeff"], d["tire_radius_m"], d["torque_limit_nm"],
-                   tuple(d["initial_state"]),  # type: ignore[arg-type]
+                   tuple(d["initial_state"]),
                    tuple(d["neighbors"]),
                    VehicleDisturbance(dist["amplitude"], dist["omega"], dist["phase"]))
 

@@ -145,6 +145,9 @@ class ToySink:
     def progress_fields(self) -> dict[str, int]:
         return {"attacked": sum(self.jammed)}
 
+    def solve_ms(self) -> np.ndarray:
+        return np.zeros(0)
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {"x": np.array(self.x), "u": np.array(self.u), "jammed": np.array(self.jammed, dtype=bool)}
 

@@ -132,6 +132,9 @@ class AuvSink:
     def arrays(self) -> dict[str, np.ndarray]:
         return self.rec.arrays(self.dt)
 
+    def solve_ms(self) -> np.ndarray:
+        return self.rec.solve_ms[: self.rec.completed]
+
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed
         return {"attacked": int(self.rec.ca_jammed[:n].sum() + self.rec.sc_jammed[:n].sum()),

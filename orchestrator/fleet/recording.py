@@ -174,6 +174,9 @@ class FleetSink:
     def arrays(self) -> dict[str, np.ndarray]:
         return self.rec.arrays(self.dt)
 
+    def solve_ms(self) -> np.ndarray:
+        return self.rec.solve_ms[: self.rec.completed]
+
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed
         return {"attacked": int(self.rec.edge_jammed[:n].sum()), "infeasible": int(self.rec.hard_infeasible[:n].sum()),
