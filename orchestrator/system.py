@@ -123,7 +123,18 @@ _registry: dict[str, System] | None = None
 
 
 def registry() -> dict[str, System]:
-    """Every known system by name: the built-ins, then those named in ``RRMPC_SYSTEMS``."""
+    """Every known system by name: the built-ins, then those named in ``RRMPC_SYSTEMS``.
+
+    Returns
+    -------
+    dict of str to System
+        Loaded once per process; loading a plug-in also registers its scenario section.
+
+    Raises
+    ------
+    ConfigError
+        If an entry of ``RRMPC_SYSTEMS`` cannot be imported.
+    """
     global _registry
     if _registry is None:
         found: dict[str, System] = {}
@@ -142,6 +153,11 @@ def register(system: System) -> None:
     """Add ``system`` to this process's registry and its section to the scenario loader.
 
     Role processes learn of a system registered this way only through ``RRMPC_SYSTEMS``.
+
+    Parameters
+    ----------
+    system : System
+        The system to add (a second one of the same name is ignored).
     """
     systems = registry()
     if system.name in systems:
@@ -152,11 +168,39 @@ def register(system: System) -> None:
 
 
 def system_of(scn: Any) -> System:
-    """The system that runs scenario ``scn`` (its ``[scenario].system``)."""
+    """The system that runs scenario ``scn``.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A loaded scenario (its ``[scenario].system`` names the system).
+
+    Returns
+    -------
+    System
+        The registered system of that name.
+    """
     return get(scn.system)
 
 
 def get(name: str) -> System:
+    """The registered system called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A value of ``[scenario].system``.
+
+    Returns
+    -------
+    System
+        The system.
+
+    Raises
+    ------
+    ConfigError
+        If no system of that name is registered.
+    """
     systems = registry()
     if name not in systems:
         raise ConfigError(f"unknown system {name!r} (known: {', '.join(sorted(systems))})")
