@@ -7,8 +7,8 @@
 #
 #   root namespace                                   netns rrjam-ctl
 #   ┌───────────────────────────────────────┐        ┌──────────────────────────┐
-#   │ rrmpc run (router 192.0.2.201:7447)   │  veth  │ agents.node              │
-#   │ plant.node, attacker.node (clients)   │◀──────▶│ controller/auv (client)  │
+#   │ rrmpc run (router 192.0.2.201:7447)   │  veth  │ role controller/auv      │
+#   │ roles plant, attacker (clients)       │◀──────▶│ (client of the router)   │
 #   │ rrj0 192.0.2.201/30                   │        │ rrj1 192.0.2.202/30      │
 #   └───────────────────────────────────────┘        │ jammer: tbf on rrj1 root │
 #                                                    └──────────────────────────┘
