@@ -1,6 +1,6 @@
 """The `rrmpc` command line (also `python -m orchestrator`), DESIGN.md section 5.
 
-  rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime]
+  rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
@@ -40,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="close the loop in this process through the pure cores (no Zenoh; lockstep only)")
         sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
         sp.add_argument("--quiet", action="store_true", help="no progress line")
+        sp.add_argument("--insecure", action="store_true",
+                        help="open TCP without TLS, certificates or access control (debugging; prints a warning)")
 
     run = sub.add_parser("run", help="run one scenario with one method")
     common(run)
@@ -48,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="local: start the role processes here; external: wait for them to connect (compose)")
     run.add_argument("--listen", help="Zenoh endpoint of the embedded router (default a free loopback port)")
     run.add_argument("--run-id", help="run id of the key space rrmpc/<run-id>/ (default random)")
+    run.add_argument("--secrets-dir", type=Path,
+                     help="where the run's CA certificate and role credentials go (default: <out>/secrets with "
+                          "--launch external, a private temporary directory otherwise)")
 
     cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
     common(cmp_)
@@ -131,7 +136,7 @@ def _default_out(scn: Scenario) -> Path:
 
 
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
-             launch: str = "local", listen: str | None = None) -> dict[str, Any]:
+             launch: str = "local", listen: str | None = None, secrets_dir: Path | None = None) -> dict[str, Any]:
     """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
     from rrmpc.orchestrator.runner import Orchestrator
     from rrmpc.wire.errors import RunError
@@ -143,7 +148,8 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
         from rrmpc.wire.errors import ZenohConfigError
 
         try:
-            Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
+            Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
+                         insecure=args.insecure, secrets_dir=secrets_dir).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -207,7 +213,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise CliError(f"--listen: {exc}") from None
     out = args.out or _default_out(scn)
     _check_out(out)
-    _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen)
+    _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen,
+             secrets_dir=args.secrets_dir)
     return 0
 
 

@@ -6,6 +6,14 @@ process, and drives the run's clock through a `Conductor` over the router's `Zen
 (the clocks are described in `rrmpc.orchestrator.conductor`). Every role process is
 ``python -m rrmpc.orchestrator.role --role ROLE``: it builds its node from the scenario
 through the system registry.
+
+Secure by default: the router listens on TLS only and admits a session only with a
+certificate of the run's own CA (mutual TLS); its access control lets each role publish
+and subscribe only its own keys (`rrmpc.wire.security`). Local role processes get their
+credentials as ``--zenoh-config <their file>`` from a private temporary directory removed
+at the end of the run; with ``launch="external"`` the credentials are written to
+``<run dir>/secrets/`` (or ``secrets_dir``) for an operator to hand out. ``insecure=True``
+(or ``[security] insecure = true``) keeps open TCP and prints a warning.
 """
 
 from __future__ import annotations
@@ -16,9 +24,10 @@ import platform
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -31,7 +40,20 @@ from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.packets import encode_control
+from rrmpc.wire.security import (
+    SECRETS_DIRNAME,
+    RunSecrets,
+    access_control,
+    create_run_secrets,
+    router_config,
+    tls_endpoint,
+    write_private_json,
+)
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
+
+#: The one warning line of an insecure run.
+INSECURE_WARNING = ("rrmpc: warning: insecure run (--insecure or [security] insecure = true): open TCP, "
+                    "no authentication, no access control; any process that reaches the port can join")
 
 #: The module every role process runs.
 ROLE_MODULE = "rrmpc.orchestrator.role"
@@ -58,6 +80,15 @@ class Orchestrator:
         How long one lockstep phase may take.
     label : str or None
         The progress line's label.
+    insecure : bool
+        Open TCP without authentication or access control (also when the scenario says
+        ``[security] insecure = true``); prints `INSECURE_WARNING`.
+    secrets_dir : Path or None
+        Where the run's CA certificate and the role credentials go (kept). Default: a
+        private temporary directory removed after the run for local launches,
+        ``<out_dir>/secrets`` for external ones.
+    tls_hosts : sequence of str
+        Extra names the router's certificate is valid for (e.g. a compose service name).
     """
 
     def __init__(
@@ -71,13 +102,23 @@ class Orchestrator:
         progress: bool = True,
         phase_timeout_s: float = 120.0,
         label: str | None = None,
+        insecure: bool = False,
+        secrets_dir: Path | None = None,
+        tls_hosts: Sequence[str] = (),
     ) -> None:
         self.scn = scn
         self.system = system_of(scn)
         self.out = out_dir
         self.keys = Keys(run_id)
+        self.secure = not (insecure or scn.security.insecure)
         self.endpoint = listen or free_tcp_endpoint()
+        if self.secure:
+            self.endpoint = tls_endpoint(self.endpoint)
         self.launch = launch
+        self.secrets_dir = secrets_dir
+        self.tls_hosts = tuple(tls_hosts)
+        self.secrets: RunSecrets | None = None
+        self._temporary_secrets: tempfile.TemporaryDirectory[str] | None = None
         self.phase_timeout_s = phase_timeout_s
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
@@ -99,10 +140,11 @@ class Orchestrator:
         (self.out / "scenario.toml").write_text(self.scn.to_toml())
         self.events = EventLog(self.out / "events.jsonl")
         self.events.write("run_start", run_id=self.keys.run_id, scenario=self.scn.name, method=self.scn.method,
-                          clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint)
+                          clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint,
+                          secure=self.secure)
         t_start = time.monotonic()
         failure: RunError | None = None
-        with ZenohBus(zenoh_config(mode="router", listen=[self.endpoint]), connect_timeout_s=0.0) as bus:
+        with ZenohBus(self._router_config(), connect_timeout_s=0.0) as bus:
             self.bus = bus
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
                                                    events=self.events, progress=self.progress)
@@ -134,6 +176,24 @@ class Orchestrator:
         return {"wall_s": self.wall_s, "steps": self.sink.completed}
 
     # ------------------------------------------------------------------ wiring
+    def _router_config(self) -> Any:
+        """The router's zenoh.Config; in a secure run, first the run's CA, credentials and ACL."""
+        if not self.secure:
+            print(INSECURE_WARNING, file=sys.stderr)
+            return zenoh_config(mode="router", listen=[self.endpoint])
+        if self.secrets_dir is not None:
+            directory = Path(self.secrets_dir)
+        elif self.launch == "local":
+            # Private (0700) and removed with this object (or at exit): the keys outlive no run.
+            self._temporary_secrets = tempfile.TemporaryDirectory(prefix="rrmpc-secrets-")
+            directory = Path(self._temporary_secrets.name)
+        else:
+            directory = self.out / SECRETS_DIRNAME
+        self.secrets = create_run_secrets(directory, self.roles, self.endpoint, hosts=self.tls_hosts)
+        acl = access_control(self.keys, self.roles, self.layout.senders, self.layout.receivers)
+        write_private_json(self.secrets.router.config, router_config(self.secrets, self.endpoint, acl))
+        return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
+
     def _wire(self, bus: ZenohBus) -> None:
         reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id},
                                self.keys.run_id)
@@ -144,10 +204,16 @@ class Orchestrator:
         if self.launch != "local":
             print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} (run id {self.keys.run_id})",
                   file=sys.stderr)
+            if self.secrets is not None:
+                print(f"rrmpc: role credentials in {self.secrets.directory}: give each role its <role>.json5 "
+                      f"('/' written '_') with ca.pem, <role>.pem and <role>.key; CA sha256 "
+                      f"{self.secrets.ca_fingerprint}", file=sys.stderr)
             return
         for role in self.roles:
             cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
                    "--mode", "client", "--connect", self.endpoint]
+            if self.secrets is not None:
+                cmd += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
             self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                    stdin=subprocess.DEVNULL, start_new_session=True)
@@ -223,6 +289,7 @@ class Orchestrator:
             "clock": self.scn.clock,
             "endpoint": self.endpoint,
             "launch": self.launch,
+            "security": self._security_manifest(),
             "roles": roles,
             "versions": {
                 "rrmpc": _version(),
@@ -237,6 +304,19 @@ class Orchestrator:
             "command": sys.argv,
         }
         (self.out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+    def _security_manifest(self) -> dict[str, Any]:
+        """Whether the run was secure and the CA's fingerprint (never a key)."""
+        if self.secrets is None:
+            return {"secure": False}
+        return {
+            "secure": True,
+            "transport": "tls",
+            "mutual_tls": True,
+            "access_control": "default deny; each role only its own keys",
+            "ca_sha256": self.secrets.ca_fingerprint,
+            "secrets_dir": None if self._temporary_secrets is not None else str(self.secrets.directory),
+        }
 
     def _stop_roles(self, conductor: Conductor, failure: RunError | None) -> None:
         try:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import importlib
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -51,11 +51,17 @@ class Layout:
         For every channel a packet can travel on, the roles that acknowledge it:
         attackable edges (their packets need the attacker's decision) and control-plane
         channels named ``mode:<role>`` (never attacked).
+    senders : dict of str to str
+        For every attackable edge, the one role that sends it (publishes its tx key); a
+        ``mode:<role>`` channel is sent by ``<role>``. The router's access control
+        (`rrmpc.wire.security.access_control`) lets a role publish only on its own edges;
+        a secure run refuses a layout with an edge missing here.
     """
 
     roles: tuple[str, ...]
     phases: tuple[tuple[str, tuple[str, ...]], ...]
     receivers: dict[str, tuple[str, ...]]
+    senders: dict[str, str] = field(default_factory=dict)
 
     @staticmethod
     def attackable(channel: str) -> bool:

@@ -1,4 +1,4 @@
-"""The sections every scenario has: ``[scenario]`` (what to run) and ``[realtime]``."""
+"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]`` and ``[security]``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, integer, number, text
+from rrmpc.wire.errors import ConfigError
 
 __all__ = [
     "CLOCKS",
@@ -14,6 +15,8 @@ __all__ = [
     "REALTIME_SPEC",
     "RunConfig",
     "RealtimeConfig",
+    "SECURITY_SPEC",
+    "SecurityConfig",
 ]
 
 #: The values of [scenario].clock.
@@ -98,4 +101,37 @@ class RealtimeConfig:
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> "RealtimeConfig":
         """From the validated [realtime] table."""
+        return cls(**d)
+
+
+def _flag(key: str, v: Any) -> bool:
+    """A TOML boolean (not 0/1, not a string)."""
+    if not isinstance(v, bool):
+        raise ConfigError(f"{key}: expected true or false, got {type(v).__name__} {v!r}")
+    return v
+
+
+#: The keys of [security].
+SECURITY_SPEC: Spec = {
+    "insecure": (_flag, False),
+}
+
+
+@dataclass(frozen=True)
+class SecurityConfig:
+    """The validated ``[security]`` table.
+
+    Attributes
+    ----------
+    insecure : bool
+        Run over open TCP without authentication or access control (debugging only; the
+        orchestrator prints a warning). Default false: TLS with a per-run CA, a
+        certificate per role, and the router's access control.
+    """
+
+    insecure: bool
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "SecurityConfig":
+        """From the validated [security] table."""
         return cls(**d)

@@ -23,7 +23,7 @@ from typing import Any
 from rrmpc.scenario.attacks import ATTACK_SPEC, AttackPlan, AttackRule, check_selectors
 from rrmpc.scenario.auv import AuvConfig
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, table, validate_table
-from rrmpc.scenario.common import REALTIME_SPEC, RealtimeConfig, RunConfig, scenario_spec
+from rrmpc.scenario.common import REALTIME_SPEC, SECURITY_SPEC, RealtimeConfig, RunConfig, SecurityConfig, scenario_spec
 from rrmpc.scenario.fleet import FleetConfig
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
@@ -92,6 +92,11 @@ class Scenario:
         return self.run.method
 
     @property
+    def security(self) -> SecurityConfig:
+        """The typed ``[security]`` table."""
+        return SecurityConfig.from_section(self.data["security"])
+
+    @property
     def attack_rules(self) -> list[dict[str, Any]]:
         """The resolved ``[[attack.rules]]`` tables (dicts)."""
         return self.data["attack"]["rules"]
@@ -143,6 +148,7 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         schema.section: (schema.check(), {}),
         "attack": (table(ATTACK_SPEC), {}),
         "realtime": (table(REALTIME_SPEC), {}),
+        "security": (table(SECURITY_SPEC), {}),
     }
 
 

@@ -163,7 +163,7 @@ class ToySystem:
     def layout(self, scn: Any) -> Layout:
         return Layout(roles=("plant", CONTROLLER, "attacker"),
                       phases=(("sense", ("plant",)), ("control", (CONTROLLER,)), ("actuate", ("plant",))),
-                      receivers={SC: (CONTROLLER,), CA: ("plant",)})
+                      receivers={SC: (CONTROLLER,), CA: ("plant",)}, senders={SC: "plant", CA: CONTROLLER})
 
     def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
         if role == "plant":

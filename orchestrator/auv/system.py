@@ -34,6 +34,7 @@ class AuvSystem:
             roles=(ROLE_PLANT, ROLE_CONTROLLER_AUV, ROLE_ATTACKER),
             phases=(("sense", (ROLE_PLANT,)), ("control", (ROLE_CONTROLLER_AUV,)), ("actuate", (ROLE_PLANT,))),
             receivers={AUV_SC: (ROLE_CONTROLLER_AUV,), AUV_CA: (ROLE_PLANT,)},
+            senders={AUV_SC: ROLE_PLANT, AUV_CA: ROLE_CONTROLLER_AUV},
         )
 
     def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:

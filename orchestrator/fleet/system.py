@@ -47,18 +47,23 @@ class FleetSystem:
         vehicles = scn.data["fleet"]["vehicles"]
         controllers = tuple(vehicle_controller_role(i) for i in range(1, len(vehicles) + 1))
         receivers: dict[str, tuple[str, ...]] = {}
+        senders: dict[str, str] = {}
         for i, veh in enumerate(vehicles, start=1):
             me = vehicle_controller_role(i)
             receivers[vehicle_edge(i, "sc")] = (me,)
+            senders[vehicle_edge(i, "sc")] = ROLE_PLANT
             receivers[vehicle_edge(i, "ca")] = (ROLE_PLANT,)
+            senders[vehicle_edge(i, "ca")] = me
             for j in veh["neighbors"]:
                 receivers[neighbour_edge(j, i)] = (me,)
+                senders[neighbour_edge(j, i)] = vehicle_controller_role(j)
             receivers[MODE_PREFIX + me] = tuple(c for c in controllers if c != me)
         return Layout(
             roles=(ROLE_PLANT, *controllers, ROLE_ATTACKER),
             phases=(("sense", (ROLE_PLANT,)), ("mode", controllers), ("control", controllers),
                     ("actuate", (ROLE_PLANT,))),
             receivers=receivers,
+            senders=senders,
         )
 
     def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
