@@ -132,6 +132,6 @@ class SecurityConfig:
     insecure: bool
 
     @classmethod
-    def from_section(cls, d: dict[str, Any]) -> "SecurityConfig":
+    def from_section(cls, d: dict[str, Any]) -> SecurityConfig:
         """From the validated [security] table."""
         return cls(**d)

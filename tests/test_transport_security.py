@@ -34,7 +34,6 @@ import zenoh
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes
 from cryptography.x509.oid import NameOID
-
 from runs import RRMPC, assert_identical, load_npz
 
 from rrmpc.orchestrator.harness import run_in_process

@@ -208,7 +208,7 @@ def _san(hosts: Iterable[str]) -> list[x509.GeneralName]:
 def _certificate(cn: str, key: ec.EllipticCurvePrivateKey, ca_name: x509.Name,
                  ca_key: ec.EllipticCurvePrivateKey, *, is_ca: bool = False,
                  hosts: Sequence[str] = ()) -> x509.Certificate:
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn),
                       x509.NameAttribute(NameOID.ORGANIZATION_NAME, "rrmpc run")])
     builder = (
