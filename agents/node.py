@@ -40,8 +40,6 @@ from rrmpc.wire.messages import (
     payload_shapes,
     to_wire,
 )
-from rrmpc.wire.errors import PacketError
-from rrmpc.wire.packets import decode, encode_control
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
@@ -68,12 +66,10 @@ class Measurements:
         rt.subscribe(rt.keys.rx(edge), self.on_packet)
 
     def on_packet(self, key: str, payload: bytes) -> None:
-        try:
-            pkt = decode(payload, run_id=self.rt.keys.run_id, edge=self.edge, k_now=self.step_now,
-                         max_past_steps=0, max_future_steps=1, expected=self.expected)
-        except PacketError as exc:
-            self.rt.drops.drop(self.edge, exc)
-            self.rt.status("drop", edge=self.edge, reason=exc.reason)
+        # x(k) is published after the clock's tick k reached this role: never a future step.
+        pkt = self.rt.receive(self.edge, payload, k_now=self.step_now, max_past_steps=0, max_future_steps=0,
+                              expected=self.expected)
+        if pkt is None:
             return
         self.by_step[pkt.k] = np.array(pkt.arrays["x"], dtype=float)
         self.rt.status("received", edge=self.edge, k=pkt.k)
@@ -175,13 +171,10 @@ class VehicleControllerNode(Node):
     def on_neighbour(self, key: str, payload: bytes) -> None:
         rt = self.rt
         edge = rt.keys.edge_from_rx_key(key)
-        try:
-            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, k_now=self.sensor.step_now,
-                         max_past_steps=self.controller.n_a + 1, max_future_steps=1,
-                         expected=payload_shapes(NeighbourSequence, {"length": self.length}))
-        except PacketError as exc:
-            rt.drops.drop(edge, exc)
-            rt.status("drop", edge=edge, reason=exc.reason)
+        # j's sequence of step k is sent after the clock's tick k reached this role: never a future step.
+        pkt = rt.receive(edge, payload, k_now=self.sensor.step_now, max_past_steps=self.controller.n_a + 1,
+                         max_future_steps=0, expected=payload_shapes(NeighbourSequence, {"length": self.length}))
+        if pkt is None:
             return
         j = parse_neighbour_edge(edge)[0]  # type: ignore[index]
         self.pending.append((pkt.k, j, np.array(pkt.arrays["x"], dtype=float)))
@@ -212,7 +205,7 @@ class VehicleControllerNode(Node):
             self.x_now[k] = x
         flag = x is not None and self.controller.in_terminal(x)
         self.flags.setdefault(k, {})[rt.role] = flag
-        rt.publish(rt.keys.mode(rt.role), encode_control("mode", {"k": k, "in_terminal": flag}, rt.keys.run_id))
+        rt.publish(rt.keys.mode(rt.role), rt.control_message("mode", k=k, in_terminal=flag))
 
     def all_in_terminal(self, k: int) -> bool:
         # Realtime: a flag of step k not yet heard falls back to the newest one of k-1.

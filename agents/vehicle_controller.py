@@ -93,6 +93,7 @@ class VehicleController:
         self.n_a = int(config.n_a)
         self.mpc = VehicleMpc(params, design, config, n_slots=max(1, slots))
         self._buf: dict[int, np.ndarray] = {}
+        self._prev: dict[int, tuple[np.ndarray, int]] = {}  # the sequence the newest one replaced (held back if future)
         self._ks: dict[int, int] = {}
         self._latched_k: int | None = None
         # counters
@@ -127,6 +128,8 @@ class VehicleController:
         if j in self._ks and kg <= self._ks[j]:
             self.rejected_packets += 1
             return False
+        if j in self._ks:
+            self._prev[j] = (self._buf[j], self._ks[j])
         self._buf[j] = seq.copy()
         self._ks[j] = kg
         self.received_packets += 1
@@ -135,11 +138,14 @@ class VehicleController:
     def _assumed(self, j: int, k: int) -> tuple[np.ndarray, bool]:
         N = self.N
         ks = self._ks.get(int(j))
-        if ks is None:
+        seq = self._buf.get(int(j))
+        if ks is not None and ks > k:  # stamped in the future: held, never read at a negative age
+            held = self._prev.get(int(j))
+            seq, ks = held if held is not None and held[1] <= k else (None, None)
+        if ks is None or seq is None:
             return np.zeros((N, NX)), False  # Remark 5
         if self.config.neighbour_policy == "zero" and ks != k - 1:
             return np.zeros((N, NX)), False
-        seq = self._buf[int(j)]
         idx = (k - ks) + np.arange(N)
         idx = np.maximum(idx, 0)  # a packet stamped k (same step) starts at its own x(k)
         exhausted = bool(idx[-1] > seq.shape[0] - 1)

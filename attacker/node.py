@@ -5,13 +5,18 @@ seeded plan whether the edge is jammed at k, and either republishes the original
 unchanged on the edge's rx key or drops them. It reports each decision on the control
 plane (the orchestrator's barrier and ground truth); receivers never see these reports.
 The node is transport-free: it talks through a `RoleRuntime` over any bus.
+
+The proxy stands for the network: it holds no data key (HMAC keys are symmetric, a
+verifier could sign) and reads the edge and step of an authenticated packet from its
+header without verifying it (`rrmpc.wire.packets.peek`); it only checks the run's nonce,
+which is not secret. The receivers verify the MAC the proxy leaves intact.
 """
 
 from __future__ import annotations
 
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.wire.errors import PacketError
-from rrmpc.wire.packets import decode
+from rrmpc.wire.packets import peek
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
@@ -39,11 +44,11 @@ class AttackerNode(Node):
             rt.drops.drop(key, str(exc), code="bad_key")
             return
         try:
-            # Only the header matters here; full validation happens at the receiver too.
-            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, max_past_steps=None)
+            # Only the header matters here; the receiver verifies the MAC and validates everything.
+            pkt = peek(payload, run_id=rt.keys.run_id, edge=edge, authenticated=rt.ring is not None,
+                       nonce=rt.ring.nonce if rt.ring is not None else None)
         except PacketError as exc:
-            rt.drops.drop(edge, exc)
-            rt.status("drop", edge=edge, reason=exc.reason)
+            rt.reject(edge, exc)
             return
         forwarded = bool(self.core.forward(edge, pkt.k))
         if forwarded:

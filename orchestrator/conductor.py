@@ -27,6 +27,7 @@ from rrmpc.orchestrator.events import EventLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.status import check_status
 from rrmpc.orchestrator.system import Layout, Sink
+from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.errors import PacketError, RunError
@@ -94,12 +95,15 @@ class Conductor:
         ``events.jsonl``, if the run writes one.
     progress : Progress or None
         The progress line, if shown.
+    ring : KeyRing or None
+        The orchestrator's keys: ticks are signed, statuses verified (None: unauthenticated).
     """
 
     def __init__(self, keys: Keys, bus: Bus, layout: Layout, sink: Sink, steps: int, *,
-                 events: EventLog | None = None, progress: Progress | None = None) -> None:
+                 events: EventLog | None = None, progress: Progress | None = None,
+                 ring: KeyRing | None = None) -> None:
         self.keys, self.bus, self.layout, self.sink, self.steps = keys, bus, layout, sink, steps
-        self.events, self.progress = events, progress
+        self.events, self.progress, self.ring = events, progress, ring
         self.book = StepBook(layout)
         self.ready: dict[str, dict[str, Any]] = {}
         self.applied: list[dict[str, Any]] = []
@@ -113,10 +117,11 @@ class Conductor:
             role = self.keys.role_from_status_key(key)
             if role not in self.layout.roles:
                 raise PacketError(f"status from unknown role {role!r}", "unknown_role")
-            kind, body = decode_control(payload, self.keys.run_id)
+            kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=role)  # MAC first
             check_status(kind, body, self.sink.check)
         except (PacketError, ValueError) as exc:
-            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc))
+            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc),
+                      exc.code if isinstance(exc, PacketError) else "bad_key")
             return
         if kind == "ready":
             self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
@@ -129,27 +134,36 @@ class Conductor:
         elif kind == "received":
             self.book.received.add((body["edge"], body["k"], role))
         elif kind == "drop":
-            self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"]})
+            code = body.get("code") or "invalid"
+            self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"], "code": code})
             if self.events is not None:
-                self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"])
+                self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"], code=code)
         elif kind == "error":
             raise RunError(f"role {role} failed: {body['message']}")
 
-    def drop(self, key: str, reason: str) -> None:
+    def drop(self, key: str, reason: str, code: str = "invalid") -> None:
         """A control-plane message the orchestrator itself could not use: count and log it."""
-        self.drops.append({"role": ROLE_ORCHESTRATOR, "key": key, "reason": reason})
+        self.drops.append({"role": ROLE_ORCHESTRATOR, "key": key, "reason": reason, "code": code})
         if self.events is not None:
-            self.events.write("drop", role=ROLE_ORCHESTRATOR, key=key, reason=reason)
+            self.events.write("drop", role=ROLE_ORCHESTRATOR, key=key, reason=reason, code=code)
+
+    def drops_by_code(self) -> dict[str, int]:
+        """Every drop reported or made so far, counted by its code (``forged``, ``stale``, ...)."""
+        out: dict[str, int] = {}
+        for d in self.drops:
+            out[d.get("code", "invalid")] = out.get(d.get("code", "invalid"), 0) + 1
+        return dict(sorted(out.items()))
 
     # ------------------------------------------------------------------ clock
     def all_ready(self) -> bool:
         return all(r in self.ready for r in self.layout.roles)
 
     def tick(self, k: int, phase: str) -> None:
-        self.bus.publish(self.keys.clock(), encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id))
+        self.bus.publish(self.keys.clock(), encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id,
+                                                           self.ring))
 
     def stop(self, reason: str) -> None:
-        self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id))
+        self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id, self.ring))
 
     def run_lockstep(self, wait: Wait, phase_timeout_s: float) -> None:
         for k in range(self.steps):

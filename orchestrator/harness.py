@@ -3,7 +3,8 @@
 The in-process harness has no node logic of its own. It builds every role's node through
 the system registry, exactly as each role process does, wires them and the orchestrator's
 `Conductor` to one `MemoryBus`, and drives the lockstep clock; "waiting" for a phase is
-draining the bus. Every message still goes through the wire codec. So for one scenario
+draining the bus. Every message still goes through the wire codec, signed and verified
+with an in-memory key ring per role (`rrmpc.wire.auth`) unless the scenario is insecure. So for one scenario
 and seed, `run_in_process` gives a recording bit-identical to `rrmpc run` over Zenoh: the
 determinism tests compare one implementation on two buses.
 """
@@ -15,9 +16,10 @@ from collections.abc import Callable
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.system import Sink, system_of
 from rrmpc.scenario import Scenario
+from rrmpc.wire.auth import generate_keyrings, insecure_requested
 from rrmpc.wire.bus import MemoryBus
 from rrmpc.wire.errors import RunError
-from rrmpc.wire.keys import Keys
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.runtime import RoleRuntime
 
 #: The run id of in-process runs (no other run can share a memory bus).
@@ -43,8 +45,11 @@ def run_in_process(scn: Scenario) -> Sink:
     layout = system.layout(scn)
     bus = MemoryBus()
     sink = system.sink(scn)
-    conductor = Conductor(Keys(IN_PROCESS_RUN_ID), bus, layout, sink, scn.steps)
-    runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus) for role in layout.roles]
+    rings = None if insecure_requested(scn) else generate_keyrings(IN_PROCESS_RUN_ID, layout.roles, layout.receivers)
+    conductor = Conductor(Keys(IN_PROCESS_RUN_ID), bus, layout, sink, scn.steps,
+                          ring=rings[ROLE_ORCHESTRATOR] if rings else None)
+    runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus, ring=rings[role] if rings else None)
+                for role in layout.roles]
     for rt in runtimes:
         system.build_node(rt.role, rt, scn)
         rt.ready()

@@ -6,6 +6,12 @@ process, and drives the run's clock through a `Conductor` over the router's `Zen
 (the clocks are described in `rrmpc.orchestrator.conductor`). Every role process is
 ``python -m rrmpc.orchestrator.role --role ROLE``: it builds its node from the scenario
 through the system registry.
+
+Packet authentication (`rrmpc.wire.auth`): `Orchestrator._secrets` generates fresh keys and
+a nonce per run and writes each role's key ring, mode 0600, into ``<run dir>/secrets/``;
+each role process gets its file as ``--keys FILE`` (``--launch external``: the operator
+passes it). An insecure scenario (``--insecure`` / ``[security] insecure``) keeps
+unauthenticated packets, with a warning.
 """
 
 from __future__ import annotations
@@ -27,9 +33,10 @@ from rrmpc.orchestrator.events import EventLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario, attack_plan_from_scenario
+from rrmpc.wire.auth import KeyRing, generate_keyrings, insecure_requested, write_keyrings
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
-from rrmpc.wire.keys import Keys
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
 
@@ -90,6 +97,8 @@ class Orchestrator:
         self.bus: ZenohBus | None = None
         self.conductor: Conductor | None = None
         self.wall_s = 0.0
+        self.ring: KeyRing | None = None  # the orchestrator's keys (None: insecure run)
+        self.key_files: dict[str, Path] = {}
 
     # ------------------------------------------------------------------ public
     def run(self) -> dict[str, Any]:
@@ -102,10 +111,11 @@ class Orchestrator:
                           clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint)
         t_start = time.monotonic()
         failure: RunError | None = None
+        self._secrets()
         with ZenohBus(zenoh_config(mode="router", listen=[self.endpoint]), connect_timeout_s=0.0) as bus:
             self.bus = bus
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
-                                                   events=self.events, progress=self.progress)
+                                                   events=self.events, progress=self.progress, ring=self.ring)
             try:
                 self._wire(bus)
                 self._launch()
@@ -136,7 +146,7 @@ class Orchestrator:
     # ------------------------------------------------------------------ wiring
     def _wire(self, bus: ZenohBus) -> None:
         reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id},
-                               self.keys.run_id)
+                               self.keys.run_id, self.ring)
         bus.serve(self.keys.scenario(), reply)
         bus.subscribe_liveliness(self.keys.alive_all(), self._on_alive)
 
@@ -147,11 +157,28 @@ class Orchestrator:
             return
         for role in self.roles:
             cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint]
+                   "--mode", "client", "--connect", self.endpoint, *self._keys_arg(role)]
             log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
             self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                    stdin=subprocess.DEVNULL, start_new_session=True)
             log.close()
+
+    # ------------------------------------------------------------------ secrets
+    def _secrets(self) -> None:
+        """Fresh keys for this run: the orchestrator's ring, and every role's ring file in ``secrets/``."""
+        if insecure_requested(self.scn):
+            print("rrmpc: warning: insecure run: packets are not authenticated; anyone who can reach "
+                  f"{self.endpoint} can forge them", file=sys.stderr)
+            return
+        rings = generate_keyrings(self.keys.run_id, self.roles, self.layout.receivers)
+        self.ring = rings[ROLE_ORCHESTRATOR]
+        self.key_files = write_keyrings(rings, self.out / "secrets")
+        if self.launch != "local":
+            print(f"rrmpc: key rings of this run in {self.out / 'secrets'}: start each role with --keys FILE",
+                  file=sys.stderr)
+
+    def _keys_arg(self, role: str) -> list[str]:
+        return ["--keys", str(self.key_files[role])] if role in self.key_files else []
 
     def _await_ready(self) -> None:
         assert self.conductor is not None and self.events is not None
@@ -266,6 +293,9 @@ class Orchestrator:
             "error": str(failure) if failure else None,
             "clock": self.scn.clock,
             "dropped_invalid_packets": len(self.conductor.drops),
+            "rejected_forged": self.conductor.drops_by_code().get("forged", 0),
+            "drops_by_code": self.conductor.drops_by_code(),
+            "authenticated": self.ring is not None,
             "clock_overruns": self.conductor.overruns if self.scn.clock == "realtime" else 0,
         })
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

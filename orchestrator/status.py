@@ -39,6 +39,8 @@ def _step(body: dict[str, Any]) -> None:
 def _edge(body: dict[str, Any]) -> None:
     """An attackable edge id, or a dual-mode flag channel `mode:<role>`."""
     channel = body.get("edge")
+    if isinstance(channel, str) and channel.startswith("ctl:") and channel[4:].isidentifier():
+        return  # a control-plane channel a role dropped a message on (clock, mode, ...)
     try:
         if isinstance(channel, str) and channel.startswith(MODE_PREFIX):
             validate_role(channel[len(MODE_PREFIX):])
@@ -78,6 +80,7 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
     elif kind == "drop":
         _edge(body)
         _typed(body, "reason", lambda v: isinstance(v, str), "a string")
+        _typed(body, "code", lambda v: v is None or isinstance(v, str), "a string")
     elif kind == "error":
         _typed(body, "message", lambda v: isinstance(v, str), "a string")
     else:

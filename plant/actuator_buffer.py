@@ -9,6 +9,9 @@ the step t_s it was generated at (Remark 2: t_s is updated only on reception).
 * row k - t_s is past the end: the buffer is exhausted; the fallback applies and
   the step is counted (the thesis leaves this case undefined).
 
+A sequence is never applied at a negative age (k < t_s, a packet stamped in the future):
+the buffer holds it until its step comes and applies meanwhile the sequence it replaced.
+
 The `standard` method of section 2.4.2 has no buffer: under DoS the actuator
 receives nothing and applies zero torque (eq. 2.16). That is mode "none".
 """
@@ -40,6 +43,8 @@ class ActuatorBuffer:
         self.sequence: np.ndarray | None = None
         self.t_s: int | None = None
         self.exhausted_steps = 0
+        self.held_steps = 0  # steps at which the newest sequence was from the future (held back)
+        self._previous: tuple[np.ndarray, int] | None = None  # the sequence the newest one replaced
 
     def receive(self, k_generated: int, sequence: np.ndarray) -> None:
         """Store the sequence F^a(.|k_generated) if it is newer than the stored one."""
@@ -47,21 +52,29 @@ class ActuatorBuffer:
         if seq.ndim != 2 or seq.shape[1] != self.n_inputs or seq.shape[0] < 1:
             raise ValueError(f"torque sequence must have shape (N, {self.n_inputs}), got {seq.shape}")
         if self.t_s is None or k_generated > self.t_s:
-            self.sequence, self.t_s = seq.copy(), k_generated
+            if self.sequence is not None and self.t_s is not None:
+                self._previous = (self.sequence, self.t_s)
+            self.sequence, self.t_s = seq.copy(), int(k_generated)
 
     def command(self, k: int) -> tuple[np.ndarray, int]:
-        """The torque to apply at step k, and its SOURCE_* code."""
+        """The torque to apply at step k, and its SOURCE_* code (never a row of negative age)."""
         zero = np.zeros(self.n_inputs)
         if self.sequence is None or self.t_s is None:
             return zero, SOURCE_ZERO
-        age = k - self.t_s
+        sequence, t_s = self.sequence, self.t_s
+        if k < t_s:  # stamped in the future: hold it, use what it replaced (if that is not future too)
+            self.held_steps += 1
+            if self._previous is None or k < self._previous[1]:
+                return zero, SOURCE_ZERO
+            sequence, t_s = self._previous
+        age = k - t_s
         if age == 0:
-            return self.sequence[0].copy(), SOURCE_FRESH
+            return sequence[0].copy(), SOURCE_FRESH
         if self.mode == "none":
             return zero, SOURCE_ZERO
-        if age < self.sequence.shape[0]:
-            return self.sequence[age].copy(), SOURCE_BUFFERED
+        if age < sequence.shape[0]:
+            return sequence[age].copy(), SOURCE_BUFFERED
         self.exhausted_steps += 1
         if self.exhausted_fallback == "hold-last":
-            return self.sequence[-1].copy(), SOURCE_EXHAUSTED
+            return sequence[-1].copy(), SOURCE_EXHAUSTED
         return zero, SOURCE_EXHAUSTED

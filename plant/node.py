@@ -7,7 +7,9 @@ Per step k (DESIGN.md section 3), for every system:
                       edge's actuator buffer
   tick(k, "actuate")  the buffers pick the inputs ((2.24)/(2.25) for the AUV), saturation,
                       the physics step to x(k+1)
-A packet stamped for a step already actuated is late: dropped and counted (a deadline miss).
+A packet stamped for a step already actuated is late: dropped and counted (a deadline miss);
+a duplicate or replay of a step already received is stale (counted apart); a forged one
+(MAC) or one stamped in the future is dropped (`RoleRuntime.receive`).
 The node is transport-free: it talks through a `RoleRuntime` over any bus.
 """
 
@@ -21,8 +23,7 @@ import numpy as np
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
 from rrmpc.wire.errors import PacketError
-from rrmpc.wire.packets import decode
-from rrmpc.wire.runtime import Node, RoleRuntime
+from rrmpc.wire.runtime import LATE, STALE, Node, RoleRuntime
 
 
 class PlantCore(Protocol):
@@ -60,26 +61,35 @@ class PlantNode(Node):
         self.expected = payload_shapes(core.command)
         (self.command_array,) = self.expected
         self.actuated = -1  # last step actuated
-        self.late = 0  # actuator packets that missed their deadline
         for edge in core.actuators:
             rt.subscribe(rt.keys.rx(edge), self.on_actuator_packet)
+
+    @property
+    def late(self) -> int:
+        """Actuator packets that missed their deadline (a first packet of an actuated step)."""
+        return self.rt.drops.count(reason=LATE)
+
+    @property
+    def stale(self) -> int:
+        """Actuator packets of a step already received (duplicates, replays of this run)."""
+        return self.rt.drops.count(reason=STALE)
 
     def on_actuator_packet(self, key: str, payload: bytes) -> None:
         rt = self.rt
         edge = rt.keys.edge_from_rx_key(key)  # subscribed per edge: always valid
+        if edge not in self.core.actuators:
+            rt.reject(edge, PacketError(f"no actuator listens on {edge}", "edge_mismatch"))
+            return
+        # The next step to actuate is the only one a packet may be for (never a future one).
+        pkt = rt.receive(edge, payload, k_now=self.actuated + 1, max_past_steps=0, max_future_steps=0,
+                         expected=self.expected)
+        if pkt is None:
+            return
+        seq = pkt.arrays[self.command_array]
         try:
-            if edge not in self.core.actuators:
-                raise PacketError(f"no actuator listens on {edge}", "edge_mismatch")
-            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, k_now=self.actuated + 1,
-                         max_past_steps=0, max_future_steps=1, expected=self.expected)
-            seq = np.asarray(pkt.arrays[self.command_array], dtype=float)
             self.core.actuators[edge].receive(pkt.k, seq.reshape(seq.shape[0], -1))
-        except (PacketError, ValueError) as exc:
-            reason = exc.reason if isinstance(exc, PacketError) else str(exc)
-            if isinstance(exc, PacketError) and exc.code == "past_step":
-                self.late += 1  # arrived after its actuation deadline
-            rt.drops.drop(edge, reason)
-            rt.status("drop", edge=edge, reason=reason)
+        except ValueError as exc:
+            rt.reject(edge, PacketError(str(exc), "bad_array"))
             return
         rt.status("received", edge=edge, k=pkt.k)
 
@@ -92,6 +102,9 @@ class PlantNode(Node):
                 sent[edge] = True
             rt.status("phase_done", k=k, phase=phase, sent=sent)
         elif phase == "actuate":
-            record = dataclasses.replace(self.core.actuate(k), late_packets=self.late)
+            record = self.core.actuate(k)
+            counters = {"late_packets": self.late, "stale_packets": self.stale}
+            names = {f.name for f in dataclasses.fields(record)}
+            record = dataclasses.replace(record, **{n: v for n, v in counters.items() if n in names})
             self.actuated = k
             rt.status("phase_done", k=k, phase=phase, sent={}, record=to_wire(record))

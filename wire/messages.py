@@ -187,7 +187,9 @@ def _shape_text(shape: tuple[Dim, ...], sizes: Mapping[str, int]) -> str:
 
 # ----------------------------------------------------------------------------- data packets
 # The arrays of each data packet, declared once: senders build them, receivers derive the
-# shapes they accept from the same declaration (`payload_shapes`).
+# shapes they accept from the same declaration (`payload_shapes`). The minimum row count of
+# every array is 1: a fixed length is exact, a None (or named) one means "at least one row",
+# and `rrmpc.wire.packets.decode` rejects any dimension of length 0 (no empty sequences).
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,6 +286,7 @@ class AuvActuationRecord:
     x_next: Annotated[np.ndarray, Array(float, 6)]
     exhausted_total: int
     late_packets: int
+    stale_packets: int = 0  # duplicates/replays of a step already received (not deadline misses)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -313,3 +316,4 @@ class FleetActuationRecord:
     source: Annotated[np.ndarray, Array(int, "m")]
     x_next: Annotated[np.ndarray, Array(float, "m", 2)]
     late_packets: int
+    stale_packets: int = 0  # duplicates/replays of a step already received (not deadline misses)

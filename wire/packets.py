@@ -11,6 +11,13 @@ Control message (schema version 1)::
 
     {"v": 1, "run": str, "kind": str, "body": {str: plain msgpack value}}
 
+Authenticated packets (schema version 2, every packet of a secure run): the same maps with
+``"v": 2`` and a ``"nonce"`` (the run's 16 random bytes); control messages also carry
+``"from"`` (the sender role). On the wire each is ``msgpack || HMAC-SHA256 tag``
+(`rrmpc.wire.auth`). Given a `KeyRing`, ``decode``/``decode_control`` verify the tag
+before anything else, then require version 2, the run's nonce and the verified sender
+in ``"from"``; any failure is a ``PacketError`` with code ``forged``.
+
 ``decode``/``decode_control`` validate everything and raise only
 ``PacketError``: a receiver drops the packet, counts it in a ``DropCounter``
 and carries on, exactly as if the packet had been lost (thesis Remarks 2, 6).
@@ -30,6 +37,7 @@ import msgpack
 import numpy as np
 
 from rrmpc.wire import keys as _keys
+from rrmpc.wire.auth import FORGED, TAG_SIZE, KeyRing
 from rrmpc.wire.errors import PacketError
 
 __all__ = [
@@ -41,10 +49,13 @@ __all__ = [
     "decode",
     "encode_control",
     "decode_control",
+    "peek",
     "DropCounter",
 ]
 
 SCHEMA_VERSION = 1
+#: Schema version of authenticated packets (header with nonce, MAC appended).
+AUTH_SCHEMA_VERSION = 2
 MAX_NDIM = 3
 MAX_ARRAY_SIZE = 100_000
 MAX_ARRAYS = 64
@@ -57,6 +68,8 @@ MAX_CONTROL_ITEMS = 100_000
 
 _FIELDS = ("v", "run", "from", "edge", "k", "t_gen", "arrays", "meta")
 _CONTROL_FIELDS = ("v", "run", "kind", "body")
+_AUTH_FIELDS = ("v", "run", "nonce", "from", "edge", "k", "t_gen", "arrays", "meta")
+_AUTH_CONTROL_FIELDS = ("v", "run", "nonce", "from", "kind", "body")
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]{0,63}")
 _F64 = np.dtype("<f8")
 
@@ -197,30 +210,43 @@ class DataPacket:
     __hash__ = None  # type: ignore[assignment]  # holds dicts of arrays
 
 
-def encode(packet: DataPacket) -> bytes:
-    """msgpack bytes of ``packet`` (already validated at construction)."""
+def encode(packet: DataPacket, ring: KeyRing | None = None) -> bytes:
+    """msgpack bytes of ``packet`` (already validated at construction).
+
+    Parameters
+    ----------
+    packet : DataPacket
+        The packet; with ``ring``, its sender must be the ring's role.
+    ring : KeyRing, optional
+        Sign it (schema version 2, the run's nonce, MAC appended); None: unauthenticated.
+
+    Returns
+    -------
+    bytes
+        What goes on the wire.
+    """
     if not isinstance(packet, DataPacket):
         raise TypeError(f"encode() takes a DataPacket, got {type(packet).__name__}")
     arrays = {
         name: {"shape": list(a.shape), "data": a.astype(_F64, copy=False).tobytes()}
         for name, a in packet.arrays.items()
     }
-    return msgpack.packb(
-        {
-            "v": SCHEMA_VERSION,
-            "run": packet.run_id,
-            "from": packet.sender,
-            "edge": packet.edge,
-            "k": packet.k,
-            "t_gen": packet.t_gen,
-            "arrays": arrays,
-            "meta": packet.meta,
-        },
-        use_bin_type=True,
-    )
+    obj: dict[str, Any] = {"v": SCHEMA_VERSION, "run": packet.run_id}
+    if ring is not None:
+        _check_signer(ring, packet.sender, packet.run_id)
+        obj = {"v": AUTH_SCHEMA_VERSION, "run": packet.run_id, "nonce": ring.nonce}
+    obj.update({"from": packet.sender, "edge": packet.edge, "k": packet.k, "t_gen": packet.t_gen,
+                "arrays": arrays, "meta": packet.meta})
+    body = msgpack.packb(obj, use_bin_type=True)
+    return body if ring is None else ring.sign(body)
 
 
-def _unpack_map(raw: object, max_bytes: int) -> dict[str, Any]:
+def _check_signer(ring: KeyRing, sender: str, run_id: str) -> None:
+    if ring.role != sender or ring.run_id != run_id:
+        raise ValueError(f"the key ring of {ring.role} (run {ring.run_id}) cannot sign for {sender} (run {run_id})")
+
+
+def _as_bytes(raw: object, max_bytes: int) -> bytes:
     if hasattr(raw, "to_bytes") and not isinstance(raw, (bytes, bytearray, memoryview)):
         try:
             raw = raw.to_bytes()  # zenoh.ZBytes
@@ -231,6 +257,27 @@ def _unpack_map(raw: object, max_bytes: int) -> dict[str, Any]:
     size = memoryview(raw).nbytes
     if size > max_bytes:
         raise PacketError(f"payload too large ({size} bytes)", "too_large")
+    return bytes(raw)
+
+
+def _authenticate(raw: object, ring: KeyRing, senders: tuple[str, ...], where: str,
+                  max_bytes: int) -> tuple[bytes, str]:
+    """Tag first: the verified body and sender, or a ``forged`` PacketError."""
+    return ring.open(_as_bytes(raw, max_bytes), senders, where)
+
+
+def _check_auth_header(obj: dict[str, Any], ring: KeyRing, sender: str) -> None:
+    """After the MAC: version 2, this run's nonce, and the verified sender in "from"."""
+    if obj.get("v") != AUTH_SCHEMA_VERSION or isinstance(obj.get("v"), bool):
+        raise PacketError(f"forged packet: schema version {_short(obj.get('v'))} is not authenticated", FORGED)
+    if obj.get("nonce") != ring.nonce:
+        raise PacketError("forged packet: nonce of another run", FORGED)
+    if obj.get("from") != sender:
+        raise PacketError(f"forged packet: claims sender {_short(obj.get('from'))}, signed by {sender}", FORGED)
+
+
+def _unpack_map(raw: object, max_bytes: int) -> dict[str, Any]:
+    raw = _as_bytes(raw, max_bytes)
     try:
         obj = msgpack.unpackb(
             raw,
@@ -246,11 +293,12 @@ def _unpack_map(raw: object, max_bytes: int) -> dict[str, Any]:
     return obj
 
 
-def _check_envelope(obj: dict[str, Any], fields: tuple[str, ...], run_id: str) -> None:
+def _check_envelope(obj: dict[str, Any], fields: tuple[str, ...], run_id: str,
+                    version: int = SCHEMA_VERSION) -> None:
     if "v" not in obj:
         raise PacketError("missing field 'v'", "missing_field")
     v = obj["v"]
-    if not _is_int(v) or v != SCHEMA_VERSION:
+    if not _is_int(v) or v != version:
         raise PacketError(f"wrong schema version {_short(v)}", "version")
     for name in obj:
         if name not in fields:
@@ -285,7 +333,8 @@ def _decode_array(name: str, spec: object) -> np.ndarray:
 
 
 def _shape_matches(shape: tuple[int, ...], want: Shape) -> bool:
-    return len(shape) == len(want) and all(w is None or w == d for d, w in zip(shape, want))
+    """Same rank, every fixed length equal, every free (None) length >= 1: no empty arrays."""
+    return len(shape) == len(want) and all(d >= 1 and (w is None or w == d) for d, w in zip(shape, want))
 
 
 def decode(
@@ -298,18 +347,36 @@ def decode(
     max_past_steps: int | None = 0,
     expected: dict[str, Shape] | None = None,
     max_bytes: int = 1 << 20,
+    ring: KeyRing | None = None,
 ) -> DataPacket:
     """Validate and decode a data packet; raise ``PacketError`` (and only that) if bad.
 
+    - ``ring``: if given, the packet must be authenticated: its MAC is verified first, under
+      the key of a role allowed to send on ``edge`` (required then), before anything is
+      parsed; then version 2, the run's nonce and the sender are checked (code ``forged``).
     - ``edge``: if given, the packet must be stamped for this edge.
     - ``k_now``: if given, require ``k_now - max_past_steps <= k <= k_now + max_future_steps``
       (``max_past_steps=None`` disables the lower bound).
     - ``expected``: array name -> shape (``None`` = any size on that axis); the
-      packet must carry exactly these arrays.
+      packet must carry exactly these arrays, each dimension of length >= 1.
     - ``raw`` may also be a ``zenoh.ZBytes`` (anything with ``to_bytes()``).
     """
-    obj = _unpack_map(raw, max_bytes)
-    _check_envelope(obj, _FIELDS, run_id)
+    if ring is not None:
+        if edge is None:
+            raise ValueError("an authenticated decode needs the edge (it names the allowed senders)")
+        body, signer = _authenticate(raw, ring, ring.senders_of(edge), edge, max_bytes)
+        obj = _unpack_map(body, max_bytes)
+        _check_auth_header(obj, ring, signer)
+        _check_envelope(obj, _AUTH_FIELDS, run_id, AUTH_SCHEMA_VERSION)
+    else:
+        obj = _unpack_map(raw, max_bytes)
+        _check_envelope(obj, _FIELDS, run_id)
+    return _data_packet(obj, run_id, edge, k_now, max_future_steps, max_past_steps, expected)
+
+
+def _data_packet(obj: dict[str, Any], run_id: str, edge: str | None, k_now: int | None, max_future_steps: int,
+                 max_past_steps: int | None, expected: dict[str, Shape] | None) -> DataPacket:
+    """The packet of an envelope-checked map (every field but the envelope validated here)."""
     sender = _wrap(_keys.validate_role, obj["from"], "sender")
     got_edge = _wrap(_keys.validate_edge, obj["edge"], "edge")
     if edge is not None and got_edge != edge:
@@ -336,14 +403,49 @@ def decode(
                     f"array '{name}' has shape {tuple(arr.shape)}, expected {want}", "shape_mismatch"
                 )
     meta = _check_meta(obj["meta"])
-    # The step window comes last: "past_step" (a deadline miss, counted as a late packet)
-    # then means a packet that is valid in every other respect, never a malformed one.
+    # The step window comes last: "past_step" (a deadline miss or a stale duplicate, as the
+    # receiver's runtime tells them apart) then means a packet valid in every other respect.
     if k_now is not None:
         if max_past_steps is not None and k < k_now - max_past_steps:
             raise PacketError(f"step {k} is in the past (now {k_now})", "past_step")
         if k > k_now + max_future_steps:
             raise PacketError(f"step {k} is too far in the future (now {k_now})", "future_step")
     return DataPacket(run_id, sender, got_edge, k, t_gen, arrays, meta)
+
+
+def peek(raw: object, *, run_id: str, edge: str, authenticated: bool, nonce: bytes | None = None,
+         max_bytes: int = 1 << 20) -> DataPacket:
+    """Read a data packet WITHOUT verifying its MAC (the attacker proxy's header read).
+
+    The proxy stands for the network and holds no key: it strips the tag of an
+    authenticated packet and decodes the rest for its edge and step; the receiver verifies.
+
+    Parameters
+    ----------
+    raw : bytes
+        The packet as published on the tx key.
+    run_id, edge : str
+        The run and the edge of the tx key.
+    authenticated : bool
+        The run signs its packets (strip the tag, expect version 2).
+    nonce : bytes, optional
+        The run's nonce: a packet carrying another one is dropped (code ``wrong_nonce``).
+
+    Returns
+    -------
+    DataPacket
+        The unverified packet.
+    """
+    if not authenticated:
+        return decode(raw, run_id=run_id, edge=edge, max_past_steps=None, max_bytes=max_bytes)
+    data = _as_bytes(raw, max_bytes)
+    if len(data) <= TAG_SIZE:
+        raise PacketError(f"no room for a {TAG_SIZE}-byte MAC ({len(data)} bytes)", "no_mac")
+    obj = _unpack_map(data[:-TAG_SIZE], max_bytes)
+    _check_envelope(obj, _AUTH_FIELDS, run_id, AUTH_SCHEMA_VERSION)
+    if nonce is not None and obj["nonce"] != nonce:
+        raise PacketError("nonce of another run", "wrong_nonce")
+    return _data_packet(obj, run_id, edge, None, 0, None, None)
 
 
 # -- control plane ----------------------------------------------------------
@@ -385,23 +487,45 @@ def _check_kind(kind: object) -> str:
     return kind
 
 
-def encode_control(kind: str, body: dict[str, Any], run_id: str) -> bytes:
-    """msgpack bytes of a control message; raises ``PacketError`` on a non-plain body."""
+def encode_control(kind: str, body: dict[str, Any], run_id: str, ring: KeyRing | None = None) -> bytes:
+    """msgpack bytes of a control message; raises ``PacketError`` on a non-plain body.
+
+    With ``ring`` the message is signed by the ring's role (schema version 2, MAC appended).
+    """
     _wrap(_keys.validate_run_id, run_id, "run id")
     _check_kind(kind)
     if not isinstance(body, dict):
         raise PacketError("control body is not a map", "bad_body")
     _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
-    msg = {"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body": body}
-    return msgpack.packb(msg, use_bin_type=True)
+    if ring is None:
+        msg = {"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body": body}
+        return msgpack.packb(msg, use_bin_type=True)
+    _check_signer(ring, ring.role, run_id)
+    msg = {"v": AUTH_SCHEMA_VERSION, "run": run_id, "nonce": ring.nonce, "from": ring.role, "kind": kind,
+           "body": body}
+    return ring.sign(msgpack.packb(msg, use_bin_type=True))
 
 
 def decode_control(
-    raw: bytes, run_id: str, *, max_bytes: int = 1 << 20
+    raw: bytes, run_id: str, *, max_bytes: int = 1 << 20, ring: KeyRing | None = None,
+    sender: str | None = None,
 ) -> tuple[str, dict[str, Any]]:
-    """Validate and decode a control message to ``(kind, body)``; raise only ``PacketError``."""
-    obj = _unpack_map(raw, max_bytes)
-    _check_envelope(obj, _CONTROL_FIELDS, run_id)
+    """Validate and decode a control message to ``(kind, body)``; raise only ``PacketError``.
+
+    With ``ring`` the message must be signed by ``sender`` (the role the key names: the
+    orchestrator for the clock and the scenario, the role of a status or mode key); the
+    MAC is verified before anything is parsed (code ``forged``).
+    """
+    if ring is not None:
+        if sender is None:
+            raise ValueError("an authenticated control decode needs the expected sender")
+        body_raw, signer = _authenticate(raw, ring, (sender,), f"control message of {sender}", max_bytes)
+        obj = _unpack_map(body_raw, max_bytes)
+        _check_auth_header(obj, ring, signer)
+        _check_envelope(obj, _AUTH_CONTROL_FIELDS, run_id, AUTH_SCHEMA_VERSION)
+    else:
+        obj = _unpack_map(raw, max_bytes)
+        _check_envelope(obj, _CONTROL_FIELDS, run_id)
     kind = _check_kind(obj["kind"])
     body = obj["body"]
     if not isinstance(body, dict):

@@ -12,6 +12,15 @@ Protocol of the control plane (never attacked; DESIGN.md section 2-3):
   on `Keys.status(role)`: "ready" {pid, zid}, "phase_done" {k, phase, sent{edge: bool}, ...},
   "received" {edge, k}, "decision" {edge, k, forwarded}, "drop" {edge, reason}, "error";
 * the orchestrator publishes on `Keys.clock()`: "tick" {k, phase} and "stop" {reason}.
+
+Security (`rrmpc.wire.auth`): a runtime given a `KeyRing` signs every packet and status it
+sends and verifies every packet it receives, the MAC first, under the key of the role the
+key expression or the edge allows (the orchestrator for the clock and the scenario). A
+packet that fails is dropped, counted (code ``forged``), logged with its key and reported.
+Freshness per data edge: a packet stamped at or before the newest one accepted on its edge
+(a duplicate or a replay) is ``stale``; a first packet of a step whose deadline has passed is
+``late`` (a deadline miss). A handler that raises is a counted drop (``handler_error``),
+never the end of the role; only `Stop` and KeyboardInterrupt/SystemExit propagate.
 """
 
 from __future__ import annotations
@@ -26,13 +35,20 @@ from typing import Any, Callable, NoReturn
 
 import zenoh
 
+from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus, Handler, ZenohBus
-from rrmpc.wire.keys import Keys, validate_role, validate_run_id
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
-from rrmpc.wire.packets import DataPacket, DropCounter, decode_control, encode, encode_control
+from rrmpc.wire.packets import DataPacket, DropCounter, Shape, decode, decode_control, encode, encode_control
 from rrmpc.wire.session import add_zenoh_args
 
 log = logging.getLogger("rrmpc.role")
+
+#: Drop codes of the freshness rules: a duplicate/replay of this run, and a deadline miss.
+STALE = "stale"
+LATE = "late"
+#: Drop code of a handler that raised.
+HANDLER_ERROR = "handler_error"
 
 
 class RoleRuntime:
@@ -48,19 +64,27 @@ class RoleRuntime:
         The transport (`ZenohBus` in a role process, `MemoryBus` in the in-process harness).
     zid : str
         The transport's id of this role, reported in its "ready" message.
+    ring : KeyRing or None
+        This role's keys: sign and verify everything. None: unauthenticated packets
+        (``--insecure``).
     """
 
-    def __init__(self, role: str, run_id: str, bus: Bus, zid: str = "memory") -> None:
+    def __init__(self, role: str, run_id: str, bus: Bus, zid: str = "memory", ring: KeyRing | None = None) -> None:
         self.role = validate_role(role)
         self.keys = Keys(validate_run_id(run_id))
         self.bus = bus
         self.zid = zid
+        if ring is not None and (ring.role != self.role or ring.run_id != run_id):
+            raise ConfigError(f"the key ring is for {ring.role} of run {ring.run_id}, not {self.role} of run {run_id}")
+        self.ring = ring
         self.drops = DropCounter(logger=logging.getLogger(f"rrmpc.{role}"))
         self.finished = False  # set by the node on the clock's "stop"
+        self.newest: dict[str, int] = {}  # per data edge: the newest step accepted (freshness)
         self._owned: ZenohBus | None = None
 
     @classmethod
-    def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0) -> RoleRuntime:
+    def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0,
+             ring: KeyRing | None = None) -> RoleRuntime:
         """A role process's runtime: its own Zenoh session and liveliness token.
 
         Use it as a context manager (``with RoleRuntime.join(...) as rt:``): leaving the
@@ -74,6 +98,8 @@ class RoleRuntime:
             The session's configuration.
         connect_timeout_s : float
             How long to retry reaching the router.
+        ring : KeyRing or None
+            As for the constructor.
 
         Returns
         -------
@@ -84,7 +110,7 @@ class RoleRuntime:
         bus = ZenohBus(config, connect_timeout_s)
         try:
             bus.declare_token(keys.alive(validate_role(role)))
-            rt = cls(role, run_id, bus, zid=bus.zid())
+            rt = cls(role, run_id, bus, zid=bus.zid(), ring=ring)
         except BaseException:
             bus.close()
             raise
@@ -106,9 +132,10 @@ class RoleRuntime:
         while time.monotonic() < deadline:
             for payload in bus.query(self.keys.scenario(), timeout_s=2.0):
                 try:
-                    kind, body = decode_control(payload, self.keys.run_id)
+                    kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=ROLE_ORCHESTRATOR)
                 except PacketError as exc:
-                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}") from None
+                    hint = "" if self.ring is not None else " (an authenticated run needs --keys)"
+                    raise ConfigError(f"bad scenario reply from the orchestrator: {exc}{hint}") from None
                 if kind == "scenario":
                     return body
             time.sleep(0.2)
@@ -126,37 +153,133 @@ class RoleRuntime:
         return self.bus
 
     def subscribe(self, key: str, handler: Handler) -> None:
-        self.bus.subscribe(key, handler)
+        """Subscribe ``handler``; an exception in it becomes a counted, logged drop (``handler_error``)."""
+        name = getattr(handler, "__qualname__", repr(handler))
+
+        def guarded(got: str, payload: bytes) -> None:
+            try:
+                handler(got, payload)
+            except Stop:
+                raise
+            except Exception as exc:
+                log.debug("handler %s failed on %s", name, got, exc_info=True)
+                self.reject(self.channel(got), PacketError(
+                    f"handler {name} failed: {type(exc).__name__}: {str(exc)[:120]}", HANDLER_ERROR))
+
+        self.bus.subscribe(key, guarded)
 
     def publish(self, key: str, payload: bytes) -> None:
         self.bus.publish(key, payload)
 
     def send(self, edge: str, k: int, t_gen: float, arrays: dict[str, Any], meta: dict[str, Any] | None = None) -> None:
-        """Publish this role's data packet for step k on the edge's tx key (the attacker's side)."""
+        """Publish this role's data packet for step k on the edge's tx key (the attacker's side), signed."""
         packet = DataPacket(run_id=self.keys.run_id, sender=self.role, edge=edge, k=k, t_gen=t_gen,
                             arrays=arrays, meta=meta or {})
-        self.publish(self.keys.tx(edge), encode(packet))
+        self.publish(self.keys.tx(edge), encode(packet, self.ring))
+
+    def control_message(self, kind: str, **body: Any) -> bytes:
+        """A control message of this role, signed if the run is authenticated."""
+        return encode_control(kind, body, self.keys.run_id, self.ring)
 
     def status(self, kind: str, **body: Any) -> None:
-        self.publish(self.keys.status(self.role), encode_control(kind, body, self.keys.run_id))
+        self.publish(self.keys.status(self.role), self.control_message(kind, **body))
 
     def ready(self) -> None:
         """Tell the orchestrator this role is wired and waits for the clock."""
         self.status("ready", pid=os.getpid(), zid=self.zid)
 
+    def channel(self, key: str) -> str:
+        """The channel a key's drops are reported under: its edge for an rx key, else ``ctl:<section>``."""
+        try:
+            return self.keys.edge_from_rx_key(key)
+        except ValueError:
+            pass
+        head = f"{self.keys.prefix}/ctl/"
+        section = str(key)[len(head):].split("/", 1)[0] if str(key).startswith(head) else ""
+        return f"ctl:{section}" if section.isidentifier() else "ctl:unknown"
+
+    def reject(self, channel: str, exc: PacketError) -> None:
+        """Drop a packet: count it, log it (rate-limited) and report it to the orchestrator."""
+        self.drops.drop(channel, exc)
+        try:
+            self.status("drop", edge=channel, reason=exc.reason, code=exc.code)
+        except Exception:  # reporting must never turn a drop into a failure (e.g. a closing session)
+            log.debug("could not report a drop on %s", channel, exc_info=True)
+
+    def receive(self, edge: str, payload: bytes, *, k_now: int, max_past_steps: int | None = 0,
+                max_future_steps: int = 0, expected: dict[str, Shape] | None = None) -> DataPacket | None:
+        """Verify, decode and check the freshness of a data packet on ``edge``; None if dropped.
+
+        Parameters
+        ----------
+        edge : str
+            The edge of the rx key it came on.
+        payload : bytes
+            The packet.
+        k_now : int
+            The receiver's current step.
+        max_past_steps : int or None
+            How many steps old a first packet of its step may be (None: any); older is ``late``.
+        max_future_steps : int
+            How far ahead of ``k_now`` a packet may be stamped (0: never).
+        expected : dict, optional
+            The arrays and shapes (`rrmpc.wire.messages.payload_shapes`).
+
+        Returns
+        -------
+        DataPacket or None
+            The packet, or None once it was dropped, counted, logged and reported: forged
+            (MAC first), malformed, from the future, ``stale`` (a step at or before the
+            newest one accepted on the edge: a duplicate or a replay) or ``late`` (a first
+            packet of its step past its deadline).
+        """
+        try:
+            pkt = decode(payload, run_id=self.keys.run_id, edge=edge, k_now=k_now, max_past_steps=None,
+                         max_future_steps=max_future_steps, expected=expected, ring=self.ring)
+            newest = self.newest.get(edge)
+            if newest is not None and pkt.k <= newest:
+                raise PacketError(f"stale packet: step {pkt.k} is not newer than step {newest} (now {k_now})", STALE)
+            if max_past_steps is not None and pkt.k < k_now - max_past_steps:
+                self.newest[edge] = pkt.k
+                raise PacketError(f"late packet: step {pkt.k} missed its deadline (now {k_now})", LATE)
+        except PacketError as exc:
+            self.reject(edge, exc)
+            return None
+        self.newest[edge] = pkt.k
+        return pkt
+
     def control(self, key: str, payload: bytes) -> tuple[str, dict[str, Any]] | None:
         """Decode a control-plane message; a bad one is dropped and counted, never raised.
 
+        With a key ring the message must be signed by the role its key names: the
+        orchestrator on the clock, ``<role>`` on ``mode/<role>`` and ``status/<role>``.
         The clock's own kinds are checked beyond the envelope: a "tick" needs an int
         ``k >= 0`` and a known ``phase``, a "stop" an optional string ``reason``.
         """
         try:
-            kind, body = decode_control(payload, self.keys.run_id)
+            sender = self._sender_of(key) if self.ring is not None else None
+            kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=sender)
             _check_clock_body(kind, body)
         except PacketError as exc:
             self.drops.drop(key, exc)
+            try:
+                self.status("drop", edge=self.channel(key), reason=exc.reason, code=exc.code)
+            except Exception:
+                log.debug("could not report a drop on %s", key, exc_info=True)
             return None
         return kind, body
+
+    def _sender_of(self, key: str) -> str:
+        """The role allowed to publish on a control key."""
+        text = str(key)
+        if text in (self.keys.clock(), self.keys.scenario()):
+            return ROLE_ORCHESTRATOR
+        for parse in (self.keys.role_from_mode_key, self.keys.role_from_status_key):
+            try:
+                return parse(text)
+            except ValueError:
+                continue
+        raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
 
 
 class Node:

@@ -103,6 +103,7 @@ class AuvSink:
         self.dt = scn.auv["sample_period_s"]
         self.rec = AuvRecorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
         self.late_packets = 0
+        self.stale_packets = 0
 
     @property
     def completed(self) -> int:
@@ -118,6 +119,7 @@ class AuvSink:
         self.rec.add_attacks(k, AUV_SC in dropped, AUV_CA in dropped)
         self.rec.add_actuation(k, act)
         self.late_packets = act.late_packets
+        self.stale_packets = act.stale_packets
         return {"x": self.rec.x[k + 1], "F_applied": act.F_applied, "source": act.source,
                 "saturated": act.saturated, "sc_jammed": AUV_SC in dropped, "ca_jammed": AUV_CA in dropped,
                 "control": {kk: v for kk, v in (raw or {}).items() if kk != "torque_sequence"}}
@@ -143,4 +145,5 @@ class AuvSink:
         self.rec.save(out_dir, self.dt)
         metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
         metrics["late_packets"] = self.late_packets
+        metrics["stale_packets"] = self.stale_packets
         return metrics

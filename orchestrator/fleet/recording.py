@@ -147,6 +147,7 @@ class FleetSink:
         self.rec = FleetRecorder(scn.steps, x0, edges_of(scn.data))
         self.designs = fleet_designs(scn.data)
         self.late_packets = 0
+        self.stale_packets = 0
 
     @property
     def completed(self) -> int:
@@ -161,6 +162,7 @@ class FleetSink:
         self.rec.add_attacks(k, dropped)
         self.rec.add_actuation(k, act)
         self.late_packets = act.late_packets
+        self.stale_packets = act.stale_packets
         return {"x": self.rec.x[k + 1], "T_applied": act.T_applied, "mode": self.rec.mode[k],
                 "dropped": sorted(dropped)}
 
@@ -184,4 +186,5 @@ class FleetSink:
         metrics = fleet_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s,
                                 self.designs)
         metrics["late_packets"] = self.late_packets
+        metrics["stale_packets"] = self.stale_packets
         return metrics
