@@ -66,8 +66,9 @@ class Measurements:
         rt.subscribe(rt.keys.rx(edge), self.on_packet)
 
     def on_packet(self, key: str, payload: bytes) -> None:
-        # x(k) is published after the clock's tick k reached this role: never a future step.
-        pkt = self.rt.receive(self.edge, payload, k_now=self.step_now, max_past_steps=0, max_future_steps=0,
+        # x(k) may overtake the clock's tick k on its way here (Zenoh orders per publisher only),
+        # so one step ahead is legitimate; the MAC makes sure only the plant stamped it.
+        pkt = self.rt.receive(self.edge, payload, k_now=self.step_now, max_past_steps=0, max_future_steps=1,
                               expected=self.expected)
         if pkt is None:
             return
@@ -171,9 +172,12 @@ class VehicleControllerNode(Node):
     def on_neighbour(self, key: str, payload: bytes) -> None:
         rt = self.rt
         edge = rt.keys.edge_from_rx_key(key)
-        # j's sequence of step k is sent after the clock's tick k reached this role: never a future step.
+        # Lockstep: j sends its sequence of step k in the control phase, after this role reported
+        # the mode phase of step k (its step is k): never a future step. Realtime: j acts on its
+        # measurement, which may overtake the tick k here: one step ahead is legitimate.
         pkt = rt.receive(edge, payload, k_now=self.sensor.step_now, max_past_steps=self.controller.n_a + 1,
-                         max_future_steps=0, expected=payload_shapes(NeighbourSequence, {"length": self.length}))
+                         max_future_steps=1 if self.realtime else 0,
+                         expected=payload_shapes(NeighbourSequence, {"length": self.length}))
         if pkt is None:
             return
         j = parse_neighbour_edge(edge)[0]  # type: ignore[index]

@@ -17,9 +17,11 @@ client that publishes malformed and non-finite packets on
   decision, received, drop, ready messages, unknown kinds), and liveliness tokens with
   an invalid role name.
 
-Every injected payload is invalid by construction (checked below before it is sent); a
-VALID forged packet could change the run (the thesis's model has no authentication), so
-none is sent. Then the run must complete, be bit-identical to a clean in-process run of the
+Every injected payload is invalid by construction (checked below before it is sent); the
+run is authenticated (the default), so every payload that reaches a receiver or the
+orchestrator fails its MAC first and is dropped as forged before any schema check (the
+schema reasons are asserted where no MAC is checked: the attacker proxy's header read, and
+the codec's unit tests); well-formed forgeries are the subject of test_packet_auth.py. Then the run must complete, be bit-identical to a clean in-process run of the
 same scenario, seed and steps, count the drops, log them, and contain no traceback.
 """
 
@@ -384,11 +386,15 @@ def test_drops_are_counted_with_their_reason(injected: dict[str, Any]) -> None:
     for where in (("attacker", AUV_CA), ("attacker", AUV_SC), ("plant", AUV_CA), ("controller/auv", AUV_SC)):
         assert by_where[where] > 0, f"no drops by {where}: {by_where}"
     reasons = " | ".join(sorted({e["reason"] for e in drops}))
-    for needle in ("not valid msgpack", "missing field", "non-finite value in array", "has shape",
-                   "run id mismatch", "edge mismatch", "too far in the future", "wrong schema version",
-                   "non-finite t_gen", "unexpected array", "missing array", "step -1 out of range",
-                   "step k must be an int", "payload too large"):
-        assert needle in reasons, f"no drop for {needle!r}; reasons: {reasons}"
+    # Authentication: a receiver checks the MAC before anything else, so all it reports is forgery.
+    for receiver, edge in (("plant", AUV_CA), ("controller/auv", AUV_SC)):
+        got = {e.get("code") for e in drops if (e["role"], e.get("edge")) == (receiver, edge)}
+        assert got == {"forged"}, (receiver, got)
+    # The attacker proxy reads headers without a key: it still names what is malformed.
+    attacker_reasons = " | ".join(sorted({e["reason"] for e in drops if e["role"] == "attacker"}))
+    for needle in ("not valid msgpack", "payload too large", "no room for a 32-byte MAC"):
+        assert needle in attacker_reasons, f"no drop for {needle!r}; reasons: {attacker_reasons}"
+    assert "forged packet on auv/ca" in reasons and "forged packet on auv/sc" in reasons
     # Garbage on the control plane that reached the orchestrator is dropped by it, with the key.
     orch = [e for e in drops if e["role"] == "orchestrator"]
     keys = {e["key"].split("/ctl/", 1)[1] for e in orch}
@@ -396,7 +402,7 @@ def test_drops_are_counted_with_their_reason(injected: dict[str, Any]) -> None:
             "status/bad:role"} <= keys, keys
     assert "alive/bad:role" in keys, keys
     orch_reasons = " | ".join(sorted({e["reason"] for e in orch}))
-    for needle in ("malformed status message", "unknown role", "run id mismatch", "invalid role"):
+    for needle in ("forged packet", "unknown role", "invalid role"):  # statuses are MAC'd: forged, not malformed
         assert needle in orch_reasons, f"{needle!r} not in {orch_reasons}"
 
 
@@ -408,7 +414,7 @@ def test_drops_are_logged_by_every_role(injected: dict[str, Any]) -> None:
         assert "dropped packet on" in text, name
         # Garbage on the clock is dropped (not obeyed, not fatal) by every role.
         assert f"dropped packet on {KEYS.clock()}:" in text, name
-        assert "tick with" in text, name  # a malformed tick, beyond the envelope check
+        assert f"dropped packet on {KEYS.clock()}: forged" in text, name  # the MAC is checked first
     # Receivers log what they drop on their rx key (rate-limited per reason: the first 10,
     # then every 100th, so the exact lines present depend on arrival order).
     assert f"dropped packet on {AUV_CA}: " in texts["plant.log"]
