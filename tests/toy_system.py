@@ -105,7 +105,8 @@ class ToyController(Node):
 
     def on_measurement(self, key: str, payload: bytes) -> None:
         try:
-            pkt = decode(payload, run_id=self.rt.keys.run_id, edge=SC, expected=payload_shapes(State))
+            pkt = decode(payload, run_id=self.rt.keys.run_id, edge=SC, expected=payload_shapes(State),
+                         ring=self.rt.ring)  # the run's packets are authenticated (MAC verified first)
         except PacketError as exc:
             self.rt.drops.drop(SC, exc)
             return
