@@ -463,7 +463,7 @@ def _live(base: Path, name: str, cmd: list[str], endpoint: str, replay: dict[str
         while proc.poll() is None:
             assert time.monotonic() < deadline, "the run did not finish"
             if probing:
-                probe.one_round(with_stop=rounds % 5 == 4)
+                probe.one_round(with_stop=True)
                 rounds += 1
             time.sleep(0.01)
         proc.wait(timeout=TIMEOUT_S)

@@ -262,10 +262,14 @@ class RoleRuntime:
             _check_clock_body(kind, body)
         except PacketError as exc:
             self.drops.drop(key, exc)
-            try:
-                self.status("drop", edge=self.channel(key), reason=exc.reason, code=exc.code)
-            except Exception:
-                log.debug("could not report a drop on %s", key, exc_info=True)
+            # Every role hears the clock: reporting each drop would multiply a flood onto the
+            # orchestrator. Report the first 10 of each kind, then every 1000th (the log counts all).
+            n = self.drops.count(edge=key, reason=exc.code)
+            if n <= 10 or n % 1000 == 0:
+                try:
+                    self.status("drop", edge=self.channel(key), reason=exc.reason, code=exc.code)
+                except Exception:
+                    log.debug("could not report a drop on %s", key, exc_info=True)
             return None
         return kind, body
 
