@@ -29,7 +29,6 @@ import numpy as np
 from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.build import control_record, vehicle_control_record, vehicle_torque_sequence
 from rrmpc.agents.vehicle_controller import VehicleController
-from rrmpc.wire.errors import PacketError
 from rrmpc.wire.keys import AUV_CA, AUV_SC, MODE_PREFIX, neighbour_edge, parse_neighbour_edge, vehicle_edge
 from rrmpc.wire.messages import (
     AuvCommand,
@@ -41,7 +40,6 @@ from rrmpc.wire.messages import (
     payload_shapes,
     to_wire,
 )
-from rrmpc.wire.packets import decode, encode_control
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
@@ -68,12 +66,11 @@ class Measurements:
         rt.subscribe(rt.keys.rx(edge), self.on_packet)
 
     def on_packet(self, key: str, payload: bytes) -> None:
-        try:
-            pkt = decode(payload, run_id=self.rt.keys.run_id, edge=self.edge, k_now=self.step_now,
-                         max_past_steps=0, max_future_steps=1, expected=self.expected)
-        except PacketError as exc:
-            self.rt.drops.drop(self.edge, exc)
-            self.rt.status("drop", edge=self.edge, reason=exc.reason)
+        # x(k) may overtake the clock's tick k on its way here (Zenoh orders per publisher only),
+        # so one step ahead is legitimate; the MAC makes sure only the plant stamped it.
+        pkt = self.rt.receive(self.edge, payload, k_now=self.step_now, max_past_steps=0, max_future_steps=1,
+                              expected=self.expected)
+        if pkt is None:
             return
         self.by_step[pkt.k] = np.array(pkt.arrays["x"], dtype=float)
         self.rt.status("received", edge=self.edge, k=pkt.k)
@@ -175,13 +172,13 @@ class VehicleControllerNode(Node):
     def on_neighbour(self, key: str, payload: bytes) -> None:
         rt = self.rt
         edge = rt.keys.edge_from_rx_key(key)
-        try:
-            pkt = decode(payload, run_id=rt.keys.run_id, edge=edge, k_now=self.sensor.step_now,
-                         max_past_steps=self.controller.n_a + 1, max_future_steps=1,
+        # Lockstep: j sends its sequence of step k in the control phase, after this role reported
+        # the mode phase of step k (its step is k): never a future step. Realtime: j acts on its
+        # measurement, which may overtake the tick k here: one step ahead is legitimate.
+        pkt = rt.receive(edge, payload, k_now=self.sensor.step_now, max_past_steps=self.controller.n_a + 1,
+                         max_future_steps=1 if self.realtime else 0,
                          expected=payload_shapes(NeighbourSequence, {"length": self.length}))
-        except PacketError as exc:
-            rt.drops.drop(edge, exc)
-            rt.status("drop", edge=edge, reason=exc.reason)
+        if pkt is None:
             return
         j = parse_neighbour_edge(edge)[0]  # type: ignore[index]
         self.pending.append((pkt.k, j, np.array(pkt.arrays["x"], dtype=float)))
@@ -212,7 +209,7 @@ class VehicleControllerNode(Node):
             self.x_now[k] = x
         flag = x is not None and self.controller.in_terminal(x)
         self.flags.setdefault(k, {})[rt.role] = flag
-        rt.publish(rt.keys.mode(rt.role), encode_control("mode", {"k": k, "in_terminal": flag}, rt.keys.run_id))
+        rt.publish(rt.keys.mode(rt.role), rt.control_message("mode", k=k, in_terminal=flag))
 
     def all_in_terminal(self, k: int) -> bool:
         # Realtime: a flag of step k not yet heard falls back to the newest one of k-1.
