@@ -43,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--quiet", action="store_true", help="no progress line")
         sp.add_argument("--insecure", action="store_true",
                         help="open TCP without TLS, certificates or access control (debugging; prints a warning)")
+        sp.add_argument("--no-tls", action="store_true",
+                        help="plain TCP without TLS or access control, packets still authenticated (prints a warning)")
 
     run = sub.add_parser("run", help="run one scenario with one method")
     common(run)
@@ -150,7 +152,7 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
 
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
-                         insecure=args.insecure, secrets_dir=secrets_dir).run()
+                         insecure=args.insecure, tls=not args.no_tls, secrets_dir=secrets_dir).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:

@@ -43,7 +43,7 @@ from rrmpc.orchestrator.events import EventLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario, attack_plan_from_scenario
-from rrmpc.wire.auth import KeyRing, generate_keyrings, insecure_requested, write_keyrings
+from rrmpc.wire.auth import KeyRing, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
@@ -62,6 +62,10 @@ from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
 #: The one warning line of an insecure run.
 INSECURE_WARNING = ("rrmpc: warning: insecure run (--insecure or [security] insecure = true): open TCP, "
                     "no authentication, no access control; any process that reaches the port can join")
+
+#: The one warning line of a run whose packets are authenticated but whose router is open TCP.
+NO_TLS_WARNING = ("rrmpc: warning: transport without TLS or access control (--no-tls or [security] tls = false): "
+                  "anyone who reaches the port can join; packets stay authenticated")
 
 #: The module every role process runs.
 ROLE_MODULE = "rrmpc.orchestrator.role"
@@ -91,6 +95,9 @@ class Orchestrator:
     insecure : bool
         Open TCP without authentication or access control (also when the scenario says
         ``[security] insecure = true``); prints `INSECURE_WARNING`.
+    tls : bool
+        Mutual TLS and access control on the router (also off when the scenario says
+        ``[security] tls = false``); packets stay authenticated unless ``insecure``.
     secrets_dir : Path or None
         Where the run's CA certificate and the role credentials go (kept). Default: a
         private temporary directory removed after the run for local launches,
@@ -111,6 +118,7 @@ class Orchestrator:
         phase_timeout_s: float = 120.0,
         label: str | None = None,
         insecure: bool = False,
+        tls: bool = True,
         secrets_dir: Path | None = None,
         tls_hosts: Sequence[str] = (),
     ) -> None:
@@ -118,7 +126,8 @@ class Orchestrator:
         self.system = system_of(scn)
         self.out = out_dir
         self.keys = Keys(run_id)
-        self.secure = not (insecure or scn.security.insecure)
+        self.authenticated = not (insecure or scn.security.insecure)  # packets carry MACs
+        self.secure = self.authenticated and tls and scn.security.tls  # mutual TLS and access control
         self.endpoint = listen or free_tcp_endpoint()
         if self.secure:
             self.endpoint = tls_endpoint(self.endpoint)
@@ -190,7 +199,7 @@ class Orchestrator:
     def _router_config(self) -> Any:
         """The router's zenoh.Config; in a secure run, first the run's CA, credentials and ACL."""
         if not self.secure:
-            print(INSECURE_WARNING, file=sys.stderr)
+            print(INSECURE_WARNING if not self.authenticated else NO_TLS_WARNING, file=sys.stderr)
             return zenoh_config(mode="router", listen=[self.endpoint])
         self.secrets = create_run_secrets(self._secret_dir(), self.roles, self.endpoint, hosts=self.tls_hosts)
         acl = access_control(self.keys, self.roles, self.layout.senders, self.layout.receivers)
@@ -237,9 +246,7 @@ class Orchestrator:
 
     def _secrets(self) -> None:
         """Fresh keys for this run: the orchestrator's ring, and every role's ring file in ``secrets/``."""
-        if insecure_requested(self.scn):
-            print("rrmpc: warning: insecure run: packets are not authenticated; anyone who can reach "
-                  f"{self.endpoint} can forge them", file=sys.stderr)
+        if not self.authenticated:  # the warning is printed with the router's open configuration
             return
         rings = generate_keyrings(self.keys.run_id, self.roles, self.layout.receivers)
         self.ring = rings[ROLE_ORCHESTRATOR]

@@ -114,6 +114,7 @@ def _flag(key: str, v: Any) -> bool:
 #: The keys of [security].
 SECURITY_SPEC: Spec = {
     "insecure": (_flag, False),
+    "tls": (_flag, True),
 }
 
 
@@ -127,9 +128,14 @@ class SecurityConfig:
         Run over open TCP without authentication or access control (debugging only; the
         orchestrator prints a warning). Default false: TLS with a per-run CA, a
         certificate per role, and the router's access control.
+    tls : bool
+        Authenticated transport (mutual TLS and the router's access control). ``false``
+        keeps the packets' MACs but opens the router to plain TCP: for a network that is
+        trusted or secured by other means, and for probing the MAC path from outside.
     """
 
     insecure: bool
+    tls: bool = True
 
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> SecurityConfig:

@@ -188,16 +188,14 @@ def test_key_ring_files_are_private(rings: dict[str, KeyRing], tmp_path: Path) -
         KeyRing.read(path)
 
 
-def test_insecure_is_read_defensively() -> None:
-    class Scn:
-        data: dict[str, Any] = {}
+def test_insecure_comes_from_the_scenario() -> None:
+    from rrmpc.orchestrator.scenarios import load_scenario
+    from rrmpc.scenario import scenario_from_dict
 
-    assert insecure_requested(Scn()) is False
-    s = Scn()
-    s.data = {"security": {"insecure": True}}
-    assert insecure_requested(s) is True
-    s.insecure = False  # type: ignore[attr-defined]
-    assert insecure_requested(s) is False
+    scn = load_scenario("auv-nominal")
+    assert insecure_requested(scn) is False
+    data = {**scn.data, "security": {"insecure": True}}
+    assert insecure_requested(scenario_from_dict(data)) is True
 
 
 # ----------------------------------------------------------------------------- strict decoder
@@ -326,8 +324,7 @@ from pathlib import Path
 from rrmpc.orchestrator.runner import Orchestrator
 from rrmpc.orchestrator.scenarios import load_scenario
 scn = load_scenario(sys.argv[1]).with_overrides(steps=int(sys.argv[2]))
-object.__setattr__(scn, "insecure", True)  # what --insecure / [security] insecure set
-Orchestrator(scn, Path(sys.argv[3]), sys.argv[4], listen=sys.argv[5], progress=False).run()
+Orchestrator(scn, Path(sys.argv[3]), sys.argv[4], listen=sys.argv[5], progress=False, insecure=True).run()
 """
 
 
@@ -483,8 +480,10 @@ def _live(base: Path, name: str, cmd: list[str], endpoint: str, replay: dict[str
 
 
 def _run_cmd(out: Path, endpoint: str) -> list[str]:
+    # Packets authenticated, router open (--no-tls): the outsider reaches every key, so what
+    # stops it is the MAC alone (the transport's access control is tested on its own).
     return [*RRMPC, "run", SCENARIO, "--steps", str(STEPS), "--run-id", LIVE_RUN_ID, "--listen", endpoint,
-            "--out", str(out), "--no-figures", "--quiet"]
+            "--out", str(out), "--no-figures", "--quiet", "--no-tls"]
 
 
 @pytest.fixture(scope="module")
@@ -541,8 +540,8 @@ def test_secure_run_accepts_nothing_forged(live: dict[str, Any]) -> None:
     forged = Counter((e["role"], e.get("edge")) for e in events if e["event"] == "drop" and e.get("code") == "forged")
     assert forged[("plant", AUV_CA)] > 0 and forged[("controller/auv", AUV_SC)] > 0
     assert forged[("plant", "ctl:clock")] > 0
-    secrets_dir = run["out"] / "secrets"
-    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in secrets_dir.iterdir())
+    # Local roles got their key rings from a private temporary directory: no key outlives the run.
+    assert not (run["out"] / "secrets").exists()
 
 
 @pytest.mark.process

@@ -272,7 +272,7 @@ def injected(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     endpoint = free_tcp_endpoint()
     stdout, stderr = (base / "stdout.txt").open("w+"), (base / "stderr.txt").open("w+")
     proc = subprocess.Popen([*RRMPC, "run", SCENARIO, "--steps", str(STEPS), "--run-id", RUN_ID, "--listen", endpoint,
-                             "--out", str(out), "--no-figures", "--quiet"],
+                             "--out", str(out), "--no-figures", "--quiet", "--no-tls"],
                             stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, start_new_session=True)
     session = injector = None
     tokens: list[Any] = []

@@ -40,6 +40,7 @@ from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.orchestrator.system import get
 from rrmpc.scenario import scenario_from_text
+from rrmpc.wire.auth import keyring_filename
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.security import (
@@ -327,7 +328,8 @@ def _probed_run(base: Path, insecure: bool) -> dict[str, Any]:
             role_cmd = [sys.executable, "-m", "rrmpc.orchestrator.role", "--role", role, "--run-id", run_id,
                         "--mode", "client", "--connect", endpoint]
             if not insecure:
-                role_cmd += ["--zenoh-config", str(secrets_dir / f"{role_file_stem(role)}.json5")]
+                role_cmd += ["--zenoh-config", str(secrets_dir / f"{role_file_stem(role)}.json5"),
+                             "--keys", str(secrets_dir / keyring_filename(role))]
             roles.append(subprocess.Popen(role_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                           stdin=subprocess.DEVNULL))
         stdout, stderr = orch.communicate(timeout=600)

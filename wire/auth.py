@@ -318,16 +318,16 @@ def write_keyrings(rings: Mapping[str, KeyRing], directory: Path) -> dict[str, P
 
 
 def insecure_requested(scn: Any) -> bool:
-    """Whether a scenario asks for unauthenticated packets (``--insecure`` / ``[security] insecure``).
+    """Whether a scenario asks for unauthenticated packets (``[security] insecure = true``).
 
-    Read defensively: a ``Scenario.insecure`` attribute, a ``Scenario.security.insecure``
-    one, or the ``[security]`` table of the resolved tree; absent means secure.
+    Parameters
+    ----------
+    scn : Scenario
+        The loaded scenario.
+
+    Returns
+    -------
+    bool
+        True for an insecure run.
     """
-    flag = getattr(scn, "insecure", None)
-    if flag is None:
-        flag = getattr(getattr(scn, "security", None), "insecure", None)
-    if flag is None:
-        data = getattr(scn, "data", None)
-        section = data.get("security", {}) if isinstance(data, dict) else {}
-        flag = section.get("insecure", False) if isinstance(section, dict) else False
-    return bool(flag)
+    return bool(scn.security.insecure)
