@@ -4,6 +4,7 @@
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
+  rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
 
 Exit codes: 0 success, 1 the run failed (the recording up to the failure is kept),
 2 bad input (scenario, flags). Errors are one line on stderr, never a traceback.
@@ -28,7 +29,7 @@ from rrmpc.wire.errors import CliError, ConfigError
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,summarise}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -40,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="close the loop in this process through the pure cores (no Zenoh; lockstep only)")
         sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
         sp.add_argument("--quiet", action="store_true", help="no progress line")
+        sp.add_argument("--phase-timeout", type=float, metavar="S",
+                        help="override [realtime].phase_timeout_s: seconds a lockstep phase may stay open "
+                             "before the run ends naming the roles it waits on (default 10)")
 
     run = sub.add_parser("run", help="run one scenario with one method")
     common(run)
@@ -76,6 +80,11 @@ def _parser() -> argparse.ArgumentParser:
     des.add_argument("--campaign", type=int, metavar="N", help="also run N random closed loops (Monte Carlo)")
     des.add_argument("--campaign-steps", type=int, default=60, help="steps per campaign run (default 60)")
     des.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
+
+    summ = sub.add_parser("summarise", help="rebuild trajectory.npz and metrics.json of a run cut short "
+                                            "(e.g. a killed orchestrator) from its steps.jsonl")
+    summ.add_argument("run_dir", type=Path, help="the run directory (scenario.toml, steps.jsonl)")
+    summ.add_argument("--force", action="store_true", help="overwrite an existing metrics.json")
     return p
 
 
@@ -97,6 +106,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_generate(args)
         if args.command == "design":
             return _cmd_design(args)
+        if args.command == "summarise":
+            return _cmd_summarise(args)
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -121,6 +132,8 @@ def _resolve(args: argparse.Namespace, method: str | None) -> Scenario:
         if v is not None and v < (1 if flag == "steps" else 0):
             raise CliError(f"--{flag} must be {'>= 1' if flag == 'steps' else '>= 0'}, got {v}")
     scn = scn.with_overrides(method=method, seed=args.seed, steps=args.steps, clock=args.clock)
+    if args.phase_timeout is not None and not args.phase_timeout > 0:
+        raise CliError(f"--phase-timeout must be > 0, got {args.phase_timeout}")
     if args.in_process and scn.clock != "lockstep":
         raise CliError("--in-process runs only the lockstep clock")
     return scn
@@ -143,7 +156,8 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
         from rrmpc.wire.errors import ZenohConfigError
 
         try:
-            Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet).run()
+            Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
+                         phase_timeout_s=args.phase_timeout).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -266,6 +280,80 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                                                  indent=2) + "\n")
     print(f"comparison in {out}/compare.json")
     return 0
+
+
+def _cmd_summarise(args: argparse.Namespace) -> int:
+    from rrmpc.orchestrator.events import STEPS_FILE
+
+    run_dir: Path = args.run_dir
+    for name in ("scenario.toml", STEPS_FILE):
+        if not (run_dir / name).is_file():
+            raise CliError(f"{run_dir} has no {name}: not a run directory of this rrmpc")
+    if (run_dir / "metrics.json").exists() and not args.force:
+        raise CliError(f"{run_dir} already has metrics.json (a finished run); --force rebuilds it anyway")
+    scn = load_scenario(str(run_dir / "scenario.toml"))
+    metrics = summarise_run(scn, run_dir)
+    print(f"{run_dir}: rebuilt from {STEPS_FILE}: {metrics['completed_steps']} of {scn.steps} steps "
+          f"(complete: {str(metrics['complete']).lower()})")
+    _summary(scn, metrics, run_dir)
+    return 0
+
+
+def summarise_run(scn: Scenario, run_dir: Path) -> dict[str, Any]:
+    """Rebuild ``trajectory.npz``, ``timing.npz`` and ``metrics.json`` of a run from its ``steps.jsonl``.
+
+    Every flushed step's phase reports go back through a fresh `Sink` of the scenario's
+    system, exactly as the orchestrator recorded them, so the rebuilt trajectory is the
+    run's own up to the last flushed step.
+
+    Parameters
+    ----------
+    scn : Scenario
+        The run's resolved scenario (its ``scenario.toml``).
+    run_dir : Path
+        The run directory.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``, with ``complete: false`` and
+        ``completed_steps``.
+    """
+    from rrmpc.orchestrator.events import STEPS_FILE, read_steps
+    from rrmpc.wire.errors import PacketError
+
+    sink = system_of(scn).sink(scn)
+    wall_s = 0.0
+    try:
+        for k, done, dropped, wall_s in read_steps(run_dir / STEPS_FILE):
+            if k >= scn.steps:
+                break
+            sink.record(k, done, dropped)
+    except (PacketError, KeyError, TypeError, ValueError) as exc:  # a step the sink cannot read ends the log
+        print(f"rrmpc: warning: {STEPS_FILE} unreadable after step {sink.completed}: {exc}", file=sys.stderr)
+    n = sink.completed
+    if n == 0:
+        raise CliError(f"{run_dir / STEPS_FILE} holds no recorded step: nothing to summarise")
+    metrics = sink.finish(run_dir, wall_s)
+    drops = 0
+    events = run_dir / "events.jsonl"
+    if events.is_file():
+        for line in events.read_text(errors="replace").splitlines():
+            try:
+                drops += json.loads(line).get("event") == "drop"
+            except (ValueError, AttributeError):
+                pass
+    metrics.update({
+        "complete": False,
+        "completed_steps": n,
+        "error": f"rebuilt by rrmpc summarise: the recording stops after step {n - 1} of {scn.steps}",
+        "clock": scn.clock,
+        "dropped_invalid_packets": drops,
+        "clock_overruns": None,
+        "summarised": True,
+    })
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
 
 
 def _check_out(out: Path) -> None:

@@ -23,12 +23,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from rrmpc.orchestrator.events import EventLog
+from rrmpc.orchestrator.events import EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.status import check_status
 from rrmpc.orchestrator.system import Layout, Sink
 from rrmpc.wire.bus import Bus
-from rrmpc.wire.keys import ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
+from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.errors import PacketError, RunError
 from rrmpc.wire.packets import decode_control, encode_control
 
@@ -66,6 +66,44 @@ class StepBook:
                         return False
         return True
 
+    def waiting_on(self, k: int, phase: str, roles: tuple[str, ...]) -> list[str]:
+        """Who keeps step k's phase open: each role with what it has not reported yet.
+
+        Parameters
+        ----------
+        k : int
+            The step.
+        phase : str
+            The phase.
+        roles : tuple of str
+            The roles that act in the phase.
+
+        Returns
+        -------
+        list of str
+            ``"<role> (<what is missing>)"`` entries, empty once `phase_complete` holds.
+        """
+        missing: dict[str, list[str]] = {}
+        for role in roles:
+            body = self.done.get((role, k, phase))
+            if body is None:
+                missing.setdefault(role, []).append(f"no '{phase}' report")
+                continue
+            for channel, sent in body.get("sent", {}).items():
+                if not sent:
+                    continue
+                if self.layout.attackable(channel):
+                    forwarded = self.decisions.get((channel, k))
+                    if forwarded is None:
+                        missing.setdefault(ROLE_ATTACKER, []).append(f"no decision on {channel}")
+                        continue
+                    if not forwarded:
+                        continue
+                for receiver in self.layout.receivers.get(channel, ()):
+                    if (channel, k, receiver) not in self.received:
+                        missing.setdefault(receiver, []).append(f"no receipt of {channel}")
+        return [f"{role} ({', '.join(what)})" for role, what in missing.items()]
+
     def forget(self, k: int) -> None:
         """Drop step k's entries once recorded (keeps the book small on long runs)."""
         for key in [key for key in self.done if key[1] == k]:
@@ -94,12 +132,16 @@ class Conductor:
         ``events.jsonl``, if the run writes one.
     progress : Progress or None
         The progress line, if shown.
+    step_log : StepLog or None
+        ``steps.jsonl``, if the run writes one: every recorded step's sink input, flushed
+        as it is recorded, so a killed orchestrator's run can still be summarised.
     """
 
     def __init__(self, keys: Keys, bus: Bus, layout: Layout, sink: Sink, steps: int, *,
-                 events: EventLog | None = None, progress: Progress | None = None) -> None:
+                 events: EventLog | None = None, progress: Progress | None = None,
+                 step_log: StepLog | None = None) -> None:
         self.keys, self.bus, self.layout, self.sink, self.steps = keys, bus, layout, sink, steps
-        self.events, self.progress = events, progress
+        self.events, self.progress, self.step_log = events, progress, step_log
         self.book = StepBook(layout)
         self.ready: dict[str, dict[str, Any]] = {}
         self.applied: list[dict[str, Any]] = []
@@ -152,10 +194,19 @@ class Conductor:
         self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id))
 
     def run_lockstep(self, wait: Wait, phase_timeout_s: float) -> None:
+        """Drive every step's phases as barriers; a phase open after ``phase_timeout_s`` ends
+        the run with a `RunError` naming the roles it still waits on."""
         for k in range(self.steps):
             for phase, roles in self.layout.phases:
                 self.tick(k, phase)
-                wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'", phase_timeout_s)
+                try:
+                    wait(lambda: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'",
+                         phase_timeout_s)
+                except RunError as exc:
+                    waiting = self.book.waiting_on(k, phase, roles)
+                    if not waiting:
+                        raise
+                    raise RunError(f"{exc}; still waiting on {'; '.join(waiting)}") from None
             self.record_step(k)
 
     def run_realtime(self, pump: Callable[[float], None], wait: Wait, deadline_fraction: float) -> None:
@@ -186,6 +237,8 @@ class Conductor:
         done = {(role, phase): body for (role, kk, phase), body in self.book.done.items() if kk == k}
         dropped = {ch for (ch, kk), fwd in self.book.decisions.items() if kk == k and not fwd}
         summary = self.sink.record(k, done, dropped)
+        if self.step_log is not None:
+            self.step_log.write(k, done, dropped)
         if self.events is not None:
             self.events.write("step", k=k, **summary)
         if self.progress is not None:

@@ -1,25 +1,107 @@
-"""events.jsonl: the run's event log, one JSON object per line, flushed as written."""
+"""The run's append-only logs, flushed as written so a crash of the orchestrator loses nothing.
+
+* ``events.jsonl`` (`EventLog`): one JSON object per line, what happened (readiness, steps,
+  drops, the end of the run).
+* ``steps.jsonl`` (`StepLog`): one JSON object per recorded step k, the very bodies the
+  system's `Sink` recorded (every role's "phase_done" body and the channels dropped at k).
+  Feeding them back through a fresh sink (`read_steps`, ``rrmpc summarise``) rebuilds the
+  recording of a run cut short, bit for bit: Python's JSON writes every float as its
+  shortest exact representation.
+"""
 
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+#: The file name of the per-step log in a run directory.
+STEPS_FILE = "steps.jsonl"
+
 
 class EventLog:
-    """events.jsonl: one JSON object per line, flushed as written so a crash loses nothing."""
+    """events.jsonl: one JSON object per line, flushed as written so a crash loses nothing.
+
+    Parameters
+    ----------
+    path : Path
+        The file, opened for appending.
+    """
 
     def __init__(self, path: Path) -> None:
         self._f = path.open("a", buffering=1)
 
     def write(self, kind: str, **fields: Any) -> None:
+        """Append one event ``{"event": kind, **fields}``."""
         self._f.write(json.dumps({"event": kind, **fields}, default=_json_default) + "\n")
 
     def close(self) -> None:
         self._f.close()
+
+
+class StepLog:
+    """steps.jsonl: the per-step input of the `Sink`, one line per step, flushed per line.
+
+    A line is ``{"k": k, "wall_s": s, "done": [[role, phase, body], ...], "dropped": [channel, ...]}``;
+    ``wall_s`` is the time since the log was opened (diagnostic, never part of the recording).
+
+    Parameters
+    ----------
+    path : Path
+        The file, opened for appending.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._f = path.open("a", buffering=1)
+        self._t0 = time.monotonic()
+
+    def write(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> None:
+        """Append step k's phase reports and dropped channels (one ``write`` call per line)."""
+        line = {"k": k, "wall_s": time.monotonic() - self._t0,
+                "done": [[role, phase, body] for (role, phase), body in done.items()],
+                "dropped": sorted(dropped)}
+        self._f.write(json.dumps(line, default=_json_default) + "\n")
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def read_steps(path: Path) -> Iterator[tuple[int, dict[tuple[str, str], dict[str, Any]], set[str], float]]:
+    """The steps of a `StepLog`, in order, up to the last complete line.
+
+    A torn last line (the writer killed mid-write) ends the log; so does a gap in k.
+
+    Parameters
+    ----------
+    path : Path
+        A ``steps.jsonl``.
+
+    Yields
+    ------
+    tuple
+        ``(k, done, dropped, wall_s)`` as `StepLog.write` was given them.
+    """
+    expected = 0
+    with path.open("r", encoding="utf-8", errors="replace") as f:
+        for line in f:
+            if not line.endswith("\n"):
+                return  # torn write
+            try:
+                rec = json.loads(line)
+                k = rec["k"]
+                done = {(str(role), str(phase)): body for role, phase, body in rec["done"]}
+                dropped = {str(c) for c in rec["dropped"]}
+                wall_s = float(rec.get("wall_s", 0.0))
+            except (ValueError, KeyError, TypeError):
+                return
+            if k != expected:
+                return
+            expected += 1
+            yield k, done, dropped, wall_s
 
 
 def _json_default(o: Any) -> Any:
@@ -31,4 +113,6 @@ def _json_default(o: Any) -> Any:
         return float(o)
     if isinstance(o, (np.bool_,)):
         return bool(o)
+    if isinstance(o, (bytes, bytearray)):
+        return {"bytes_hex": bytes(o).hex()}
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -5,24 +5,114 @@ scenario, builds the node of its role through the system registry (the same node
 objects the in-process harness composes on a memory bus), reports ready and serves the
 node's handlers until the clock says "stop". Roles: ``plant``, ``attacker``, and the
 system's controllers (``controller/auv``, ``controller/veh/<i>``, ...).
+
+A role never outlives nor mistakes its run:
+
+* it needs the orchestrator's liveliness token ``Keys.alive("orchestrator")`` on the
+  router (none within ``--orchestrator-timeout`` s: exit 2, one line), and ends by itself
+  as soon as that token goes (the orchestrator killed or its router gone): one line,
+  exit 3;
+* it joins only the run it was started for: the scenario reply's ``run_id`` and
+  ``run_nonce`` must be the ``--run-id`` and ``--run-nonce`` it was given (else exit 2).
+
 SIGINT/SIGTERM end it cleanly; bad configuration exits 2 with one line.
 """
 
 from __future__ import annotations
 
 import argparse
+import hmac
 import logging
+import os
+import sys
+import time
 
 from rrmpc.orchestrator.system import registry, system_of
 from rrmpc.scenario import scenario_from_text
+from rrmpc.wire.bus import ZenohBus
+from rrmpc.wire.errors import ConfigError
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
+
+#: Exit code of a role whose orchestrator went away mid-run.
+EXIT_ORCHESTRATOR_GONE = 3
+
+#: Environment variable giving the run nonce when ``--run-nonce`` is not on the command line.
+RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
+
+log = logging.getLogger("rrmpc.role")
+
+
+class OrchestratorWatch:
+    """The orchestrator's liveliness token, seen from a role process.
+
+    Parameters
+    ----------
+    rt : RoleRuntime
+        The role's runtime over Zenoh.
+    """
+
+    def __init__(self, rt: RoleRuntime) -> None:
+        if not isinstance(rt.bus, ZenohBus):
+            raise TypeError("only a role process over Zenoh watches its orchestrator")
+        self.rt, self.bus = rt, rt.bus
+        self.key = rt.keys.alive(ROLE_ORCHESTRATOR)
+        self.seen = False
+        self.bus.subscribe_liveliness(self.key, self.on_token)
+
+    def on_token(self, key: str, alive: bool) -> None:
+        """The token appeared (``alive``) or went: the latter ends this process."""
+        if alive:
+            self.seen = True
+            return
+        print(f"rrmpc.orchestrator.role: {self.rt.role}: the orchestrator of run {self.rt.keys.run_id} is gone "
+              f"(liveliness token lost); exiting", file=sys.stderr, flush=True)
+        sys.exit(EXIT_ORCHESTRATOR_GONE)
+
+    def await_orchestrator(self, timeout_s: float) -> None:
+        """Return once the token is there; `ConfigError` (one line) if it is not within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while not self.seen:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ConfigError(f"no orchestrator of run {self.rt.keys.run_id} on the router "
+                                  f"(no liveliness token {self.key} within {timeout_s:g} s)")
+            self.bus.dispatch(min(left, 0.1))
+
+
+def check_run(info: dict[str, object], run_id: str, run_nonce: str | None) -> None:
+    """Raise `ConfigError` unless the scenario reply is of the run this role was started for.
+
+    Parameters
+    ----------
+    info : dict
+        The body of the orchestrator's scenario reply.
+    run_id : str
+        The role's ``--run-id``.
+    run_nonce : str or None
+        The role's ``--run-nonce`` (None: not given; the nonce is then not checked).
+    """
+    if info.get("run_id") != run_id:
+        raise ConfigError(f"the orchestrator serves run {str(info.get('run_id'))!r:.60}, not {run_id!r}; not joining")
+    if run_nonce is None:
+        log.warning("no --run-nonce given: joining run %s without checking it is the run this role was started for",
+                    run_id)
+        return
+    got = info.get("run_nonce")
+    if not isinstance(got, str) or not hmac.compare_digest(got.encode(), run_nonce.encode()):
+        raise ConfigError(f"the orchestrator of run {run_id} is not the one this role was started for "
+                          "(run nonce mismatch: another run with the same id and endpoint); not joining")
 
 
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
-    with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args)) as rt:
-        info = rt.fetch_scenario()
+    nonce = args.run_nonce or os.environ.get(RUN_NONCE_ENV) or None
+    with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args), args.connect_timeout) as rt:
+        watch = OrchestratorWatch(rt)
+        watch.await_orchestrator(args.orchestrator_timeout)
+        info = rt.fetch_scenario(timeout_s=args.orchestrator_timeout)
+        check_run(info, args.run_id, nonce)
         registry()  # every system's section is known to the loader
         scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
         system = system_of(scn)
@@ -38,7 +128,22 @@ def main(args: argparse.Namespace) -> None:
 def _parser() -> argparse.ArgumentParser:
     parser = role_arg_parser("rrmpc.orchestrator.role", "One role of a run (plant, attacker or a controller).")
     parser.add_argument("--role", required=True, help="plant, attacker, controller/auv, controller/veh/<i>, ...")
+    parser.add_argument("--run-nonce", help=f"the run's nonce (the orchestrator passes it; default ${RUN_NONCE_ENV})")
+    parser.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
+                        help="seconds to retry reaching the router (default 30)")
+    parser.add_argument("--orchestrator-timeout", type=_positive, default=5.0, metavar="S",
+                        help="seconds to wait for the orchestrator on the router (default 5)")
     return parser
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
 
 
 if __name__ == "__main__":

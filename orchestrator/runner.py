@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import secrets
 import signal
 import subprocess
 import sys
@@ -23,18 +24,21 @@ from typing import Any, Callable
 import numpy as np
 
 from rrmpc.orchestrator.conductor import Conductor
-from rrmpc.orchestrator.events import EventLog
+from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario, attack_plan_from_scenario
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
-from rrmpc.wire.keys import Keys
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
 
 #: The module every role process runs.
 ROLE_MODULE = "rrmpc.orchestrator.role"
+
+#: Environment variable fixing the run nonce (roles launched elsewhere, e.g. compose, share it).
+RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
 
 
 class Orchestrator:
@@ -54,8 +58,9 @@ class Orchestrator:
         Start the role processes here, or wait for roles started elsewhere.
     progress : bool
         Show the progress line.
-    phase_timeout_s : float
-        How long one lockstep phase may take.
+    phase_timeout_s : float or None
+        How long one lockstep phase may take (default: the scenario's
+        ``[realtime].phase_timeout_s``).
     label : str or None
         The progress line's label.
     """
@@ -69,7 +74,7 @@ class Orchestrator:
         listen: str | None = None,
         launch: str = "local",
         progress: bool = True,
-        phase_timeout_s: float = 120.0,
+        phase_timeout_s: float | None = None,
         label: str | None = None,
     ) -> None:
         self.scn = scn
@@ -78,7 +83,11 @@ class Orchestrator:
         self.keys = Keys(run_id)
         self.endpoint = listen or free_tcp_endpoint()
         self.launch = launch
-        self.phase_timeout_s = phase_timeout_s
+        self.phase_timeout_s = (float(scn.data["realtime"]["phase_timeout_s"]) if phase_timeout_s is None
+                                else phase_timeout_s)
+        # A per-run secret on every role's command line and in the scenario reply: a role
+        # joins only the run it was started for (not another run reusing the id and port).
+        self.run_nonce = os.environ.get(RUN_NONCE_ENV) or secrets.token_hex(16)
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
         self.alive: set[str] = set()
@@ -89,6 +98,7 @@ class Orchestrator:
         self.events: EventLog | None = None
         self.bus: ZenohBus | None = None
         self.conductor: Conductor | None = None
+        self.step_log: StepLog | None = None
         self.wall_s = 0.0
 
     # ------------------------------------------------------------------ public
@@ -104,8 +114,13 @@ class Orchestrator:
         failure: RunError | None = None
         with ZenohBus(zenoh_config(mode="router", listen=[self.endpoint]), connect_timeout_s=0.0) as bus:
             self.bus = bus
+            # The orchestrator's own liveliness token: every role ends when it disappears
+            # (this process killed, its router gone), so no role outlives its run.
+            bus.declare_token(self.keys.alive(ROLE_ORCHESTRATOR))
+            self.step_log = StepLog(self.out / STEPS_FILE)
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
-                                                   events=self.events, progress=self.progress)
+                                                   events=self.events, progress=self.progress,
+                                                   step_log=self.step_log)
             try:
                 self._wire(bus)
                 self._launch()
@@ -135,8 +150,8 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ wiring
     def _wire(self, bus: ZenohBus) -> None:
-        reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id},
-                               self.keys.run_id)
+        reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id,
+                                            "run_nonce": self.run_nonce}, self.keys.run_id)
         bus.serve(self.keys.scenario(), reply)
         bus.subscribe_liveliness(self.keys.alive_all(), self._on_alive)
 
@@ -147,7 +162,7 @@ class Orchestrator:
             return
         for role in self.roles:
             cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint]
+                   "--mode", "client", "--connect", self.endpoint, "--run-nonce", self.run_nonce]
             log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
             self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                    stdin=subprocess.DEVNULL, start_new_session=True)
@@ -272,6 +287,8 @@ class Orchestrator:
         if self.events is not None:
             self.events.write("run_end", complete=metrics["complete"], error=metrics["error"], wall_s=self.wall_s)
             self.events.close()
+        if self.step_log is not None:
+            self.step_log.close()
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:

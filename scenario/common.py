@@ -40,6 +40,7 @@ def scenario_spec(systems: tuple[str, ...]) -> Spec:
 REALTIME_SPEC: Spec = {
     "deadline_fraction": (number(0.05, 1.0), 0.9),
     "startup_timeout_s": (number(1.0), 60.0),
+    "phase_timeout_s": (number(0.1), 10.0),
 }
 
 
@@ -90,10 +91,14 @@ class RealtimeConfig:
         falls: at (k + deadline_fraction) delta.
     startup_timeout_s : float
         Seconds the orchestrator waits for every role to be ready.
+    phase_timeout_s : float
+        Seconds one lockstep phase may stay open before the run ends naming the roles it
+        waits on (a hung or stopped role).
     """
 
     deadline_fraction: float
     startup_timeout_s: float
+    phase_timeout_s: float = 10.0
 
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> "RealtimeConfig":
