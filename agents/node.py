@@ -202,6 +202,9 @@ class VehicleControllerNode(Node):
         if kind != "mode" or sender not in self.others or not isinstance(k, int) or not isinstance(flag, bool):
             rt.drops.drop(key, "malformed mode flag", code="bad_body")
             return
+        if isinstance(k, bool) or not max(0, self.sensor.step_now - 1) <= k <= self.sensor.step_now + 1:
+            rt.drops.drop(key, f"mode flag for step {k!r:.30} outside [now - 1, now + 1]", code="bad_step")
+            return
         self.flags.setdefault(k, {})[sender] = flag
         rt.status("received", edge=MODE_PREFIX + sender, k=k)
 

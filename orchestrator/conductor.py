@@ -160,6 +160,9 @@ class Conductor:
         except (PacketError, ValueError) as exc:
             self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc))
             return
+        if "k" in body and not body["k"] < self.steps:  # checked an int >= 0: a step beyond the run is garbage
+            self.drop(key, f"status for step {body['k']} beyond the run's {self.steps} steps")
+            return
         if kind == "ready":
             self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
         elif kind == "phase_done":

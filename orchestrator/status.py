@@ -60,7 +60,7 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
             raise _bad("ready needs an int pid and a str zid")
     elif kind == "phase_done":
         _step(body)
-        if body.get("phase") not in _PHASES:
+        if not isinstance(body.get("phase"), str) or body["phase"] not in _PHASES:
             raise _bad(f"unknown phase {body.get('phase')!r:.40}")
         sent = body.get("sent")
         if not isinstance(sent, dict) or not all(isinstance(v, bool) for v in sent.values()):
