@@ -250,7 +250,8 @@ def _node_target(name: str, scn: Scenario, rt: RoleRuntime, node: Any, bus: Fuzz
         if isinstance(node, VehicleControllerNode):
             snap["pending"], snap["flags"], snap["x_now"] = node.pending, node.flags, node.x_now
         if isinstance(node, AttackerNode):
-            snap["decisions"] = node.core.record()
+            record = node.core.record()  # grows with every accepted packet: its length and tail suffice
+            snap["decisions"] = (len(record), record[-1:])
         return freeze(snap)
 
     return Target(name, channels, state, bus)
@@ -281,7 +282,7 @@ def _conductor_target(name: str, scn: Scenario, conductor: Conductor, bus: FuzzB
     def state() -> Any:
         b = conductor.book
         return freeze({"done": b.done, "decisions": b.decisions, "received": b.received, "ready": conductor.ready,
-                       "applied": conductor.applied})
+                       "applied": (len(conductor.applied), conductor.applied[-1:])})
 
     return Target(name, channels, state, bus)
 
