@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import secrets
 import signal
 import subprocess
 import sys
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from rrmpc.orchestrator.conductor import Conductor
-from rrmpc.orchestrator.events import EventLog
+from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario, attack_plan_from_scenario
@@ -70,6 +71,9 @@ NO_TLS_WARNING = ("rrmpc: warning: transport without TLS or access control (--no
 #: The module every role process runs.
 ROLE_MODULE = "rrmpc.orchestrator.role"
 
+#: Environment variable fixing the run nonce (roles launched elsewhere, e.g. compose, share it).
+RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
+
 
 class Orchestrator:
     """One distributed run of a scenario into a run directory.
@@ -88,8 +92,9 @@ class Orchestrator:
         Start the role processes here, or wait for roles started elsewhere.
     progress : bool
         Show the progress line.
-    phase_timeout_s : float
-        How long one lockstep phase may take.
+    phase_timeout_s : float or None
+        How long one lockstep phase may take (default: the scenario's
+        ``[realtime].phase_timeout_s``).
     label : str or None
         The progress line's label.
     insecure : bool
@@ -115,7 +120,7 @@ class Orchestrator:
         listen: str | None = None,
         launch: str = "local",
         progress: bool = True,
-        phase_timeout_s: float = 120.0,
+        phase_timeout_s: float | None = None,
         label: str | None = None,
         insecure: bool = False,
         tls: bool = True,
@@ -136,7 +141,11 @@ class Orchestrator:
         self.tls_hosts = tuple(tls_hosts)
         self.secrets: RunSecrets | None = None
         self._temporary_secrets: tempfile.TemporaryDirectory[str] | None = None
-        self.phase_timeout_s = phase_timeout_s
+        self.phase_timeout_s = (float(scn.data["realtime"]["phase_timeout_s"]) if phase_timeout_s is None
+                                else phase_timeout_s)
+        # A per-run secret on every role's command line and in the scenario reply: a role
+        # joins only the run it was started for (not another run reusing the id and port).
+        self.run_nonce = os.environ.get(RUN_NONCE_ENV) or secrets.token_hex(16)
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
         self.alive: set[str] = set()
@@ -147,6 +156,7 @@ class Orchestrator:
         self.events: EventLog | None = None
         self.bus: ZenohBus | None = None
         self.conductor: Conductor | None = None
+        self.step_log: StepLog | None = None
         self.wall_s = 0.0
         self.ring: KeyRing | None = None  # the orchestrator's keys (None: insecure run)
         self.key_files: dict[str, Path] = {}
@@ -166,8 +176,13 @@ class Orchestrator:
         self._secrets()
         with ZenohBus(self._router_config(), connect_timeout_s=0.0) as bus:
             self.bus = bus
+            # The orchestrator's own liveliness token: every role ends when it disappears
+            # (this process killed, its router gone), so no role outlives its run.
+            bus.declare_token(self.keys.alive(ROLE_ORCHESTRATOR))
+            self.step_log = StepLog(self.out / STEPS_FILE)
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
-                                                   events=self.events, progress=self.progress, ring=self.ring)
+                                                   events=self.events, progress=self.progress, ring=self.ring,
+                                                   step_log=self.step_log)
             try:
                 self._wire(bus)
                 self._launch()
@@ -207,8 +222,8 @@ class Orchestrator:
         return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
 
     def _wire(self, bus: ZenohBus) -> None:
-        reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id},
-                               self.keys.run_id, self.ring)
+        reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id,
+                                            "run_nonce": self.run_nonce}, self.keys.run_id, self.ring)
         bus.serve(self.keys.scenario(), reply)
         bus.subscribe_liveliness(self.keys.alive_all(), self._on_alive)
 
@@ -223,7 +238,8 @@ class Orchestrator:
             return
         for role in self.roles:
             cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint, *self._keys_arg(role)]
+                   "--mode", "client", "--connect", self.endpoint, "--run-nonce", self.run_nonce,
+                   *self._keys_arg(role)]
             if self.secrets is not None:
                 cmd += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
@@ -394,6 +410,8 @@ class Orchestrator:
         if self.events is not None:
             self.events.write("run_end", complete=metrics["complete"], error=metrics["error"], wall_s=self.wall_s)
             self.events.close()
+        if self.step_log is not None:
+            self.step_log.close()
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
