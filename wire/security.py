@@ -486,6 +486,10 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
         ids.append(rule(f"{role}:subscribe", ["declare_subscriber"], "ingress", g["declares"]))
         ids.append(rule(f"{role}:deliver", ["put"], "egress", g["delivered"]))
         ids.append(rule(f"{role}:alive", ["liveliness_token"], "ingress", [keys.alive(role)]))
+        # Every role watches the orchestrator's token: it ends itself when the orchestrator is gone.
+        ids.append(rule(f"{role}:watch-orchestrator", ["declare_liveliness_subscriber", "liveliness_query"],
+                        "ingress", [keys.alive(ROLE_ORCHESTRATOR)]))
+        ids.append(rule(f"{role}:hear-orchestrator", ["liveliness_token"], "egress", [keys.alive(ROLE_ORCHESTRATOR)]))
         ids.append(rule(f"{role}:ask", ["query"], "ingress", [keys.scenario()]))
         ids.append(rule(f"{role}:answer", ["reply"], "egress", [keys.scenario()]))
         policies.append({"id": f"policy:{role}", "rules": ids, "subjects": [sid]})
