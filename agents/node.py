@@ -2,7 +2,9 @@
 
 ROLE `controller/auv`, the remote AUV controller per step k (section 2.3.3, Algorithm 1):
   rx(auv/sc)          the measurement x(k) arrives (unless jammed)
-  tick(k, "control")  solve (2.18), transform to F^a(.|k), publish the whole sequence on
+  tick(k, "control")  with ``[detection] residual``: test x(k) against the one-step
+                      prediction (agents.detector); an alarm makes it a lost measurement;
+                      solve (2.18), transform to F^a(.|k), publish the whole sequence on
                       tx(auv/ca); without a measurement for k nothing is sent
 
 ROLE `controller/veh/<i>`, vehicle i's controller per step k (Algorithm 2):
@@ -28,6 +30,7 @@ import numpy as np
 
 from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.build import control_record, vehicle_control_record, vehicle_torque_sequence
+from rrmpc.agents.detector import ResidualDetector, Verdict
 from rrmpc.agents.vehicle_controller import VehicleController
 from rrmpc.wire.keys import AUV_CA, AUV_SC, MODE_PREFIX, neighbour_edge, parse_neighbour_edge, vehicle_edge
 from rrmpc.wire.messages import (
@@ -41,7 +44,7 @@ from rrmpc.wire.messages import (
     to_wire,
 )
 from rrmpc.wire.errors import PacketError
-from rrmpc.wire.packets import decode, encode_control
+from rrmpc.wire.packets import decode, encode_control, peek_step
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
@@ -73,7 +76,8 @@ class Measurements:
                          max_past_steps=0, max_future_steps=1, expected=self.expected)
         except PacketError as exc:
             self.rt.drops.drop(self.edge, exc)
-            self.rt.status("drop", edge=self.edge, reason=exc.reason)
+            stamp = peek_step(payload)  # the barrier's verdict on (edge, k) when the stamp is readable
+            self.rt.status("drop", edge=self.edge, reason=exc.reason, **({} if stamp is None else {"k": stamp}))
             return
         self.by_step[pkt.k] = np.array(pkt.arrays["x"], dtype=float)
         self.rt.status("received", edge=self.edge, k=pkt.k)
@@ -86,6 +90,22 @@ class Measurements:
 
     def take(self, k: int) -> np.ndarray | None:
         return self.by_step.pop(k, None)
+
+
+def screen(detector: ResidualDetector | None, k: int, x: np.ndarray | None) -> tuple[np.ndarray | None, Verdict | None]:
+    """The measurement after the residual test: None when it raised an alarm (treated as lost)."""
+    if detector is None or x is None:
+        return x, None
+    verdict = detector.check(k, x)
+    return (None if verdict.alarm else x), verdict
+
+
+def detection_body(edge: str, verdict: Verdict | None) -> dict[str, Any]:
+    """The ``detection`` field of a control phase report (empty without a detector)."""
+    if verdict is None:
+        return {}
+    g = verdict.statistic
+    return {"detection": {"edge": edge, "alarm": verdict.alarm, "statistic": None if g != g else float(g)}}
 
 
 class AuvControllerNode(Node):
@@ -101,11 +121,15 @@ class AuvControllerNode(Node):
         delta (s).
     realtime : bool
         Solve as soon as a measurement arrives (realtime clock) instead of on the control tick.
+    detector : ResidualDetector or None
+        The measurement test of ``[detection]`` (None: every valid packet is used).
     """
 
-    def __init__(self, rt: RoleRuntime, controller: AuvController, sample_period_s: float, realtime: bool) -> None:
+    def __init__(self, rt: RoleRuntime, controller: AuvController, sample_period_s: float, realtime: bool,
+                 detector: ResidualDetector | None = None) -> None:
         super().__init__(rt)
         self.controller, self.dt, self.realtime = controller, sample_period_s, realtime
+        self.detector = detector
         self.sensor = Measurements(rt, AUV_SC, AuvMeasurement, self.on_measurement)
 
     def on_measurement(self, k: int) -> None:
@@ -119,13 +143,16 @@ class AuvControllerNode(Node):
 
     def control(self, k: int) -> None:
         rt = self.rt
-        out = self.controller.step(k, self.sensor.take(k))
+        x, verdict = screen(self.detector, k, self.sensor.take(k))
+        out = self.controller.step(k, x)
         sent = out is not None
         if out is not None:
             rt.send(AUV_CA, k, k * self.dt, payload_arrays(AuvCommand(np.asarray(out.torque_sequence, dtype=float))),
                     {"status": out.status})
+            if self.detector is not None:
+                self.detector.inputs.record(k, out.torque_sequence)
         rt.status("phase_done", k=k, phase="control", sent={AUV_CA: sent},
-                  control=to_wire(control_record(out)) if out is not None else None)
+                  control=to_wire(control_record(out)) if out is not None else None, **detection_body(AUV_SC, verdict))
 
 
 class VehicleControllerNode(Node):
@@ -149,11 +176,16 @@ class VehicleControllerNode(Node):
         T_c (s).
     realtime : bool
         Act on measurement arrival (realtime clock) instead of on the mode/control ticks.
+    detector : ResidualDetector or None
+        The measurement test of ``[detection]`` (None: every valid packet is used).
     """
 
     def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, fleet_roles: list[str],
-                 neighbours: list[int], listeners: list[int], sample_period_s: float, realtime: bool) -> None:
+                 neighbours: list[int], listeners: list[int], sample_period_s: float, realtime: bool,
+                 detector: ResidualDetector | None = None) -> None:
         super().__init__(rt)
+        self.detector = detector
+        self.verdicts: dict[int, Verdict | None] = {}
         self.controller, self.i, self.dt, self.realtime = controller, agent, sample_period_s, realtime
         self.m = len(fleet_roles)
         self.others = [r for r in fleet_roles if r != rt.role]
@@ -181,7 +213,8 @@ class VehicleControllerNode(Node):
                          expected=payload_shapes(NeighbourSequence, {"length": self.length}))
         except PacketError as exc:
             rt.drops.drop(edge, exc)
-            rt.status("drop", edge=edge, reason=exc.reason)
+            stamp = peek_step(payload)  # the barrier's verdict on (edge, k) when the stamp is readable
+            rt.status("drop", edge=edge, reason=exc.reason, **({} if stamp is None else {"k": stamp}))
             return
         j = parse_neighbour_edge(edge)[0]  # type: ignore[index]
         self.pending.append((pkt.k, j, np.array(pkt.arrays["x"], dtype=float)))
@@ -207,7 +240,7 @@ class VehicleControllerNode(Node):
 
     def publish_mode(self, k: int) -> None:
         rt = self.rt
-        x = self.sensor.take(k)
+        x, self.verdicts[k] = screen(self.detector, k, self.sensor.take(k))
         if x is not None:
             self.x_now[k] = x
         flag = x is not None and self.controller.in_terminal(x)
@@ -236,9 +269,12 @@ class VehicleControllerNode(Node):
                 rt.send(neighbour_edge(i, j), k, k * self.dt, sequence)
             sent = {key: True for key in sent}
             record = to_wire(vehicle_control_record(out))
+            if self.detector is not None:
+                self.detector.inputs.record(k, torques.T)
         for old in [s for s in self.flags if s < k - 1]:
             del self.flags[old]
-        rt.status("phase_done", k=k, phase="control", sent=sent, control=record)
+        rt.status("phase_done", k=k, phase="control", sent=sent, control=record,
+                  **detection_body(vehicle_edge(i, "sc"), self.verdicts.pop(k, None)))
 
     def on_tick(self, k: int, phase: str) -> None:
         self.sensor.advance(k)

@@ -1,9 +1,13 @@
 """The attacker proxy's node: the only subscriber of every tx key.
 
 For each packet it reads the edge from the key and the step k from the packet, asks the
-seeded plan whether the edge is jammed at k, and either republishes the original bytes
-unchanged on the edge's rx key or drops them. It reports each decision on the control
-plane (the orchestrator's barrier and ground truth); receivers never see these reports.
+core (the seeded plan) what to do, and executes the decision on the real bytes: publishes
+the original bytes unchanged on the edge's rx key, drops them, publishes rewritten bytes
+(fdi), the bytes recorded d steps earlier (replay), or holds them and publishes them d
+steps later (delay). Older packets a decision releases go out first, then the step's own.
+It reports each decision on the control plane, ``decision`` {edge, k, forwarded, action,
+released}: the orchestrator's barrier and ground truth (attacks.json's ``applied``);
+receivers never see these reports (see `rrmpc.attacker.core` for the barrier's rules).
 The node is transport-free: it talks through a `RoleRuntime` over any bus.
 """
 
@@ -23,7 +27,7 @@ class AttackerNode(Node):
     rt : RoleRuntime
         The attacker's runtime.
     core : AttackerCore
-        The forward/drop decision of the seeded attack plan.
+        The per-packet decision of the seeded attack plan.
     """
 
     def __init__(self, rt: RoleRuntime, core: AttackerCore) -> None:
@@ -45,7 +49,12 @@ class AttackerNode(Node):
             rt.drops.drop(edge, exc)
             rt.status("drop", edge=edge, reason=exc.reason)
             return
-        forwarded = bool(self.core.forward(edge, pkt.k))
-        if forwarded:
-            rt.publish(rt.keys.rx(edge), payload)
-        rt.status("decision", edge=edge, k=pkt.k, forwarded=forwarded)
+        dec = self.core.decide(edge, pkt.k, bytes(payload), sender=pkt.sender)
+        for _, data in dec.released:
+            rt.publish(rt.keys.rx(edge), data)
+        if dec.payload is not None:
+            rt.publish(rt.keys.rx(edge), dec.payload)
+        body = {"edge": edge, "k": pkt.k, "forwarded": dec.forwarded, "action": dec.action}
+        if dec.released:
+            body["released"] = dec.released_steps
+        rt.status("decision", **body)

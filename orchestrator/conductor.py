@@ -44,6 +44,17 @@ class StepBook:
     done: dict[tuple[str, int, str], dict[str, Any]] = field(default_factory=dict)
     decisions: dict[tuple[str, int], bool] = field(default_factory=dict)
     received: set[tuple[str, int, str]] = field(default_factory=set)
+    # Deception (attacker.core): older stamps the attacker published with its decision on
+    # (edge, k), and the receivers' rejections (a "drop" naming the stamp) -- a verdict too.
+    released: dict[tuple[str, int], list[int]] = field(default_factory=dict)
+    rejected: set[tuple[str, int, str]] = field(default_factory=set)
+
+    actions: dict[tuple[str, int], str] = field(default_factory=dict)
+
+    def _verdicts(self, channel: str, k: int, may_reject: bool = True) -> bool:
+        """Every receiver of `channel` acknowledged stamp k (or, if `may_reject`, rejected it)."""
+        return all((channel, k, r) in self.received or (may_reject and (channel, k, r) in self.rejected)
+                   for r in self.layout.receivers.get(channel, ()))
 
     def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
         """Every role reported the phase done, every packet it sent on an attackable edge has
@@ -59,11 +70,13 @@ class StepBook:
                     forwarded = self.decisions.get((channel, k))
                     if forwarded is None:
                         return False
+                    if not all(self._verdicts(channel, kr) for kr in self.released.get((channel, k), ())):
+                        return False
                     if not forwarded:
                         continue
-                for receiver in self.layout.receivers.get(channel, ()):
-                    if (channel, k, receiver) not in self.received:
-                        return False
+                # Genuine bytes must be received; a tampered packet may be rejected by its receivers.
+                if not self._verdicts(channel, k, self.actions.get((channel, k), "forward") != "forward"):
+                    return False
         return True
 
     def forget(self, k: int) -> None:
@@ -72,7 +85,12 @@ class StepBook:
             del self.done[key]
         for key in [key for key in self.decisions if key[1] == k]:
             del self.decisions[key]
-        self.received = {r for r in self.received if r[1] != k}
+        for key in [key for key in self.released if key[1] == k]:
+            del self.released[key]
+        for key in [key for key in self.actions if key[1] == k]:
+            del self.actions[key]
+        self.received = {r for r in self.received if r[1] > k}
+        self.rejected = {r for r in self.rejected if r[1] > k}
 
 
 class Conductor:
@@ -125,11 +143,20 @@ class Conductor:
         elif kind == "decision":
             edge, k, fwd = body["edge"], body["k"], body["forwarded"]
             self.book.decisions[(edge, k)] = fwd
-            self.applied.append({"edge": edge, "k": k, "forwarded": fwd})
+            entry = {"edge": edge, "k": k, "forwarded": fwd}
+            if "action" in body:
+                entry["action"] = body["action"]
+                self.book.actions[(edge, k)] = body["action"]
+            if body.get("released"):
+                self.book.released[(edge, k)] = list(body["released"])
+                entry["released"] = list(body["released"])
+            self.applied.append(entry)
         elif kind == "received":
             self.book.received.add((body["edge"], body["k"], role))
         elif kind == "drop":
             self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"]})
+            if "k" in body:  # the receiver's verdict on a packet it could read the stamp of
+                self.book.rejected.add((body["edge"], body["k"], role))
             if self.events is not None:
                 self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"])
         elif kind == "error":

@@ -17,6 +17,8 @@ from rrmpc.wire.keys import validate_edge, validate_role
 from rrmpc.wire.errors import PacketError
 
 _PHASES = {"sense", "mode", "control", "actuate"}
+#: The attacker's actions (rrmpc.attacker.core.ACTIONS).
+_ACTIONS = ("forward", "drop", "fdi", "replay", "hold")
 
 
 def _bad(what: str) -> PacketError:
@@ -72,12 +74,19 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
         _step(body)
         _edge(body)
         _typed(body, "forwarded", lambda v: isinstance(v, bool), "a bool")
+        if "action" in body:
+            _typed(body, "action", lambda v: v in _ACTIONS, f"one of {', '.join(_ACTIONS)}")
+        if "released" in body:
+            _typed(body, "released", lambda v: isinstance(v, list) and all(_is_int(x) and x >= 0 for x in v),
+                   "a list of steps")
     elif kind == "received":
         _step(body)
         _edge(body)
     elif kind == "drop":
         _edge(body)
         _typed(body, "reason", lambda v: isinstance(v, str), "a string")
+        if "k" in body:
+            _step(body)
     elif kind == "error":
         _typed(body, "message", lambda v: isinstance(v, str), "a string")
     else:

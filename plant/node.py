@@ -21,7 +21,7 @@ import numpy as np
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.wire.messages import payload_arrays, payload_shapes, to_wire
 from rrmpc.wire.errors import PacketError
-from rrmpc.wire.packets import decode
+from rrmpc.wire.packets import decode, peek_step
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
@@ -79,7 +79,8 @@ class PlantNode(Node):
             if isinstance(exc, PacketError) and exc.code == "past_step":
                 self.late += 1  # arrived after its actuation deadline
             rt.drops.drop(edge, reason)
-            rt.status("drop", edge=edge, reason=reason)
+            stamp = peek_step(payload)  # the barrier's verdict on (edge, k) when the stamp is readable
+            rt.status("drop", edge=edge, reason=reason, **({} if stamp is None else {"k": stamp}))
             return
         rt.status("received", edge=edge, k=pkt.k)
 

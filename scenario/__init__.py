@@ -28,7 +28,7 @@ from rrmpc.scenario.auv import (
     ReferenceConfig,
     SineReferenceConfig,
 )
-from rrmpc.scenario.common import CLOCKS, RealtimeConfig, RunConfig
+from rrmpc.scenario.common import CLOCKS, DetectionConfig, RealtimeConfig, RunConfig
 from rrmpc.scenario.document import Scenario, as_scenario, scenario_from_dict, scenario_from_path, scenario_from_text
 from rrmpc.scenario.fleet import FLEET_METHODS, FleetConfig, VehicleConfig, VehicleDisturbance
 from rrmpc.scenario.registry import BUILTIN_SYSTEMS, SYSTEMS, register_system
@@ -57,6 +57,7 @@ __all__ = [
     # typed configs
     "RunConfig",
     "RealtimeConfig",
+    "DetectionConfig",
     "AuvConfig",
     "AuvMpcSettings",
     "AuvDisturbance",

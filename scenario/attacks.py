@@ -1,7 +1,8 @@
 """The attack model of a scenario: edge selectors, the seeded `AttackPlan`, `[[attack.rules]]`.
 
 The plan is a pure function of the resolved scenario (rules, attackable edges, steps,
-seed): the attacker proxy drops by it, the controllers size their sequences by its N_a
+seed): the attacker proxy drops (DoS rules) or deceives (``fdi``/``replay``/``delay``
+rules, see `rrmpc.scenario.schedules`) by it, the controllers size their sequences by its N_a
 (Remark 3), the recording stores it as ground truth. Transport-free.
 
 Edge selectors (the ``edges = [...]`` of an ``[[attack.rules]]`` table) are
@@ -31,7 +32,11 @@ Randomness: for rule r (0-based) and edge e the schedule is drawn with
 so every (rule, edge) pair has its own independent stream, the table does not
 depend on the order of the edge list or on which other edges a rule selects,
 and the same (rules, edges, steps, seed) give identical tables in every process.
-Several rules on one edge are OR-ed.
+Several DoS rules on one edge are OR-ed. A deception rule's steps come from its ``when``
+schedule drawn the same way; DoS wins over deception at a step, and among deception
+rules the later one wins. The per-packet randomness of ``fdi`` mode "random" comes from
+`deception_stream` (seed, rule, edge, k): the proxy's rewriting is a pure function of
+scenario, seed and the packet too.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ import numpy as np
 
 from rrmpc.scenario.checks import Spec
 from rrmpc.scenario.schedules import (
+    DECEPTION_KINDS,
+    Deception,
     FrequencyDurationSchedule,
     Schedule,
     run_lengths,
@@ -59,6 +66,7 @@ __all__ = [
     "ATTACKS_FORMAT",
     "expand_selector",
     "edge_stream",
+    "deception_stream",
     "AttackPlan",
     "attack_rules",
     "ATTACK_SPEC",
@@ -135,6 +143,28 @@ def edge_stream(seed: int, rule_index: int, edge: str) -> np.random.Generator:
     return np.random.default_rng(ss)
 
 
+def deception_stream(seed: int, rule_index: int, edge: str, k: int) -> np.random.Generator:
+    """The generator of one rewritten packet: (seed, 0-based rule index, edge, step k).
+
+    Parameters
+    ----------
+    seed, rule_index : int
+        The scenario seed and the rule (0-based).
+    edge : str
+        The canonical edge id.
+    k : int
+        The packet's step.
+
+    Returns
+    -------
+    numpy.random.Generator
+        Independent of every schedule stream (`edge_stream`) and of every other packet.
+    """
+    ss = np.random.SeedSequence(entropy=int(seed),
+                                spawn_key=(int(rule_index), zlib.crc32(edge.encode("utf-8")), int(k), 1))
+    return np.random.default_rng(ss)
+
+
 def _is_int(v: Any) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
@@ -165,10 +195,13 @@ class AttackPlan:
         self.seed = int(seed)
         self.edges: list[str] = list(edges)
         self.rules: list[dict] = [copy.deepcopy(r) for r in rules]
-        self.schedules: list[Schedule] = []
+        self.schedules: list[Any] = []
         self.rule_edges: list[list[str]] = []
         self._table: dict[str, np.ndarray] = {e: np.zeros(self.steps, dtype=bool)
                                               for e in self.edges}
+        # -1: no deception at that step; else the 0-based index of the deception rule applied.
+        self._rule_at: dict[str, np.ndarray] = {e: np.full(self.steps, -1, dtype=np.int32)
+                                                for e in self.edges}
         for r, rule in enumerate(self.rules):
             n = r + 1
             sched = schedule_from_dict(rule, rule=n)
@@ -184,8 +217,14 @@ class AttackPlan:
             self.schedules.append(sched)
             self.rule_edges.append(selected)
             for e in selected:
-                self._table[e] |= sched.jammed(self.steps, edge_stream(self.seed, r, e))
-        for a in self._table.values():
+                drawn = sched.jammed(self.steps, edge_stream(self.seed, r, e))
+                if isinstance(sched, Deception):
+                    self._rule_at[e][drawn] = r
+                else:
+                    self._table[e] |= drawn
+        for e in self.edges:
+            self._rule_at[e][self._table[e]] = -1  # DoS wins: a dropped packet cannot be rewritten
+        for a in (*self._table.values(), *self._rule_at.values()):
             a.setflags(write=False)
 
     # -- queries -------------------------------------------------------------
@@ -196,6 +235,44 @@ class AttackPlan:
         if a is None or not _is_int(k) or not 0 <= k < self.steps:
             return False
         return bool(a[k])
+
+    def action(self, edge: str, k: int) -> tuple[int, Deception] | None:
+        """The deception applied to packets stamped ``k`` on ``edge``: (0-based rule index, action).
+
+        None when no deception rule applies (a DoS step, a clean step, an unknown edge or k).
+        """
+        a = self._rule_at.get(edge)
+        if a is None or not _is_int(k) or not 0 <= k < self.steps or a[k] < 0:
+            return None
+        r = int(a[k])
+        return r, self.schedules[r]
+
+    def kind_at(self, edge: str, k: int) -> str | None:
+        """The attack kind at ``k`` on ``edge``: "dos", "fdi", "replay", "delay", or None (clean)."""
+        if self.jammed(edge, k):
+            return "dos"
+        act = self.action(edge, k)
+        return None if act is None else act[1].kind
+
+    def kind_table(self, edge: str) -> dict[str, np.ndarray]:
+        """``{kind: bool array of length steps}`` of ``edge`` for "dos" and every deception kind."""
+        out = {"dos": self._table[edge].copy() if edge in self._table else np.zeros(self.steps, bool)}
+        rule_at = self._rule_at.get(edge, np.full(self.steps, -1))
+        for kind in DECEPTION_KINDS:
+            rules = [r for r, s in enumerate(self.schedules) if isinstance(s, Deception) and s.kind == kind]
+            out[kind] = np.isin(rule_at, rules) if rules else np.zeros(self.steps, dtype=bool)
+        return out
+
+    def attacked(self, edge: str) -> np.ndarray:
+        """Bool array of length steps: the edge is jammed or deceived at k."""
+        if edge not in self._table:
+            return np.zeros(self.steps, dtype=bool)
+        return self._table[edge] | (self._rule_at[edge] >= 0)
+
+    @property
+    def has_deception(self) -> bool:
+        """True iff some rule is a deception rule."""
+        return any(isinstance(s, Deception) for s in self.schedules)
 
     def table(self) -> dict[str, np.ndarray]:
         """``{edge: bool array of length steps}`` for every edge of the scenario (copies)."""
@@ -219,7 +296,11 @@ class AttackPlan:
     @property
     def longest_burst(self) -> int:
         """Longest run of consecutive jammed steps actually drawn, over all edges (0 if none)."""
-        return max((d for e in self.edges for _, d in self.intervals(e)), default=0)
+        jam = max((d for e in self.edges for _, d in self.intervals(e)), default=0)
+        if not self.has_deception:
+            return jam
+        # Replayed, delayed and detected-false packets are losses at the receivers: count them.
+        return max(jam, max((d for e in self.edges for _, d in run_lengths(self.attacked(e))), default=0))
 
     @property
     def n_a(self) -> int | None:
@@ -235,6 +316,8 @@ class AttackPlan:
         if not self.schedules:
             return None
         fd = [s.n_a for s in self.schedules if isinstance(s, FrequencyDurationSchedule)]
+        fd += [s.when.n_a for s in self.schedules
+               if isinstance(s, Deception) and isinstance(s.when, FrequencyDurationSchedule)]
         return max(fd) if fd else self.longest_burst
 
     def to_json(self) -> dict[str, Any]:
@@ -245,7 +328,7 @@ class AttackPlan:
             if isinstance(sched, FrequencyDurationSchedule):
                 d["n_a"] = sched.n_a
             rules.append(d)
-        return {
+        out: dict[str, Any] = {
             "format": ATTACKS_FORMAT,
             "seed": self.seed,
             "steps": self.steps,
@@ -259,6 +342,13 @@ class AttackPlan:
             "longest_burst": self.longest_burst,
             "n_a": self.n_a,
         }
+        if self.has_deception:
+            out["deception"] = {
+                e: {kind: {"intervals": [[s, d] for s, d in run_lengths(a)], "steps": int(a.sum())}
+                    for kind, a in self.kind_table(e).items() if kind != "dos" and a.any()}
+                for e in self.edges
+            }
+        return out
 
 
 # ----------------------------------------------------------------------------- [attack] section
@@ -298,7 +388,7 @@ class AttackRule:
     """
 
     edges: tuple[str, ...]
-    schedule: Schedule
+    schedule: Any  # a Schedule (DoS) or a Deception (fdi/replay/delay)
 
     @classmethod
     def from_rule(cls, rule: dict[str, Any], n: int | None = None) -> "AttackRule":

@@ -1,4 +1,4 @@
-"""The sections every scenario has: ``[scenario]`` (what to run) and ``[realtime]``."""
+"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]`` and ``[detection]``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, integer, number, text
+from rrmpc.wire.errors import ConfigError
 
 __all__ = [
     "CLOCKS",
@@ -14,6 +15,8 @@ __all__ = [
     "REALTIME_SPEC",
     "RunConfig",
     "RealtimeConfig",
+    "DETECTION_SPEC",
+    "DetectionConfig",
 ]
 
 #: The values of [scenario].clock.
@@ -98,4 +101,44 @@ class RealtimeConfig:
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> "RealtimeConfig":
         """From the validated [realtime] table."""
+        return cls(**d)
+
+
+def boolean(key: str, v: Any) -> bool:
+    """Checker of a true/false key."""
+    if not isinstance(v, bool):
+        raise ConfigError(f"{key}: expected true or false, got {v!r:.40}")
+    return v
+
+
+#: The keys of [detection] (the controllers' model-based residual detector, agents.detector).
+DETECTION_SPEC: Spec = {
+    "residual": (boolean, False),
+    "false_alarm_rate": (number(1e-12, 0.5, open_lo=True), 1e-3),
+    "margin": (number(1.0), 2.0),
+}
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """The validated ``[detection]`` table (default: off, so existing runs are unchanged).
+
+    Attributes
+    ----------
+    residual : bool
+        Every controller tests each received measurement against its one-step prediction
+        (chi-square, `rrmpc.agents.detector`); a failing one is treated as lost.
+    false_alarm_rate : float
+        alpha: the threshold is chi^2_{d, 1-alpha}.
+    margin : float
+        Factor (>= 1) on the disturbance bounds the residual covariance is built from.
+    """
+
+    residual: bool
+    false_alarm_rate: float
+    margin: float
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> "DetectionConfig":
+        """From the validated [detection] table."""
         return cls(**d)

@@ -23,7 +23,7 @@ from typing import Any
 from rrmpc.scenario.attacks import ATTACK_SPEC, AttackPlan, AttackRule, check_selectors
 from rrmpc.scenario.auv import AuvConfig
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, table, validate_table
-from rrmpc.scenario.common import REALTIME_SPEC, RealtimeConfig, RunConfig, scenario_spec
+from rrmpc.scenario.common import DETECTION_SPEC, REALTIME_SPEC, DetectionConfig, RealtimeConfig, RunConfig, scenario_spec
 from rrmpc.scenario.fleet import FleetConfig
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
@@ -92,6 +92,12 @@ class Scenario:
         return self.run.method
 
     @property
+    def detection(self) -> DetectionConfig:
+        """The typed ``[detection]`` table (the controllers' residual detector; off by default)."""
+        return DetectionConfig.from_section(self.data.get("detection", {"residual": False, "false_alarm_rate": 1e-3,
+                                                                         "margin": 2.0}))
+
+    @property
     def attack_rules(self) -> list[dict[str, Any]]:
         """The resolved ``[[attack.rules]]`` tables (dicts)."""
         return self.data["attack"]["rules"]
@@ -143,6 +149,7 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         schema.section: (schema.check(), {}),
         "attack": (table(ATTACK_SPEC), {}),
         "realtime": (table(REALTIME_SPEC), {}),
+        "detection": (table(DETECTION_SPEC), {}),
     }
 
 

@@ -48,6 +48,43 @@ steps that are cleared afterwards.
 Use :func:`schedule_from_dict` to build a schedule from a TOML/JSON table; it
 rejects unknown keys, wrong types (bools are not numbers) and out-of-range
 values with a one-line :class:`ScheduleError` naming the key.
+
+Deception rules (beyond DoS; the thesis's future work, section 4.2)
+-------------------------------------------------------------------
+A rule whose ``kind`` is a deception kind says WHAT the proxy does to a packet; its
+``when`` table (any timing kind above, with its keys) says WHEN::
+
+    [[attack.rules]]
+    edges = ["auv/sc"]
+    kind = "fdi"
+    mode = "bias"
+    magnitude = 0.5
+    components = [0, 1]
+    when = { kind = "intervals", intervals = [[50, 20]] }
+
+``fdi`` (false-data injection)
+    The proxy rewrites the packet's arrays (the header is left alone).
+    ``mode = "bias"``: ``a' = a + magnitude``; ``"scale"``: ``a' = magnitude * a``;
+    ``"random"``: ``a' = a + w``, ``w`` uniform in ``[-magnitude, magnitude]``
+    (``magnitude >= 0``), drawn per element from the stream of (seed, rule, edge, k).
+    So for bias and random ``max |a' - a| <= |magnitude|``; for scale
+    ``|a' - a| = |magnitude - 1| |a|``. ``arrays`` (default: every array of the packet)
+    and ``components`` (0-based indices into the last axis, default: all) restrict
+    the change.
+``replay``
+    In place of the fresh packet stamped k the proxy publishes the bytes it recorded
+    on that edge for step ``k - delay_steps`` (the newest recorded stamp ``<= k - d``;
+    nothing recorded yet: the fresh packet is dropped). ``restamp = true`` rewrites the
+    header's ``k`` and ``t_gen`` to the fresh packet's, so the replayed data claims to
+    be fresh (a sender's MAC then no longer matches).
+``delay``
+    The proxy holds the packet stamped k and forwards the original bytes with the
+    first packet of that edge stamped ``>= k + delay_steps`` (``delay_steps >= 1``).
+
+``fdi`` and ``replay`` take ``compromised_key`` (default false): the attacker holds
+the sender's key and re-signs what it rewrites (only meaningful with packet MACs).
+DoS rules are OR-ed as before and win over deception (a dropped packet cannot be
+rewritten); among deception rules on one edge and step the later rule wins.
 """
 
 from __future__ import annotations
@@ -67,6 +104,12 @@ __all__ = [
     "FrequencyDurationSchedule",
     "BernoulliSchedule",
     "KINDS",
+    "DECEPTION_KINDS",
+    "FDI_MODES",
+    "Deception",
+    "FdiAction",
+    "ReplayAction",
+    "DelayAction",
     "schedule_from_dict",
     "satisfies_assumption7",
     "run_lengths",
@@ -399,22 +442,26 @@ _REQUIRED = {
 }
 
 
-def schedule_from_dict(d: Any, rule: int | None = None) -> Schedule:
+def schedule_from_dict(d: Any, rule: int | None = None) -> Any:
     """Build a schedule from one ``[[attack.rules]]`` table, validating strictly.
 
     ``d`` holds ``kind`` plus that kind's keys and the common ``start``/``stop``.
     An ``edges`` key (the rule's selectors) is tolerated so a whole rule table
     can be passed; it must be a non-empty list of strings and is otherwise
-    ignored here.  ``rule`` (1-based) only prefixes error messages:
+    ignored here.  A deception kind (``fdi``, ``replay``, ``delay``) gives a
+    :class:`Deception` instead, whose ``when`` is such a schedule.
+    ``rule`` (1-based) only prefixes error messages:
     ``"attack rule 2: unknown key 'duraton' for kind 'intervals'"``.
     """
     pre = f"attack rule {rule}: " if rule is not None else ""
     if not isinstance(d, dict):
         raise ScheduleError(f"{pre}must be a table, got {type(d).__name__}")
-    kinds = ", ".join(repr(k) for k in KINDS)
+    kinds = ", ".join(repr(k) for k in (*KINDS, *DECEPTION_KINDS))
     if "kind" not in d:
         raise ScheduleError(f"{pre}missing key 'kind' (one of {kinds})")
     kind = d["kind"]
+    if isinstance(kind, str) and kind in DECEPTION_KINDS:
+        return _deception_from_dict(d, pre)
     if not isinstance(kind, str) or kind not in KINDS:
         raise ScheduleError(f"{pre}unknown kind {_show(kind)} for key 'kind' (one of {kinds})")
     cls = KINDS[kind]
@@ -436,5 +483,223 @@ def schedule_from_dict(d: Any, rule: int | None = None) -> Schedule:
     kwargs = {k: v for k, v in d.items() if k not in ("kind", "edges")}
     try:
         return cls(**kwargs)
+    except ScheduleError as exc:
+        raise ScheduleError(f"{pre}{exc}") from None
+
+
+# ---------------------------------------------------------------------------
+# deception actions (what the proxy does; the ``when`` schedule says at which steps)
+
+#: The deception kinds of an ``[[attack.rules]]`` table.
+DECEPTION_KINDS = ("fdi", "replay", "delay")
+#: The values of an fdi rule's ``mode``.
+FDI_MODES = ("bias", "scale", "random")
+
+
+def _check_bool(kind: str, key: str, v: Any) -> bool:
+    if not isinstance(v, (bool, np.bool_)):
+        raise _fail(kind, key, "true or false", v)
+    return bool(v)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Deception:
+    """Base of the deception actions: the timing schedule ``when`` of the rule.
+
+    Parameters
+    ----------
+    when : Schedule
+        The steps the action applies at (any timing kind; drawn per edge, seeded).
+    """
+
+    KIND: ClassVar[str] = ""
+    when: Schedule
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.when, Schedule):
+            raise _fail(self.KIND, "when", "a timing table (kind = 'intervals', ...)", self.when)
+
+    @property
+    def kind(self) -> str:
+        return self.KIND
+
+    def jammed(self, steps: int, rng: np.random.Generator) -> np.ndarray:
+        """Boolean array of length ``steps``: True = the action applies at step k."""
+        return self.when.jammed(steps, rng)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Fully resolved table (``schedule_from_dict`` round-trips it)."""
+        d: dict[str, Any] = {"kind": self.KIND}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if isinstance(v, Schedule):
+                v = v.to_dict()
+            elif isinstance(v, tuple):
+                v = list(v)
+            d[f.name] = v
+        return d
+
+
+@dataclass(frozen=True, kw_only=True)
+class FdiAction(Deception):
+    """False-data injection: the proxy rewrites the packet's arrays (module docstring).
+
+    Parameters
+    ----------
+    mode : str
+        "bias" (``a + magnitude``), "scale" (``magnitude a``) or "random"
+        (``a + U[-magnitude, magnitude]``).
+    magnitude : float
+        The bias, the factor, or the bound of the random perturbation (>= 0 for random).
+    arrays : tuple of str or None
+        Array names to change (None: all).
+    components : tuple of int or None
+        Indices into the last axis to change (None: all).
+    compromised_key : bool
+        The attacker holds the sender's key and re-signs the rewritten packet.
+    """
+
+    KIND: ClassVar[str] = "fdi"
+    mode: str
+    magnitude: float
+    arrays: tuple[str, ...] | None = None
+    components: tuple[int, ...] | None = None
+    compromised_key: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        k = self.KIND
+        if not isinstance(self.mode, str) or self.mode not in FDI_MODES:
+            raise _fail(k, "mode", f"one of {', '.join(FDI_MODES)}", self.mode)
+        lo = 0.0 if self.mode == "random" else -math.inf
+        object.__setattr__(self, "magnitude", _check_num(k, "magnitude", self.magnitude, lo, math.inf))
+        if self.arrays is not None:
+            if (not isinstance(self.arrays, (list, tuple)) or not self.arrays
+                    or not all(isinstance(a, str) and a for a in self.arrays)):
+                raise _fail(k, "arrays", "a non-empty list of array names", self.arrays)
+            object.__setattr__(self, "arrays", tuple(self.arrays))
+        if self.components is not None:
+            if (not isinstance(self.components, (list, tuple)) or not self.components
+                    or not all(_is_int(c) and int(c) >= 0 for c in self.components)):
+                raise _fail(k, "components", "a non-empty list of integers >= 0", self.components)
+            object.__setattr__(self, "components", tuple(int(c) for c in self.components))
+        object.__setattr__(self, "compromised_key", _check_bool(k, "compromised_key", self.compromised_key))
+
+    def apply(self, a: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The rewritten copy of one array ``a`` (``rng``: the per-step stream, random mode).
+
+        Parameters
+        ----------
+        a : numpy.ndarray
+            The array as sent.
+        rng : numpy.random.Generator or None
+            Required for mode "random".
+
+        Returns
+        -------
+        numpy.ndarray
+            A new float64 array of the same shape.
+        """
+        out = np.array(a, dtype=np.float64, copy=True)
+        if out.ndim == 0 or out.size == 0:
+            return out
+        cols = [c for c in (self.components or range(out.shape[-1])) if c < out.shape[-1]]
+        if not cols:
+            return out
+        view = out[..., cols]
+        if self.mode == "bias":
+            view = view + self.magnitude
+        elif self.mode == "scale":
+            view = view * self.magnitude
+        else:
+            if rng is None:
+                raise ValueError("fdi mode 'random' needs a generator")
+            view = view + rng.uniform(-self.magnitude, self.magnitude, size=view.shape)
+        out[..., cols] = view
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayAction(Deception):
+    """Replay: the packet recorded ``delay_steps`` earlier on the edge replaces the fresh one.
+
+    Parameters
+    ----------
+    delay_steps : int
+        d >= 1.
+    restamp : bool
+        Rewrite the header's step and time to the fresh packet's.
+    compromised_key : bool
+        The attacker re-signs the restamped packet with the sender's key.
+    """
+
+    KIND: ClassVar[str] = "replay"
+    delay_steps: int
+    restamp: bool = False
+    compromised_key: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        k = self.KIND
+        object.__setattr__(self, "delay_steps", _check_int(k, "delay_steps", self.delay_steps, 1))
+        object.__setattr__(self, "restamp", _check_bool(k, "restamp", self.restamp))
+        object.__setattr__(self, "compromised_key", _check_bool(k, "compromised_key", self.compromised_key))
+
+
+@dataclass(frozen=True, kw_only=True)
+class DelayAction(Deception):
+    """Delay: the proxy holds the packet ``delay_steps`` steps, then forwards its original bytes.
+
+    Parameters
+    ----------
+    delay_steps : int
+        d >= 1.
+    """
+
+    KIND: ClassVar[str] = "delay"
+    delay_steps: int
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "delay_steps", _check_int(self.KIND, "delay_steps", self.delay_steps, 1))
+
+
+DECEPTIONS: dict[str, type[Deception]] = {c.KIND: c for c in (FdiAction, ReplayAction, DelayAction)}
+
+_DECEPTION_REQUIRED = {"fdi": ("when", "mode", "magnitude"), "replay": ("when", "delay_steps"),
+                       "delay": ("when", "delay_steps")}
+
+
+def _deception_from_dict(d: dict[str, Any], pre: str) -> Deception:
+    kind = d["kind"]
+    cls = DECEPTIONS[kind]
+    allowed = {f.name for f in fields(cls)}
+    for key in d:
+        if key not in allowed and key not in ("kind", "edges"):
+            raise ScheduleError(f"{pre}unknown key {_show(key)} for kind '{kind}' "
+                                f"(allowed: {', '.join(sorted(allowed | {'edges'}))})")
+    if "edges" in d:
+        e = d["edges"]
+        if not isinstance(e, list) or not e or not all(isinstance(x, str) for x in e):
+            raise ScheduleError(f"{pre}key 'edges' must be a non-empty list of strings, got {_show(e)}")
+    for key in _DECEPTION_REQUIRED[kind]:
+        if key not in d:
+            raise ScheduleError(f"{pre}missing key '{key}' for kind '{kind}'")
+    when = d["when"]
+    if not isinstance(when, dict):
+        raise ScheduleError(f"{pre}key 'when' for kind '{kind}' must be a timing table "
+                            f"(e.g. {{kind = 'intervals', intervals = [[50, 20]]}}), got {_show(when)}")
+    if when.get("kind") in DECEPTION_KINDS or "edges" in when:
+        raise ScheduleError(f"{pre}key 'when' for kind '{kind}' must be a timing table "
+                            f"({', '.join(KINDS)}) without 'edges'")
+    try:
+        sched = schedule_from_dict(when)
+    except ScheduleError as exc:
+        raise ScheduleError(f"{pre}key 'when': {exc}") from None
+    kwargs = {k: v for k, v in d.items() if k not in ("kind", "edges", "when")}
+    try:
+        return cls(when=sched, **kwargs)
     except ScheduleError as exc:
         raise ScheduleError(f"{pre}{exc}") from None

@@ -42,6 +42,7 @@ __all__ = [
     "encode_control",
     "decode_control",
     "DropCounter",
+    "peek_step",
 ]
 
 SCHEMA_VERSION = 1
@@ -481,3 +482,17 @@ class DropCounter:
                     e: dict(sorted(r.items())) for e, r in sorted(self._by_edge_reason.items())
                 },
             }
+
+
+def peek_step(raw: object) -> int | None:
+    """The step ``k`` a data packet's header claims, or None if unreadable.
+
+    For a receiver's "drop" status only (its verdict on (edge, k) for the lockstep
+    barrier): the value is not validated further and must not be trusted otherwise.
+    """
+    try:
+        obj = _unpack_map(raw, 1 << 20)
+    except PacketError:
+        return None
+    k = obj.get("k")
+    return k if _is_int(k) and 0 <= k <= MAX_STEP else None

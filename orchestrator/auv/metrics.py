@@ -51,3 +51,10 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
         "solve_ms_p99": _percentile(solve_ms, 99),
         "wall_s": float(wall_s),
     }
+
+
+def auv_deception_metrics(scn: Scenario, log: Any, n: int) -> dict[str, Any]:
+    """Attacked steps per kind and edge, the detector's score (`orchestrator.detection_metrics`)."""
+    from rrmpc.orchestrator.detection_metrics import deception_metrics
+
+    return deception_metrics(scn.attack_plan(), log, n)

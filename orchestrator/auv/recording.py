@@ -103,6 +103,9 @@ class AuvSink:
         self.dt = scn.auv["sample_period_s"]
         self.rec = AuvRecorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
         self.late_packets = 0
+        from rrmpc.orchestrator.detection_metrics import DetectionLog
+
+        self.detection = DetectionLog(scn.steps)  # the controller's residual verdicts (metrics only)
 
     @property
     def completed(self) -> int:
@@ -115,6 +118,7 @@ class AuvSink:
         control = None if raw is None else from_wire(AuvControlRecord, raw)
         act = from_wire(AuvActuationRecord, done[(ROLE_PLANT, "actuate")]["record"])
         self.rec.add_control(k, control)
+        self.detection.add(k, ctrl)
         self.rec.add_attacks(k, AUV_SC in dropped, AUV_CA in dropped)
         self.rec.add_actuation(k, act)
         self.late_packets = act.late_packets
@@ -143,4 +147,7 @@ class AuvSink:
         self.rec.save(out_dir, self.dt)
         metrics = auv_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s)
         metrics["late_packets"] = self.late_packets
+        from rrmpc.orchestrator.auv.metrics import auv_deception_metrics
+
+        metrics.update(auv_deception_metrics(self.scn, self.detection, self.rec.completed))
         return metrics

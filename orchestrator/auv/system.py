@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from rrmpc.agents.build import auv_controller_from_scenario
+from rrmpc.agents.detector import auv_detector_from_scenario
 from rrmpc.agents.node import AuvControllerNode
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
@@ -43,7 +44,7 @@ class AuvSystem:
             return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn.data)))
         if role == ROLE_CONTROLLER_AUV:
             return AuvControllerNode(rt, auv_controller_from_scenario(scn.data), scn.auv["sample_period_s"],
-                                     realtime=scn.clock == "realtime")
+                                     realtime=scn.clock == "realtime", detector=auv_detector_from_scenario(scn))
         raise ValueError(f"unknown role {role!r} of an AUV run")
 
     def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:

@@ -147,6 +147,9 @@ class FleetSink:
         self.rec = FleetRecorder(scn.steps, x0, edges_of(scn.data))
         self.designs = fleet_designs(scn.data)
         self.late_packets = 0
+        from rrmpc.orchestrator.detection_metrics import DetectionLog
+
+        self.detection = DetectionLog(scn.steps)  # the controllers' residual verdicts (metrics only)
 
     @property
     def completed(self) -> int:
@@ -157,6 +160,7 @@ class FleetSink:
         for i in range(self.rec.m):
             body = done.get((vehicle_controller_role(i + 1), "control"))
             raw = body.get("control") if body else None
+            self.detection.add(k, body)
             self.rec.add_control(k, i, None if raw is None else from_wire(VehicleControlRecord, raw))
         self.rec.add_attacks(k, dropped)
         self.rec.add_actuation(k, act)
@@ -184,4 +188,7 @@ class FleetSink:
         metrics = fleet_metrics(self.scn, self.rec.arrays(self.dt), self.rec.solve_ms[: self.rec.completed], wall_s,
                                 self.designs)
         metrics["late_packets"] = self.late_packets
+        from rrmpc.orchestrator.detection_metrics import deception_metrics
+
+        metrics.update(deception_metrics(self.scn.attack_plan(), self.detection, self.rec.completed))
         return metrics

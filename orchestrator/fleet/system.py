@@ -6,6 +6,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import log_startup_warnings
@@ -73,7 +74,8 @@ class FleetSystem:
         controller = vehicle_controller_from_scenario(scn.data, i, vehicle_design_of(scn.data, i))
         roles = [vehicle_controller_role(j) for j in range(1, len(vehicles) + 1)]
         return VehicleControllerNode(rt, controller, i, roles, vehicles[i - 1]["neighbors"], _listeners(vehicles, i),
-                                     fleet["sample_period_s"], realtime=scn.clock == "realtime")
+                                     fleet["sample_period_s"], realtime=scn.clock == "realtime",
+                                     detector=vehicle_detector_from_scenario(scn, i))
 
     def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
         """Every vehicle controller logs the theorem conditions its design fails (agents.theory)."""
