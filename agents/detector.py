@@ -25,23 +25,39 @@ and the measurement is rejected (an alarm, then treated exactly as a lost packet
 controller sends nothing and the actuator's buffer acts) iff :math:`g(k) > \chi^2_{d,1-\alpha}`,
 d the state dimension and :math:`\alpha` the stated false-alarm rate.
 
-Residual covariance, from the disturbance bounds (stated, not fitted). A disturbance with
-:math:`|w| \le a` gives, over n open-loop steps, a residual inside the box
-:math:`|r_i| \le b_i(n)`; a uniform distribution on that box has variance
-:math:`b_i^2/3`, so :math:`\sigma_i(n) = \max(b_i(n)/\sqrt{3}, \sigma_{min})`:
+Residual covariance, from the disturbance bounds (stated, not fitted). Each disturbance
+channel c is bounded, :math:`|w_c| \le a_c` (AUV: :math:`a_x, a_y` on the surge and sway
+accelerations of (2.4); vehicle i: :math:`\rho_i` on the velocity of (3.1)). The detector
+runs the same prediction with :math:`w = m a_c e_c` held constant over the n open-loop
+steps (m the margin, default 2) and takes the box
 
-* AUV, :math:`|w_x| \le a_x`, :math:`|w_y| \le a_y` on the surge/sway accelerations:
-  :math:`b_{u,v} = n\delta a_{x,y}`, :math:`b_{x,y} = (n\delta)^2 (a_x + a_y)/2`,
-  :math:`b_{\psi,r} = 0` (the floor :math:`\sigma_{min}` covers the coupling terms);
-* vehicle i, :math:`|w_i| \le \rho_i` on the velocity: :math:`b_v = n\rho_i`,
-  :math:`b_s = T_c \rho_i n(n-1)/2`.
+.. math::
 
-A residual inside its box has :math:`g \le 3d`; with :math:`3d < \chi^2_{d,1-\alpha}`
-(d = 6: :math:`\alpha \le 3\cdot10^{-3}`; d = 2: :math:`\alpha \le 0.05`) a clean run has no
-false alarm at all while the bounds hold; under the Gaussian reading of the same
-covariance the rate is :math:`\alpha`. The floor :math:`\sigma_{min}` and a margin factor
-(default 2 on the bounds) absorb the integration differences and the disturbance's
-second-order effects; the tests check the clean-run rate on a calibration run.
+    b_i(n) = \sum_c |\hat x_i(k; w = m a_c e_c) - \hat x_i(k; w = 0)|,
+
+which contains the effect of every disturbance within the bounds that is (nearly)
+constant over the prediction -- the thesis's disturbances are slow sines -- with the
+nonlinear couplings included (for the AUV the disturbance reaches psi and r through the
+Munk moment (M_u - M_v) u v, and the open-loop yaw is unstable, so b grows fast with n).
+A uniform distribution on the box has variance :math:`b_i^2/3`, hence
+:math:`\sigma_i(n) = \max(b_i(n)/\sqrt{3}, \sigma_{min})`. A residual inside its box has
+:math:`g \le 3d`; with :math:`3d < \chi^2_{d,1-\alpha}` (d = 6: :math:`\alpha \le 3\cdot10^{-3}`;
+d = 2: :math:`\alpha \le 0.05`) a clean run has no false alarm at all while the bounds
+hold; under the Gaussian reading of the same covariance the rate is :math:`\alpha`.
+Calibration (clean in-process runs of the built-in scenarios, alpha = 1e-3): the largest
+statistic is 3.98 on auv-nominal (600 steps; threshold 22.46) and 0.75 on fleet-thesis
+(threshold 13.82): no false alarm.
+
+Prediction instead of loss. After ``max_open_loop`` steps without an accepted measurement
+(the length N of the sequence the actuator buffers, beyond which it runs out) an alarm
+hands the controller its prediction :math:`\hat x(k)` instead of nothing, so fresh
+sequences keep the actuator fed; the reference stays the last accepted measurement, so
+the genuine measurements after an attack match the prediction and are accepted at once.
+
+Limits. While measurements are rejected the prediction runs open loop and the box grows;
+a constant bias smaller than b(n) is eventually accepted, the detector then follows the
+attacker, and when the attack stops the genuine measurements raise alarms until it
+re-locks (counted as false alarms in the metrics).
 """
 
 from __future__ import annotations
@@ -224,6 +240,11 @@ class Verdict:
         chi^2_{d, 1-alpha}.
     steps_open_loop : int
         n = k - k_a.
+    forced : bool
+        An alarm at n >= max_open_loop: the controller uses its prediction `substitute`
+        instead (the actuator's sequence would run out otherwise).
+    substitute : numpy.ndarray or None
+        The predicted state x-hat(k) a forced verdict hands to the controller.
     """
 
     k: int
@@ -231,6 +252,13 @@ class Verdict:
     statistic: float
     threshold: float
     steps_open_loop: int
+    forced: bool = False
+    substitute: np.ndarray | None = None
+
+    @property
+    def used(self) -> bool:
+        """The controller gets a state at k: the measurement (no alarm) or its prediction (forced)."""
+        return not self.alarm or self.forced
 
 
 class ResidualDetector:
@@ -251,11 +279,16 @@ class ResidualDetector:
         Factor (>= 1) on the bounds.
     sigma_min : float
         Floor of every sigma_i.
+    max_open_loop : int or None
+        After this many steps without an accepted measurement (the length N of the
+        actuator's sequence, beyond which the buffer runs out) an alarm hands the controller
+        its prediction x-hat(k) instead of nothing; None: never.
     """
 
     def __init__(self, predict: Predict, bounds: Sequence[float], inputs: InputLog, false_alarm_rate: float,
-                 margin: float = 2.0, sigma_min: float = 1e-9) -> None:
+                 margin: float = 2.0, sigma_min: float = 1e-9, max_open_loop: int | None = None) -> None:
         self.predict, self.inputs = predict, inputs
+        self.max_open_loop = max_open_loop
         self.bounds = np.abs(np.asarray(bounds, dtype=float)).reshape(-1)
         self.alpha, self.margin, self.sigma_min = float(false_alarm_rate), float(margin), float(sigma_min)
         self.y_acc: np.ndarray | None = None
@@ -322,11 +355,16 @@ class ResidualDetector:
         n = int(k) - self.k_acc
         g = self.statistic(int(k), y)
         alarm = not (g <= self.threshold)  # nan counts as an alarm
+        forced = alarm and self.max_open_loop is not None and n >= self.max_open_loop
+        substitute = None
         if alarm:
             self.alarms += 1
+            if forced:
+                zero = np.zeros(self.bounds.size)
+                substitute = self.predict(self._chain(int(k), zero), self.inputs.belief(int(k) - 1), int(k) - 1, zero)
         else:
             self.y_acc, self.k_acc = y.copy(), int(k)
-        return Verdict(int(k), alarm, g, self.threshold, n)
+        return Verdict(int(k), alarm, g, self.threshold, n, forced, substitute)
 
 
 # ----------------------------------------------------------------------------- builders
@@ -364,11 +402,12 @@ def auv_detector(auv: Any, method: str, false_alarm_rate: float, margin: float =
 
     bounds = (auv.disturbance.x.amplitude_mps2, auv.disturbance.y.amplitude_mps2)
     inputs = InputLog(NF, buffered=method != "standard", exhausted=auv.buffer_exhausted)
-    return ResidualDetector(predict, bounds, inputs, false_alarm_rate, margin, sigma_min)
+    return ResidualDetector(predict, bounds, inputs, false_alarm_rate, margin, sigma_min,
+                            max_open_loop=int(auv.mpc.horizon_steps))
 
 
 def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: float, margin: float = 2.0,
-                     sigma_min: float = 1e-9) -> ResidualDetector:
+                     sigma_min: float = 1e-9, max_open_loop: int | None = None) -> ResidualDetector:
     """The detector of vehicle i's controller (inputs logged as torques, as sent on veh/i/ca).
 
     Parameters
@@ -383,6 +422,8 @@ def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: flo
         alpha.
     margin, sigma_min : float
         As for `auv_detector`.
+    max_open_loop : int or None
+        As for `ResidualDetector` (the fleet builder passes N_p).
 
     Returns
     -------
@@ -399,7 +440,7 @@ def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: flo
         return np.asarray(vehicle_step(np.asarray(x, dtype=float), u, params, float(w[0])))
 
     inputs = InputLog(1, buffered=method != "standard")
-    return ResidualDetector(predict, (rho,), inputs, false_alarm_rate, margin, sigma_min)
+    return ResidualDetector(predict, (rho,), inputs, false_alarm_rate, margin, sigma_min, max_open_loop)
 
 
 def detector_counts(verdicts: Sequence[Verdict]) -> dict[str, int]:
@@ -425,4 +466,5 @@ def vehicle_detector_from_scenario(scn: Any, agent: int) -> ResidualDetector | N
     fleet = scn.fleet_config
     params = vehicle_params(fleet)[agent - 1]
     rho = fleet.vehicles[agent - 1].disturbance.amplitude_mps
-    return vehicle_detector(params, rho, scn.method, det.false_alarm_rate, det.margin)
+    return vehicle_detector(params, rho, scn.method, det.false_alarm_rate, det.margin,
+                            max_open_loop=int(fleet.horizon_steps))

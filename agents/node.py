@@ -97,7 +97,9 @@ def screen(detector: ResidualDetector | None, k: int, x: np.ndarray | None) -> t
     if detector is None or x is None:
         return x, None
     verdict = detector.check(k, x)
-    return (None if verdict.alarm else x), verdict
+    if not verdict.alarm:
+        return x, verdict
+    return verdict.substitute, verdict  # None (a loss), or the prediction after N lost steps
 
 
 def detection_body(edge: str, verdict: Verdict | None) -> dict[str, Any]:

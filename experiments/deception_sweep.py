@@ -21,7 +21,7 @@ from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.scenario import scenario_from_dict
 
 AUV_WHEN = {"kind": "intervals", "intervals": [[100, 20], [300, 20], [450, 20]]}
-FLEET_WHEN = {"kind": "intervals", "intervals": [[20, 10], [60, 10]]}
+FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}  # before the fleet reaches dual mode
 
 
 def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "proposed",
@@ -84,30 +84,27 @@ def auv_deception() -> None:
 
 
 def fleet() -> None:
-    name = "fleet-thesis"
-    emit("clean", run(name, [], True), detection=True)
-    emit("clean", run(name, [], False), detection=False)
-    link = "veh/3->1"
-    emit(f"dos {link}", run(name, [{"edges": [link], **FLEET_WHEN}], False), detection=False)
-    emit(f"dos {link}", run(name, [{"edges": [link], **FLEET_WHEN}], False, method="standard"), detection=False)
+    n, link, sc, W = "fleet-thesis", "veh/3->1", "veh/1/sc", FLEET_WHEN
+    emit("clean", run(n, [], True), detection=True)
+    emit("clean", run(n, [], False, method="standard"), detection=False)
+    emit(f"dos {link}", run(n, [{"edges": [link], **W}], False), detection=False)
+    emit(f"dos {link}", run(n, [{"edges": [link], **W}], False, method="standard"), detection=False)
     for mag in (0.05, 0.2, 0.5):
-        rule = {"edges": [link], "kind": "fdi", "mode": "bias", "magnitude": mag, "components": [0], "when": FLEET_WHEN}
-        emit(f"fdi {link} bias s {mag} m", run(name, [rule], True), detection=True, magnitude=mag)
-    rule = {"edges": [link], "kind": "replay", "delay_steps": 2, "restamp": True, "when": FLEET_WHEN}
-    emit(f"replay {link} restamped d=2", run(name, [rule], True), detection=True, delay=2)
-    rule = {"edges": [link], "kind": "delay", "delay_steps": 2, "when": FLEET_WHEN}
-    emit(f"delay {link} d=2", run(name, [rule], True), detection=True, delay=2)
-    sc = "veh/1/sc"
-    emit(f"dos {sc}", run(name, [{"edges": [sc], **FLEET_WHEN}], False), detection=False)
+        r = {"edges": [link], "kind": "fdi", "mode": "bias", "magnitude": mag, "components": [0], "when": W}
+        emit(f"fdi {link} bias s {mag}", run(n, [r], True), detection=True, magnitude=mag)
+    emit(f"fdi {link} bias s 0.5", run(n, [r], True, method="standard"), detection=True, magnitude=0.5)
+    for restamp in (False, True):
+        r = {"edges": [link], "kind": "replay", "delay_steps": 2, "restamp": restamp, "when": W}
+        emit(f"replay {link} d=2 restamp={restamp}", run(n, [r], True), detection=True)
+    r = {"edges": [link], "kind": "delay", "delay_steps": 2, "when": W}
+    emit(f"delay {link} d=2", run(n, [r], True), detection=True)
+    emit(f"delay {link} d=2", run(n, [r], True, method="standard"), detection=True)
+    emit(f"dos {sc}", run(n, [{"edges": [sc], **W}], False), detection=False)
     for mag in (0.01, 0.05, 0.2):
-        rule = {"edges": [sc], "kind": "fdi", "mode": "bias", "magnitude": mag, "components": [0], "when": FLEET_WHEN}
-        emit(f"fdi {sc} bias s {mag} m", run(name, [rule], True), detection=True, magnitude=mag)
-        if mag == 0.2:
-            emit(f"fdi {sc} bias s {mag} m", run(name, [rule], False), detection=False, magnitude=mag)
-            emit(f"fdi {sc} bias s {mag} m", run(name, [rule], False, method="standard"), detection=False,
-                 magnitude=mag)
-    rule = {"edges": [sc], "kind": "replay", "delay_steps": 3, "restamp": True, "when": FLEET_WHEN}
-    emit(f"replay {sc} restamped d=3", run(name, [rule], True), detection=True, delay=3)
+        r = {"edges": [sc], "kind": "fdi", "mode": "bias", "magnitude": mag, "components": [0], "when": W}
+        emit(f"fdi {sc} bias s {mag}", run(n, [r], True), detection=True, magnitude=mag)
+        emit(f"fdi {sc} bias s {mag}", run(n, [r], False), detection=False, magnitude=mag)
+    emit(f"fdi {sc} bias s 0.2", run(n, [r], False, method="standard"), detection=False, magnitude=0.2)
 
 
 if __name__ == "__main__":
