@@ -88,7 +88,7 @@ class PlantNode(Node):
         try:
             self.core.actuators[edge].receive(pkt.k, seq.reshape(seq.shape[0], -1))
         except ValueError as exc:
-            rt.reject(edge, PacketError(str(exc), "bad_array"))
+            rt.reject(edge, PacketError(str(exc), "bad_array"), k=pkt.k)
             return
         rt.status("received", edge=edge, k=pkt.k)
 

@@ -1,4 +1,4 @@
-"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]`` and ``[security]``."""
+"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]``, ``[security]`` and ``[detection]``."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ __all__ = [
     "RealtimeConfig",
     "SECURITY_SPEC",
     "SecurityConfig",
+    "DETECTION_SPEC",
+    "DetectionConfig",
 ]
 
 #: The values of [scenario].clock.
@@ -109,17 +111,25 @@ class RealtimeConfig:
         return cls(**d)
 
 
-def _flag(key: str, v: Any) -> bool:
-    """A TOML boolean (not 0/1, not a string)."""
+def boolean(key: str, v: Any) -> bool:
+    """Checker of a true/false key."""
     if not isinstance(v, bool):
-        raise ConfigError(f"{key}: expected true or false, got {type(v).__name__} {v!r}")
+        raise ConfigError(f"{key}: expected true or false, got {v!r:.40}")
     return v
+
+
+#: The keys of [detection] (the controllers' model-based residual detector, agents.detector).
+DETECTION_SPEC: Spec = {
+    "residual": (boolean, False),
+    "false_alarm_rate": (number(1e-12, 0.5, open_lo=True), 1e-3),
+    "margin": (number(1.0), 2.0),
+}
 
 
 #: The keys of [security].
 SECURITY_SPEC: Spec = {
-    "insecure": (_flag, False),
-    "tls": (_flag, True),
+    "insecure": (boolean, False),
+    "tls": (boolean, True),
 }
 
 
@@ -145,4 +155,29 @@ class SecurityConfig:
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> SecurityConfig:
         """From the validated [security] table."""
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """The validated ``[detection]`` table (default: off, so existing runs are unchanged).
+
+    Attributes
+    ----------
+    residual : bool
+        Every controller tests each received measurement against its one-step prediction
+        (chi-square, `rrmpc.agents.detector`); a failing one is treated as lost.
+    false_alarm_rate : float
+        alpha: the threshold is chi^2_{d, 1-alpha}.
+    margin : float
+        Factor (>= 1) on the disturbance bounds the residual covariance is built from.
+    """
+
+    residual: bool
+    false_alarm_rate: float
+    margin: float
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> DetectionConfig:
+        """From the validated [detection] table."""
         return cls(**d)

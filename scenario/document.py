@@ -23,7 +23,16 @@ from typing import Any
 from rrmpc.scenario.attacks import ATTACK_SPEC, AttackPlan, AttackRule, check_selectors
 from rrmpc.scenario.auv import AuvConfig
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, table, validate_table
-from rrmpc.scenario.common import REALTIME_SPEC, SECURITY_SPEC, RealtimeConfig, RunConfig, SecurityConfig, scenario_spec
+from rrmpc.scenario.common import (
+    DETECTION_SPEC,
+    REALTIME_SPEC,
+    SECURITY_SPEC,
+    DetectionConfig,
+    RealtimeConfig,
+    RunConfig,
+    SecurityConfig,
+    scenario_spec,
+)
 from rrmpc.scenario.fleet import FleetConfig
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
@@ -97,6 +106,12 @@ class Scenario:
         return SecurityConfig.from_section(self.data["security"])
 
     @property
+    def detection(self) -> DetectionConfig:
+        """The typed ``[detection]`` table (the controllers' residual detector; off by default)."""
+        return DetectionConfig.from_section(self.data.get("detection", {"residual": False, "false_alarm_rate": 1e-3,
+                                                                         "margin": 2.0}))
+
+    @property
     def attack_rules(self) -> list[dict[str, Any]]:
         """The resolved ``[[attack.rules]]`` tables (dicts)."""
         return self.data["attack"]["rules"]
@@ -149,6 +164,7 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         "attack": (table(ATTACK_SPEC), {}),
         "realtime": (table(REALTIME_SPEC), {}),
         "security": (table(SECURITY_SPEC), {}),
+        "detection": (table(DETECTION_SPEC), {}),
     }
 
 

@@ -51,6 +51,7 @@ __all__ = [
     "decode_control",
     "peek",
     "DropCounter",
+    "peek_step",
 ]
 
 SCHEMA_VERSION = 1
@@ -605,3 +606,31 @@ class DropCounter:
                     e: dict(sorted(r.items())) for e, r in sorted(self._by_edge_reason.items())
                 },
             }
+
+
+def peek_step(raw: object, tagged: bool = False) -> int | None:
+    """The step ``k`` a data packet's header claims, or None if unreadable.
+
+    For a receiver's "drop" status only (its verdict on (edge, k) for the lockstep
+    barrier): the value is not verified (no MAC check) and must not be trusted otherwise.
+
+    Parameters
+    ----------
+    raw : object
+        The packet as received.
+    tagged : bool
+        The packet ends with a MAC tag (an authenticated run).
+
+    Returns
+    -------
+    int or None
+        The claimed step.
+    """
+    if tagged and isinstance(raw, bytes | bytearray) and len(raw) > TAG_SIZE:
+        raw = bytes(raw[:-TAG_SIZE])
+    try:
+        obj = _unpack_map(raw, 1 << 20)
+    except PacketError:
+        return None
+    k = obj.get("k")
+    return k if _is_int(k) and 0 <= k <= MAX_STEP else None

@@ -40,7 +40,7 @@ from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus, Handler, ZenohBus
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
-from rrmpc.wire.packets import DataPacket, DropCounter, Shape, decode, decode_control, encode, encode_control
+from rrmpc.wire.packets import DataPacket, DropCounter, Shape, decode, decode_control, encode, encode_control, peek_step
 from rrmpc.wire.session import add_zenoh_args
 
 log = logging.getLogger("rrmpc.role")
@@ -199,11 +199,22 @@ class RoleRuntime:
         section = str(key)[len(head):].split("/", 1)[0] if str(key).startswith(head) else ""
         return f"ctl:{section}" if section.isidentifier() else "ctl:unknown"
 
-    def reject(self, channel: str, exc: PacketError) -> None:
-        """Drop a packet: count it, log it (rate-limited) and report it to the orchestrator."""
+    def reject(self, channel: str, exc: PacketError, k: int | None = None) -> None:
+        """Drop a packet: count it, log it (rate-limited) and report it to the orchestrator.
+
+        Parameters
+        ----------
+        channel : str
+            The edge (or key) it came on.
+        exc : PacketError
+            Why it was dropped.
+        k : int or None
+            The step its header claims, if readable: the lockstep barrier's verdict on
+            (edge, k) for a packet the proxy forwarded but the receiver refused.
+        """
         self.drops.drop(channel, exc)
         try:
-            self.status("drop", edge=channel, reason=exc.reason, code=exc.code)
+            self.status("drop", edge=channel, reason=exc.reason, code=exc.code, **({} if k is None else {"k": k}))
         except Exception:  # reporting must never turn a drop into a failure (e.g. a closing session)
             log.debug("could not report a drop on %s", channel, exc_info=True)
 
@@ -244,7 +255,7 @@ class RoleRuntime:
                 self.newest[edge] = pkt.k
                 raise PacketError(f"late packet: step {pkt.k} missed its deadline (now {k_now})", LATE)
         except PacketError as exc:
-            self.reject(edge, exc)
+            self.reject(edge, exc, peek_step(payload, tagged=self.ring is not None))
             return None
         self.newest[edge] = pkt.k
         return pkt
