@@ -89,7 +89,25 @@ class Measurements:
 
 
 def screen(detector: ResidualDetector | None, k: int, x: np.ndarray | None) -> tuple[np.ndarray | None, Verdict | None]:
-    """The measurement after the residual test: None when it raised an alarm (treated as lost)."""
+    """The measurement after the residual test (the lying-sensor case).
+
+    Parameters
+    ----------
+    detector : ResidualDetector or None
+        The controller's chi-square residual test (None: no detection).
+    k : int
+        The step of the measurement.
+    x : numpy.ndarray or None
+        The measurement (None: none arrived).
+
+    Returns
+    -------
+    x : numpy.ndarray or None
+        The measurement to use: None when the test raised an alarm (treated as lost), or the
+        prediction after N lost steps.
+    verdict : Verdict or None
+        The test's verdict (None without a detector or a measurement).
+    """
     if detector is None or x is None:
         return x, None
     verdict = detector.check(k, x)
@@ -99,7 +117,20 @@ def screen(detector: ResidualDetector | None, k: int, x: np.ndarray | None) -> t
 
 
 def detection_body(edge: str, verdict: Verdict | None) -> dict[str, Any]:
-    """The ``detection`` field of a control phase report (empty without a detector)."""
+    """The ``detection`` field of a control phase report.
+
+    Parameters
+    ----------
+    edge : str
+        The sensor edge the measurement came on.
+    verdict : Verdict or None
+        The residual test's verdict (None: no detector).
+
+    Returns
+    -------
+    dict
+        ``{"detection": {...}}``, or empty without a detector.
+    """
     if verdict is None:
         return {}
     g = verdict.statistic

@@ -36,6 +36,7 @@ import numpy as np
 from rrmpc.attacker import tamper
 from rrmpc.scenario.attacks import AttackPlan, deception_stream
 from rrmpc.scenario.schedules import DelayAction, FdiAction, ReplayAction
+from rrmpc.wire.checks import is_integer
 
 __all__ = ["AttackerCore", "Decision", "ACTIONS", "Resigner"]
 
@@ -48,8 +49,6 @@ ACTIONS = ("forward", "drop", "fdi", "replay", "hold")
 Resigner = Callable[[bytes, str], bytes]
 
 
-def _is_int(v: object) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -145,7 +144,7 @@ class AttackerCore:
         due = [h for h in st.held if h[0] <= k]
         st.held = [h for h in st.held if h[0] > k]
         released = [(stamp, data) for _, stamp, data in sorted(due, key=lambda h: (h[1], h[0]))]
-        if _is_int(k):
+        if is_integer(k):
             st.recorded[int(k)] = payload
             for old in [s for s in st.recorded if s <= k - self._keep]:
                 del st.recorded[old]
@@ -200,7 +199,7 @@ class AttackerCore:
         return self.resign(tamper.split_tag(payload, self.tagged)[0], sender)
 
     def _note(self, edge: str, k: int, action: str, fwd: bool) -> None:
-        kk = int(k) if _is_int(k) else k
+        kk = int(k) if is_integer(k) else k
         self._record.append((edge, kk, fwd))
         self._actions.append((edge, kk, action))
         c = self._counts.setdefault(edge, [0, 0])

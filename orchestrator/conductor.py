@@ -18,6 +18,7 @@ realtime  ticks at wall-clock times k delta (sense) and (k + deadline_fraction) 
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -118,16 +119,17 @@ class StepBook:
                         missing.setdefault(receiver, []).append(f"no receipt of {channel}")
         return [f"{role} ({', '.join(what)})" for role, what in missing.items()]
 
+    def has_reported(self, role: str, k: int, phase: str) -> bool:
+        """Whether ``role`` reported step k's ``phase`` done."""
+        return (role, k, phase) in self.done
+
     def forget(self, k: int) -> None:
         """Drop step k's entries once recorded (keeps the book small on long runs)."""
-        for key in [key for key in self.done if key[1] == k]:
-            del self.done[key]
-        for key in [key for key in self.decisions if key[1] == k]:
-            del self.decisions[key]
-        for key in [key for key in self.released if key[1] == k]:
-            del self.released[key]
-        for key in [key for key in self.actions if key[1] == k]:
-            del self.actions[key]
+        for done in [key for key in self.done if key[1] == k]:
+            del self.done[done]
+        for book in (self.decisions, self.released, self.actions):
+            for edge_step in [key for key in book if key[1] == k]:
+                del book[edge_step]
         self.received = {r for r in self.received if r[1] > k}
         self.rejected = {r for r in self.rejected if r[1] > k}
 
@@ -243,7 +245,7 @@ class Conductor:
             for phase, roles in self.layout.phases:
                 self.tick(k, phase)
                 try:
-                    wait(lambda k=k, phase=phase, roles=roles: self.book.phase_complete(k, phase, roles), f"step {k} phase '{phase}'",
+                    wait(functools.partial(self.book.phase_complete, k, phase, roles), f"step {k} phase '{phase}'",
                          phase_timeout_s)
                 except RunError as exc:
                     waiting = self.book.waiting_on(k, phase, roles)
@@ -269,7 +271,7 @@ class Conductor:
             self.tick(k, "sense")
             wait_until(t0 + (k + deadline_fraction) * dt)
             self.tick(k, "actuate")
-            wait(lambda k=k: (ROLE_PLANT, k, "actuate") in self.book.done, f"step {k} actuation", 30.0)
+            wait(functools.partial(self.book.has_reported, ROLE_PLANT, k, "actuate"), f"step {k} actuation", 30.0)
             if time.monotonic() > t0 + (k + 1) * dt:
                 self.overruns += 1
             self.record_step(k)

@@ -491,7 +491,7 @@ def feed(target: Target, channel: Channel, payload: bytes, degenerate: bool | No
 
 def one_input(rng: random.Random, channel: Channel) -> tuple[bytes, bool | None] | None:
     """A random input for ``channel`` (None: it would be a valid clock tick, not delivered)."""
-    m = channel.template()
+    m: Any = channel.template()
     try:  # one mutation: a second one could undo the first and make the label wrong
         m, degenerate = mutate_data(rng, m, channel.expected) if channel.kind == "data" else mutate_control(rng, m)
     except (KeyError, TypeError, IndexError, ValueError, AttributeError):
@@ -569,7 +569,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         fed, findings = fuzz_target(target, args.examples, args.seed)
         groups = Counter(f"{f.what} on {f.key.split('/', 2)[-1]}: {f.detail}" for f in findings)
-        examples = {}
+        examples: dict[str, str] = {}
         for f in findings:
             examples.setdefault(f"{f.what} on {f.key}: {f.detail}", f.payload_hex)
         report["targets"][target.name] = {"inputs": fed, "findings": dict(groups), "examples": examples,
@@ -579,8 +579,8 @@ def main(argv: list[str] | None = None) -> int:
         for group, n in groups.most_common(8):
             print(f"    {n:7d}  {group}", flush=True)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=1)
+        with open(args.json, "w") as out:
+            json.dump(report, out, indent=1)
     bad = sum(len(t["findings"]) for t in report["targets"].values()) + sum(
         len(d["findings"]) for d in report["decoders"].values())
     return 1 if bad else 0

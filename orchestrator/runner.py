@@ -327,6 +327,7 @@ class Orchestrator:
     def _write_manifest(self, bus: ZenohBus) -> None:
         import casadi
 
+        assert self.conductor is not None
         roles = {}
         for role in self.roles:
             entry = dict(self.conductor.ready[role])
@@ -350,7 +351,7 @@ class Orchestrator:
                 "rrmpc": _version(),
                 "python": platform.python_version(),
                 "eclipse-zenoh": _dist_version("eclipse-zenoh"),
-                "casadi": casadi.__version__,
+                "casadi": casadi.__version__,  # type: ignore[attr-defined]
                 "numpy": np.__version__,
                 "msgpack": _dist_version("msgpack"),
             },

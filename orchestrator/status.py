@@ -13,10 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from rrmpc.wire.checks import is_int
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
+from rrmpc.wire.runtime import TICK_PHASES
 
-_PHASES = {"sense", "mode", "control", "actuate"}
 #: The attacker's actions (rrmpc.attacker.core.ACTIONS).
 _ACTIONS = ("forward", "drop", "fdi", "replay", "hold")
 
@@ -25,16 +26,12 @@ def _bad(what: str) -> PacketError:
     return PacketError(f"malformed status message: {what}", "bad_status")
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def _step(body: dict[str, Any]) -> None:
-    if not _is_int(body.get("k")) or body["k"] < 0:
+    if not is_int(body.get("k")) or body["k"] < 0:
         raise _bad(f"step k {body.get('k')!r:.40}")
 
 
@@ -60,11 +57,11 @@ def _typed(rec: dict[str, Any], key: str, check: Callable[[Any], bool], what: st
 def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, dict[str, Any]], None]) -> None:
     """Raise ``PacketError`` unless ``body`` is a well-formed status message of ``kind``."""
     if kind == "ready":
-        if not _is_int(body.get("pid")) or not isinstance(body.get("zid"), str):
+        if not is_int(body.get("pid")) or not isinstance(body.get("zid"), str):
             raise _bad("ready needs an int pid and a str zid")
     elif kind == "phase_done":
         _step(body)
-        if not isinstance(body.get("phase"), str) or body["phase"] not in _PHASES:
+        if not isinstance(body.get("phase"), str) or body["phase"] not in TICK_PHASES:
             raise _bad(f"unknown phase {body.get('phase')!r:.40}")
         sent = body.get("sent")
         if not isinstance(sent, dict) or not all(isinstance(v, bool) for v in sent.values()):
@@ -79,7 +76,7 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
         if "action" in body:
             _typed(body, "action", lambda v: v in _ACTIONS, f"one of {', '.join(_ACTIONS)}")
         if "released" in body:
-            _typed(body, "released", lambda v: isinstance(v, list) and all(_is_int(x) and x >= 0 for x in v),
+            _typed(body, "released", lambda v: isinstance(v, list) and all(is_int(x) and x >= 0 for x in v),
                    "a list of steps")
     elif kind == "received":
         _step(body)

@@ -59,6 +59,7 @@ from rrmpc.scenario.schedules import (
     run_lengths,
     schedule_from_dict,
 )
+from rrmpc.wire.checks import is_integer
 from rrmpc.wire.errors import ConfigError, ScheduleError, SelectorError
 from rrmpc.wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_edge
 
@@ -165,8 +166,6 @@ def deception_stream(seed: int, rule_index: int, edge: str, k: int) -> np.random
     return np.random.default_rng(ss)
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
 class AttackPlan:
@@ -179,9 +178,9 @@ class AttackPlan:
     """
 
     def __init__(self, rules: list[dict], edges: list[str], steps: int, seed: int) -> None:
-        if not _is_int(steps) or steps < 0:
+        if not is_integer(steps) or steps < 0:
             raise ScheduleError(f"attack plan: steps must be an integer >= 0, got {_show(steps)}")
-        if not _is_int(seed) or seed < 0:
+        if not is_integer(seed) or seed < 0:
             raise ScheduleError(f"attack plan: seed must be an integer >= 0, got {_show(seed)}")
         if not isinstance(edges, (list, tuple)) or not all(isinstance(e, str) for e in edges):
             raise ScheduleError("attack plan: edges must be a list of edge id strings")
@@ -232,7 +231,7 @@ class AttackPlan:
     def jammed(self, edge: str, k: int) -> bool:
         """True iff packets stamped ``k`` on ``edge`` are dropped (False outside 0..steps-1 or unknown edge)."""
         a = self._table.get(edge)
-        if a is None or not _is_int(k) or not 0 <= k < self.steps:
+        if a is None or not is_integer(k) or not 0 <= k < self.steps:
             return False
         return bool(a[k])
 
@@ -242,7 +241,7 @@ class AttackPlan:
         None when no deception rule applies (a DoS step, a clean step, an unknown edge or k).
         """
         a = self._rule_at.get(edge)
-        if a is None or not _is_int(k) or not 0 <= k < self.steps or a[k] < 0:
+        if a is None or not is_integer(k) or not 0 <= k < self.steps or a[k] < 0:
             return None
         r = int(a[k])
         return r, self.schedules[r]

@@ -10,10 +10,10 @@ filling in defaults (``REQUIRED`` marks a key without default).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
 from typing import Any
 
+from rrmpc.wire.checks import is_finite_number, is_int
 from rrmpc.wire.errors import ConfigError
 
 __all__ = [
@@ -21,7 +21,7 @@ __all__ = [
     "Spec",
     "REQUIRED",
     "is_int",
-    "is_num",
+    "is_finite_number",
     "integer",
     "number",
     "choice",
@@ -41,14 +41,8 @@ Spec = dict[str, tuple[Check, Any]]
 REQUIRED = object()
 
 
-def is_int(v: Any) -> bool:
-    """True for a Python int that is not a bool."""
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
-def is_num(v: Any) -> bool:
-    """True for a finite int or float that is not a bool."""
-    return (isinstance(v, (int, float)) and not isinstance(v, bool)) and math.isfinite(v)
 
 
 def integer(lo: int | None = None, hi: int | None = None) -> Check:
@@ -68,7 +62,7 @@ def number(lo: float | None = None, hi: float | None = None, *, open_lo: bool = 
     """A finite number in ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``), returned as float."""
 
     def check(key: str, v: Any) -> float:
-        if not is_num(v):
+        if not is_finite_number(v):
             raise ConfigError(f"{key}: expected a finite number, got {type(v).__name__} {v!r}")
         if lo is not None and (v < lo or (open_lo and v == lo)):
             raise ConfigError(f"{key}: {v} must be {'>' if open_lo else '>='} {lo}")
@@ -101,7 +95,7 @@ def vector(n: int | None, lo: float | None = None) -> Check:
     """A list of `n` finite numbers (any length when None), each >= `lo` if given."""
 
     def check(key: str, v: Any) -> list[float]:
-        if not isinstance(v, list) or not all(is_num(x) for x in v):
+        if not isinstance(v, list) or not all(is_finite_number(x) for x in v):
             raise ConfigError(f"{key}: expected a list of finite numbers, got {v!r}")
         if n is not None and len(v) != n:
             raise ConfigError(f"{key}: expected {n} numbers, got {len(v)}")

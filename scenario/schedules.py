@@ -95,6 +95,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from rrmpc.wire.checks import is_finite_real, is_integer
 from rrmpc.wire.errors import ScheduleError
 
 __all__ = [
@@ -129,12 +130,8 @@ def _show(v: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def _is_num(v: Any) -> bool:
-    return (_is_int(v) or isinstance(v, (float, np.floating))) and math.isfinite(float(v))
 
 
 def _fail(kind: str, key: str, what: str, v: Any) -> ScheduleError:
@@ -142,14 +139,14 @@ def _fail(kind: str, key: str, what: str, v: Any) -> ScheduleError:
 
 
 def _check_int(kind: str, key: str, v: Any, lo: int) -> int:
-    if not _is_int(v) or int(v) < lo:
+    if not is_integer(v) or int(v) < lo:
         raise _fail(kind, key, f"an integer >= {lo}", v)
     return int(v)
 
 
 def _check_num(kind: str, key: str, v: Any, lo: float, hi: float,
                lo_open: bool = False, hi_open: bool = False) -> float:
-    ok = _is_num(v)
+    ok = is_finite_real(v)
     if ok:
         x = float(v)
         ok = (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
@@ -162,7 +159,7 @@ def _check_num(kind: str, key: str, v: Any, lo: float, hi: float,
 
 
 def _check_steps(steps: Any) -> int:
-    if not _is_int(steps) or int(steps) < 0:
+    if not is_integer(steps) or int(steps) < 0:
         raise ScheduleError(f"steps must be an integer >= 0, got {_show(steps)}")
     return int(steps)
 
@@ -275,7 +272,7 @@ class IntervalsSchedule(Schedule):
         out = []
         for n, iv in enumerate(self.intervals):
             if (not isinstance(iv, (list, tuple)) or len(iv) != 2
-                    or not _is_int(iv[0]) or not _is_int(iv[1])):
+                    or not is_integer(iv[0]) or not is_integer(iv[1])):
                 raise _fail(k, "intervals", f"a list of [start, duration] integer pairs "
                             f"(entry {n + 1})", iv)
             s, d = int(iv[0]), int(iv[1])
@@ -582,7 +579,7 @@ class FdiAction(Deception):
             object.__setattr__(self, "arrays", tuple(self.arrays))
         if self.components is not None:
             if (not isinstance(self.components, (list, tuple)) or not self.components
-                    or not all(_is_int(c) and int(c) >= 0 for c in self.components)):
+                    or not all(is_integer(c) and int(c) >= 0 for c in self.components)):
                 raise _fail(k, "components", "a non-empty list of integers >= 0", self.components)
             object.__setattr__(self, "components", tuple(int(c) for c in self.components))
         object.__setattr__(self, "compromised_key", _check_bool(k, "compromised_key", self.compromised_key))

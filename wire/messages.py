@@ -14,7 +14,6 @@ Validation failures raise `PacketError` with code ``bad_status`` and a one-line 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import types
 import typing
 from collections.abc import Mapping
@@ -22,6 +21,7 @@ from typing import Annotated, Any, TypeVar
 
 import numpy as np
 
+from rrmpc.wire.checks import is_int, is_number
 from rrmpc.wire.errors import PacketError
 
 M = TypeVar("M")
@@ -31,14 +31,29 @@ Dim = int | str | None
 
 
 class Array:
-    """An array field's declaration: element kind (bool, int or float) and shape (nested lists on the wire)."""
+    """An array field's declaration: element kind and shape (nested lists on the wire).
+
+    Parameters
+    ----------
+    kind : type
+        bool, int or float.
+    *shape : int, str or None
+        One entry per dimension: a fixed length, None for any length >= 1, or the name of
+        a size given at decode time (e.g. ``"m"``).
+    """
 
     def __init__(self, kind: type, *shape: Dim) -> None:
         self.kind, self.shape = kind, tuple(shape)
 
 
 class Choices:
-    """A string field's allowed values."""
+    """A string field's allowed values.
+
+    Parameters
+    ----------
+    *options : str
+        The values the field may take.
+    """
 
     def __init__(self, *options: str) -> None:
         self.options = tuple(options)
@@ -119,12 +134,19 @@ def _bad(what: str) -> PacketError:
     return PacketError(f"malformed status message: {what}", "bad_status")
 
 
-@functools.cache
+_FIELDS: dict[type, tuple[_Field, ...]] = {}
+
+
 def _fields(cls: type) -> tuple[_Field, ...]:
+    """The declared fields of a message class (computed once per class)."""
+    cached = _FIELDS.get(cls)
+    if cached is not None:
+        return cached
     hints = typing.get_type_hints(cls, include_extras=True)
     out = []
     for f in dataclasses.fields(cls):
-        hint, extras = hints[f.name], ()
+        hint = hints[f.name]
+        extras: tuple[Any, ...] = ()
         if typing.get_origin(hint) is typing.Annotated:
             hint, *rest = typing.get_args(hint)
             extras = tuple(rest)
@@ -134,19 +156,16 @@ def _fields(cls: type) -> tuple[_Field, ...]:
         array_ = next((e for e in extras if isinstance(e, Array)), None)
         choices = next((e.options for e in extras if isinstance(e, Choices)), None)
         out.append(_Field(f.name, base, optional, array_, choices))
-    return tuple(out)
+    _FIELDS[cls] = tuple(out)
+    return _FIELDS[cls]
 
 
-def _is_int(v: object) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _is_num(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-_SCALAR = {bool: (lambda v: isinstance(v, bool), "a bool"), int: (_is_int, "an int"),
-           float: (_is_num, "a number"), str: (lambda v: isinstance(v, str), "a string")}
+_SCALAR = {bool: (lambda v: isinstance(v, bool), "a bool"), int: (is_int, "an int"),
+           float: (is_number, "a number"), str: (lambda v: isinstance(v, str), "a string")}
 
 
 def _check(f: _Field, value: object, sizes: Mapping[str, int]) -> Any:
@@ -251,7 +270,18 @@ def payload_shapes(cls: type, sizes: Mapping[str, int] | None = None) -> dict[st
 
 
 def payload_arrays(message: Any) -> dict[str, np.ndarray]:
-    """The arrays of a data-packet message, as `RoleRuntime.send` takes them."""
+    """The arrays of a data-packet message, as `RoleRuntime.send` takes them.
+
+    Parameters
+    ----------
+    message : dataclass instance
+        A data-packet declaration (e.g. `AuvMeasurement`) holding its arrays.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Array name to float64 array.
+    """
     return {f.name: np.asarray(getattr(message, f.name), dtype=float) for f in _fields(type(message))}
 
 

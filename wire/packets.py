@@ -38,6 +38,7 @@ import numpy as np
 
 from rrmpc.wire import keys as _keys
 from rrmpc.wire.auth import FORGED, TAG_SIZE, KeyRing
+from rrmpc.wire.checks import is_int, is_number
 from rrmpc.wire.errors import PacketError
 
 __all__ = [
@@ -83,12 +84,8 @@ def _short(value: object, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _is_int(x: object) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
 
 
-def _is_real(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def _check_name(name: object, what: str) -> str:
@@ -121,8 +118,8 @@ def _check_meta(meta: object) -> dict[str, MetaValue]:
     out: dict[str, MetaValue] = {}
     for key, value in meta.items():
         _check_name(key, "meta")
-        if isinstance(value, bool) or _is_int(value):
-            if _is_int(value) and not -(2**63) <= value < 2**64:
+        if isinstance(value, bool) or is_int(value):
+            if is_int(value) and not -(2**63) <= value < 2**64:
                 raise PacketError(f"meta '{key}' integer out of range", "bad_meta")
         elif isinstance(value, float):
             if not math.isfinite(value):
@@ -137,7 +134,7 @@ def _check_meta(meta: object) -> dict[str, MetaValue]:
 
 
 def _check_step(k: object) -> int:
-    if not _is_int(k):
+    if not is_int(k):
         raise PacketError(f"step k must be an int, got {type(k).__name__}", "bad_field")
     if not 0 <= k <= MAX_STEP:
         raise PacketError(f"step {k} out of range", "bad_field")
@@ -145,7 +142,7 @@ def _check_step(k: object) -> int:
 
 
 def _check_t_gen(t: object) -> float:
-    if not _is_real(t):
+    if not is_number(t):
         raise PacketError(f"t_gen must be a number, got {type(t).__name__}", "bad_field")
     try:
         t = float(t)
@@ -299,7 +296,7 @@ def _check_envelope(obj: dict[str, Any], fields: tuple[str, ...], run_id: str,
     if "v" not in obj:
         raise PacketError("missing field 'v'", "missing_field")
     v = obj["v"]
-    if not _is_int(v) or v != version:
+    if not is_int(v) or v != version:
         raise PacketError(f"wrong schema version {_short(v)}", "version")
     for name in obj:
         if name not in fields:
@@ -315,7 +312,7 @@ def _decode_array(name: str, spec: object) -> np.ndarray:
     if not isinstance(spec, dict) or set(spec) != {"shape", "data"}:
         raise PacketError(f"array '{name}' is not a {{shape, data}} map", "bad_array")
     shape, data = spec["shape"], spec["data"]
-    if not isinstance(shape, list) or not all(_is_int(d) for d in shape):
+    if not isinstance(shape, list) or not all(is_int(d) for d in shape):
         raise PacketError(f"array '{name}' shape is not a list of ints", "bad_array")
     if len(shape) > MAX_NDIM:
         raise PacketError(f"array '{name}' has {len(shape)} dims (max {MAX_NDIM})", "bad_array")
@@ -438,7 +435,7 @@ def peek(raw: object, *, run_id: str, edge: str, authenticated: bool, nonce: byt
         The unverified packet.
     """
     if not authenticated:
-        return decode(raw, run_id=run_id, edge=edge, max_past_steps=None, max_bytes=max_bytes)
+        return decode(_as_bytes(raw, max_bytes), run_id=run_id, edge=edge, max_past_steps=None, max_bytes=max_bytes)
     data = _as_bytes(raw, max_bytes)
     if len(data) <= TAG_SIZE:
         raise PacketError(f"no room for a {TAG_SIZE}-byte MAC ({len(data)} bytes)", "no_mac")
@@ -461,7 +458,7 @@ def _check_plain(value: object, depth: int, budget: list[int], where: str) -> No
         raise PacketError(f"control body nested too deep at {where}", "bad_body")
     if value is None or isinstance(value, (bool, str, bytes)):
         return
-    if _is_int(value):
+    if is_int(value):
         if not -(2**63) <= value < 2**64:
             raise PacketError(f"integer out of range at {where}", "bad_body")
         return
@@ -633,4 +630,4 @@ def peek_step(raw: object, tagged: bool = False) -> int | None:
     except PacketError:
         return None
     k = obj.get("k")
-    return k if _is_int(k) and 0 <= k <= MAX_STEP else None
+    return k if is_int(k) and 0 <= k <= MAX_STEP else None

@@ -346,6 +346,20 @@ def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
 
 
 def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """The command line every role process shares: ``--run-id``, ``--log-level`` and Zenoh's options.
+
+    Parameters
+    ----------
+    prog : str
+        The program name shown in messages.
+    description : str
+        One line for ``--help``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser, for the role to add its own options to.
+    """
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("--run-id", required=True, help="run id (the orchestrator prints it)")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -354,10 +368,17 @@ def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 
 def run_role(main: Callable[[argparse.Namespace], None], parser: argparse.ArgumentParser) -> NoReturn:
-    """Run a role's main with clean signals and one-line errors.
+    """Run a role's main with clean signals and one-line errors, then exit.
 
     SIGINT/SIGTERM end the loop (via `Stop`); configuration problems exit 2 with one line;
     anything unexpected exits 1 with one line (the traceback goes to the log at DEBUG).
+
+    Parameters
+    ----------
+    main : callable
+        ``main(args)``: the role's body.
+    parser : argparse.ArgumentParser
+        Parses the process's command line into ``args``.
     """
     args = parser.parse_args()
     logging.basicConfig(level=args.log_level, format=f"%(asctime)s {parser.prog} %(levelname)s %(message)s")

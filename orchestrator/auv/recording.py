@@ -91,7 +91,7 @@ class AuvRecorder:
 
     def save(self, out_dir: Path, sample_period_s: float) -> None:
         """Write trajectory.npz (deterministic) and timing.npz (wall clock)."""
-        np.savez(out_dir / "trajectory.npz", **self.arrays(sample_period_s))
+        np.savez(out_dir / "trajectory.npz", **self.arrays(sample_period_s))  # type: ignore[arg-type]
         np.savez(out_dir / "timing.npz", solve_ms=self.solve_ms[: self.completed])
 
 

@@ -80,7 +80,7 @@ class FleetRecorder:
         return out
 
     def save(self, out_dir: Path, sample_period_s: float) -> None:
-        np.savez(out_dir / "trajectory.npz", **self.arrays(sample_period_s))
+        np.savez(out_dir / "trajectory.npz", **self.arrays(sample_period_s))  # type: ignore[arg-type]
         np.savez(out_dir / "timing.npz", solve_ms=self.solve_ms[: self.completed])
 
 
