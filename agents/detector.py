@@ -327,7 +327,8 @@ class ResidualDetector:
         zero = np.zeros(self.bounds.size)
         x = self._chain(k, zero)
         s2 = self.sigma(k) ** 2
-        return min(float(np.sum((y - self.predict(x, u, k - 1, zero)) ** 2 / s2)) for u in self.inputs.candidates(k - 1))
+        return min(float(np.sum((y - self.predict(x, u, k - 1, zero)) ** 2 / s2))
+                   for u in self.inputs.candidates(k - 1))
 
     def check(self, k: int, y: np.ndarray) -> Verdict:
         """Test measurement ``y`` of step ``k``; accepted ones become the new reference.

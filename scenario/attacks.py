@@ -195,7 +195,7 @@ class AttackPlan:
         self.seed = int(seed)
         self.edges: list[str] = list(edges)
         self.rules: list[dict] = [copy.deepcopy(r) for r in rules]
-        self.schedules: list[Any] = []
+        self.schedules: list[Schedule | Deception] = []
         self.rule_edges: list[list[str]] = []
         self._table: dict[str, np.ndarray] = {e: np.zeros(self.steps, dtype=bool)
                                               for e in self.edges}
@@ -383,12 +383,12 @@ class AttackRule:
     ----------
     edges : tuple of str
         The rule's edge selectors, as written (see the module docstring).
-    schedule : Schedule
+    schedule : Schedule or Deception
         Which steps the selected edges are jammed at (drawn per edge, seeded).
     """
 
     edges: tuple[str, ...]
-    schedule: Any  # a Schedule (DoS) or a Deception (fdi/replay/delay)
+    schedule: Schedule | Deception  # DoS timing, or an fdi/replay/delay action with its timing
 
     @classmethod
     def from_rule(cls, rule: dict[str, Any], n: int | None = None) -> "AttackRule":

@@ -23,7 +23,14 @@ from typing import Any
 from rrmpc.scenario.attacks import ATTACK_SPEC, AttackPlan, AttackRule, check_selectors
 from rrmpc.scenario.auv import AuvConfig
 from rrmpc.scenario.checks import REQUIRED, Spec, choice, table, validate_table
-from rrmpc.scenario.common import DETECTION_SPEC, REALTIME_SPEC, DetectionConfig, RealtimeConfig, RunConfig, scenario_spec
+from rrmpc.scenario.common import (
+    DETECTION_SPEC,
+    REALTIME_SPEC,
+    DetectionConfig,
+    RealtimeConfig,
+    RunConfig,
+    scenario_spec,
+)
 from rrmpc.scenario.fleet import FleetConfig
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema

@@ -333,3 +333,28 @@ def test_detector_off_is_bit_identical():
     with tempfile.TemporaryDirectory() as tmp:
         m = run_in_process(base).finish(Path(tmp), 0.0)
     assert "detection" not in m and "attacked_steps_by_kind" not in m  # metrics.json keeps its keys
+
+
+@pytest.mark.slow
+def test_distributed_deception_run_is_bit_identical_to_in_process(tmp_path):
+    import json
+
+    from rrmpc.scenario import dump_toml
+    from runs import assert_identical, load_npz, rrmpc
+
+    when = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}
+    rules = [{"edges": ["veh/3->1"], "kind": "fdi", "mode": "bias", "magnitude": 0.2, "components": [0], "when": when},
+             {"edges": ["veh/1/sc"], "kind": "replay", "delay_steps": 3, "restamp": True, "when": when},
+             {"edges": ["veh/2/ca"], "kind": "delay", "delay_steps": 2, "when": when},
+             {"edges": ["veh/4/sc"], "kind": "replay", "delay_steps": 1, "when": when}]
+    scn = scenario("fleet-thesis", rules, detection=True, steps=40)
+    path = tmp_path / "deception.toml"
+    path.write_text(dump_toml(scn.data))
+    out = tmp_path / "run"
+    r = rrmpc("run", str(path), "--out", str(out), "--no-figures", "--quiet", timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert_identical(load_npz(out / "trajectory.npz"), run_in_process(scn).arrays())
+    applied = json.loads((out / "attacks.json").read_text())["applied"]
+    # a replay with nothing recorded d steps back (k < d + 1) drops the fresh packet
+    assert {a["action"] for a in applied} == {"forward", "fdi", "replay", "hold", "drop"}
+    assert any(a.get("released") for a in applied)

@@ -6,8 +6,8 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
+from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import log_startup_warnings
 from rrmpc.attacker.core import AttackerCore
