@@ -56,6 +56,7 @@ from rrmpc.scenario.schedules import (
     DECEPTION_KINDS,
     Deception,
     FrequencyDurationSchedule,
+    Schedule,
     run_lengths,
     schedule_from_dict,
 )
