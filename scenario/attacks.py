@@ -245,7 +245,9 @@ class AttackPlan:
         if a is None or not is_integer(k) or not 0 <= k < self.steps or a[k] < 0:
             return None
         r = int(a[k])
-        return r, self.schedules[r]
+        action = self.schedules[r]
+        assert isinstance(action, Deception)  # _rule_at holds only the deception rules
+        return r, action
 
     def kind_at(self, edge: str, k: int) -> str | None:
         """The attack kind at ``k`` on ``edge``: "dos", "fdi", "replay", "delay", or None (clean)."""
