@@ -43,7 +43,7 @@ from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
-from rrmpc.scenario import Scenario, attack_plan_from_scenario
+from rrmpc.scenario import Scenario
 from rrmpc.wire.auth import KeyRing, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
@@ -141,7 +141,7 @@ class Orchestrator:
         self.tls_hosts = tuple(tls_hosts)
         self.secrets: RunSecrets | None = None
         self._temporary_secrets: tempfile.TemporaryDirectory[str] | None = None
-        self.phase_timeout_s = (float(scn.data["realtime"]["phase_timeout_s"]) if phase_timeout_s is None
+        self.phase_timeout_s = (scn.realtime.phase_timeout_s if phase_timeout_s is None
                                 else phase_timeout_s)
         # A per-run secret on every role's command line and in the scenario reply: a role
         # joins only the run it was started for (not another run reusing the id and port).
@@ -150,7 +150,7 @@ class Orchestrator:
         self.roles = self.layout.roles
         self.alive: set[str] = set()
         self.children: dict[str, subprocess.Popen[bytes]] = {}
-        self.plan = attack_plan_from_scenario(scn.data)
+        self.plan = scn.attack_plan()
         self.sink = self.system.sink(scn)
         self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
         self.events: EventLog | None = None
@@ -191,7 +191,7 @@ class Orchestrator:
                 if self.scn.clock == "lockstep":
                     conductor.run_lockstep(self._wait, self.phase_timeout_s)
                 else:
-                    conductor.run_realtime(self._pump, self._wait, self.scn.data["realtime"]["deadline_fraction"])
+                    conductor.run_realtime(self._pump, self._wait, self.scn.realtime.deadline_fraction)
             except RunError as exc:
                 failure = exc
             except KeyboardInterrupt:
@@ -276,7 +276,7 @@ class Orchestrator:
 
     def _await_ready(self) -> None:
         assert self.conductor is not None and self.events is not None
-        timeout = self.scn.data["realtime"]["startup_timeout_s"]
+        timeout = self.scn.realtime.startup_timeout_s
         if self.launch != "local":
             timeout = max(timeout, 300.0)
         self._wait(self.conductor.all_ready, "every role to be ready", timeout)

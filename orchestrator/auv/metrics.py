@@ -31,7 +31,7 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
         "system": "auv",
         "scenario": scn.name,
         "method": scn.method,
-        "formulation": "tau" if scn.method == "proposed-tau" else scn.auv["formulation"],
+        "formulation": "tau" if scn.method == "proposed-tau" else scn.auv_config.formulation,
         "seed": scn.seed,
         "steps": int(len(arrays["source"])),
         "attacked_steps": int(attacked.sum()),

@@ -100,8 +100,9 @@ class AuvSink:
 
     def __init__(self, scn: Any) -> None:
         self.scn = scn
-        self.dt = scn.auv["sample_period_s"]
-        self.rec = AuvRecorder(scn.steps, np.array(scn.auv["initial_state"]), scn.auv["mpc"]["horizon_steps"])
+        auv = scn.auv_config
+        self.dt = auv.sample_period_s
+        self.rec = AuvRecorder(scn.steps, np.array(auv.initial_state), auv.mpc.horizon_steps)
         self.late_packets = 0
         self.stale_packets = 0
         from rrmpc.orchestrator.detection_metrics import DetectionLog

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 from rrmpc.agents.build import auv_controller_from_scenario
 from rrmpc.agents.detector import auv_detector_from_scenario
@@ -15,7 +14,7 @@ from rrmpc.orchestrator.auv.recording import AuvSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import AuvPlantCore, auv_plant_from_scenario
 from rrmpc.plant.node import PlantNode
-from rrmpc.scenario import attack_plan_from_scenario
+from rrmpc.scenario import Scenario, attack_plan_from_scenario
 from rrmpc.scenario.auv import AUV_SYSTEM
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT
 from rrmpc.wire.runtime import Node, RoleRuntime
@@ -30,7 +29,7 @@ class AuvSystem:
     schema = AUV_SYSTEM
     headline = "pos_rmse_m"
 
-    def layout(self, scn: Any) -> Layout:
+    def layout(self, scn: Scenario) -> Layout:
         return Layout(
             roles=(ROLE_PLANT, ROLE_CONTROLLER_AUV, ROLE_ATTACKER),
             phases=(("sense", (ROLE_PLANT,)), ("control", (ROLE_CONTROLLER_AUV,)), ("actuate", (ROLE_PLANT,))),
@@ -38,23 +37,23 @@ class AuvSystem:
             senders={AUV_SC: ROLE_PLANT, AUV_CA: ROLE_CONTROLLER_AUV},
         )
 
-    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
+    def build_node(self, role: str, rt: RoleRuntime, scn: Scenario) -> Node:
         if role == ROLE_PLANT:
-            return PlantNode(rt, AuvPlantCore(*auv_plant_from_scenario(scn.data)))
+            return PlantNode(rt, AuvPlantCore(*auv_plant_from_scenario(scn)))
         if role == ROLE_ATTACKER:
-            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn.data)))
+            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn)))
         if role == ROLE_CONTROLLER_AUV:
-            return AuvControllerNode(rt, auv_controller_from_scenario(scn.data), scn.auv["sample_period_s"],
+            return AuvControllerNode(rt, auv_controller_from_scenario(scn), scn.auv_config.sample_period_s,
                                      realtime=scn.clock == "realtime", detector=auv_detector_from_scenario(scn))
         raise ValueError(f"unknown role {role!r} of an AUV run")
 
-    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
         """The AUV has no start-up findings of its own."""
 
-    def sink(self, scn: Any) -> AuvSink:
+    def sink(self, scn: Scenario) -> AuvSink:
         return AuvSink(scn)
 
-    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+    def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         from rrmpc.orchestrator.auv.figures import compare_figures  # the plotting stack only when asked
 
         compare_figures(scn, runs, out_dir)

@@ -139,13 +139,13 @@ class FleetSink:
 
     def __init__(self, scn: Any) -> None:
         from rrmpc.agents.build import fleet_designs
-        from rrmpc.scenario import edges_of
 
         self.scn = scn
-        self.dt = scn.data["fleet"]["sample_period_s"]
-        x0 = np.array([v["initial_state"] for v in scn.data["fleet"]["vehicles"]], dtype=float)
-        self.rec = FleetRecorder(scn.steps, x0, edges_of(scn.data))
-        self.designs = fleet_designs(scn.data)
+        fleet = scn.fleet_config
+        self.dt = fleet.sample_period_s
+        x0 = np.array([v.initial_state for v in fleet.vehicles], dtype=float)
+        self.rec = FleetRecorder(scn.steps, x0, list(scn.edges))
+        self.designs = fleet_designs(fleet)
         self.late_packets = 0
         self.stale_packets = 0
         from rrmpc.orchestrator.detection_metrics import DetectionLog

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
 from rrmpc.agents.detector import vehicle_detector_from_scenario
@@ -16,7 +16,7 @@ from rrmpc.orchestrator.fleet.recording import FleetSink
 from rrmpc.orchestrator.system import Layout
 from rrmpc.plant.build import FleetPlantCore, fleet_plant_from_scenario
 from rrmpc.plant.node import PlantNode
-from rrmpc.scenario import attack_plan_from_scenario
+from rrmpc.scenario import Scenario, VehicleConfig, attack_plan_from_scenario
 from rrmpc.scenario.fleet import FLEET_SYSTEM
 from rrmpc.wire.keys import (
     MODE_PREFIX,
@@ -29,9 +29,9 @@ from rrmpc.wire.keys import (
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 
-def _listeners(vehicles: list[dict[str, Any]], i: int) -> list[int]:
+def _listeners(vehicles: Sequence[VehicleConfig], i: int) -> list[int]:
     """The agents that receive from agent i (those with i in their N_j)."""
-    return [j for j, veh in enumerate(vehicles, start=1) if i in veh["neighbors"]]
+    return [j for j, veh in enumerate(vehicles, start=1) if i in veh.neighbors]
 
 
 class FleetSystem:
@@ -44,8 +44,8 @@ class FleetSystem:
     schema = FLEET_SYSTEM
     headline = "ds_mean_m"
 
-    def layout(self, scn: Any) -> Layout:
-        vehicles = scn.data["fleet"]["vehicles"]
+    def layout(self, scn: Scenario) -> Layout:
+        vehicles = scn.fleet_config.vehicles
         controllers = tuple(vehicle_controller_role(i) for i in range(1, len(vehicles) + 1))
         receivers: dict[str, tuple[str, ...]] = {}
         senders: dict[str, str] = {}
@@ -55,7 +55,7 @@ class FleetSystem:
             senders[vehicle_edge(i, "sc")] = ROLE_PLANT
             receivers[vehicle_edge(i, "ca")] = (ROLE_PLANT,)
             senders[vehicle_edge(i, "ca")] = me
-            for j in veh["neighbors"]:
+            for j in veh.neighbors:
                 receivers[neighbour_edge(j, i)] = (me,)
                 senders[neighbour_edge(j, i)] = vehicle_controller_role(j)
             receivers[MODE_PREFIX + me] = tuple(c for c in controllers if c != me)
@@ -67,38 +67,38 @@ class FleetSystem:
             senders=senders,
         )
 
-    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
-        fleet = scn.data["fleet"]
+    def build_node(self, role: str, rt: RoleRuntime, scn: Scenario) -> Node:
+        fleet = scn.fleet_config
         if role == ROLE_PLANT:
-            plant, buffers = fleet_plant_from_scenario(scn.data)
-            return PlantNode(rt, FleetPlantCore(plant, buffers, fleet["sample_period_s"]))
+            plant, buffers = fleet_plant_from_scenario(scn)
+            return PlantNode(rt, FleetPlantCore(plant, buffers, fleet.sample_period_s))
         if role == ROLE_ATTACKER:
-            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn.data)))
+            return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn)))
         i = self._agent(role, scn)
-        vehicles = fleet["vehicles"]
-        controller = vehicle_controller_from_scenario(scn.data, i, vehicle_design_of(scn.data, i))
+        vehicles = fleet.vehicles
+        controller = vehicle_controller_from_scenario(scn, i, vehicle_design_of(scn, i))
         roles = [vehicle_controller_role(j) for j in range(1, len(vehicles) + 1)]
-        return VehicleControllerNode(rt, controller, i, roles, vehicles[i - 1]["neighbors"], _listeners(vehicles, i),
-                                     fleet["sample_period_s"], realtime=scn.clock == "realtime",
+        return VehicleControllerNode(rt, controller, i, roles, list(vehicles[i - 1].neighbors), _listeners(vehicles, i),
+                                     fleet.sample_period_s, realtime=scn.clock == "realtime",
                                      detector=vehicle_detector_from_scenario(scn, i))
 
-    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
         """Every vehicle controller logs the theorem conditions its design fails (agents.theory)."""
         if role not in (ROLE_PLANT, ROLE_ATTACKER):
             i = self._agent(role, scn)
-            log_startup_warnings(scn.data, i, vehicle_design_of(scn.data, i), log)
+            log_startup_warnings(scn, i, vehicle_design_of(scn, i), log)
 
-    def sink(self, scn: Any) -> FleetSink:
+    def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)
 
-    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+    def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         from rrmpc.orchestrator.fleet.figures import fleet_compare_figures  # the plotting stack only when asked
 
         fleet_compare_figures(scn, runs, out_dir)
 
     @staticmethod
-    def _agent(role: str, scn: Any) -> int:
-        m = len(scn.data["fleet"]["vehicles"])
+    def _agent(role: str, scn: Scenario) -> int:
+        m = scn.fleet_config.size
         for i in range(1, m + 1):
             if role == vehicle_controller_role(i):
                 return i
