@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,33 +53,42 @@ class StepBook:
 
     actions: dict[tuple[str, int], str] = field(default_factory=dict)
 
-    def _verdicts(self, channel: str, k: int, may_reject: bool = True) -> bool:
-        """Every receiver of `channel` acknowledged stamp k (or, if `may_reject`, rejected it)."""
-        return all((channel, k, r) in self.received or (may_reject and (channel, k, r) in self.rejected)
-                   for r in self.layout.receivers.get(channel, ()))
+    def _unverdicted(self, channel: str, k: int, may_reject: bool = True) -> Iterator[str]:
+        """The receivers of `channel` that neither acknowledged stamp k nor (if `may_reject`) rejected it."""
+        for r in self.layout.receivers.get(channel, ()):
+            if (channel, k, r) not in self.received and not (may_reject and (channel, k, r) in self.rejected):
+                yield r
 
-    def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
-        """Every role reported the phase done, every packet it sent on an attackable edge has
-        the attacker's decision, and every delivered packet was acknowledged by its receivers."""
+    def _gaps(self, k: int, phase: str, roles: tuple[str, ...]) -> Iterator[tuple[str, str]]:
+        """What keeps step k's phase open, as (role, what it has not reported yet), lazily."""
         for role in roles:
             body = self.done.get((role, k, phase))
             if body is None:
-                return False
+                yield role, f"no '{phase}' report"
+                continue
             for channel, sent in body.get("sent", {}).items():
                 if not sent:
                     continue
                 if self.layout.attackable(channel):
                     forwarded = self.decisions.get((channel, k))
                     if forwarded is None:
-                        return False
-                    if not all(self._verdicts(channel, kr) for kr in self.released.get((channel, k), ())):
-                        return False
+                        yield ROLE_ATTACKER, f"no decision on {channel}"
+                        continue
+                    for kr in self.released.get((channel, k), ()):
+                        for r in self._unverdicted(channel, kr):
+                            yield r, f"no verdict on {channel} step {kr}"
                     if not forwarded:
                         continue
                 # Genuine bytes must be received; a tampered packet may be rejected by its receivers.
-                if not self._verdicts(channel, k, self.actions.get((channel, k), "forward") != "forward"):
-                    return False
-        return True
+                may_reject = self.actions.get((channel, k), "forward") != "forward"
+                for r in self._unverdicted(channel, k, may_reject):
+                    yield r, f"no receipt of {channel}"
+
+    def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
+        """Every role reported the phase done, every packet it sent on an attackable edge has
+        the attacker's decision, and every delivered packet was acknowledged by its receivers
+        (or, if the proxy tampered with it, rejected)."""
+        return next(self._gaps(k, phase, roles), None) is None
 
     def waiting_on(self, k: int, phase: str, roles: tuple[str, ...]) -> list[str]:
         """Who keeps step k's phase open: each role with what it has not reported yet.
@@ -99,24 +108,8 @@ class StepBook:
             ``"<role> (<what is missing>)"`` entries, empty once `phase_complete` holds.
         """
         missing: dict[str, list[str]] = {}
-        for role in roles:
-            body = self.done.get((role, k, phase))
-            if body is None:
-                missing.setdefault(role, []).append(f"no '{phase}' report")
-                continue
-            for channel, sent in body.get("sent", {}).items():
-                if not sent:
-                    continue
-                if self.layout.attackable(channel):
-                    forwarded = self.decisions.get((channel, k))
-                    if forwarded is None:
-                        missing.setdefault(ROLE_ATTACKER, []).append(f"no decision on {channel}")
-                        continue
-                    if not forwarded:
-                        continue
-                for receiver in self.layout.receivers.get(channel, ()):
-                    if (channel, k, receiver) not in self.received:
-                        missing.setdefault(receiver, []).append(f"no receipt of {channel}")
+        for role, what in self._gaps(k, phase, roles):
+            missing.setdefault(role, []).append(what)
         return [f"{role} ({', '.join(what)})" for role, what in missing.items()]
 
     def has_reported(self, role: str, k: int, phase: str) -> bool:

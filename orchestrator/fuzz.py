@@ -181,6 +181,7 @@ def build_targets(scenarios: tuple[str, ...] = SCENARIOS) -> list[Target]:
         for role in layout.roles:
             bus = FuzzBus()
             rt = RoleRuntime(role, IN_PROCESS_RUN_ID, bus)
+            rt.steps = scn.steps
             node = system.build_node(role, rt, scn)
             targets.append(_node_target(f"{scn.system}/{role}", scn, rt, node, bus, layout.roles))
         bus = FuzzBus()

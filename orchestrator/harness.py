@@ -51,6 +51,7 @@ def run_in_process(scn: Scenario) -> Sink:
     runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus, ring=rings[role] if rings else None)
                 for role in layout.roles]
     for rt in runtimes:
+        rt.steps = scn.steps
         system.build_node(rt.role, rt, scn)
         rt.ready()
 

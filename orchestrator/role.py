@@ -127,6 +127,7 @@ def main(args: argparse.Namespace) -> None:
         if args.role not in roles:
             raise ValueError(f"role {args.role} is not part of this '{scn.system}' run (roles: {', '.join(roles)})")
         system.startup_checks(args.role, scn, logging.getLogger(f"rrmpc.{args.role}"))
+        rt.steps = scn.steps
         system.build_node(args.role, rt, scn)
         rt.ready()
         rt.serve()

@@ -132,10 +132,6 @@ def test_conductor_drops_an_unhashable_phase() -> None:
                True)
 
 
-@pytest.mark.xfail(strict=False, reason="wire/runtime.py: a tick's k is checked >= 0 but not <= the packet "
-                                        "range (MAX_STEP), so k = 2**63 runs a step whose send raises "
-                                        "PacketError out of the clock handler, and advances the controllers' "
-                                        "step past every genuine packet")
 @pytest.mark.parametrize("name", ["auv/plant", "auv/controller/auv", "fleet/plant", "fleet/controller/veh/1"])
 @pytest.mark.parametrize("k", [10**15, 2**63, 2**64 - 1])
 def test_clock_tick_beyond_the_packet_range_is_dropped(name: str, k: int) -> None:

@@ -40,7 +40,17 @@ from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus, Handler, ZenohBus
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
-from rrmpc.wire.packets import DataPacket, DropCounter, Shape, decode, decode_control, encode, encode_control, peek_step
+from rrmpc.wire.packets import (
+    MAX_STEP,
+    DataPacket,
+    DropCounter,
+    Shape,
+    decode,
+    decode_control,
+    encode,
+    encode_control,
+    peek_step,
+)
 from rrmpc.wire.session import add_zenoh_args
 
 log = logging.getLogger("rrmpc.role")
@@ -81,6 +91,7 @@ class RoleRuntime:
         self.drops = DropCounter(logger=logging.getLogger(f"rrmpc.{role}"))
         self.finished = False  # set by the node on the clock's "stop"
         self.newest: dict[str, int] = {}  # per data edge: the newest step accepted (freshness)
+        self.steps: int | None = None  # the run's length once known: a tick beyond it is dropped
         self._owned: ZenohBus | None = None
 
     @classmethod
@@ -272,6 +283,8 @@ class RoleRuntime:
             sender = self._sender_of(key) if self.ring is not None else None
             kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=sender)
             _check_clock_body(kind, body)
+            if kind == "tick" and self.steps is not None and body["k"] >= self.steps:
+                raise PacketError(f"tick for step {body['k']} beyond the run's {self.steps} steps", "bad_body")
         except PacketError as exc:
             self.drops.drop(key, exc)
             # Every role hears the clock: reporting each drop would multiply a flood onto the
@@ -334,7 +347,7 @@ def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
     """Raise ``PacketError`` if a "tick" or "stop" body is malformed (other kinds pass)."""
     if kind == "tick":
         k, phase = body.get("k"), body.get("phase")
-        if not isinstance(k, int) or isinstance(k, bool) or k < 0:
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= MAX_STEP:
             raise PacketError(f"tick with a bad step k {k!r:.40}", "bad_body")
         if phase not in TICK_PHASES:
             raise PacketError(f"tick with an unknown phase {phase!r:.40}", "bad_body")

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from rrmpc.orchestrator.sink import RecordSink
+from rrmpc.scenario import Scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_CONTROLLER_AUV, ROLE_PLANT
 from rrmpc.wire.messages import AUV_CONTROL_STATUS, AuvActuationRecord, AuvControlRecord, from_wire
 
@@ -95,23 +97,22 @@ class AuvRecorder:
         np.savez(out_dir / "timing.npz", solve_ms=self.solve_ms[: self.completed])
 
 
-class AuvSink:
-    """Turns the per-step reports of the AUV roles into the AuvRecorder (runner side)."""
+class AuvSink(RecordSink):
+    """Turns the per-step reports of the AUV roles into the AuvRecorder (runner side).
 
-    def __init__(self, scn: Any) -> None:
-        self.scn = scn
+    Parameters
+    ----------
+    scn : Scenario
+        An AUV scenario.
+    """
+
+    actuation_record = AuvActuationRecord
+    control_record = AuvControlRecord
+
+    def __init__(self, scn: Scenario) -> None:
         auv = scn.auv_config
-        self.dt = auv.sample_period_s
-        self.rec = AuvRecorder(scn.steps, np.array(auv.initial_state), auv.mpc.horizon_steps)
-        self.late_packets = 0
-        self.stale_packets = 0
-        from rrmpc.orchestrator.detection_metrics import DetectionLog
-
-        self.detection = DetectionLog(scn.steps)  # the controller's residual verdicts (metrics only)
-
-    @property
-    def completed(self) -> int:
-        return self.rec.completed
+        super().__init__(scn, auv.sample_period_s,
+                         AuvRecorder(scn.steps, np.array(auv.initial_state), auv.mpc.horizon_steps))
 
     def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
         """Step k from the phase reports `done[(role, phase)]` and the channels dropped at k."""
@@ -128,19 +129,6 @@ class AuvSink:
         return {"x": self.rec.x[k + 1], "F_applied": act.F_applied, "source": act.source,
                 "saturated": act.saturated, "sc_jammed": AUV_SC in dropped, "ca_jammed": AUV_CA in dropped,
                 "control": {kk: v for kk, v in (raw or {}).items() if kk != "torque_sequence"}}
-
-    def check(self, phase: str, body: dict[str, Any]) -> None:
-        """The AUV's records: the plant's actuation, the controller's control record (or none)."""
-        if phase == "actuate":
-            from_wire(AuvActuationRecord, body.get("record"))
-        elif phase == "control" and body.get("control") is not None:
-            from_wire(AuvControlRecord, body["control"])
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return self.rec.arrays(self.dt)
-
-    def solve_ms(self) -> np.ndarray:
-        return self.rec.solve_ms[: self.rec.completed]
 
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from rrmpc.orchestrator.sink import RecordSink
+from rrmpc.scenario import Scenario
 from rrmpc.wire.keys import ROLE_PLANT, vehicle_controller_role
 from rrmpc.wire.messages import FleetActuationRecord, VehicleControlRecord, from_wire
 
@@ -134,27 +136,28 @@ def fleet_metrics(scn: Any, arrays: dict[str, np.ndarray], solve_ms: np.ndarray,
     }
 
 
-class FleetSink:
-    """Turns the per-step reports of the fleet roles into the FleetRecorder (runner side)."""
+class FleetSink(RecordSink):
+    """Turns the per-step reports of the fleet roles into the FleetRecorder (runner side).
 
-    def __init__(self, scn: Any) -> None:
+    Parameters
+    ----------
+    scn : Scenario
+        A fleet scenario.
+    """
+
+    actuation_record = FleetActuationRecord
+    control_record = VehicleControlRecord
+
+    def __init__(self, scn: Scenario) -> None:
         from rrmpc.agents.build import fleet_designs
 
-        self.scn = scn
         fleet = scn.fleet_config
-        self.dt = fleet.sample_period_s
         x0 = np.array([v.initial_state for v in fleet.vehicles], dtype=float)
-        self.rec = FleetRecorder(scn.steps, x0, list(scn.edges))
+        super().__init__(scn, fleet.sample_period_s, FleetRecorder(scn.steps, x0, list(scn.edges)))
         self.designs = fleet_designs(fleet)
-        self.late_packets = 0
-        self.stale_packets = 0
-        from rrmpc.orchestrator.detection_metrics import DetectionLog
 
-        self.detection = DetectionLog(scn.steps)  # the controllers' residual verdicts (metrics only)
-
-    @property
-    def completed(self) -> int:
-        return self.rec.completed
+    def sizes(self) -> dict[str, int]:
+        return {"m": self.rec.m}
 
     def record(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> dict[str, Any]:
         act = from_wire(FleetActuationRecord, done[(ROLE_PLANT, "actuate")]["record"], {"m": self.rec.m})
@@ -169,19 +172,6 @@ class FleetSink:
         self.stale_packets = act.stale_packets
         return {"x": self.rec.x[k + 1], "T_applied": act.T_applied, "mode": self.rec.mode[k],
                 "dropped": sorted(dropped)}
-
-    def check(self, phase: str, body: dict[str, Any]) -> None:
-        """The fleet's records: the plant's actuation of all m vehicles, each controller's record."""
-        if phase == "actuate":
-            from_wire(FleetActuationRecord, body.get("record"), {"m": self.rec.m})
-        elif phase == "control" and body.get("control") is not None:
-            from_wire(VehicleControlRecord, body["control"])
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return self.rec.arrays(self.dt)
-
-    def solve_ms(self) -> np.ndarray:
-        return self.rec.solve_ms[: self.rec.completed]
 
     def progress_fields(self) -> dict[str, int]:
         n = self.rec.completed
