@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from rrmpc.scenario import SYSTEMS as SCENARIO_SYSTEMS
-from rrmpc.scenario import SystemSchema, register_system
+from rrmpc.scenario import Scenario, SystemSchema, register_system
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import MODE_PREFIX
 from rrmpc.wire.runtime import Node, RoleRuntime
@@ -109,19 +109,19 @@ class System(Protocol):
     summary_keys: tuple[str, ...]
     headline: str
 
-    def layout(self, scn: Any) -> Layout:
+    def layout(self, scn: Scenario) -> Layout:
         """The roles and lockstep phases of a run of ``scn``."""
 
-    def build_node(self, role: str, rt: RoleRuntime, scn: Any) -> Node:
+    def build_node(self, role: str, rt: RoleRuntime, scn: Scenario) -> Node:
         """The node of ``role`` for ``scn``, wired to ``rt`` (any bus)."""
 
-    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
+    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
         """Findings a role process reports once at start (e.g. theorem conditions)."""
 
-    def sink(self, scn: Any) -> Sink:
+    def sink(self, scn: Scenario) -> Sink:
         """A fresh recording of a run of ``scn``."""
 
-    def figures(self, scn: Any, runs: dict[str, Path], out_dir: Path) -> None:
+    def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         """The figures of one run, or of several methods overlaid, into ``out_dir``."""
 
 
@@ -173,7 +173,7 @@ def register(system: System) -> None:
     systems[system.name] = system
 
 
-def system_of(scn: Any) -> System:
+def system_of(scn: Scenario) -> System:
     """The system that runs scenario ``scn``.
 
     Parameters

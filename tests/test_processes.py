@@ -37,6 +37,19 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return outs[0], outs[1]
 
 
+@pytest.mark.parametrize("scenario, method", [("auv-nominal", "proposed"), ("auv-short-dos", "standard"),
+                                              ("auv-long-dos", "proposed-tau")])
+def test_every_auv_scenario_runs_the_same_over_zenoh_and_in_memory(scenario: str, method: str,
+                                                                   tmp_path: Path) -> None:
+    """The same nodes on the Zenoh bus (separate processes) and on the memory bus (one process)."""
+    res = rrmpc("run", scenario, "--method", method, "--steps", "40", "--out", str(tmp_path / "d"), "--no-figures",
+                "--quiet")
+    assert res.returncode == 0, res.stderr
+    scn = load_scenario(scenario).with_overrides(steps=40, method=method)
+    np.savez(tmp_path / "m.npz", **run_in_process(scn).arrays())
+    assert_identical(load_npz(tmp_path / "d" / "trajectory.npz"), load_npz(tmp_path / "m.npz"))
+
+
 def test_lockstep_runs_are_bit_identical(two_runs: tuple[Path, Path]) -> None:
     a, b = two_runs
     assert_identical(load_npz(a / "trajectory.npz"), load_npz(b / "trajectory.npz"))
