@@ -1,4 +1,4 @@
-"""`rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N --seed S]`: issue 4.
+"""`rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N --seed S]`: the theory of chapter 3.
 
 1. The design table: every quantity of chapter 3 per vehicle beside the thesis's printed
    value, and pass/fail of every condition (agents.theory.check_conditions, the same
