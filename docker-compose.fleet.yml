@@ -22,15 +22,18 @@ services:
     init: true
     hostname: orchestrator
     command: >-
-      rrmpc run fleet-thesis --method ${METHOD:-proposed}
+      compose-orchestrator rrmpc run fleet-thesis --method ${METHOD:-proposed}
       --launch external --run-id compose-fleet
-      --listen tcp/0.0.0.0:7447 --out /runs/${OUT:-compose-fleet}
+      --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
+      --out /runs/${OUT:-compose-fleet/@UTC@}
     volumes:
       - ./runs:/runs
+      - secrets:/secrets
     networks:
       - rrmpc
-    # Healthy once its Zenoh router accepts TCP connections; only then do the
-    # roles start and connect.
+    # Healthy once its Zenoh router accepts TCP connections (TLS comes after
+    # the TCP handshake); it listens only after writing every role's files to
+    # /secrets, so the roles start on this run's credentials.
     healthcheck:
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 1).close()"]
       interval: 1s
@@ -43,7 +46,9 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role plant --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -56,7 +61,9 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -69,7 +76,9 @@ services:
     pull_policy: never
     init: true
     hostname: veh1
-    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -82,7 +91,9 @@ services:
     pull_policy: never
     init: true
     hostname: veh2
-    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -95,7 +106,9 @@ services:
     pull_policy: never
     init: true
     hostname: veh3
-    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -108,13 +121,22 @@ services:
     pull_policy: never
     init: true
     hostname: veh4
-    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --run-id compose-fleet --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
       orchestrator:
         condition: service_healthy
     stop_grace_period: 5s
+
+volumes:
+  # This run's CA certificate, each role's certificate, key, Zenoh config and
+  # key ring, and the run nonce: emptied and rewritten by the orchestrator at
+  # every start (compose-orchestrator), read-only in the roles, removed by
+  # compose-demo.sh's `down --volumes`.
+  secrets:
 
 networks:
   # Private: the containers reach each other by service name and nothing else.

@@ -19,15 +19,18 @@ services:
     init: true
     hostname: orchestrator
     command: >-
-      rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
+      compose-orchestrator rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
       --launch external --run-id compose
-      --listen tcp/0.0.0.0:7447 --out /runs/${OUT:-compose}
+      --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
+      --out /runs/${OUT:-compose/@UTC@}
     volumes:
       - ./runs:/runs
+      - secrets:/secrets
     networks:
       - rrmpc
-    # Healthy once its Zenoh router accepts TCP connections; only then do the
-    # roles start and connect.
+    # Healthy once its Zenoh router accepts TCP connections (TLS comes after
+    # the TCP handshake); it listens only after writing every role's files to
+    # /secrets, so the roles start on this run's credentials.
     healthcheck:
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 1).close()"]
       interval: 1s
@@ -40,7 +43,9 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -53,7 +58,9 @@ services:
     pull_policy: never
     init: true
     hostname: controller
-    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -66,13 +73,22 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
       orchestrator:
         condition: service_healthy
     stop_grace_period: 5s
+
+volumes:
+  # This run's CA certificate, each role's certificate, key, Zenoh config and
+  # key ring, and the run nonce: emptied and rewritten by the orchestrator at
+  # every start (compose-orchestrator), read-only in the roles, removed by
+  # compose-demo.sh's `down --volumes`.
+  secrets:
 
 networks:
   # Private: the containers reach each other by service name and nothing else.

@@ -31,6 +31,9 @@ RUN pip install --no-cache-dir --no-index --no-deps --no-build-isolation /tmp/sr
  && pip check \
  && pip freeze --all > /opt/rrmpc/requirements.lock \
  && python -c "import zenoh, casadi, numpy, msgpack, matplotlib, rrmpc.agents, rrmpc.models, rrmpc.plant, rrmpc.attacker, rrmpc.orchestrator, rrmpc.scenario, rrmpc.wire"
+# The orchestrator service's entry point in the compose demos (fresh secrets
+# volume and run nonce per run; docker/README.md).
+COPY compose-orchestrator.sh /usr/local/bin/compose-orchestrator
 # Last, so a new revision changes only metadata. The image has no git, so
 # the revision is handed in: build-image.sh passes `git rev-parse HEAD`
 # (+"-dirty" when the sources differ from it).

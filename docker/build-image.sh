@@ -4,7 +4,8 @@
 #   2. wheels of the project's dependencies (read from pyproject.toml) for the
 #      base image's platform (CPython 3.11, manylinux x86_64) into
 #      docker/context/wheels, from PyPI through pip,
-#   3. the project's source into docker/context/src,
+#   3. the project's source into docker/context/src (and the compose demos'
+#      orchestrator entry point, docker/compose-orchestrator.sh),
 #   4. docker build -f docker/Dockerfile docker/context.
 #
 #   IMAGE=...      image name (default rrmpc:latest)
@@ -64,13 +65,14 @@ done
 find "$ctx/src" \( -name __pycache__ -o -name '*.pyc' \) -prune -exec rm -rf {} +
 
 cp "$here/slim-venv.py" "$ctx/slim-venv.py"
+cp "$here/compose-orchestrator.sh" "$ctx/compose-orchestrator.sh"
 
 # Keep the rootfs cache out of what is sent to the daemon.
 printf '%s\n' 'rootfs-*' 'rootfs.*' 'debootstrap.log' 'wheels/.stamp' >"$ctx/.dockerignore"
 
 # --- 4. image ----------------------------------------------------------------
 rev="$(git -C "$root" rev-parse HEAD 2>/dev/null || echo unknown)"
-if [[ -n "$(git -C "$root" status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml 2>/dev/null)" ]]; then
+if [[ -n "$(git -C "$root" status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml docker/compose-orchestrator.sh 2>/dev/null)" ]]; then
     rev="$rev-dirty"
 fi
 old_id="$(docker image inspect -f '{{.Id}}' "$image" 2>/dev/null || true)"

@@ -28,7 +28,19 @@
 #   COMPOSE_PROJECT_NAME default above
 #   COMPOSE_TIMEOUT=s    give up after this long (default 3600)
 #   ROLE_GRACE=s         see above (default 30)
-#   KEEP=1               leave the stopped containers for inspection (no down)
+#   KEEP=1               leave the stopped containers (and the secrets volume) for
+#                        inspection (no down)
+#   OUTSIDER=0           skip the outsider probe (default 1: once the roles run,
+#                        docker/compose-outsider.sh tries to join from a container
+#                        that is none of them; the demo fails if it gets in)
+#   HOST_CHECK=0         skip the host comparison (default 1 when .venv/bin/rrmpc
+#                        exists: the run's scenario.toml is run again on the host
+#                        with --in-process and every array of trajectory.npz must
+#                        be equal, NaNs included)
+#
+# The secrets volume (this run's CA, certificates, Zenoh configs, key rings and
+# run nonce; docker/compose-orchestrator.sh fills it afresh at every start) is
+# removed with the containers (`down --volumes`).
 set -euo pipefail
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -67,11 +79,11 @@ mkdir -p runs   # bind-mounted at /runs; created here so it is not made by the d
 logs_pid=
 cleanup() {
     [[ -n "$logs_pid" ]] && kill "$logs_pid" 2>/dev/null || true
-    if [[ "${KEEP:-0}" != 1 ]]; then "${compose[@]}" down --remove-orphans >/dev/null 2>&1 || true; fi
+    if [[ "${KEEP:-0}" != 1 ]]; then "${compose[@]}" down --remove-orphans --volumes >/dev/null 2>&1 || true; fi
 }
 trap cleanup EXIT
 
-"${compose[@]}" down --remove-orphans >/dev/null 2>&1 || true
+"${compose[@]}" down --remove-orphans --volumes >/dev/null 2>&1 || true
 log "starting (${compose[*]}, project $COMPOSE_PROJECT_NAME${SCENARIO:+, scenario $SCENARIO}${METHOD:+, method $METHOD}, out runs/$OUT)"
 start=$(date +%s)
 if ! "${compose[@]}" up --detach; then
@@ -81,6 +93,12 @@ if ! "${compose[@]}" up --detach; then
 fi
 "${compose[@]}" logs --follow --no-color &
 logs_pid=$!
+outsider_pid=
+if [[ "${OUTSIDER:-1}" != 0 ]]; then
+    # While the run is under way (up --detach returns once every role started).
+    "$root/docker/compose-outsider.sh" "$COMPOSE_PROJECT_NAME" &
+    outsider_pid=$!
+fi
 
 state() { docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$1"; }
 orch="$("${compose[@]}" ps -q orchestrator)"
@@ -116,4 +134,33 @@ sleep 1   # let the log follower print the last lines
 "${compose[@]}" stop >/dev/null 2>&1 || true
 "${compose[@]}" ps >&2 || true
 log "orchestrator exit code $rc after $(( $(date +%s) - start )) s; results in runs/$OUT"
+if [[ -n "$outsider_pid" ]]; then
+    orc=0; wait "$outsider_pid" || orc=$?
+    if (( orc != 0 )); then
+        log "outsider probe exit code $orc (docker/compose-outsider.sh: 1 = an outsider got in, 3 = inconclusive)"
+        (( rc == 0 )) && rc=$(( orc == 1 ? 1 : orc ))
+    fi
+fi
+if (( rc == 0 )) && [[ "${HOST_CHECK:-1}" != 0 ]]; then
+    if [[ -x .venv/bin/rrmpc ]]; then
+        host_out="$(mktemp -d)"
+        host_start=$(date +%s)
+        if .venv/bin/rrmpc run "runs/$OUT/scenario.toml" --in-process --no-figures --quiet --out "$host_out/run" >/dev/null &&
+           .venv/bin/python - "runs/$OUT/trajectory.npz" "$host_out/run/trajectory.npz" <<'PY'
+import sys
+import numpy as np
+a, b = (np.load(p) for p in sys.argv[1:3])
+diff = sorted(set(a.files) ^ set(b.files)) + [k for k in sorted(set(a.files) & set(b.files))
+                                              if not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc")]
+print(f"[compose-demo] trajectory.npz vs the host's --in-process run: "
+      f"{'identical, ' + str(len(a.files)) + ' arrays' if not diff else 'DIFFERENT: ' + ', '.join(diff)}", file=sys.stderr)
+sys.exit(1 if diff else 0)
+PY
+        then log "host check done in $(( $(date +%s) - host_start )) s"
+        else rc=1; log "host check FAILED"; fi
+        rm -rf "$host_out"
+    else
+        log "no .venv/bin/rrmpc: host comparison skipped (make .venv/.installed-stamp)"
+    fi
+fi
 exit "$rc"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import secrets
 import signal
 import sys
@@ -60,6 +61,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--secrets-dir", type=Path,
                      help="where the run's CA certificate and role credentials go (default: <out>/secrets with "
                           "--launch external, a private temporary directory otherwise)")
+    run.add_argument("--tls-host", action="append", default=[], metavar="NAME",
+                     help="an extra name or address the router's TLS certificate is valid for, e.g. the compose "
+                          "service name the roles connect to (repeatable; localhost and the --listen host always are)")
 
     cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
     common(cmp_)
@@ -152,7 +156,8 @@ def _default_out(scn: Scenario) -> Path:
 
 
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
-             launch: str = "local", listen: str | None = None, secrets_dir: Path | None = None) -> dict[str, Any]:
+             launch: str = "local", listen: str | None = None, secrets_dir: Path | None = None,
+             tls_hosts: Sequence[str] = ()) -> dict[str, Any]:
     """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
     from rrmpc.orchestrator.runner import Orchestrator
     from rrmpc.wire.errors import RunError
@@ -166,7 +171,7 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
                          insecure=args.insecure, tls=not args.no_tls, secrets_dir=secrets_dir,
-                         phase_timeout_s=args.phase_timeout).run()
+                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -228,10 +233,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
             zenoh_config(mode="router", listen=[args.listen])
         except ZenohConfigError as exc:
             raise CliError(f"--listen: {exc}") from None
+    for host in args.tls_host:
+        if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?|\[?[0-9A-Fa-f:.]+\]?", host):
+            raise CliError(f"--tls-host: not a host name or address: {host!r}")
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen,
-             secrets_dir=args.secrets_dir)
+             secrets_dir=args.secrets_dir, tls_hosts=args.tls_host)
     return 0
 
 

@@ -18,6 +18,14 @@ A role never outlives nor mistakes its run:
 SIGINT/SIGTERM end it cleanly; bad configuration exits 2 with one line.
 ``--keys FILE`` is the role's key ring of the run (written by the orchestrator into the run
 directory's ``secrets/``); without it the role's packets are unauthenticated (insecure run).
+
+``--secrets-dir DIR`` (the compose demos: a volume the orchestrator writes with ``rrmpc run
+--secrets-dir DIR``) stands for ``--zenoh-config DIR/<role file stem>.json5 --keys
+DIR/<role file stem>.keys.json``; the role waits up to ``--connect-timeout`` s for both
+files to appear (one line and exit 2 if they do not). If ``DIR/run-nonce`` is there too
+(whoever starts the orchestrator with ``$RRMPC_RUN_NONCE`` may write it, as
+``docker/compose-orchestrator.sh`` does) it is the run nonce, unless ``--run-nonce`` or
+``$RRMPC_RUN_NONCE`` says otherwise.
 """
 
 from __future__ import annotations
@@ -28,14 +36,16 @@ import logging
 import os
 import sys
 import time
+from pathlib import Path
 
 from rrmpc.orchestrator.system import registry, system_of
 from rrmpc.scenario import scenario_from_text
-from rrmpc.wire.auth import KeyRing
+from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
+from rrmpc.wire.security import role_file_stem
 from rrmpc.wire.session import zenoh_config_from_args
 
 #: Exit code of a role whose orchestrator went away mid-run.
@@ -43,6 +53,12 @@ EXIT_ORCHESTRATOR_GONE = 3
 
 #: Environment variable giving the run nonce when ``--run-nonce`` is not on the command line.
 RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
+
+#: File of a ``--secrets-dir`` holding the run nonce (optional; see the module docstring).
+RUN_NONCE_FILE = "run-nonce"
+
+#: How often a role polls its ``--secrets-dir`` for its files.
+_SECRETS_POLL_S = 0.1
 
 log = logging.getLogger("rrmpc.role")
 
@@ -108,12 +124,61 @@ def check_run(info: dict[str, object], run_id: str, run_nonce: str | None) -> No
                           "(run nonce mismatch: another run with the same id and endpoint); not joining")
 
 
+def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, Path, str | None]:
+    """The role's Zenoh config and key ring in ``directory``, once both exist (and the run nonce if given).
+
+    Parameters
+    ----------
+    directory : Path
+        The run's secrets directory (``rrmpc run --secrets-dir``), possibly not written yet.
+    role : str
+        This role.
+    timeout_s : float
+        How long to wait for the two files.
+
+    Returns
+    -------
+    tuple of (Path, Path, str or None)
+        ``<stem>.json5``, ``<stem>.keys.json`` and the content of ``run-nonce`` (None if absent).
+
+    Raises
+    ------
+    ConfigError
+        If the files are not there within ``timeout_s`` (one line naming what is missing).
+    """
+    config = directory / f"{role_file_stem(role)}.json5"
+    keys = directory / keyring_filename(role)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = [p.name for p in (config, keys) if not p.is_file()]
+        if not missing:
+            break
+        if time.monotonic() >= deadline:
+            raise ConfigError(f"--secrets-dir {directory}: no {' or '.join(missing)} within {timeout_s:g} s "
+                              "(is the orchestrator writing this run's secrets there?)")
+        time.sleep(_SECRETS_POLL_S)
+    nonce_file = directory / RUN_NONCE_FILE
+    try:
+        nonce = nonce_file.read_text().strip() or None
+    except FileNotFoundError:
+        nonce = None
+    except OSError as exc:
+        raise ConfigError(f"--secrets-dir {directory}: cannot read {RUN_NONCE_FILE}: {exc.strerror or exc}") from None
+    return config, keys, nonce
+
+
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
+    file_nonce = None
+    if args.secrets_dir is not None:
+        if args.zenoh_config is not None or args.keys is not None:
+            raise ConfigError("--secrets-dir names the role's --zenoh-config and --keys: give either, not both")
+        config, keys, file_nonce = await_secrets(Path(args.secrets_dir), args.role, args.connect_timeout)
+        args.zenoh_config, args.keys = str(config), str(keys)
     ring = KeyRing.read(args.keys) if args.keys is not None else None
     if ring is None:
         logging.getLogger(f"rrmpc.{args.role}").warning("no --keys: this role's packets are not authenticated")
-    nonce = args.run_nonce or os.environ.get(RUN_NONCE_ENV) or None
+    nonce = args.run_nonce or os.environ.get(RUN_NONCE_ENV) or file_nonce
     with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args), args.connect_timeout,
                           ring=ring) as rt:
         watch = OrchestratorWatch(rt)
@@ -136,7 +201,11 @@ def _parser() -> argparse.ArgumentParser:
     parser = role_arg_parser("rrmpc.orchestrator.role", "One role of a run (plant, attacker or a controller).")
     parser.add_argument("--role", required=True, help="plant, attacker, controller/auv, controller/veh/<i>, ...")
     parser.add_argument("--keys", help="this role's key ring file of the run (secrets/<role>.keys.json)")
-    parser.add_argument("--run-nonce", help=f"the run's nonce (the orchestrator passes it; default ${RUN_NONCE_ENV})")
+    parser.add_argument("--run-nonce", help=f"the run's nonce (the orchestrator passes it; default ${RUN_NONCE_ENV}, "
+                                            f"else the --secrets-dir's {RUN_NONCE_FILE} file)")
+    parser.add_argument("--secrets-dir", metavar="DIR",
+                        help="the run's secrets directory: --zenoh-config DIR/<role>.json5 and --keys "
+                             "DIR/<role>.keys.json ('/' written '_'), waited for up to --connect-timeout s")
     parser.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
                         help="seconds to retry reaching the router (default 30)")
     parser.add_argument("--orchestrator-timeout", type=_positive, default=5.0, metavar="S",

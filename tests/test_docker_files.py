@@ -34,6 +34,8 @@ SERVICE_ROLES = {
 DEFAULT_SCENARIO = {"auv": "auv-long-dos", "fleet": "fleet-thesis"}
 DESIGN_ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
 IMAGE = "rrmpc:latest"
+ENTRY = "compose-orchestrator"  # docker/compose-orchestrator.sh, in the image
+SECRETS = "/secrets"
 BASE_IMAGE = "rrmpc-base:bookworm"
 
 
@@ -145,6 +147,13 @@ def argv(service: dict) -> list[str]:
     return list(command) if isinstance(command, list) else shlex.split(command)
 
 
+def rrmpc_argv(orchestrator: dict) -> list[str]:
+    """The orchestrator's ``rrmpc run ...`` behind its entry point ``compose-orchestrator``."""
+    args = argv(orchestrator)
+    assert args[0] == ENTRY, args
+    return args[1:]
+
+
 def option(args: list[str], name: str) -> str:
     assert name in args, f"{name} missing from {args}"
     return args[args.index(name) + 1]
@@ -180,7 +189,7 @@ def test_services_are_the_roles(demo, services):
 
 
 def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
-    orch = argv(services["orchestrator"])
+    orch = rrmpc_argv(services["orchestrator"])
     scenario = default(orch[2])
     assert scenario == DEFAULT_SCENARIO[demo], orch
     roles = expected_roles(scenario)
@@ -194,7 +203,7 @@ def test_services_are_the_roles_the_orchestrator_waits_for(demo, services):
 def test_default_method_fits_the_system(demo, services):
     from rrmpc.scenario import AUV_METHODS, FLEET_METHODS
 
-    method = default(option(argv(services["orchestrator"]), "--method"))
+    method = default(option(rrmpc_argv(services["orchestrator"]), "--method"))
     assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method
 
 
@@ -222,7 +231,7 @@ def test_role_commands_run_the_design_role_packages(services):
         assert f"rrmpc.{top}" in packaged, top
         assert pyproject["tool"]["setuptools"]["package-dir"][f"rrmpc.{top}"] == top, top
         assert (ROOT / top / "__init__.py").is_file(), top
-    orch = argv(services["orchestrator"])
+    orch = rrmpc_argv(services["orchestrator"])
     assert orch[:2] == ["rrmpc", "run"], orch
     script = pyproject["project"]["scripts"]["rrmpc"]
     assert script.split(".")[:2] == ["rrmpc", "orchestrator"], script
@@ -230,11 +239,17 @@ def test_role_commands_run_the_design_role_packages(services):
 
 
 def test_roles_join_the_orchestrators_router(services):
-    orch = argv(services["orchestrator"])
+    """TLS to the service name, which the router's certificate names; each role's own files from the volume."""
+    orch = rrmpc_argv(services["orchestrator"])
     listen = option(orch, "--listen")
     m = re.fullmatch(r"tcp/0\.0\.0\.0:(\d+)", listen)
     assert m, listen
     run_id = option(orch, "--run-id")
+    assert option(orch, "--secrets-dir") == SECRETS
+    tls_hosts = [orch[i + 1] for i, a in enumerate(orch) if a == "--tls-host"]
+    assert tls_hosts == ["orchestrator"], tls_hosts
+    for flag in ("--insecure", "--no-tls"):
+        assert flag not in orch, "the demos run secure"
     hc = services["orchestrator"]["healthcheck"]["test"]
     assert m.group(1) in " ".join(hc), "the health check must probe the router's port"
     for service, svc in services.items():
@@ -243,12 +258,17 @@ def test_roles_join_the_orchestrators_router(services):
         args = argv(svc)
         assert option(args, "--run-id") == run_id, service
         assert option(args, "--mode") == "client", service
-        assert option(args, "--connect") == f"tcp/orchestrator:{m.group(1)}", service
+        endpoint = option(args, "--connect")
+        assert endpoint == f"tls/orchestrator:{m.group(1)}", service
+        assert endpoint.split("/")[1].split(":")[0] in tls_hosts, service
+        assert option(args, "--secrets-dir") == SECRETS, service
+        for flag in ("--zenoh-config", "--keys", "--run-nonce"):
+            assert flag not in args, f"{service}: {flag} comes from --secrets-dir"
         depends = svc["depends_on"]
         assert depends == {"orchestrator": {"condition": "service_healthy"}}, service
 
 
-def test_private_network_and_runs_mount(compose, services):
+def test_private_network_runs_mount_and_secrets_volume(compose, services):
     networks = compose["networks"]
     for name, svc in services.items():
         assert svc["networks"], name
@@ -257,10 +277,12 @@ def test_private_network_and_runs_mount(compose, services):
             assert networks[net]["internal"] is True, net
         assert "ports" not in svc, f"{name}: nothing is published on the host"
         if name != "orchestrator":
-            assert "volumes" not in svc, f"{name}: only the orchestrator writes results"
+            # Same mount point everywhere: the role configs name /secrets/... paths.
+            assert svc["volumes"] == [f"secrets:{SECRETS}:ro"], f"{name}: reads its credentials, writes nothing"
     orch = services["orchestrator"]
-    assert orch["volumes"] == ["./runs:/runs"]
-    assert option(argv(orch), "--out").startswith("/runs/")
+    assert orch["volumes"] == ["./runs:/runs", f"secrets:{SECRETS}"]
+    assert option(rrmpc_argv(orch), "--out").startswith("/runs/")
+    assert compose["volumes"] == {"secrets": None}, "a named volume, created by compose, private to the project"
 
 
 def test_fleet_file_follows_the_auv_files_conventions():
@@ -279,11 +301,12 @@ def test_fleet_file_follows_the_auv_files_conventions():
 
 def test_demos_keep_apart():
     """Different run ids and result directories, so the two never mix (plain `up` included)."""
-    orch = {demo: argv(read_compose(path)["services"]["orchestrator"]) for demo, path in COMPOSE_FILES.items()}
+    orch = {demo: rrmpc_argv(read_compose(path)["services"]["orchestrator"]) for demo, path in COMPOSE_FILES.items()}
     assert option(orch["auv"], "--run-id") != option(orch["fleet"], "--run-id")
-    # compose-demo.sh names runs/compose-<X>/<time> after docker-compose.<X>.yml; plain `up` uses the default.
-    assert default(option(orch["auv"], "--out")) == "/runs/compose"
-    assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet"
+    # compose-demo.sh names runs/compose-<X>/<time> after docker-compose.<X>.yml; plain `up` uses the
+    # default, where the entry point puts the UTC time for @UTC@ (a second `up` needs no cleanup).
+    assert default(option(orch["auv"], "--out")) == "/runs/compose/@UTC@"
+    assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet/@UTC@"
 
 
 # --- Dockerfile and scripts ------------------------------------------------
@@ -328,7 +351,8 @@ def test_build_image_reads_dependencies_from_pyproject():
         assert pkg in text
 
 
-@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "compose-demo.sh"])
+@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "compose-demo.sh", "compose-orchestrator.sh",
+                                    "compose-outsider.sh"])
 def test_scripts_are_executable_bash(script):
     path = DOCKER / script
     assert os.access(path, os.X_OK), f"{script} is not executable"
