@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import hmac
+import json
 import logging
 import os
 import sys
@@ -139,7 +140,8 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     Returns
     -------
     tuple of (Path, Path, str or None)
-        ``<stem>.json5``, ``<stem>.keys.json`` and the content of ``run-nonce`` (None if absent).
+        ``<stem>.json5``, ``<stem>.keys.json`` (both there and parsing as JSON, i.e. completely
+        written) and the content of ``run-nonce`` (None if absent).
 
     Raises
     ------
@@ -152,7 +154,13 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     while True:
         missing = [p.name for p in (config, keys) if not p.is_file()]
         if not missing:
-            break
+            # Written by another process right now? Both are JSON: wait until they parse.
+            try:
+                for p in (config, keys):
+                    json.loads(p.read_text(encoding="utf-8"))
+                break
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                missing = [f"complete {p.name} ({type(exc).__name__})"]
         if time.monotonic() >= deadline:
             raise ConfigError(f"--secrets-dir {directory}: no {' or '.join(missing)} within {timeout_s:g} s "
                               "(is the orchestrator writing this run's secrets there?)")

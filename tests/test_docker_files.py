@@ -401,3 +401,155 @@ def test_make_targets_and_gitignore():
     phony = re.search(r"^\.PHONY:(.*)$", makefile, re.MULTILINE).group(1).split()
     assert {"image", "compose-demo", "compose-fleet-demo"} <= set(phony)
     assert "docker/context/" in (ROOT / ".gitignore").read_text().split()
+
+
+# --- what the compose services run, on the host ------------------------------
+
+ENTRY_SCRIPT = DOCKER / "compose-orchestrator.sh"
+ECHO = [sys.executable, "-c", "import json, os, sys; print(json.dumps([os.environ['RRMPC_RUN_NONCE'], sys.argv[1:]]))"]
+
+
+def test_image_has_the_orchestrator_entry_point():
+    dockerfile = (DOCKER / "Dockerfile").read_text()
+    assert f"COPY compose-orchestrator.sh /usr/local/bin/{ENTRY}" in dockerfile
+    assert 'cp "$here/compose-orchestrator.sh" "$ctx/compose-orchestrator.sh"' in (DOCKER / "build-image.sh").read_text()
+
+
+def test_entry_point_empties_the_volume_and_writes_a_fresh_nonce(tmp_path):
+    secrets_dir = tmp_path / "secrets"
+    secrets_dir.mkdir()
+    (secrets_dir / "plant.keys.json").write_text("{} stale")
+    (secrets_dir / "old").mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "RRMPC_RUN_NONCE"}
+    nonces = []
+    for _ in range(2):
+        out = subprocess.run(["bash", str(ENTRY_SCRIPT), *ECHO, "--secrets-dir", str(secrets_dir),
+                              "--out", "/runs/compose/@UTC@"], env=env, capture_output=True, text=True, check=True)
+        nonce, args = json.loads(out.stdout)
+        assert sorted(p.name for p in secrets_dir.iterdir()) == ["run-nonce"], "the previous run's files are gone"
+        assert (secrets_dir / "run-nonce").read_text() == nonce + "\n"
+        assert (secrets_dir / "run-nonce").stat().st_mode & 0o777 == 0o600
+        assert re.fullmatch(r"[0-9a-f]{32}", nonce)
+        assert args[:2] == ["--secrets-dir", str(secrets_dir)]
+        assert re.fullmatch(r"/runs/compose/\d{8}T\d{6}Z", args[3]), args
+        nonces.append(nonce)
+    assert nonces[0] != nonces[1], "a fresh nonce per start"
+    out = subprocess.run(["bash", str(ENTRY_SCRIPT), *ECHO, f"--secrets-dir={secrets_dir}"],
+                         env={**env, "RRMPC_RUN_NONCE": "given"}, capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout)[0] == "given" and (secrets_dir / "run-nonce").read_text() == "given\n"
+
+
+@pytest.mark.parametrize("args", [[], ["--secrets-dir", "relative"], ["--secrets-dir", "/"]])
+def test_entry_point_needs_an_absolute_secrets_dir(args):
+    res = subprocess.run(["bash", str(ENTRY_SCRIPT), *ECHO, *args], capture_output=True, text=True)
+    assert res.returncode == 2 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def _role(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rrmpc.orchestrator.role", *args], capture_output=True, text=True,
+                          timeout=timeout, env={k: v for k, v in os.environ.items() if k != "RRMPC_RUN_NONCE"})
+
+
+def test_role_secrets_dir_that_stays_empty_is_one_line_exit_2(tmp_path):
+    res = _role("--role", "controller/veh/2", "--run-id", "r", "--mode", "client", "--connect",
+                "tls/127.0.0.1:9", "--secrets-dir", str(tmp_path), "--connect-timeout", "0.3")
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "controller_veh_2.json5 or controller_veh_2.keys.json" in lines[0] and "0.3 s" in lines[0]
+
+
+@pytest.mark.parametrize("flag", ["--keys", "--zenoh-config"])
+def test_role_secrets_dir_excludes_explicit_files(tmp_path, flag):
+    res = _role("--role", "plant", "--run-id", "r", "--secrets-dir", str(tmp_path), flag, str(tmp_path / "x"))
+    assert res.returncode == 2 and "--secrets-dir" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_await_secrets_waits_for_complete_files(tmp_path):
+    import threading
+
+    from rrmpc.orchestrator.role import RUN_NONCE_FILE, await_secrets
+
+    config, keys = tmp_path / "controller_auv.json5", tmp_path / "controller_auv.keys.json"
+    config.write_text('{"mode": "client", ')  # half written
+    written = threading.Event()
+
+    def finish() -> None:
+        keys.write_text("{}")
+        (tmp_path / RUN_NONCE_FILE).write_text("abc\n")
+        config.write_text('{"mode": "client"}')
+        written.set()
+
+    timer = threading.Timer(0.3, finish)
+    timer.start()
+    try:
+        got = await_secrets(tmp_path, "controller/auv", 60.0)
+    finally:
+        timer.join()
+    assert written.is_set(), "returned before the files were complete"
+    assert got == (config, keys, "abc")
+    (tmp_path / RUN_NONCE_FILE).unlink()
+    assert await_secrets(tmp_path, "controller/auv", 1.0)[2] is None
+
+
+def test_tls_host_flag_is_checked(capsys):
+    from rrmpc.orchestrator.cli import main
+
+    assert main(["run", "auv-nominal", "--tls-host", "bad name", "--out", "/nonexistent/x"]) == 2
+    assert capsys.readouterr().err.strip() == "rrmpc: error: --tls-host: not a host name or address: 'bad name'"
+
+
+@pytest.mark.slow
+def test_compose_flow_on_the_host(tmp_path):
+    """The services' commands outside docker: entry point, --tls-host, roles started at once with --secrets-dir."""
+    import numpy as np
+    from cryptography import x509
+
+    from rrmpc.orchestrator.harness import run_in_process
+    from rrmpc.orchestrator.scenarios import load_scenario
+    from rrmpc.wire.session import free_tcp_endpoint
+
+    secrets_dir, out = tmp_path / "secrets", tmp_path / "run"
+    secrets_dir.mkdir()
+    (secrets_dir / "plant.json5").write_text("{}")  # a previous run's leftovers: emptied by the entry point
+    port = free_tcp_endpoint().rsplit(":", 1)[1]
+    env = {k: v for k, v in os.environ.items() if k != "RRMPC_RUN_NONCE"}
+    rrmpc = str(Path(sys.executable).with_name("rrmpc"))
+    orch = subprocess.Popen(["bash", str(ENTRY_SCRIPT), rrmpc, "run", "auv-nominal", "--steps", "8", "--quiet",
+                             "--no-figures", "--launch", "external", "--run-id", "hostcompose",
+                             "--listen", f"tcp/127.0.0.1:{port}", "--tls-host", "orchestrator",
+                             "--secrets-dir", str(secrets_dir), "--out", str(out)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    roles = {role: subprocess.Popen([sys.executable, "-m", "rrmpc.orchestrator.role", "--role", role,
+                                     "--run-id", "hostcompose", "--mode", "client",
+                                     "--connect", f"tls/127.0.0.1:{port}", "--secrets-dir", str(secrets_dir),
+                                     "--connect-timeout", "120", "--orchestrator-timeout", "60"],
+                                    env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for role in ("plant", "controller/auv", "attacker")}
+    try:
+        _, err = orch.communicate(timeout=300)
+        logs = {role: p.communicate(timeout=60)[0] for role, p in roles.items()}
+    finally:
+        for p in (orch, *roles.values()):
+            if p.poll() is None:
+                p.kill()
+    assert orch.returncode == 0, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] and metrics["authenticated"] and metrics["dropped_invalid_packets"] == 0
+    security = json.loads((out / "manifest.json").read_text())["security"]
+    assert security["secure"] is True and security["mutual_tls"] is True
+    for role, log in logs.items():
+        assert "no --run-nonce" not in log and "no --keys" not in log, (role, log)
+    cert = x509.load_pem_x509_certificate((secrets_dir / "orchestrator.pem").read_bytes())
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value.get_values_for_type(x509.DNSName)
+    assert "orchestrator" in names
+    assert "plant.json5" in {p.name for p in secrets_dir.iterdir()}
+    ref = run_in_process(load_scenario("auv-nominal").with_overrides(steps=8))
+    ref_dir = tmp_path / "ref"
+    ref_dir.mkdir()
+    ref.finish(ref_dir, 0.0)
+    a, b = np.load(out / "trajectory.npz"), np.load(ref_dir / "trajectory.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        assert np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc"), k
