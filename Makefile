@@ -49,11 +49,12 @@ jam-demo: $(STAMP)
 image:
 	docker/build-image.sh
 
-## compose-demo: the network demo, each role in its own container (docker-compose.yml)
+## compose-demo: the network demo, each role in its own container over mutual TLS (docker-compose.yml);
+## an outsider container probes the router meanwhile, and the trajectory is compared with the host's (docker/README.md)
 compose-demo: image
 	docker/compose-demo.sh
 
-## compose-fleet-demo: the fleet demo, one container per vehicle controller (docker-compose.fleet.yml)
+## compose-fleet-demo: the fleet demo, one container per vehicle controller (docker-compose.fleet.yml), probed and compared alike
 compose-fleet-demo: image
 	docker/compose-demo.sh docker-compose.fleet.yml
 

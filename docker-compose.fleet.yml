@@ -8,9 +8,16 @@
 #   make compose-fleet-demo                            # fleet-thesis, proposed
 #   METHOD=standard make compose-fleet-demo            # robust-only, standard, fused
 #
+# Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
+# access control, authenticated packets. The orchestrator's entry point
+# compose-orchestrator empties the shared volume `secrets`, writes a fresh run
+# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
+# certificate, key, Zenoh config and key ring into it; each role reads its own
+# with --secrets-dir /secrets (docker/README.md, "Security").
+#
 # Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
 # compose-fleet/<UTC time>; plain `docker-compose -f docker-compose.fleet.yml up`
-# uses ./runs/compose-fleet, which must not already hold a run). Another fleet
+# uses ./runs/compose-fleet/<UTC time>). Another fleet
 # (rrmpc generate fleet) means mounting its TOML into the orchestrator and one
 # controller service per vehicle: docker/README.md. Plain block style, no
 # anchors (tests/test_docker_files.py reads it without PyYAML).

@@ -6,9 +6,16 @@
 #   make compose-demo                                  # auv-long-dos, proposed
 #   SCENARIO=auv-short-dos METHOD=standard make compose-demo
 #
+# Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
+# access control, authenticated packets. The orchestrator's entry point
+# compose-orchestrator empties the shared volume `secrets`, writes a fresh run
+# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
+# certificate, key, Zenoh config and key ring into it; each role reads its own
+# with --secrets-dir /secrets (docker/README.md, "Security").
+#
 # Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
-# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose, and the
-# orchestrator refuses a directory that already holds a run). init: true puts docker-init in
+# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose/<UTC time>:
+# compose-orchestrator puts the time for @UTC@). init: true puts docker-init in
 # front of each role as PID 1, so SIGTERM (compose stop/down) reaches Python. Kept to plain block style (no
 # anchors) so tests/test_docker_files.py can read it without PyYAML.
 
