@@ -6,9 +6,16 @@
 #   make compose-demo                                  # auv-long-dos, proposed
 #   SCENARIO=auv-short-dos METHOD=standard make compose-demo
 #
+# Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
+# access control, authenticated packets. The orchestrator's entry point
+# compose-orchestrator empties the shared volume `secrets`, writes a fresh run
+# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
+# certificate, key, Zenoh config and key ring into it; each role reads its own
+# with --secrets-dir /secrets (docker/README.md, "Security").
+#
 # Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
-# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose, and the
-# orchestrator refuses a directory that already holds a run). init: true puts docker-init in
+# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose/<UTC time>:
+# compose-orchestrator puts the time for @UTC@). init: true puts docker-init in
 # front of each role as PID 1, so SIGTERM (compose stop/down) reaches Python. Kept to plain block style (no
 # anchors) so tests/test_docker_files.py can read it without PyYAML.
 
@@ -19,15 +26,18 @@ services:
     init: true
     hostname: orchestrator
     command: >-
-      rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
+      compose-orchestrator rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
       --launch external --run-id compose
-      --listen tcp/0.0.0.0:7447 --out /runs/${OUT:-compose}
+      --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
+      --out /runs/${OUT:-compose/@UTC@}
     volumes:
       - ./runs:/runs
+      - secrets:/secrets
     networks:
       - rrmpc
-    # Healthy once its Zenoh router accepts TCP connections; only then do the
-    # roles start and connect.
+    # Healthy once its Zenoh router accepts TCP connections (TLS comes after
+    # the TCP handshake); it listens only after writing every role's files to
+    # /secrets, so the roles start on this run's credentials.
     healthcheck:
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 1).close()"]
       interval: 1s
@@ -40,7 +50,9 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -53,7 +65,9 @@ services:
     pull_policy: never
     init: true
     hostname: controller
-    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
@@ -66,13 +80,22 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tcp/orchestrator:7447
+    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    volumes:
+      - secrets:/secrets:ro
     networks:
       - rrmpc
     depends_on:
       orchestrator:
         condition: service_healthy
     stop_grace_period: 5s
+
+volumes:
+  # This run's CA certificate, each role's certificate, key, Zenoh config and
+  # key ring, and the run nonce: emptied and rewritten by the orchestrator at
+  # every start (compose-orchestrator), read-only in the roles, removed by
+  # compose-demo.sh's `down --volumes`.
+  secrets:
 
 networks:
   # Private: the containers reach each other by service name and nothing else.
