@@ -86,6 +86,13 @@ class OrchestratorWatch:
         if alive:
             self.seen = True
             return
+        # The token also goes when a run ends normally, and Zenoh orders the clock's "stop" and
+        # the token's loss only per channel: handle what is already queued before concluding.
+        deadline = time.monotonic() + 1.0
+        while not self.rt.finished and time.monotonic() < deadline:
+            self.bus.dispatch(0.05)
+        if self.rt.finished:
+            return
         print(f"rrmpc.orchestrator.role: {self.rt.role}: the orchestrator of run {self.rt.keys.run_id} is gone "
               f"(liveliness token lost); exiting", file=sys.stderr, flush=True)
         sys.exit(EXIT_ORCHESTRATOR_GONE)
