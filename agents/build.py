@@ -30,7 +30,7 @@ def reference_from_config(ref: ReferenceConfig) -> Reference:
 
 
 def auv_mpc_config(auv: AuvConfig, method: str) -> AuvMpcConfig:
-    """Method -> formulation and constraints (DESIGN.md section 5):
+    """Method -> formulation and constraints (docs/contracts.md section 5):
 
     proposed      robustness constraints (2.18c)/(2.18d), formulation from [auv].formulation
     proposed-tau  the same with the thesis's tau-input error model (the faithful one)
@@ -144,7 +144,7 @@ def vehicle_design(fleet: FleetConfig, agent_id: int) -> VehicleDesign:
 
 def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
                        design: VehicleDesign | None = None) -> VehicleController:
-    """Agent i's controller for `method` (DESIGN.md section 5) with sequences lengthened by `n_a`."""
+    """Agent i's controller for `method` (docs/contracts.md section 5) with sequences lengthened by `n_a`."""
     from rrmpc.agents.vehicle_controller import VehicleController
     from rrmpc.agents.vehicle_mpc import config_for_method
     from rrmpc.models.fleet import vehicle_params

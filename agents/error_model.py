@@ -5,7 +5,7 @@ Pure functions, valid for numpy arrays and CasADi symbols alike. `ref` is one co
 `models.reference.reference_matrix`, i.e. the values of REFERENCE_FIELDS at one time:
 (x_r, y_r, psi_r, u_r, v_r, r_r, u_r', v_r', r_r').
 
-Errata applied (DESIGN.md section 6, proved by tests/test_error_model.py):
+Errata applied (docs/contracts.md section 6, proved by tests/test_error_model.py):
 
 * (2.9) uses R(psi)^T: x_e = cos(psi) dx + sin(psi) dy, y_e = -sin(psi) dx + cos(psi) dy.
 * (2.11) v_e' line swaps u_r' and v_r'; the correct line is the one of (2.13).

@@ -15,7 +15,7 @@ forms that IPOPT likes:
 
 * ``"proposed"`` -- tightened state constraint ||x_n||^2 <= ((1 - n zeta/N_p) c)^2 for
   n = 1..N_p-1 (not n = 0: x(k|k) is measured, and x_3(0), x_4(0) of section 3.5.1 have
-  ||x|| > c = 1.5, DESIGN section 6) and tightened terminal x_N^T P x_N <= (xi eps)^2;
+  ||x|| > c = 1.5, docs/contracts.md section 6) and tightened terminal x_N^T P x_N <= (xi eps)^2;
 * ``"fused"`` (Remark 7) -- x_n^T P x_n <= Xi(xi, n)^2,
   Xi = (1 - n/N_p) c xi lambda_min(P^{1/2}) + (n/N_p) xi eps, n = 1..N_p;
 * ``"terminal"`` (the standard DMPC of section 3.5.2) -- x_N^T P x_N <= eps^2 only.
@@ -103,7 +103,7 @@ class VehicleMpcConfig:
 
 
 def config_for_method(method: str, n_a: int, coupling: float | Mapping[int, float] = 0.022, **overrides) -> VehicleMpcConfig:
-    """DESIGN section 5 methods:
+    """docs/contracts.md section 5 methods:
 
     proposed    = constraint "proposed", lengthened sequences (N_a = n_a), dual mode;
     fused       = constraint "fused" (Remark 7), lengthened, dual mode;

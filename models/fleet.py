@@ -17,7 +17,7 @@ Input u = T / (M R) in m/s^2 (the thesis's normalised input), where T is the int
 driving/braking torque in N m, bounded by |T| <= torque_limit_nm, hence
 |u| <= u_max = torque_limit / (M R).
 
-Erratum (DESIGN section 6): the printed drag F(v) = C v^2 pushes a reversing vehicle
+Erratum (docs/contracts.md section 6): the printed drag F(v) = C v^2 pushes a reversing vehicle
 backwards; drag must oppose motion, F(v) = C v |v|.
 """
 

@@ -10,7 +10,7 @@ order. The reference vehicle flies tangent to it, so (2.6)-(2.8) give
     r_r'  = d/dt of r_r, from the third derivatives.
 
 (2.7) as printed has r_r = -y_r'/(x_r'^2 + y_r'^2), which is not the derivative of
-(2.6); DESIGN.md section 6 records the correction used here.
+(2.6); docs/contracts.md section 6 records the correction used here.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The `rrmpc` command line (also `python -m orchestrator`), DESIGN.md section 5.
+"""The `rrmpc` command line (also `python -m rrmpc.orchestrator`), docs/contracts.md section 5.
 
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
   rrmpc compare SCENARIO --methods a,b,... --out DIR

@@ -1,6 +1,6 @@
 """The plant's node: sensors out, actuator packets in, physics on the clock.
 
-Per step k (DESIGN.md section 3), for every system:
+Per step k (docs/contracts.md section 3), for every system:
   tick(k, "sense")    each sensor publishes its measurement x(k) on its edge's tx key
                       (AUV: auv/sc; fleet: veh/i/sc for every vehicle i)
   rx(<ca edge>)       a command sequence stamped k arrives (unless jammed): into that

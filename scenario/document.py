@@ -1,6 +1,6 @@
 """The scenario document: loading, strict validation, defaults (the thesis's), the resolved tree.
 
-A scenario is a TOML file (DESIGN.md section 5). Every key is checked once, here, at the
+A scenario is a TOML file (docs/contracts.md section 5). Every key is checked once, here, at the
 edge: an unknown key, a wrong type or an out-of-range value raises `ConfigError` with a
 one-line message naming the key. Defaults are the thesis's values (section 2.4).
 

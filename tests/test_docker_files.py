@@ -32,7 +32,7 @@ SERVICE_ROLES = {
               **{f"veh{i}": f"controller/veh/{i}" for i in range(1, 5)}},
 }
 DEFAULT_SCENARIO = {"auv": "auv-long-dos", "fleet": "fleet-thesis"}
-DESIGN_ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
+ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
 IMAGE = "rrmpc:latest"
 ENTRY = "compose-orchestrator"  # docker/compose-orchestrator.sh, in the image
 SECRETS = "/secrets"
@@ -227,7 +227,7 @@ def test_role_commands_run_the_design_role_packages(services):
         module = args[2]
         assert module == "rrmpc.orchestrator.role", (service, module)
     # The role packages of the design are installed under the rrmpc import root.
-    for top in DESIGN_ROLE_PACKAGES:
+    for top in ROLE_PACKAGES:
         assert f"rrmpc.{top}" in packaged, top
         assert pyproject["tool"]["setuptools"]["package-dir"][f"rrmpc.{top}"] == top, top
         assert (ROOT / top / "__init__.py").is_file(), top
@@ -347,7 +347,7 @@ def test_build_image_reads_dependencies_from_pyproject():
     assert "pip\" -m pip download" in text or "pip download" in text
     assert "--abi cp311" in text and "--only-binary=:all:" in text
     assert '"dependencies"' in text, "the wheel list must come from pyproject.toml"
-    for pkg in DESIGN_ROLE_PACKAGES | {"wire"}:
+    for pkg in ROLE_PACKAGES | {"wire"}:
         assert pkg in text
 
 

@@ -105,6 +105,6 @@ def test_thesis_plant_setup() -> None:
     plant = FleetPlant.thesis()
     np.testing.assert_array_equal(plant.measure(), np.array(THESIS_INITIAL_STATES))
     assert THESIS_NEIGHBOURS == {1: (3,), 2: (1,), 3: (1,), 4: (2,)}
-    # x3(0), x4(0) lie outside the ball c = 1.5 but inside the box (DESIGN section 6)
+    # x3(0), x4(0) lie outside the ball c = 1.5 but inside the box (docs/contracts.md section 6)
     norms = np.linalg.norm(plant.measure(), axis=1)
     assert norms[2] > 1.5 and norms[3] > 1.5 and np.all(np.abs(plant.measure()) <= 1.5)

@@ -5,7 +5,7 @@ it talks only through its `RoleRuntime`, which stands on a `rrmpc.wire.bus.Bus`:
 a role process (`RoleRuntime.join`: own session and liveliness token, handlers run one at
 a time on the main thread), memory in the in-process harness.
 
-Protocol of the control plane (never attacked; DESIGN.md section 2-3):
+Protocol of the control plane (never attacked; docs/contracts.md sections 2-3):
 
 * the orchestrator serves the resolved scenario on `Keys.scenario()` (a queryable);
 * each role declares a liveliness token `Keys.alive(role)` and publishes status messages

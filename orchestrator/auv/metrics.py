@@ -1,4 +1,4 @@
-"""metrics.json of a run (DESIGN.md section 5), computed from the recording alone."""
+"""metrics.json of a run (docs/contracts.md section 5), computed from the recording alone."""
 
 from __future__ import annotations
 

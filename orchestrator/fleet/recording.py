@@ -88,7 +88,7 @@ class FleetRecorder:
 
 def fleet_metrics(scn: Any, arrays: dict[str, np.ndarray], solve_ms: np.ndarray, wall_s: float,
                   designs: list[Any]) -> dict[str, Any]:
-    """DESIGN.md section 5 fleet metrics; d_s,i and d_v,i as in section 3.5.2."""
+    """docs/contracts.md section 5 fleet metrics; d_s,i and d_v,i as in section 3.5.2."""
     x = arrays["x"]
     s, v = x[..., 0], x[..., 1]
     ds = np.abs(s - s.mean(axis=1, keepdims=True))
