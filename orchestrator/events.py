@@ -23,7 +23,21 @@ import numpy as np
 STEPS_FILE = "steps.jsonl"
 
 
-class EventLog:
+class _JsonLines:
+    """An append-only JSON-lines file, line-buffered so every complete line is on disk."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = path.open("a", buffering=1)
+
+    def _line(self, obj: dict[str, Any]) -> None:
+        self._f.write(json.dumps(obj, default=_json_default) + "\n")
+
+    def close(self) -> None:
+        """Close the file."""
+        self._f.close()
+
+
+class EventLog(_JsonLines):
     """events.jsonl: one JSON object per line, flushed as written so a crash loses nothing.
 
     Parameters
@@ -32,18 +46,12 @@ class EventLog:
         The file, opened for appending.
     """
 
-    def __init__(self, path: Path) -> None:
-        self._f = path.open("a", buffering=1)
-
     def write(self, kind: str, **fields: Any) -> None:
         """Append one event ``{"event": kind, **fields}``."""
-        self._f.write(json.dumps({"event": kind, **fields}, default=_json_default) + "\n")
-
-    def close(self) -> None:
-        self._f.close()
+        self._line({"event": kind, **fields})
 
 
-class StepLog:
+class StepLog(_JsonLines):
     """steps.jsonl: the per-step input of the `Sink`, one line per step, flushed per line.
 
     A line is ``{"k": k, "wall_s": s, "done": [[role, phase, body], ...], "dropped": [channel, ...]}``;
@@ -56,7 +64,7 @@ class StepLog:
     """
 
     def __init__(self, path: Path) -> None:
-        self._f = path.open("a", buffering=1)
+        super().__init__(path)
         self._t0 = time.monotonic()
 
     def write(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> None:
@@ -64,10 +72,7 @@ class StepLog:
         line = {"k": k, "wall_s": time.monotonic() - self._t0,
                 "done": [[role, phase, body] for (role, phase), body in done.items()],
                 "dropped": sorted(dropped)}
-        self._f.write(json.dumps(line, default=_json_default) + "\n")
-
-    def close(self) -> None:
-        self._f.close()
+        self._line(line)
 
 
 def read_steps(path: Path) -> Iterator[tuple[int, dict[tuple[str, str], dict[str, Any]], set[str], float]]:
