@@ -11,14 +11,17 @@ receivers never see these reports (see `rrmpc.attacker.core` for the barrier's r
 The node is transport-free: it talks through a `RoleRuntime` over any bus.
 
 The proxy stands for the network: it holds no data key (HMAC keys are symmetric, a
-verifier could sign) and reads the edge and step of an authenticated packet from its
-header without verifying it (`rrmpc.wire.packets.peek`); it only checks the run's nonce,
-which is not secret. The receivers verify the MAC the proxy leaves intact.
+verifier could sign) -- except, for a deception rule with ``compromised_key``, the keys of
+that rule's senders, which the run hands it to model a stolen sensor or controller key. It
+reads the edge and step of an authenticated packet from its header without verifying it
+(`rrmpc.wire.packets.peek`); it only checks the run's nonce, which is not secret. The
+receivers verify the MAC the proxy leaves intact.
 """
 
 from __future__ import annotations
 
 from rrmpc.attacker.core import AttackerCore
+from rrmpc.wire.auth import TAG_SIZE
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.packets import peek
 from rrmpc.wire.runtime import Node, RoleRuntime
@@ -39,7 +42,16 @@ class AttackerNode(Node):
         super().__init__(rt)
         self.core = core
         core.tagged = rt.ring is not None  # an authenticated run: every packet ends with its MAC tag
+        if rt.ring is not None and core.resign is None:
+            core.resign = self._resign
         rt.subscribe(rt.keys.tx_all(), self.on_packet)
+
+    def _resign(self, body: bytes, sender: str) -> bytes:
+        """Sign a rewritten packet as its sender: only with a key the run gave away (compromised_key)."""
+        assert self.rt.ring is not None
+        if self.rt.ring.key_of(sender) is None or sender == self.rt.role:
+            return body + bytes(TAG_SIZE)  # no key of the sender: the tag cannot verify
+        return self.rt.ring.sign_as(body, sender)
 
     def on_packet(self, key: str, payload: bytes) -> None:
         rt = self.rt

@@ -337,15 +337,19 @@ def summarise_run(scn: Scenario, run_dir: Path) -> dict[str, Any]:
         The metrics written to ``metrics.json``, with ``complete: false`` and
         ``completed_steps``.
     """
+    from rrmpc.orchestrator.detection_metrics import LINK_OUTCOMES, LinkLog
     from rrmpc.orchestrator.events import STEPS_FILE, read_steps
     from rrmpc.wire.errors import PacketError
 
     sink = system_of(scn).sink(scn)
     wall_s = 0.0
     try:
-        for k, done, dropped, wall_s in read_steps(run_dir / STEPS_FILE):  # noqa: B007 (the last one is kept)
+        for k, done, dropped, wall_s, links in read_steps(run_dir / STEPS_FILE):  # noqa: B007 (the last is kept)
             if k >= scn.steps:
                 break
+            sink_links = getattr(sink, "links", None)
+            if isinstance(sink_links, LinkLog):
+                sink_links.add(k, {e: v for e, v in links.items() if v in LINK_OUTCOMES})
             sink.record(k, done, dropped)
     except (PacketError, KeyError, TypeError, ValueError) as exc:  # a step the sink cannot read ends the log
         print(f"rrmpc: warning: {STEPS_FILE} unreadable after step {sink.completed}: {exc}", file=sys.stderr)

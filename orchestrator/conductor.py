@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
+from rrmpc.orchestrator.detection_metrics import LinkLog
 from rrmpc.orchestrator.events import EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.status import check_status
@@ -163,6 +164,9 @@ class Conductor:
         self.applied: list[dict[str, Any]] = []
         self.drops: list[dict[str, Any]] = []
         self.overruns = 0
+        # The receivers' verdict per edge and step: into the sink's log if it keeps one (RecordSink does).
+        sink_links = getattr(sink, "links", None)
+        self.links: LinkLog = sink_links if isinstance(sink_links, LinkLog) else LinkLog(steps)
         bus.subscribe(keys.status_all(), self.on_status)
 
     # ------------------------------------------------------------------ inbound
@@ -271,12 +275,30 @@ class Conductor:
         wait_until(time.monotonic() + 2 * dt)  # late controller reports
 
     # ------------------------------------------------------------------ recording
+    def link_outcomes(self, k: int, done: dict[tuple[str, str], dict[str, Any]]) -> dict[str, str]:
+        """What the receivers made of every data packet stamped k that was sent (`LinkLog`)."""
+        out: dict[str, str] = {}
+        for body in done.values():
+            for channel, sent in body.get("sent", {}).items():
+                receivers = self.layout.receivers.get(channel, ())
+                if not sent or not receivers or not self.layout.attackable(channel):
+                    continue
+                if all((channel, k, r) in self.book.received for r in receivers):
+                    out[channel] = "accepted"
+                elif any((channel, k, r) in self.book.rejected for r in receivers):
+                    out[channel] = "rejected"
+                else:
+                    out[channel] = "lost"
+        return out
+
     def record_step(self, k: int) -> None:
         done = {(role, phase): body for (role, kk, phase), body in self.book.done.items() if kk == k}
         dropped = {ch for (ch, kk), fwd in self.book.decisions.items() if kk == k and not fwd}
+        links = self.link_outcomes(k, done)
+        self.links.add(k, links)
         summary = self.sink.record(k, done, dropped)
         if self.step_log is not None:
-            self.step_log.write(k, done, dropped)
+            self.step_log.write(k, done, dropped, links)
         if self.events is not None:
             self.events.write("step", k=k, **summary)
         if self.progress is not None:

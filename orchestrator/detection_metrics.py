@@ -1,6 +1,8 @@
 """metrics.json additions of deception runs: attacked steps per kind, the detector's score.
 
-Shared by the AUV and the fleet recordings. Ground truth is the scenario's `AttackPlan`
+Shared by the AUV and the fleet recordings. Two detectors: the receivers' MAC and
+freshness checks (`LinkLog`, `link_detection`), which catch every rewrite by a proxy without
+the sender's key; and the controllers' residual test, for a compromised sender key. Ground truth is the scenario's `AttackPlan`
 (a pure function of the scenario, the same table the proxy acts by); the detector's
 verdicts come from the controllers' control reports (``detection`` {edge, alarm,
 statistic}, `rrmpc.agents.node`).
@@ -46,12 +48,87 @@ class DetectionLog:
         self.statistic[edge][k] = np.nan if g is None else float(g)
 
 
+#: What a data edge's receivers made of the packet stamped k its sender sent (`LinkLog`).
+LINK_OUTCOMES = ("accepted", "rejected", "lost")
+
+
+class LinkLog:
+    """The receivers' verdicts per data edge and step: what the MAC and freshness path saw.
+
+    At every recorded step k and every attackable edge whose sender sent a packet stamped
+    k, the outcome is ``accepted`` (every receiver acknowledged a valid packet stamped k),
+    ``rejected`` (a receiver dropped a packet naming k: failed MAC, bad schema, a stamp it
+    will not accept) or ``lost`` (nothing stamped k reached it: jammed, held, or replaced
+    by an older packet, which its receiver drops as stale). Steps the sender sent nothing
+    on are not entered.
+    """
+
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
+        self.outcome: dict[str, np.ndarray] = {}  # edge -> int8: -1 nothing sent, else LINK_OUTCOMES index
+
+    def add(self, k: int, outcomes: dict[str, str]) -> None:
+        """Step k's ``{edge: outcome}``."""
+        for edge, what in outcomes.items():
+            if edge not in self.outcome:
+                self.outcome[edge] = np.full(self.steps, -1, dtype=np.int8)
+            self.outcome[edge][k] = LINK_OUTCOMES.index(what)
+
+
+def link_detection(plan: Any, links: LinkLog, n: int) -> dict[str, Any]:
+    """Per deceived edge and kind: how often the receivers refused the deceptive packet.
+
+    A deceived step counts as detected when its receivers did not accept a packet stamped
+    k (a rewritten or re-stamped packet fails its MAC: ``rejected``; a replayed or delayed
+    one is older than k: the step is ``lost`` and the old packet dropped as stale) -- it is
+    then exactly a DoS loss. A false alarm is a step with no attack of any kind whose
+    genuine packet was not accepted.
+
+    Parameters
+    ----------
+    plan : AttackPlan
+        The run's plan (ground truth).
+    links : LinkLog
+        The receivers' verdicts.
+    n : int
+        Steps recorded.
+
+    Returns
+    -------
+    dict
+        ``{edge: {kind: {attacked_steps, detected, rejected, lost, recall}, clean_steps,
+        false_alarms, false_alarm_rate}}`` for every edge a deception rule targets.
+    """
+    out: dict[str, Any] = {}
+    for edge in plan.edges:
+        kinds = plan.kind_table(edge)
+        if not any(kinds[kind][:n].any() for kind in DECEPTION_KINDS) or edge not in links.outcome:
+            continue
+        got = links.outcome[edge][:n]
+        sent = got >= 0
+        entry: dict[str, Any] = {}
+        for kind in DECEPTION_KINDS:
+            on = kinds[kind][:n] & sent
+            if not on.any():
+                continue
+            rejected = int((on & (got == 1)).sum())
+            lost = int((on & (got == 2)).sum())
+            entry[kind] = {"attacked_steps": int(on.sum()), "detected": rejected + lost, "rejected": rejected,
+                           "lost": lost, "recall": _ratio(rejected + lost, int(on.sum()))}
+        clean = sent & ~plan.attacked(edge)[:n]
+        false_alarms = int((clean & (got != 0)).sum())
+        entry.update({"clean_steps": int(clean.sum()), "false_alarms": false_alarms,
+                      "false_alarm_rate": _ratio(false_alarms, int(clean.sum()))})
+        out[edge] = entry
+    return out
+
+
 def _ratio(a: int, b: int) -> float | None:
     return float(a) / b if b else None
 
 
-def deception_metrics(plan: Any, log: DetectionLog | None, n: int) -> dict[str, Any]:
-    """The metrics of the first `n` steps: ``attacked_steps_by_kind`` and ``detection``.
+def deception_metrics(plan: Any, log: DetectionLog | None, n: int, links: LinkLog | None = None) -> dict[str, Any]:
+    """The metrics of the first `n` steps: ``attacked_steps_by_kind``, ``link_detection``, ``detection``.
 
     Parameters
     ----------
@@ -61,6 +138,8 @@ def deception_metrics(plan: Any, log: DetectionLog | None, n: int) -> dict[str, 
         The detectors' verdicts (None: detection off).
     n : int
         Steps recorded.
+    links : LinkLog or None
+        The receivers' verdicts on every edge (`link_detection`).
 
     Returns
     -------
@@ -71,6 +150,8 @@ def deception_metrics(plan: Any, log: DetectionLog | None, n: int) -> dict[str, 
     if plan.has_deception:
         out["attacked_steps_by_kind"] = {
             e: {kind: int(a[:n].sum()) for kind, a in plan.kind_table(e).items()} for e in plan.edges}
+        if links is not None:
+            out["link_detection"] = link_detection(plan, links, n)
     if log is not None and log.checked:
         det: dict[str, Any] = {}
         for edge in sorted(log.checked):

@@ -3,7 +3,8 @@
 * ``events.jsonl`` (`EventLog`): one JSON object per line, what happened (readiness, steps,
   drops, the end of the run).
 * ``steps.jsonl`` (`StepLog`): one JSON object per recorded step k, the very bodies the
-  system's `Sink` recorded (every role's "phase_done" body and the channels dropped at k).
+  system's `Sink` recorded (every role's "phase_done" body and the channels dropped at k)
+  and the receivers' verdict on every edge (`rrmpc.orchestrator.detection_metrics.LinkLog`).
   Feeding them back through a fresh sink (`read_steps`, ``rrmpc summarise``) rebuilds the
   recording of a run cut short, bit for bit: Python's JSON writes every float as its
   shortest exact representation.
@@ -15,7 +16,7 @@ import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -67,15 +68,26 @@ class StepLog(_JsonLines):
         super().__init__(path)
         self._t0 = time.monotonic()
 
-    def write(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str]) -> None:
-        """Append step k's phase reports and dropped channels (one ``write`` call per line)."""
+    def write(self, k: int, done: dict[tuple[str, str], dict[str, Any]], dropped: set[str],
+              links: dict[str, str] | None = None) -> None:
+        """Append step k's phase reports, dropped channels and link outcomes (one ``write`` call per line)."""
         line = {"k": k, "wall_s": time.monotonic() - self._t0,
                 "done": [[role, phase, body] for (role, phase), body in done.items()],
-                "dropped": sorted(dropped)}
+                "dropped": sorted(dropped), "links": dict(sorted((links or {}).items()))}
         self._line(line)
 
 
-def read_steps(path: Path) -> Iterator[tuple[int, dict[tuple[str, str], dict[str, Any]], set[str], float]]:
+class LoggedStep(NamedTuple):
+    """One line of a `StepLog`, as `StepLog.write` was given it."""
+
+    k: int
+    done: dict[tuple[str, str], dict[str, Any]]
+    dropped: set[str]
+    wall_s: float
+    links: dict[str, str]
+
+
+def read_steps(path: Path) -> Iterator[LoggedStep]:
     """The steps of a `StepLog`, in order, up to the last complete line.
 
     A torn last line (the writer killed mid-write) ends the log; so does a gap in k.
@@ -87,8 +99,8 @@ def read_steps(path: Path) -> Iterator[tuple[int, dict[tuple[str, str], dict[str
 
     Yields
     ------
-    tuple
-        ``(k, done, dropped, wall_s)`` as `StepLog.write` was given them.
+    LoggedStep
+        ``(k, done, dropped, wall_s, links)`` as `StepLog.write` was given them.
     """
     expected = 0
     with path.open("r", encoding="utf-8", errors="replace") as f:
@@ -101,12 +113,13 @@ def read_steps(path: Path) -> Iterator[tuple[int, dict[tuple[str, str], dict[str
                 done = {(str(role), str(phase)): body for role, phase, body in rec["done"]}
                 dropped = {str(c) for c in rec["dropped"]}
                 wall_s = float(rec.get("wall_s", 0.0))
+                links = {str(e): str(v) for e, v in rec.get("links", {}).items()}
             except (ValueError, KeyError, TypeError):
                 return
             if k != expected:
                 return
             expected += 1
-            yield k, done, dropped, wall_s
+            yield LoggedStep(k, done, dropped, wall_s, links)
 
 
 def _json_default(o: Any) -> Any:

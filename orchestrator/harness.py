@@ -16,7 +16,7 @@ from collections.abc import Callable
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.system import Sink, system_of
 from rrmpc.scenario import Scenario
-from rrmpc.wire.auth import generate_keyrings, insecure_requested
+from rrmpc.wire.auth import compromised_senders, generate_keyrings, insecure_requested
 from rrmpc.wire.bus import MemoryBus
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
@@ -45,7 +45,10 @@ def run_in_process(scn: Scenario) -> Sink:
     layout = system.layout(scn)
     bus = MemoryBus()
     sink = system.sink(scn)
-    rings = None if insecure_requested(scn) else generate_keyrings(IN_PROCESS_RUN_ID, layout.roles, layout.receivers)
+    rings = None
+    if not insecure_requested(scn):
+        compromised = compromised_senders(scn.attack_plan().compromised_edges, layout.roles)
+        rings = generate_keyrings(IN_PROCESS_RUN_ID, layout.roles, layout.receivers, compromised=compromised)
     conductor = Conductor(Keys(IN_PROCESS_RUN_ID), bus, layout, sink, scn.steps,
                           ring=rings[ROLE_ORCHESTRATOR] if rings else None)
     runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus, ring=rings[role] if rings else None)

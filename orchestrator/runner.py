@@ -44,7 +44,7 @@ from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario
-from rrmpc.wire.auth import KeyRing, generate_keyrings, write_keyrings
+from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
@@ -264,7 +264,8 @@ class Orchestrator:
         """Fresh keys for this run: the orchestrator's ring, and every role's ring file in ``secrets/``."""
         if not self.authenticated:  # the warning is printed with the router's open configuration
             return
-        rings = generate_keyrings(self.keys.run_id, self.roles, self.layout.receivers)
+        compromised = compromised_senders(self.plan.compromised_edges, self.roles)
+        rings = generate_keyrings(self.keys.run_id, self.roles, self.layout.receivers, compromised=compromised)
         self.ring = rings[ROLE_ORCHESTRATOR]
         self.key_files = write_keyrings(rings, self._secret_dir())
         if self.launch != "local":

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.orchestrator.detection_metrics import DetectionLog
+from rrmpc.orchestrator.detection_metrics import DetectionLog, LinkLog
 from rrmpc.scenario import Scenario
 from rrmpc.wire.messages import from_wire
 
@@ -39,6 +39,7 @@ class RecordSink:
         self.late_packets = 0
         self.stale_packets = 0
         self.detection = DetectionLog(scn.steps)  # the controllers' residual verdicts (metrics only)
+        self.links = LinkLog(scn.steps)  # the receivers' verdicts per edge and step (metrics only)
 
     @property
     def completed(self) -> int:

@@ -322,6 +322,13 @@ class AttackPlan:
                if isinstance(s, Deception) and isinstance(s.when, FrequencyDurationSchedule)]
         return max(fd) if fd else self.longest_burst
 
+    @property
+    def compromised_edges(self) -> list[str]:
+        """The edges of deception rules with ``compromised_key``: their senders' keys are the attacker's."""
+        out = {e for s, sel in zip(self.schedules, self.rule_edges)
+               if isinstance(s, Deception) and getattr(s, "compromised_key", False) for e in sel}
+        return sorted(out)
+
     def to_json(self) -> dict[str, Any]:
         """Ground truth for ``attacks.json`` (plain JSON types only)."""
         rules = []

@@ -143,7 +143,8 @@ def test_step_log_stops_at_a_torn_line(tmp_path: Path) -> None:
         f.write('{"k": 2, "done": [["plant", "act')
     steps = list(read_steps(tmp_path / STEPS_FILE))
     assert [s[0] for s in steps] == [0, 1]
-    k, done, dropped, _ = steps[0]
+    k, done, dropped, _, links = steps[0]
+    assert links == {}
     assert dropped == {"auv/ca"} and list(done) == [("plant", "actuate")]
     x = done[("plant", "actuate")]["record"]["x"]
     assert x[0] == 0.1 and np.isnan(x[1]) and x[2] == 1e300 and np.signbit(x[3])

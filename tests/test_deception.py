@@ -249,6 +249,57 @@ def test_fdi_under_the_mac_is_exactly_a_dos_loss():
         assert np.array_equal(a[key], b[key]), key
 
 
+LINK_CASES = [("auv-nominal", "auv/sc"), ("auv-nominal", "auv/ca"), ("fleet-thesis", "veh/3->1")]
+LINK_KINDS = [{"kind": "fdi", "mode": "bias", "magnitude": 0.5}, {"kind": "fdi", "mode": "random", "magnitude": 0.1},
+              {"kind": "replay", "delay_steps": 3}, {"kind": "replay", "delay_steps": 3, "restamp": True},
+              {"kind": "delay", "delay_steps": 2}]
+LINK_WHEN = {"kind": "bernoulli", "p": 0.3}
+
+
+def _metrics(scn) -> dict:
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_in_process(scn).finish(Path(tmp), 0.0)
+
+
+@pytest.mark.parametrize("name, edge", LINK_CASES)
+@pytest.mark.parametrize("rule", LINK_KINDS, ids=lambda r: "-".join(str(v) for v in r.values()))
+def test_every_deception_kind_is_caught_on_the_link_and_becomes_a_dos_loss(name, edge, rule):
+    """MAC path: the receivers refuse every deceived packet (a rewrite fails its MAC, a replay
+    or a delay is older than the step), with no false alarm, and the run is bit-identical to
+    the same steps jammed as DoS."""
+    deceive = {"edges": [edge], **rule, "when": LINK_WHEN}
+    dos = {"edges": [edge], **LINK_WHEN}
+    a = scenario(name, [deceive], steps=40, insecure=False)
+    m = _metrics(a)
+    (kind,) = [k for k in m["link_detection"][edge] if k in ("fdi", "replay", "delay")]
+    got = m["link_detection"][edge][kind]
+    assert got["attacked_steps"] == m["attacked_steps_by_kind"][edge][kind] >= 5
+    assert got["recall"] == 1.0 and got["detected"] == got["attacked_steps"]
+    assert (got["rejected"] > 0) == (rule["kind"] == "fdi" or bool(rule.get("restamp")))
+    assert m["link_detection"][edge]["false_alarms"] == 0 and m["link_detection"][edge]["clean_steps"] > 20
+    x, y = run_in_process(a).arrays(), run_in_process(scenario(name, [dos], steps=40, insecure=False)).arrays()
+    assert np.array_equal(x["x"], y["x"])
+
+
+def test_without_a_mac_a_rewrite_is_accepted_and_with_a_stolen_key_too():
+    """The link catches nothing of an FDI in an insecure run, nor of one signed with the
+    sender's compromised key: both runs are then the same, and differ from the DoS run."""
+    fdi = {"edges": ["auv/sc"], "kind": "fdi", "mode": "bias", "magnitude": 0.5, "components": [1],
+           "when": LINK_WHEN}
+    open_run = scenario("auv-nominal", [fdi], steps=40, insecure=True)
+    stolen = scenario("auv-nominal", [{**fdi, "compromised_key": True}], steps=40, insecure=False)
+    for scn in (open_run, stolen):
+        got = _metrics(scn)["link_detection"]["auv/sc"]["fdi"]
+        assert got["attacked_steps"] >= 5 and got["detected"] == 0 and got["recall"] == 0.0
+    a, b = run_in_process(open_run).arrays(), run_in_process(stolen).arrays()
+    assert np.array_equal(a["x"], b["x"])
+    dos = run_in_process(scenario("auv-nominal", [{"edges": ["auv/sc"], **LINK_WHEN}], steps=40)).arrays()
+    assert not np.array_equal(a["x"], dos["x"])
+
+
 def test_rewriting_keeps_unknown_fields_so_a_mac_cannot_match():
     import msgpack
 

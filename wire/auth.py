@@ -54,6 +54,7 @@ from rrmpc.wire.keys import (
 )
 
 __all__ = [
+    "compromised_senders",
     "TAG_SIZE",
     "KEY_SIZE",
     "NONCE_SIZE",
@@ -123,6 +124,34 @@ class KeyRing:
     def sign(self, body: bytes) -> bytes:
         """``body || HMAC-SHA256(signing_key, body)``: what goes on the wire."""
         return body + _tag(self.signing_key, body)
+
+    def sign_as(self, body: bytes, role: str) -> bytes:
+        """``body || HMAC-SHA256(key of role, body)``: a packet signed with a key this ring holds.
+
+        Only a ring given a sender's key for a compromised-key attack (`generate_keyrings`'s
+        ``compromised``) can sign as that sender; the receivers cannot tell.
+
+        Parameters
+        ----------
+        body : bytes
+            The packet without a tag.
+        role : str
+            The role to sign as.
+
+        Returns
+        -------
+        bytes
+            The tagged packet.
+
+        Raises
+        ------
+        KeyError
+            This ring holds no key of ``role``.
+        """
+        key = self.key_of(role)
+        if key is None:
+            raise KeyError(f"{self.role} holds no key of {role}")
+        return body + _tag(key, body)
 
     def key_of(self, role: str) -> bytes | None:
         """The key this ring verifies ``role``'s packets with (its own for itself), or None."""
@@ -254,7 +283,7 @@ def edge_senders(edge: str, roles: Iterable[str]) -> tuple[str, ...]:
 
 
 def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str, Iterable[str]],
-                      *, nonce: bytes | None = None) -> dict[str, KeyRing]:
+                      *, nonce: bytes | None = None, compromised: Iterable[str] = ()) -> dict[str, KeyRing]:
     """Fresh keys and a nonce for one run: the ring of every role and of the orchestrator.
 
     Parameters
@@ -268,6 +297,9 @@ def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str,
         that receive it.
     nonce : bytes, optional
         The run's nonce (default: random).
+    compromised : iterable of str, optional
+        Senders whose keys the attacker holds (a compromised-key deception rule): the
+        attacker's ring gets them, so what it rewrites verifies at the receivers.
 
     Returns
     -------
@@ -279,6 +311,8 @@ def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str,
     nonce = secrets.token_bytes(NONCE_SIZE) if nonce is None else nonce
     keys = {r: secrets.token_bytes(KEY_SIZE) for r in everyone}
     peers: dict[str, set[str]] = {r: {ROLE_ORCHESTRATOR} for r in roles}
+    if ROLE_ATTACKER in peers:
+        peers[ROLE_ATTACKER].update(r for r in compromised if r in keys)
     edges: dict[str, dict[str, tuple[str, ...]]] = {r: {} for r in everyone}
     for channel, rcv in receivers.items():
         if channel.startswith(MODE_PREFIX):
@@ -296,6 +330,25 @@ def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str,
     rings[ROLE_ORCHESTRATOR] = KeyRing(ROLE_ORCHESTRATOR, run_id, nonce, keys[ROLE_ORCHESTRATOR],
                                        {r: keys[r] for r in roles}, edges[ROLE_ORCHESTRATOR])
     return rings
+
+
+def compromised_senders(edges: Iterable[str], roles: Iterable[str]) -> tuple[str, ...]:
+    """The senders of ``edges`` among ``roles``: whose keys a compromised-key attack on them takes.
+
+    Parameters
+    ----------
+    edges : iterable of str
+        The attacked edges (`AttackPlan.compromised_edges`).
+    roles : iterable of str
+        Every role of the run.
+
+    Returns
+    -------
+    tuple of str
+        The senders, sorted.
+    """
+    roles = tuple(roles)
+    return tuple(sorted({s for e in edges for s in edge_senders(e, roles)}))
 
 
 def keyring_filename(role: str) -> str:

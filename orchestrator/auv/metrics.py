@@ -53,8 +53,8 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
     }
 
 
-def auv_deception_metrics(scn: Scenario, log: Any, n: int) -> dict[str, Any]:
+def auv_deception_metrics(scn: Scenario, log: Any, n: int, links: Any = None) -> dict[str, Any]:
     """Attacked steps per kind and edge, the detector's score (`orchestrator.detection_metrics`)."""
     from rrmpc.orchestrator.detection_metrics import deception_metrics
 
-    return deception_metrics(scn.attack_plan(), log, n)
+    return deception_metrics(scn.attack_plan(), log, n, links)

@@ -144,5 +144,5 @@ class AuvSink(RecordSink):
         metrics["stale_packets"] = self.stale_packets
         from rrmpc.orchestrator.auv.metrics import auv_deception_metrics
 
-        metrics.update(auv_deception_metrics(self.scn, self.detection, self.rec.completed))
+        metrics.update(auv_deception_metrics(self.scn, self.detection, self.rec.completed, self.links))
         return metrics

@@ -186,5 +186,6 @@ class FleetSink(RecordSink):
         metrics["stale_packets"] = self.stale_packets
         from rrmpc.orchestrator.detection_metrics import deception_metrics
 
-        metrics.update(deception_metrics(self.scn.attack_plan(), self.detection, self.rec.completed))
+        metrics.update(deception_metrics(self.scn.attack_plan(), self.detection, self.rec.completed,
+                                         self.links))
         return metrics
