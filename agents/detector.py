@@ -396,10 +396,12 @@ def auv_detector(auv: Any, method: str, false_alarm_rate: float, margin: float =
     p = AuvParams()
     dt, sub = float(auv.sample_period_s), int(auv.plant_substeps)
 
+    lo, hi = p.force_bounds
+
     def predict(x: np.ndarray, u: np.ndarray, j: int, w: np.ndarray) -> np.ndarray:
         dist = None if not np.any(w) else (lambda _t: (float(w[0]), float(w[1])))
-        return np.asarray(integrate_zoh(np.asarray(x, dtype=float), np.asarray(u, dtype=float), j * dt, dt, sub, p,
-                                        dist))
+        applied = np.clip(np.asarray(u, dtype=float), lo, hi)  # the actuator saturates as (2.19) says
+        return np.asarray(integrate_zoh(np.asarray(x, dtype=float), applied, j * dt, dt, sub, p, dist))
 
     bounds = (auv.disturbance.x.amplitude_mps2, auv.disturbance.y.amplitude_mps2)
     inputs = InputLog(NF, buffered=method != "standard", exhausted=auv.buffer_exhausted)

@@ -3,7 +3,11 @@
 Every run goes through the in-process harness (the same nodes on a memory bus). One JSON
 line per run on stdout: the case, the method, detection on/off and the metrics that matter.
 
-    .venv/bin/python experiments/deception_sweep.py [auv|fleet|all] > sweep.jsonl
+    .venv/bin/python experiments/deception_sweep.py [auv|fleet|all|link] > sweep.jsonl
+
+``link``: the MAC path (authenticated runs, the proxy without the senders' keys): every
+deception kind on auv/ca, auv/sc and veh/3->1 over 600 steps, beside the DoS of the same
+schedule, and clean 600-step runs (false alarms).
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}  # before the
 
 
 def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "proposed",
-        steps: int | None = None) -> dict[str, Any]:
+        steps: int | None = None, insecure: bool | None = None) -> dict[str, Any]:
     d = copy.deepcopy(load_scenario(name).data)
+    if insecure is not None:
+        d["security"]["insecure"] = insecure
     d["scenario"]["method"] = method
     if steps is not None:
         d["scenario"]["steps"] = steps
@@ -41,7 +47,8 @@ def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "
 
 def emit(case: str, m: dict[str, Any], **extra: Any) -> None:
     keep = ("pos_rmse_m", "pos_max_err_m", "buffer_exhausted_steps", "ds_mean_m", "dv_mean_mps", "final_in_omega_star",
-            "buffer_exhausted", "state_violations", "detection", "attacked_steps_by_kind", "wall_s")
+            "buffer_exhausted", "state_violations", "detection", "attacked_steps_by_kind", "link_detection",
+            "link_false_alarms", "rejected_forged", "stale_packets", "wall_s")
     print(json.dumps({"case": case, "method": m["method"], **extra, **{k: m[k] for k in keep if k in m}}), flush=True)
 
 
@@ -107,11 +114,40 @@ def fleet() -> None:
     emit(f"fdi {sc} bias s 0.2", run(n, [r], False, method="standard"), detection=False, magnitude=0.2)
 
 
+LINK_KINDS = {
+    "fdi bias": {"kind": "fdi", "mode": "bias", "magnitude": 0.5},
+    "fdi random": {"kind": "fdi", "mode": "random", "magnitude": 0.2},
+    "replay stale d=5": {"kind": "replay", "delay_steps": 5},
+    "replay restamped d=5": {"kind": "replay", "delay_steps": 5, "restamp": True},
+    "delay d=3": {"kind": "delay", "delay_steps": 3},
+}
+
+
+def link() -> None:
+    """The MAC path over 600 steps: authenticated runs (the default), detection off."""
+    cases = [("auv-nominal", "auv/sc", AUV_WHEN), ("auv-nominal", "auv/ca", AUV_WHEN),
+             ("fleet-thesis", "veh/3->1", {"kind": "bernoulli", "p": 0.1})]
+    for name in ("auv-nominal", "fleet-thesis"):
+        for method in ("proposed", "standard"):
+            emit("clean", run(name, [], False, method=method, steps=600, insecure=False), detection=False)
+    for name, edge, when in cases:
+        for method in ("proposed", "standard"):
+            emit(f"dos {edge}", run(name, [{"edges": [edge], **when}], False, method=method, steps=600,
+                                    insecure=False), detection=False, edge=edge)
+        for label, rule in LINK_KINDS.items():
+            methods = ("proposed", "standard") if label == "fdi bias" else ("proposed",)
+            for method in methods:
+                emit(f"{label} {edge}", run(name, [{"edges": [edge], **rule, "when": when}], False, method=method,
+                                           steps=600, insecure=False), detection=False, edge=edge)
+
+
 if __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
     if which in ("fleet", "all"):
         fleet()
     if which in ("auv", "all"):
         auv()
+    if which == "link":
+        link()
     if which == "auv-deception":
         auv_deception()

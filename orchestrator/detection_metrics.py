@@ -123,6 +123,32 @@ def link_detection(plan: Any, links: LinkLog, n: int) -> dict[str, Any]:
     return out
 
 
+def link_false_alarms(plan: Any, links: LinkLog, n: int) -> int:
+    """Steps with no attack of any kind on an edge whose genuine packet its receivers did not accept.
+
+    Zero in every clean lockstep run; in realtime, a deadline miss counts too.
+
+    Parameters
+    ----------
+    plan : AttackPlan
+        The run's plan (ground truth).
+    links : LinkLog
+        The receivers' verdicts.
+    n : int
+        Steps recorded.
+
+    Returns
+    -------
+    int
+        The count over every edge.
+    """
+    total = 0
+    for edge, got in links.outcome.items():
+        clean = (got[:n] >= 0) & ~plan.attacked(edge)[:n]
+        total += int((clean & (got[:n] != 0)).sum())
+    return total
+
+
 def _ratio(a: int, b: int) -> float | None:
     return float(a) / b if b else None
 
@@ -144,7 +170,8 @@ def deception_metrics(plan: Any, log: DetectionLog | None, n: int, links: LinkLo
     Returns
     -------
     dict
-        Empty for a run with neither deception rules nor a detector (metrics unchanged).
+        ``link_false_alarms`` (when `links` is given), and the rest only for a run with
+        deception rules or a detector.
     """
     out: dict[str, Any] = {}
     if plan.has_deception:
@@ -152,6 +179,8 @@ def deception_metrics(plan: Any, log: DetectionLog | None, n: int, links: LinkLo
             e: {kind: int(a[:n].sum()) for kind, a in plan.kind_table(e).items()} for e in plan.edges}
         if links is not None:
             out["link_detection"] = link_detection(plan, links, n)
+    if links is not None:
+        out["link_false_alarms"] = link_false_alarms(plan, links, n)
     if log is not None and log.checked:
         det: dict[str, Any] = {}
         for edge in sorted(log.checked):
