@@ -29,8 +29,19 @@ from rrmpc.scenario import AUV_METHODS, CLOCKS, Scenario
 from rrmpc.wire.errors import CliError, ConfigError
 
 
+def _version() -> str:
+    """The installed distribution's version (``rrmpc --version``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rrmpc")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,summarise}")
 
     def common(sp: argparse.ArgumentParser) -> None:

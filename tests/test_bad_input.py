@@ -110,6 +110,13 @@ def assert_no_run(out: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- pure validation
+def test_cli_version_names_the_installed_distribution() -> None:
+    from importlib.metadata import version
+
+    res = rrmpc("--version")
+    assert res.returncode == 0 and res.stdout.strip() == f"rrmpc {version('rrmpc')}", res
+
+
 @pytest.mark.parametrize("text,needle", [c[1:] for c in TOML_CASES], ids=TOML_IDS)
 def test_scenario_from_text_rejects(text: str, needle: str) -> None:
     with pytest.raises(ConfigError) as info:
