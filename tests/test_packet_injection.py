@@ -21,7 +21,7 @@ Every injected payload is invalid by construction (checked below before it is se
 run is authenticated (the default), so every payload that reaches a receiver or the
 orchestrator fails its MAC first and is dropped as forged before any schema check (the
 schema reasons are asserted where no MAC is checked: the attacker proxy's header read, and
-the codec's unit tests); well-formed forgeries are the subject of test_packet_auth.py.
+the codec's unit tests); well-formed forgeries are the subject of test_adversary.py.
 Then the run must complete, be bit-identical to a clean in-process run of the same scenario,
 seed and steps, count the drops, log them, and contain no traceback.
 """
