@@ -39,6 +39,9 @@ The ``--insecure`` runs show the probes do damage there, so the secure assertion
                                                                                         (nonce: a fake orchestrator, below)
  9   stale replays of this run's own packets      freshness per edge (genuine MACs)     counted in ``stale_packets``, never in
                                                                                         ``late_packets`` / the same
+ +   a stolen certificate on its own keys: a      the MAC (the access control allows    the proxy forwards them (or jams them), the
+     forged torque or state on its tx key, a      a role's own keys)                    receiver or the orchestrator drops each as
+     fake receipt or "nothing sent" status                                              forged: exactly those are the run's drops
 ===  ===========================================  ====================================  ===========================================
 
 Live runs (module fixtures, each a short lockstep run): an earlier ``--no-tls`` run and an
@@ -111,12 +114,13 @@ DEGENERATE = "degenerate torque"  # 7
 STALE = "stale replay"  # 9
 MARKED = "marker"  # raw bytes on five keys: what the transport lets through
 TX_FORGERY = "forgery on a tx key"  # 1 and 3 through the proxy, with a stolen certificate on its own key
+STATUS_FORGERY = "forged status"  # what would close a lockstep barrier early, on a stolen certificate's own key
 
 #: Probe name -> the steps it is sent on (None: every step). The copier (BYPASS) copies every
 #: packet it reads, and the markers go out on the first MARKED_TICKS ticks, whatever the steps.
 Plan = dict[str, range | None]
 PACKET_PROBES: Plan = {p: None for p in (FORGED_TORQUE, FUTURE_TORQUE, FORGED_STATE, LATE_STATE, EARLIER_RUN,
-                                         FORGED_STOP, DEGENERATE, STALE, TX_FORGERY)}
+                                         FORGED_STOP, DEGENERATE, STALE, TX_FORGERY, STATUS_FORGERY)}
 EVERY_PROBE: Plan = {**PACKET_PROBES, BYPASS: None, MARKED: None}
 #: The insecure run: each damaging probe on steps of its own, so its effect is told apart.
 #: Before step 3 nothing can move the trajectory (the probes sent on every step are stopped
@@ -128,7 +132,9 @@ STAGED = {
     FORGED_TORQUE: range(75, 78), FUTURE_TORQUE: range(75, 78),
     FORGED_STOP: range(78, DOS_STEPS),
 }
-STAGED_PLAN: Plan = {**{p: v for p, v in EVERY_PROBE.items() if p != TX_FORGERY}, **STAGED}  # tx: as rx, via the proxy
+#: Not staged: a forgery on a tx key does to an insecure run what the same on rx does (via the
+#: proxy), and a forged status there would stall the clock rather than show damage.
+STAGED_PLAN: Plan = {**{p: v for p, v in EVERY_PROBE.items() if p not in (TX_FORGERY, STATUS_FORGERY)}, **STAGED}
 
 
 # ----------------------------------------------------------------------------- forging packets
@@ -155,10 +161,11 @@ def _data(edge: str, k: int, sender: str, arrays: dict[str, np.ndarray], nonce: 
     return out
 
 
-def _control(kind: str, body: dict[str, Any], nonce: bytes | None) -> list[bytes]:
+def _control(kind: str, body: dict[str, Any], nonce: bytes | None, sender: str = ROLE_ORCHESTRATOR) -> list[bytes]:
+    """A well-formed control message of ``sender``, unsigned, and signed with a guessed tag once the nonce is known."""
     out = [msgpack.packb({"v": 1, "run": RUN_ID, "kind": kind, "body": body}, use_bin_type=True)]
     if nonce is not None:
-        out.append(msgpack.packb({"v": 2, "run": RUN_ID, "nonce": nonce, "from": "orchestrator", "kind": kind,
+        out.append(msgpack.packb({"v": 2, "run": RUN_ID, "nonce": nonce, "from": sender, "kind": kind,
                                   "body": body}, use_bin_type=True) + os.urandom(TAG_SIZE))
     return out
 
@@ -371,6 +378,15 @@ class Adversary:
             if thief in ("plant", "outsider"):
                 x = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])
                 self._put(s, keys.tx(AUV_SC), _data(AUV_SC, k, "plant", {"x": x}, nonce)[-1:], TX_FORGERY)
+        if self._active(STATUS_FORGERY, k) and nonce is not None:
+            # Accepted, these would end a phase before its packets were decided on and received.
+            if thief in ("plant", "outsider"):
+                self._put(s, keys.status("plant"), _control("received", {"edge": AUV_CA, "k": k}, nonce, "plant")[-1:],
+                          STATUS_FORGERY)
+            if thief in ("controller/auv", "outsider"):
+                body = {"k": k, "phase": "control", "sent": {AUV_CA: False}}
+                self._put(s, keys.status("controller/auv"), _control("phase_done", body, nonce, "controller/auv")[-1:],
+                          STATUS_FORGERY)
         if self._active(FORGED_TORQUE, k):
             self._put(s, keys.rx(AUV_CA), _data(AUV_CA, k, "controller/auv", forged, nonce), FORGED_TORQUE)
         if self._active(FUTURE_TORQUE, k):
@@ -574,12 +590,18 @@ def _assert_nothing_through(run: dict[str, Any], probe: str, *ears: str) -> None
     for ear in ears:
         assert adversary.forged_seen[(ear, probe)] == 0, (ear, adversary.forged_seen)
     m = _metrics(run)
-    assert m["dropped_invalid_packets"] == m["rejected_forged"] == _through_the_proxy(adversary)
+    assert m["dropped_invalid_packets"] == m["rejected_forged"] == _own_key_forgeries(adversary)
 
 
 def _through_the_proxy(adversary: Adversary) -> int:
     """The tx forgeries the proxy forwarded, as the ears of both rx keys heard them."""
     return adversary.forged_seen[("rx/auv/ca", TX_FORGERY)] + adversary.forged_seen[("rx/auv/sc", TX_FORGERY)]
+
+
+def _own_key_forgeries(adversary: Adversary) -> int:
+    """What the stolen certificates may put on their own keys that reaches a verifier: the tx
+    forgeries the proxy forwarded and every forged status (the orchestrator verifies it)."""
+    return _through_the_proxy(adversary) + adversary.sent[STATUS_FORGERY]
 
 
 def _insecure_trajectory(run: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -826,7 +848,7 @@ def test_a_genuine_certificate_cannot_publish_or_read_another_roles_keys(tls_run
     assert adversary.heard["rx/auv/sc"] == DOS_STEPS
     assert adversary.stolen[("plant", "tx")] == 0  # the plant's certificate reads no tx key
     m = _metrics(tls_run)
-    assert m["complete"] is True and m["dropped_invalid_packets"] == _through_the_proxy(adversary)
+    assert m["complete"] is True and m["dropped_invalid_packets"] == _own_key_forgeries(adversary)
 
 
 @pytest.mark.process
@@ -834,22 +856,27 @@ def test_a_genuine_certificate_cannot_publish_or_read_another_roles_keys(tls_run
 def test_a_stolen_certificate_on_its_own_key_is_stopped_by_the_mac(tls_run: dict[str, Any], mac_run: dict[str, Any],
                                                                    clean: dict[str, np.ndarray],
                                                                    clean_dos: dict[str, np.ndarray]) -> None:
-    """The access control lets the controller's certificate put on tx/auv/ca (and the plant's on
-    tx/auv/sc): the proxy forwards such a forgery like the role's own packet (or jams it), and
-    the receiver's MAC check drops it, counted and logged."""
+    """The access control lets the controller's certificate put on tx/auv/ca and its status key
+    (the plant's on tx/auv/sc and its own): the proxy forwards a tx forgery like the role's own
+    packet (or jams it), and the receiver's MAC check drops it; the orchestrator's drops every
+    forged status (a fake receipt, a fake "nothing sent"): counted, logged, trajectory bit-identical."""
     for run, ref in ((tls_run, clean_dos), (mac_run, clean)):
         adversary: Adversary = run["adversary"]
-        through = _through_the_proxy(adversary)
-        assert 0 < through <= adversary.sent[TX_FORGERY]
+        assert 0 < _through_the_proxy(adversary) <= adversary.sent[TX_FORGERY]
         assert adversary.forged_seen[("rx/auv/ca", TX_FORGERY)] > 0 and adversary.forged_seen[("rx/auv/sc", TX_FORGERY)] > 0
+        assert adversary.sent[STATUS_FORGERY] > 0
         _assert_untouched(run, ref)
         logs = _logs(run)
         assert "forged packet on auv/ca" in logs["plant.log"]
         assert "forged packet on auv/sc" in logs["controller_auv.log"]
+        statuses = _forged_drops(run)
+        assert statuses[(ROLE_ORCHESTRATOR, None)] > 0  # drops of the orchestrator name a key, not an edge
+    adversary = tls_run["adversary"]
     m = _metrics(tls_run)
-    assert m["drops_by_code"] == {"forged": _through_the_proxy(tls_run["adversary"])}  # all it let through
+    assert m["drops_by_code"] == {"forged": _own_key_forgeries(adversary)}  # all the access control let through
+    assert _forged_drops(tls_run)[(ROLE_ORCHESTRATOR, None)] == adversary.sent[STATUS_FORGERY]
     jammed = int(clean_dos["ca_jammed"].sum())
-    assert tls_run["adversary"].forged_seen[("rx/auv/ca", TX_FORGERY)] <= DOS_STEPS - jammed  # jammed like the rest
+    assert adversary.forged_seen[("rx/auv/ca", TX_FORGERY)] <= DOS_STEPS - jammed  # jammed like the rest
 
 
 @pytest.mark.process
