@@ -67,6 +67,7 @@ import sys
 import threading
 import time
 from collections import Counter, defaultdict
+from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -919,7 +920,7 @@ def test_the_same_probes_get_through_an_insecure_run(insecure_run: dict[str, Any
 
 # ----------------------------------------------------------------------------- 8: SIGKILL of the orchestrator
 @pytest.fixture(scope="module")
-def killed_run(base: Path) -> dict[str, Any]:
+def killed_run(base: Path) -> Iterator[dict[str, Any]]:
     """A lockstep 300-step AUV run whose orchestrator is SIGKILLed after step 40.
 
     The command lines of its roles are kept: started again, they are what an orphan of
@@ -930,6 +931,7 @@ def killed_run(base: Path) -> dict[str, Any]:
                              "--run-id", run_id, "--listen", listen], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     pids: dict[str, int] = {}
+    cmdlines: dict[str, list[str]] = {}
     try:
         wait_for_steps(out, 40, proc)
         pids = role_pids(out)
@@ -948,9 +950,14 @@ def killed_run(base: Path) -> dict[str, Any]:
         for pid in pids.values():  # never leave an orphan behind, whatever the assertions say
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)
-    assert not survivors, f"roles alive 5 s after the orchestrator was killed: {survivors}"
-    return {"out": out, "gone_after": gone_after, "pids": pids, "cmdlines": cmdlines, "listen": listen,
-            "run_id": run_id}
+    try:
+        assert not survivors, f"roles alive 5 s after the orchestrator was killed: {survivors}"
+        yield {"out": out, "gone_after": gone_after, "pids": pids, "cmdlines": cmdlines, "listen": listen,
+               "run_id": run_id}
+    finally:  # the killed orchestrator could not remove its private credentials directory
+        for cmd in cmdlines.values():
+            if "--zenoh-config" in cmd:
+                shutil.rmtree(Path(cmd[cmd.index("--zenoh-config") + 1]).parent, ignore_errors=True)
 
 
 @pytest.mark.process
@@ -1011,10 +1018,6 @@ def test_old_roles_never_join_a_new_run_with_the_same_id_and_port(killed_run: di
     finally:
         for p in (proc, *old.values()):
             _killpg(p)
-        # The killed orchestrator could not remove its private credentials directory.
-        for cmd in killed_run["cmdlines"].values():
-            if "--zenoh-config" in cmd:
-                shutil.rmtree(Path(cmd[cmd.index("--zenoh-config") + 1]).parent, ignore_errors=True)
     for role, p in old.items():  # refused at connect: the new router's CA is not theirs
         assert p.returncode == 2, (role, errors[role])
         assert errors[role].count("\n") == 1 and "cannot open the Zenoh session" in errors[role], errors[role]
