@@ -127,8 +127,11 @@ EVERY_PROBE: Plan = {**PACKET_PROBES, BYPASS: None, MARKED: None}
 #: Before step 3 nothing can move the trajectory (the probes sent on every step are stopped
 #: even there, or copy genuine bytes); both jams (44-47, 73-74) come before the forged torques,
 #: whose damage slows every solve after them; the forged stop ends the run.
+#: Samples an observing client may miss: Zenoh's default congestion control for puts drops
+#: rather than blocks, and the test's own busy process is the slowest reader of the run.
+EAR_SLACK = 8
 STAGED = {
-    FORGED_STATE: range(3, 6), LATE_STATE: range(3, 6),
+    FORGED_STATE: range(3, 20), LATE_STATE: range(3, 20),  # many steps: the forger races the plant
     EARLIER_RUN: range(20, 24),
     FORGED_TORQUE: range(75, 78), FUTURE_TORQUE: range(75, 78),
     FORGED_STOP: range(78, DOS_STEPS),
@@ -242,6 +245,7 @@ class Adversary:
         self.sent: Counter[str] = Counter()  # packets put, by probe
         self.stolen: Counter[tuple[str, str]] = Counter()  # (thief, "tx"/"rx") -> samples a thief could read
         self.heard: Counter[str] = Counter()  # ear -> genuine samples
+        self.heard_steps: dict[str, set[int]] = defaultdict(set)  # ear -> the stamps of its genuine data samples
         self.forged_seen: Counter[tuple[str, str]] = Counter()  # (ear, probe) -> samples of crafted bytes
         self.marked: Counter[str] = Counter()  # thief -> ticks it put MARKER on
         self.refused: dict[str, str] = {}
@@ -326,6 +330,9 @@ class Adversary:
                 self.forged_seen[(name, self.crafted[payload])] += 1
             else:
                 self.heard[name] += 1
+                obj = _body_of(payload)
+                if obj is not None and type(obj.get("k")) is int:
+                    self.heard_steps[name].add(obj["k"])
 
     def _active(self, probe: str, k: int) -> bool:
         if probe not in self.plan:
@@ -407,7 +414,10 @@ class Adversary:
             if self._active(EARLIER_RUN, k):
                 self._put(s, keys.rx(edge), [old[kk] for kk in (k, k + 1) if kk in old], EARLIER_RUN)
             if self._active(STALE, k):
-                self._put(s, keys.rx(edge), [mine[edge][kk] for kk in (k - 1, k - 2) if kk in mine[edge]], STALE)
+                # Byte-identical to genuine packets a slow ear may still be receiving: not told apart by
+                # content (crafted=False); that none got through is stale_packets == 0 in the TLS run.
+                self._put(s, keys.rx(edge), [mine[edge][kk] for kk in (k - 1, k - 2) if kk in mine[edge]], STALE,
+                          crafted=False)
         if self._active(FORGED_STOP, k):
             self._put(s, keys.clock(), _control("stop", {"reason": "forged"}, nonce), FORGED_STOP)
             self._put(s, keys.clock(), list(self.replay.get("clock", []))[-2:], FORGED_STOP)  # its last tick, stop
@@ -702,9 +712,11 @@ def test_copying_around_the_proxy_is_refused(tls_run: dict[str, Any], clean_dos:
     # Neither stolen certificate reads tx/auv/ca (only the attacker's does): nothing to copy.
     assert adversary.stolen[("controller/auv", "tx")] == 0 and adversary.stolen[("plant", "tx")] == 0
     assert adversary.sent[BYPASS] == 0
-    # The plant's side heard exactly one packet per step not jammed: no jammed packet got through.
-    assert adversary.heard["rx/auv/ca"] == DOS_STEPS - jammed.size
-    assert adversary.heard["tx"] == 2 * DOS_STEPS  # every packet of both edges went to the proxy
+    # The plant's side heard no jammed step's packet, and nearly every other step's, once.
+    heard = adversary.heard_steps["rx/auv/ca"]
+    assert not heard & set(jammed.tolist()), sorted(heard & set(jammed.tolist()))
+    assert adversary.heard["rx/auv/ca"] == len(heard) >= DOS_STEPS - jammed.size - EAR_SLACK
+    assert 2 * DOS_STEPS - EAR_SLACK <= adversary.heard["tx"] <= 2 * DOS_STEPS  # both edges' packets went to the proxy
     assert _metrics(tls_run)["attacked_steps_ca"] == jammed.size
     got = load_npz(tls_run["out"] / "trajectory.npz")
     assert np.array_equal(got["ca_received"][jammed], clean_dos["ca_received"][jammed])
@@ -774,7 +786,7 @@ def test_forged_stop_is_rejected(mac_run: dict[str, Any], tls_run: dict[str, Any
         assert f"dropped packet on {KEYS.clock()}: forged" in text, name
     assert _forged_drops(mac_run)[("plant", "ctl:clock")] > 0
     _assert_nothing_through(tls_run, FORGED_STOP, "clock")
-    assert tls_run["adversary"].heard["clock"] == 3 * DOS_STEPS + 1  # the ear heard every tick and the stop
+    assert 3 * DOS_STEPS - EAR_SLACK <= tls_run["adversary"].heard["clock"] <= 3 * DOS_STEPS + 1  # ticks, stop
 
 
 @pytest.mark.process
@@ -846,7 +858,7 @@ def test_a_genuine_certificate_cannot_publish_or_read_another_roles_keys(tls_run
     assert adversary.marked == {"plant": MARKED_TICKS, "controller/auv": MARKED_TICKS}
     assert adversary.sent[MARKED] == 5 * MARKED_TICKS * 2  # both thieves, on five keys
     assert not {key: n for key, n in adversary.forged_seen.items() if key[1] != TX_FORGERY}
-    assert adversary.heard["rx/auv/sc"] == DOS_STEPS
+    assert DOS_STEPS - EAR_SLACK <= adversary.heard["rx/auv/sc"] <= DOS_STEPS  # the ear was on the run
     assert adversary.stolen[("plant", "tx")] == 0  # the plant's certificate reads no tx key
     m = _metrics(tls_run)
     assert m["complete"] is True and m["dropped_invalid_packets"] == _own_key_forgeries(adversary)
@@ -909,7 +921,7 @@ def test_the_same_probes_get_through_an_insecure_run(insecure_run: dict[str, Any
     adversary: Adversary = insecure_run["adversary"]
     assert sorted(adversary.refused) == ["foreign CA", "no certificate"]  # TLS to a TCP port fails, plain TCP joins
     m = _metrics(insecure_run)
-    assert adversary.heard["clock"] >= 3 * m["steps"]  # an outsider hears every tick
+    assert adversary.heard["clock"] >= 3 * m["steps"] - EAR_SLACK  # an outsider hears the ticks
     assert sum(n for (ear, _), n in adversary.forged_seen.items() if ear == "rx/auv/ca") > 0  # it forges
     assert adversary.heard["tx"] > 0  # and snoops
     assert m["dropped_invalid_packets"] > 0 and m["authenticated"] is False
