@@ -14,7 +14,15 @@ from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
 from rrmpc.models.auv import AuvParams
 from rrmpc.models.reference import CircleReference, Reference, SineReference
-from rrmpc.scenario import AuvConfig, CircleReferenceConfig, FleetConfig, ReferenceConfig, Scenario, as_scenario
+from rrmpc.scenario import (
+    AuvConfig,
+    CircleReferenceConfig,
+    Composition,
+    FleetConfig,
+    ReferenceConfig,
+    Scenario,
+    as_scenario,
+)
 from rrmpc.wire.messages import AuvControlRecord, VehicleControlRecord
 
 if TYPE_CHECKING:
@@ -29,17 +37,26 @@ def reference_from_config(ref: ReferenceConfig) -> Reference:
     return SineReference(ref.speed_mps, ref.amplitude_m, ref.time_constant_s)
 
 
-def auv_mpc_config(auv: AuvConfig, method: str) -> AuvMpcConfig:
-    """Method -> formulation and constraints (docs/contracts.md section 5):
+def auv_mpc_config(auv: AuvConfig, composition: Composition) -> AuvMpcConfig:
+    """The NLP of a point of the AUV's design space (`rrmpc.scenario.AUV_SPACE`).
 
-    proposed      robustness constraints (2.18c)/(2.18d), formulation from [auv].formulation
-    proposed-tau  the same with the thesis's tau-input error model (the faithful one)
-    standard      no robustness constraint (zeta = 0, xi = 1), same formulation as proposed
+    Parameters
+    ----------
+    auv : AuvConfig
+        The typed [auv] section.
+    composition : Composition
+        ``formulation`` (force | tau) is the error model's input; ``constraint`` robust
+        keeps the robustness constraints (2.18c)/(2.18d), untightened sets zeta = 0, xi = 1.
+
+    Returns
+    -------
+    AuvMpcConfig
+        The controller's configuration.
     """
     mpc = auv.mpc
     return AuvMpcConfig(
-        formulation="tau" if method == "proposed-tau" else auv.formulation,  # type: ignore[arg-type]
-        robust=method != "standard",
+        formulation=composition["formulation"],  # type: ignore[arg-type]
+        robust=composition["constraint"] == "robust",
         sample_period_s=auv.sample_period_s,
         horizon_steps=mpc.horizon_steps,
         weight_error=mpc.q_diag,
@@ -55,18 +72,18 @@ def auv_mpc_config(auv: AuvConfig, method: str) -> AuvMpcConfig:
 def auv_mpc_config_from_scenario(scn: Scenario | dict[str, Any]) -> AuvMpcConfig:
     """`auv_mpc_config` of an AUV scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return auv_mpc_config(scn.auv_config, scn.method)
+    return auv_mpc_config(scn.auv_config, scn.composition)
 
 
-def auv_controller(auv: AuvConfig, method: str) -> AuvController:
-    """The AUV controller of chapter 2 for `method`."""
-    return AuvController(auv_mpc_config(auv, method), AuvParams(), reference_from_config(auv.reference))
+def auv_controller(auv: AuvConfig, composition: Composition) -> AuvController:
+    """The AUV controller of chapter 2 for `composition` (see `auv_mpc_config`)."""
+    return AuvController(auv_mpc_config(auv, composition), AuvParams(), reference_from_config(auv.reference))
 
 
 def auv_controller_from_scenario(scn: Scenario | dict[str, Any]) -> AuvController:
     """`auv_controller` of an AUV scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return auv_controller(scn.auv_config, scn.method)
+    return auv_controller(scn.auv_config, scn.composition)
 
 
 def control_record(out: ControlOutput) -> AuvControlRecord:
@@ -142,19 +159,38 @@ def vehicle_design(fleet: FleetConfig, agent_id: int) -> VehicleDesign:
                           eps_override=eps)
 
 
-def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
+def vehicle_controller(fleet: FleetConfig, agent_id: int, composition: Composition, n_a: int,
                        design: VehicleDesign | None = None) -> VehicleController:
-    """Agent i's controller for `method` (docs/contracts.md section 5) with sequences lengthened by `n_a`."""
+    """Agent i's controller for a point of the fleet's design space (`rrmpc.scenario.FLEET_SPACE`).
+
+    Parameters
+    ----------
+    fleet : FleetConfig
+        The typed [fleet] section.
+    agent_id : int
+        i (1-based).
+    composition : Composition
+        The method: constraint, neighbour sequences, dual mode.
+    n_a : int
+        N_a of (3.9) (used by lengthened sequences only).
+    design : VehicleDesign or None
+        Agent i's terminal ingredients (computed when None).
+
+    Returns
+    -------
+    VehicleController
+        The pure controller core.
+    """
     from rrmpc.agents.vehicle_controller import VehicleController
-    from rrmpc.agents.vehicle_mpc import config_for_method
+    from rrmpc.agents.vehicle_mpc import config_for_composition
     from rrmpc.models.fleet import vehicle_params
 
     veh = fleet.vehicles[agent_id - 1]
     params = vehicle_params(fleet)[agent_id - 1]
     if design is None:
         design = vehicle_design(fleet, agent_id)
-    config = config_for_method(
-        method, n_a, fleet.coupling_weight,
+    config = config_for_composition(
+        composition.as_dict(), n_a, fleet.coupling_weight, method=composition.preset,
         horizon_steps=fleet.horizon_steps, q_diag=fleet.q_diag, r=fleet.r,
         zeta=fleet.zeta, xi=fleet.xi,
     )
@@ -163,9 +199,9 @@ def vehicle_controller(fleet: FleetConfig, agent_id: int, method: str, n_a: int,
 
 def vehicle_controller_from_scenario(scn: Scenario | dict[str, Any], agent_id: int,
                                      design: VehicleDesign | None = None) -> VehicleController:
-    """`vehicle_controller` of a fleet scenario (or its resolved tree): its method and N_a."""
+    """`vehicle_controller` of a fleet scenario (or its resolved tree): its composition and N_a."""
     scn = as_scenario(scn)
-    return vehicle_controller(scn.fleet_config, agent_id, scn.method, fleet_n_a(scn), design)
+    return vehicle_controller(scn.fleet_config, agent_id, scn.composition, fleet_n_a(scn), design)
 
 
 def vehicle_control_record(out: VehicleOutput) -> VehicleControlRecord:

@@ -369,7 +369,7 @@ class ResidualDetector:
 
 
 # ----------------------------------------------------------------------------- builders
-def auv_detector(auv: Any, method: str, false_alarm_rate: float, margin: float = 2.0,
+def auv_detector(auv: Any, buffered: bool, false_alarm_rate: float, margin: float = 2.0,
                  sigma_min: float = 1e-9) -> ResidualDetector:
     """The detector of the AUV controller for a typed ``[auv]`` config (`rrmpc.scenario.AuvConfig`).
 
@@ -377,8 +377,8 @@ def auv_detector(auv: Any, method: str, false_alarm_rate: float, margin: float =
     ----------
     auv : AuvConfig
         The AUV section (sample period, plant substeps, disturbance bounds a_x, a_y).
-    method : str
-        The control method ("standard": no actuator buffer).
+    buffered : bool
+        The actuator buffers the torque sequence (the method's ``actuator`` axis is ``buffer``).
     false_alarm_rate : float
         alpha.
     margin : float
@@ -402,12 +402,12 @@ def auv_detector(auv: Any, method: str, false_alarm_rate: float, margin: float =
                                         dist))
 
     bounds = (auv.disturbance.x.amplitude_mps2, auv.disturbance.y.amplitude_mps2)
-    inputs = InputLog(NF, buffered=method != "standard", exhausted=auv.buffer_exhausted)
+    inputs = InputLog(NF, buffered=buffered, exhausted=auv.buffer_exhausted)
     return ResidualDetector(predict, bounds, inputs, false_alarm_rate, margin, sigma_min,
                             max_open_loop=int(auv.mpc.horizon_steps))
 
 
-def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: float, margin: float = 2.0,
+def vehicle_detector(params: Any, rho: float, buffered: bool, false_alarm_rate: float, margin: float = 2.0,
                      sigma_min: float = 1e-9, max_open_loop: int | None = None) -> ResidualDetector:
     """The detector of vehicle i's controller (inputs logged as torques, as sent on veh/i/ca).
 
@@ -417,8 +417,8 @@ def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: flo
         Vehicle i (T_c, M, R, C, torque limit).
     rho : float
         The disturbance bound |w_i| <= rho (m/s per step).
-    method : str
-        The control method ("standard": no actuator buffer).
+    buffered : bool
+        The actuator buffers the torque sequence (the method's ``actuator`` axis is ``buffer``).
     false_alarm_rate : float
         alpha.
     margin, sigma_min : float
@@ -440,7 +440,7 @@ def vehicle_detector(params: Any, rho: float, method: str, false_alarm_rate: flo
         u = float(np.clip(float(np.asarray(T).reshape(-1)[0]), -lim, lim)) / mr
         return np.asarray(vehicle_step(np.asarray(x, dtype=float), u, params, float(w[0])))
 
-    inputs = InputLog(1, buffered=method != "standard")
+    inputs = InputLog(1, buffered=buffered)
     return ResidualDetector(predict, (rho,), inputs, false_alarm_rate, margin, sigma_min, max_open_loop)
 
 
@@ -454,7 +454,7 @@ def auv_detector_from_scenario(scn: Any) -> ResidualDetector | None:
     det = scn.detection
     if not det.residual:
         return None
-    return auv_detector(scn.auv_config, scn.method, det.false_alarm_rate, det.margin)
+    return auv_detector(scn.auv_config, scn.composition["actuator"] == "buffer", det.false_alarm_rate, det.margin)
 
 
 def vehicle_detector_from_scenario(scn: Any, agent: int) -> ResidualDetector | None:
@@ -467,5 +467,5 @@ def vehicle_detector_from_scenario(scn: Any, agent: int) -> ResidualDetector | N
     fleet = scn.fleet_config
     params = vehicle_params(fleet)[agent - 1]
     rho = fleet.vehicles[agent - 1].disturbance.amplitude_mps
-    return vehicle_detector(params, rho, scn.method, det.false_alarm_rate, det.margin,
+    return vehicle_detector(params, rho, scn.composition["actuator"] == "buffer", det.false_alarm_rate, det.margin,
                             max_open_loop=int(fleet.horizon_steps))

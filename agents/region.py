@@ -25,11 +25,13 @@ Constraint types (`kind`), n = prediction step, N = N_p:
 * ``"proposed"`` -- section 3.3.1, exactly the controller's: ||x_n|| <= (1 - n zeta/N) c
   for n = 1..N-1 and ||x_N||_P <= xi eps (agents.vehicle_mpc).
 * ``"fused"`` -- Remark 7, exactly the controller's: ||x_n||_P <= Xi(xi, n), n = 1..N.
-* ``"terminal"`` -- the `standard` method's ||x_N||_P <= eps only (not plotted; used
-  by the campaign for that method).
+* ``"untightened"`` -- the standard DMPC's: ||x_n|| <= c for n = 1..N-1 and ||x_N||_P <= eps
+  (not plotted; used by the campaign for the ``untightened`` constraint);
+* ``"terminal"`` -- ||x_N||_P <= eps only (the ``terminal-only`` constraint; not plotted).
 
-The bounds of "proposed" and "fused" come from `VehicleMpc.state_bounds`, the controller's
-own code, so the region is the controller's region.
+`region_kind` maps a value of the fleet's ``constraint`` axis to its region kind. The bounds
+of every kind but "shrinking" come from `VehicleMpc.state_bounds`, the controller's own
+code, so the region is the controller's region.
 """
 
 from __future__ import annotations
@@ -46,14 +48,36 @@ from rrmpc.agents.ipopt import ipopt_options
 from rrmpc.agents.vehicle_mpc import VehicleMpc, VehicleMpcConfig
 from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 
-RegionKind = Literal["shrinking", "proposed", "fused", "terminal"]
+RegionKind = Literal["shrinking", "proposed", "fused", "untightened", "terminal"]
 KINDS: tuple[RegionKind, ...] = ("shrinking", "proposed", "fused")
+#: The controller's constraint (the fleet's ``constraint`` axis) of each region kind but "shrinking".
+_CONSTRAINT_OF_KIND = {"proposed": "robust", "fused": "fused", "untightened": "untightened",
+                       "terminal": "terminal-only"}
 KIND_LABELS = {
     "shrinking": "(1.6d) shrinking terminal",
     "proposed": "3.3.1 state + terminal (proposed)",
     "fused": "Remark 7 fused",
 }
 FEASIBLE_TOL = 1e-7  # largest relative violation of a squared bound accepted as feasible
+
+
+def region_kind(constraint: str) -> RegionKind:
+    """The region kind of a value of the fleet's ``constraint`` axis.
+
+    Parameters
+    ----------
+    constraint : str
+        robust, fused, untightened or terminal-only.
+
+    Returns
+    -------
+    RegionKind
+        "proposed", "fused", "untightened" or "terminal".
+    """
+    for kind, c in _CONSTRAINT_OF_KIND.items():
+        if c == constraint:
+            return kind  # type: ignore[return-value]
+    raise ValueError(f"unknown constraint {constraint!r}")
 
 
 def constraint_bounds(kind: RegionKind, design: VehicleDesign, horizon_steps: int, zeta: float, xi: float,
@@ -63,9 +87,9 @@ def constraint_bounds(kind: RegionKind, design: VehicleDesign, horizon_steps: in
     if kind == "shrinking":
         a = xi if alpha is None else float(alpha)
         return [(n, "P", N * a * design.eps / n) for n in range(1, N + 1)]
-    if kind not in ("proposed", "fused", "terminal"):
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
-    cfg = VehicleMpcConfig(horizon_steps=N, zeta=zeta, xi=xi, constraint=kind)
+    if kind not in _CONSTRAINT_OF_KIND:
+        raise ValueError(f"kind must be one of shrinking, {', '.join(_CONSTRAINT_OF_KIND)}, got {kind!r}")
+    cfg = VehicleMpcConfig(horizon_steps=N, zeta=zeta, xi=xi, constraint=_CONSTRAINT_OF_KIND[kind])  # type: ignore[arg-type]
     return VehicleMpc.state_bounds(SimpleNamespace(config=cfg, design=design, N=N))  # type: ignore[arg-type]
 
 

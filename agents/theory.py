@@ -27,9 +27,10 @@ Condition ids (stable; `source` says whether the thesis states it or we derived 
   rem7.xi_interval       Remark 7's xi interval (fused constraint)                thesis
   rem7.coupling          (3.24) with Remark 7's c_j (fused constraint)            thesis
 
-`applies` marks the conditions of the scenario's method: thm1.* for "proposed" and
-"robust-only", rem7.* for "fused" (its replacements of (3.21a)-(3.21b) and c_j), neither
-for "standard" (terminal constraint only: the theorems do not cover it).
+`applies` marks the conditions of the scenario's method, by its ``constraint`` axis: thm1.*
+for "robust" (proposed, robust-only, ...), rem7.* for "fused" (its replacements of
+(3.21a)-(3.21b) and c_j), neither for "untightened" or "terminal-only" (the standard DMPC:
+the theorems do not cover it).
 
 (3.24) as printed divides by c_j and sums c_j over j inside; we read c_j per neighbour j
 (the summand for j), so the condition is the T3 bound of the proof:
@@ -65,7 +66,8 @@ THESIS: dict[str, Any] = {
     "N_p": 10,
 }
 
-THM1_METHODS = ("proposed", "robust-only")
+#: The constraints the theorems cover (Theorem 1 for robust, Remark 7 for fused).
+COVERED_CONSTRAINTS = ("robust", "fused")
 
 
 @dataclass(frozen=True)
@@ -185,7 +187,7 @@ def _agent_inputs(scn: Scenario) -> dict[str, Any]:
     fleet = scn.fleet_config
     return {"N": int(fleet.horizon_steps), "zeta": float(fleet.zeta), "xi": float(fleet.xi),
             "w": float(fleet.coupling_weight), "Q": np.diag(fleet.q_diag), "n_a": fleet_n_a(scn),
-            "method": scn.method}
+            "method": scn.method, "constraint": scn.composition["constraint"]}
 
 
 def coupling_bounds(scn: Scenario | dict[str, Any], designs: dict[int, VehicleDesign], i: int) -> dict[str, Any]:
@@ -246,8 +248,9 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
             if j not in designs:
                 designs[j] = vehicle_design(fleet, j)
     s = _agent_inputs(scn)
-    method, N, zeta, xi = s["method"], s["N"], s["zeta"], s["xi"]
-    thm1, rem7 = method in THM1_METHODS, method == "fused"
+    constraint, N, zeta, xi = s["constraint"], s["N"], s["zeta"], s["xi"]
+    thm1, rem7 = constraint == "robust", constraint == "fused"
+    covered = constraint in COVERED_CONSTRAINTS
     out: list[Condition] = []
     for i in agents:
         d = designs[i]
@@ -262,10 +265,10 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
         add("asm6.omega_in_X", chk.box_excess <= 0,
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
-            from rrmpc.agents.region import FirstProblemFeasibility, RegionKind
+            from rrmpc.agents.region import FirstProblemFeasibility, RegionKind, region_kind
             from rrmpc.models.fleet import vehicle_params
 
-            kind: RegionKind | None = {"fused": "fused", "standard": None}.get(method, "proposed")
+            kind: RegionKind | None = None if constraint == "terminal-only" else region_kind(constraint)
             x0 = np.array(vehicles[i - 1].initial_state, float)
             if kind is not None:
                 viol = FirstProblemFeasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta,
@@ -285,7 +288,7 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
             f"max |x| on Omega(eps) = {_fmt(q['terminal_radius'])} <= (1-(N_p-1)zeta/N_p)c = {_fmt(ball)} needed for (R3)",
             source="derived", applies=thm1)
         blo, bhi = q["beta_interval"]
-        add("thm2.beta_interval", blo <= bhi, f"beta interval [{_fmt(blo)}, {_fmt(bhi)}]", applies=method != "standard")
+        add("thm2.beta_interval", blo <= bhi, f"beta interval [{_fmt(blo)}, {_fmt(bhi)}]", applies=covered)
         cb = coupling_bounds(scn, designs, i)
         add("thm2.coupling (3.24)", cb["lhs_worst"] < cb["rhs_3_24"],
             f"need sum_j lambda_max(Q_ji) c_j = {_fmt(cb['lhs_worst'])} (worst k_S in 0..{s['n_a']}) < "
@@ -297,7 +300,7 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
             source="derived", applies=thm1 or rem7)
         add("thm2.omega_star_in_terminal", q["omega_star_level"] <= d.eps ** 2,
             f"Omega* level {_fmt(q['omega_star_level'])} <= eps^2 = {_fmt(d.eps ** 2)}", source="derived",
-            applies=method != "standard")
+            applies=covered)
         flo, fhi = q["fused_xi_interval"]
         add("rem7.xi_interval", flo <= xi <= fhi, f"xi = {_fmt(xi)}, Remark 7 interval [{_fmt(flo)}, {_fmt(fhi)}]",
             applies=rem7)
@@ -387,7 +390,8 @@ def design_report(scenario_data: Scenario | dict[str, Any], designs: list[Vehicl
             "coupling": coupling_bounds(scn, dmap, i),
         })
     return {
-        "scenario": scn.name, "method": s["method"], "N_p": s["N"], "N_a": s["n_a"],
+        "scenario": scn.name, "method": s["method"], "composition": scn.composition.as_dict(),
+        "N_p": s["N"], "N_a": s["n_a"],
         "agents": agents,
         "conditions": [c.to_dict() for c in conds],
         "violated": [c.to_dict() for c in violated(conds)],

@@ -7,11 +7,15 @@ Per step k (the caller -- node or test -- owns transport and the fleet-wide flag
    k_s_ji = k_generated. k_s changes only on reception (Remark 6), so a lost packet is
    detected exactly as the thesis says: k_s_ji != k - 1.
 2. `step(k, x_measured, all_in_terminal)`:
-   * dual mode (3.12)-(3.13): if `config.dual_mode` and every agent is in its terminal
-     region (`all_in_terminal`, the thesis's "detection mechanism"), switch to
-     u = -K x clipped to U and stay there (the switch is latched: once the fleet was in
-     the terminal sets, the feedback law keeps it there by Assumption 6 and no agent
-     depends on neighbour packets any more, which is the resilience argument of 3.3.3);
+   * dual mode (3.12)-(3.13), `config.dual_mode`:
+     - ``"rechecked"`` (Algorithm 2, line 3): at every step, if every agent is in its
+       terminal region (`all_in_terminal`, the thesis's "detection mechanism"), apply
+       u = -K x clipped to U (line 18); as soon as (3.12) fails for some agent, solve P_i
+       again. Assumption 6 keeps Omega(eps) invariant for the nominal model only; a
+       disturbance can push an agent out, and then the MPC takes over again;
+     - ``"latched"``: the first time (3.12) holds for all agents, switch to the feedback
+       law and stay there;
+     - ``"off"``: solve P_i at every step;
    * otherwise build the assumed neighbour sequences (3.10)-(3.11) and solve P_i
      (line 13), apply u_i(k) = u*(k|k) (line 14);
    * lengthen the predicted sequence by N_a steps of u = -K x, (3.9) (line 15); the
@@ -21,7 +25,7 @@ Assumed sequences (`assumed(j, k)`), policy "lengthened" (proposed/fused):
 x_j^a(k_n|k) = x_j^l(k_s + (k - k_s) + n | k_s), n = 0..N_p-1, i.e. row (k - k_s) + n of the
 stored sequence; when that runs past the stored length, the last stored state is held and
 the step counts as buffer-exhausted (it cannot happen while the attack on j -> i lasts
-<= N_a steps). Policy "zero" (standard/robust-only, section 3.5.2): all zeros whenever the
+<= N_a steps). Policy "zeros" (standard/robust-only, section 3.5.2): all zeros whenever the
 packet of k-1 did not arrive (k_s != k-1). Both: all zeros before the first reception
 (Remark 5).
 """
@@ -39,6 +43,7 @@ from rrmpc.agents.vehicle_mpc import (
     MpcStatus,
     VehicleMpc,
     VehicleMpcConfig,
+    config_for_composition,
     config_for_method,
 )
 from rrmpc.models.fleet import NX, VehicleParams, torque_from_input
@@ -95,7 +100,10 @@ class VehicleController:
         self._buf: dict[int, np.ndarray] = {}
         self._prev: dict[int, tuple[np.ndarray, int]] = {}  # the sequence the newest one replaced (held back if future)
         self._ks: dict[int, int] = {}
-        self._latched_k: int | None = None
+        self._dual_k: int | None = None  # first step in feedback mode
+        self._in_feedback = False
+        self.feedback_steps = 0  # steps in feedback mode (3.13)
+        self.dual_mode_exits = 0  # steps at which (3.12) stopped holding and P_i was solved again
         # counters
         self.status_counts: Counter[str] = Counter()
         self.infeasible_solves = 0
@@ -107,8 +115,29 @@ class VehicleController:
     # ------------------------------------------------------------------ buffer (3.10)-(3.11)
     @property
     def dual_mode_step(self) -> int | None:
-        """k at which the controller latched into feedback mode, or None."""
-        return self._latched_k
+        """The first k at which the controller applied the feedback law (3.13), or None."""
+        return self._dual_k
+
+    def feedback_mode(self, all_in_terminal: bool) -> bool:
+        """Whether this step applies (3.13): the dual-mode rule of `config.dual_mode`.
+
+        Parameters
+        ----------
+        all_in_terminal : bool
+            (3.12) holds for every agent at this step.
+
+        Returns
+        -------
+        bool
+            ``rechecked``: `all_in_terminal` (Algorithm 2, line 3); ``latched``: also once it
+            held at an earlier step; ``off``: never.
+        """
+        mode = self.config.dual_mode
+        if mode == "off":
+            return False
+        if mode == "latched":
+            return self._dual_k is not None or bool(all_in_terminal)
+        return bool(all_in_terminal)
 
     def k_s(self, j: int) -> int | None:
         """k_s_ji: the generation step of the newest sequence received from j (None: never)."""
@@ -144,7 +173,7 @@ class VehicleController:
             seq, ks = held if held is not None and held[1] <= k else (None, None)
         if ks is None or seq is None:
             return np.zeros((N, NX)), False  # Remark 5
-        if self.config.neighbour_policy == "zero" and ks != k - 1:
+        if self.config.neighbour_policy == "zeros" and ks != k - 1:
             return np.zeros((N, NX)), False
         idx = (k - ks) + np.arange(N)
         idx = np.maximum(idx, 0)  # a packet stamped k (same step) starts at its own x(k)
@@ -169,9 +198,13 @@ class VehicleController:
         x = np.asarray(x_measured, dtype=float).reshape(-1)
         if x.shape != (NX,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x_measured must be a finite ({NX},) vector, got {x_measured!r}")
-        if self.config.dual_mode and (self._latched_k is not None or bool(all_in_terminal)):
-            if self._latched_k is None:
-                self._latched_k = k
+        feedback = self.feedback_mode(all_in_terminal)
+        self.dual_mode_exits += int(self._in_feedback and not feedback)
+        self._in_feedback = feedback
+        if feedback:
+            if self._dual_k is None:
+                self._dual_k = k
+            self.feedback_steps += 1
             inputs, xs = self.mpc.feedback_extension(x, self.N)
             pred = np.vstack([x, xs])
             mode, status, hard_inf, iters, cost, t_s, exhausted = "feedback", "feedback", False, 0, float("nan"), 0.0, 0
@@ -212,4 +245,5 @@ class VehicleController:
         )
 
 
-__all__ = ["METHODS", "VehicleController", "VehicleMpcConfig", "VehicleOutput", "config_for_method"]
+__all__ = ["METHODS", "VehicleController", "VehicleMpcConfig", "VehicleOutput", "config_for_composition",
+           "config_for_method"]

@@ -10,15 +10,19 @@ unused slot has weight 0), so one NLP serves any neighbour set.
 Cost (3.3.1):
     J = sum_{n=0}^{N_p-1} ||x_n||^2_Q + ||u_n||^2_R + sum_j ||x_n - x_j^a(n)||^2_{Q_ji} + ||x_N||^2_P.
 
-Input bound |u_n| <= u_max as variable bounds. Constraint kinds (`constraint`), in squared
-forms that IPOPT likes:
+Input bound |u_n| <= u_max as variable bounds. Constraint kinds (`constraint`, the values of
+the fleet's ``constraint`` axis, `rrmpc.scenario.fleet.FLEET_SPACE`), in squared forms that
+IPOPT likes:
 
-* ``"proposed"`` -- tightened state constraint ||x_n||^2 <= ((1 - n zeta/N_p) c)^2 for
-  n = 1..N_p-1 (not n = 0: x(k|k) is measured, and x_3(0), x_4(0) of section 3.5.1 have
+* ``"robust"`` (section 3.3.1) -- tightened state constraint ||x_n||^2 <= ((1 - n zeta/N_p) c)^2
+  for n = 1..N_p-1 (not n = 0: x(k|k) is measured, and x_3(0), x_4(0) of section 3.5.1 have
   ||x|| > c = 1.5, docs/contracts.md section 6) and tightened terminal x_N^T P x_N <= (xi eps)^2;
 * ``"fused"`` (Remark 7) -- x_n^T P x_n <= Xi(xi, n)^2,
   Xi = (1 - n/N_p) c xi lambda_min(P^{1/2}) + (n/N_p) xi eps, n = 1..N_p;
-* ``"terminal"`` (the standard DMPC of section 3.5.2) -- x_N^T P x_N <= eps^2 only.
+* ``"untightened"`` (the standard DMPC of section 3.5.2) -- the same state and terminal
+  constraints as ``"robust"`` without the tightening (zeta = 0, xi = 1): ||x_n|| <= c for
+  n = 1..N_p-1 and x_N^T P x_N <= eps^2;
+* ``"terminal-only"`` -- x_N^T P x_N <= eps^2 only, no state constraint.
 
 Failures never raise. Fallback chain: (1) the soft NLP (the same constraints relaxed by
 nonnegative slacks under an exact L1 penalty; always feasible), (2) the previous input
@@ -49,11 +53,16 @@ from rrmpc.agents.fleet_design import VehicleDesign
 from rrmpc.agents.ipopt import ipopt_options
 from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
+from rrmpc.scenario.fleet import FLEET_METHODS, FLEET_SPACE
 
-Constraint = Literal["proposed", "fused", "terminal"]
-NeighbourPolicy = Literal["lengthened", "zero"]
+Constraint = Literal["robust", "fused", "untightened", "terminal-only"]
+NeighbourPolicy = Literal["lengthened", "zeros"]
+DualMode = Literal["rechecked", "latched", "off"]
 MpcStatus = Literal["optimal", "soft", "shifted", "feedback_fallback"]
-METHODS = ("proposed", "fused", "robust-only", "standard")
+METHODS = FLEET_METHODS
+CONSTRAINTS: tuple[str, ...] = tuple(FLEET_SPACE.axis("constraint").values)
+NEIGHBOUR_POLICIES: tuple[str, ...] = tuple(FLEET_SPACE.axis("neighbour_sequences").values)
+DUAL_MODES: tuple[str, ...] = tuple(FLEET_SPACE.axis("dual_mode").values)
 
 
 @dataclass(frozen=True)
@@ -65,8 +74,8 @@ class VehicleMpcConfig:
     r: float = 1.0  # R_i
     zeta: float = 0.25  # zeta_i of the tightened state constraint
     xi: float = 0.91  # xi_i of the tightened terminal constraint
-    constraint: Constraint = "proposed"
-    dual_mode: bool = True  # (3.12)-(3.13), latched
+    constraint: Constraint = "robust"
+    dual_mode: DualMode = "rechecked"  # (3.12)-(3.13): Algorithm 2 re-checks (3.12) at every step
     neighbour_policy: NeighbourPolicy = "lengthened"  # (3.10)-(3.11) vs zeros under DoS
     n_a: int = 0  # N_a: lengthening steps of (3.9)
     coupling: float | Mapping[int, float] = 0.022  # Q_ji = w I; a float applies to every neighbour
@@ -81,10 +90,13 @@ class VehicleMpcConfig:
     def __post_init__(self) -> None:
         if self.horizon_steps < 1:
             raise ValueError("horizon_steps must be >= 1")
-        if self.constraint not in ("proposed", "fused", "terminal"):
-            raise ValueError(f"constraint must be 'proposed', 'fused' or 'terminal', got {self.constraint!r}")
-        if self.neighbour_policy not in ("lengthened", "zero"):
-            raise ValueError(f"neighbour_policy must be 'lengthened' or 'zero', got {self.neighbour_policy!r}")
+        if self.constraint not in CONSTRAINTS:
+            raise ValueError(f"constraint must be one of {', '.join(CONSTRAINTS)}, got {self.constraint!r}")
+        if self.neighbour_policy not in NEIGHBOUR_POLICIES:
+            raise ValueError(f"neighbour_policy must be one of {', '.join(NEIGHBOUR_POLICIES)}, "
+                             f"got {self.neighbour_policy!r}")
+        if self.dual_mode not in DUAL_MODES:
+            raise ValueError(f"dual_mode must be one of {', '.join(DUAL_MODES)}, got {self.dual_mode!r}")
         if int(self.n_a) != self.n_a or self.n_a < 0:
             raise ValueError(f"n_a must be a nonnegative integer, got {self.n_a!r}")
         if len(self.q_diag) != NX or min(self.q_diag) <= 0 or self.r < 0:
@@ -102,25 +114,47 @@ class VehicleMpcConfig:
         return np.diag(np.array(self.q_diag, float))
 
 
-def config_for_method(method: str, n_a: int, coupling: float | Mapping[int, float] = 0.022, **overrides) -> VehicleMpcConfig:
-    """docs/contracts.md section 5 methods:
+def config_for_composition(composition: Mapping[str, str], n_a: int, coupling: float | Mapping[int, float] = 0.022,
+                           method: str = "", **overrides: Any) -> VehicleMpcConfig:
+    """The controller configuration of a point of the fleet's design space (`FLEET_SPACE`).
 
-    proposed    = constraint "proposed", lengthened sequences (N_a = n_a), dual mode;
-    fused       = constraint "fused" (Remark 7), lengthened, dual mode;
-    robust-only = constraint "proposed", zero sequences under DoS, no dual mode, N_a = 0;
-    standard    = constraint "terminal", zero sequences under DoS, no dual mode, N_a = 0.
+    Parameters
+    ----------
+    composition : mapping of str to str
+        ``{axis: value}``: ``constraint`` (robust (3.3.1) | fused (Remark 7) | untightened |
+        terminal-only), ``neighbour_sequences`` (lengthened (3.9)-(3.11) | zeros),
+        ``dual_mode`` (rechecked (Algorithm 2) | latched | off); other axes (the actuator)
+        are not the controller's and are ignored.
+    n_a : int
+        N_a of (3.9); the sequences are lengthened only with ``lengthened`` (else N_a = 0).
+    coupling : float or mapping of int to float
+        Q_ji = w I (one w for every neighbour, or per neighbour j).
+    method : str
+        A label only (the preset's name).
+    **overrides : Any
+        Other `VehicleMpcConfig` fields (horizon, weights, zeta, xi, ...).
+
+    Returns
+    -------
+    VehicleMpcConfig
+        The configuration.
     """
-    table: dict[str, dict[str, Any]] = {
-        "proposed": dict(constraint="proposed", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
-        "fused": dict(constraint="fused", neighbour_policy="lengthened", dual_mode=True, n_a=int(n_a)),
-        "robust-only": dict(constraint="proposed", neighbour_policy="zero", dual_mode=False, n_a=0),
-        "standard": dict(constraint="terminal", neighbour_policy="zero", dual_mode=False, n_a=0),
-    }
-    if method not in table:
-        raise ValueError(f"unknown fleet method {method!r}; expected one of {', '.join(METHODS)}")
-    kw = dict(table[method], coupling=coupling, method=method)
+    lengthened = composition["neighbour_sequences"] == "lengthened"
+    kw: dict[str, Any] = dict(constraint=composition["constraint"], neighbour_policy=composition["neighbour_sequences"],
+                              dual_mode=composition["dual_mode"], n_a=int(n_a) if lengthened else 0,
+                              coupling=coupling, method=method)
     kw.update(overrides)
     return VehicleMpcConfig(**kw)
+
+
+def config_for_method(method: str, n_a: int, coupling: float | Mapping[int, float] = 0.022,
+                      **overrides: Any) -> VehicleMpcConfig:
+    """`config_for_composition` of the preset `method` (the presets of `FLEET_SPACE`, e.g.
+    proposed = robust constraint, lengthened sequences, dual mode re-checked; standard =
+    untightened constraints, zero sequences, no dual mode)."""
+    if method not in FLEET_SPACE.presets:
+        raise ValueError(f"unknown fleet method {method!r}; expected one of {', '.join(METHODS)}")
+    return config_for_composition(FLEET_SPACE.presets[method], n_a, coupling, method=method, **overrides)
 
 
 @dataclass(frozen=True)
@@ -170,10 +204,11 @@ class VehicleMpc:
         """[(n, kind, bound)]: kind "ball" (||x_n|| <= bound) or "P" (||x_n||_P <= bound)."""
         c, d, N = self.config, self.design, self.N
         out: list[tuple[int, str, float]] = []
-        if c.constraint == "proposed":
+        if c.constraint in ("robust", "untightened"):
+            zeta, xi = (c.zeta, c.xi) if c.constraint == "robust" else (0.0, 1.0)
             for n in range(1, N):
-                out.append((n, "ball", (1.0 - n * c.zeta / N) * d.c))
-            out.append((N, "P", c.xi * d.eps))
+                out.append((n, "ball", (1.0 - n * zeta / N) * d.c))
+            out.append((N, "P", xi * d.eps))
         elif c.constraint == "fused":
             lam = d.lambda_min_sqrt_P
             for n in range(1, N + 1):
@@ -325,12 +360,17 @@ class VehicleMpc:
 
 
 __all__ = [
+    "CONSTRAINTS",
     "Constraint",
+    "DUAL_MODES",
+    "DualMode",
     "METHODS",
+    "NEIGHBOUR_POLICIES",
     "MpcResult",
     "MpcStatus",
     "NeighbourPolicy",
     "VehicleMpc",
     "VehicleMpcConfig",
+    "config_for_composition",
     "config_for_method",
 ]

@@ -3,6 +3,7 @@
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
+  rrmpc methods [--json]              (every preset of every system and its composition)
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
   rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
 
@@ -25,13 +26,13 @@ from typing import Any
 
 from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.system import system_of
-from rrmpc.scenario import AUV_METHODS, CLOCKS, Scenario
+from rrmpc.scenario import AUV_METHODS, CLOCKS, FLEET_METHODS, Scenario
 from rrmpc.wire.errors import CliError, ConfigError
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,summarise}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,methods,generate,design,summarise}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -53,7 +54,8 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one scenario with one method")
     common(run)
-    run.add_argument("--method", help=f"override [scenario].method (AUV: {', '.join(AUV_METHODS)})")
+    run.add_argument("--method", help=f"override [scenario].method: a preset (AUV: {', '.join(AUV_METHODS)}; "
+                                      f"fleet: {', '.join(FLEET_METHODS)}; rrmpc methods lists their compositions)")
     run.add_argument("--launch", choices=("local", "external"), default="local",
                      help="local: start the role processes here; external: wait for them to connect (compose)")
     run.add_argument("--listen", help="Zenoh endpoint of the embedded router (default a free loopback port)")
@@ -70,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--methods", required=True, help="comma-separated methods, e.g. proposed,standard")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    meth = sub.add_parser("methods", help="list every method preset and its composition, per system")
+    meth.add_argument("--json", action="store_true", help="print the design spaces as JSON")
 
     gen = sub.add_parser("generate", help="write a fleet scenario on a generated graph (line, ring, random)")
     gen.add_argument("system", choices=("fleet",))
@@ -112,6 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "scenarios":
             return _cmd_scenarios()
+        if args.command == "methods":
+            return _cmd_methods(args.json)
         if args.command == "run":
             return _cmd_run(args)
         if args.command == "generate":
@@ -134,6 +141,33 @@ def _cmd_scenarios() -> int:
         scn = load_scenario(name)
         rules = len(scn.attack_rules)
         print(f"{name:18s} {scn.system:6s} {scn.steps:5d} steps  {rules} attack rule(s)  {scn.data['scenario']['description']}")
+    return 0
+
+
+def _cmd_methods(as_json: bool) -> int:
+    """Every system's design space: its presets with their full composition, then its axes."""
+    from rrmpc.orchestrator.system import registry
+
+    spaces = [s.schema.space for s in registry().values() if s.schema.space is not None]
+    if as_json:
+        print(json.dumps({sp.system: {"section": sp.section,
+                                      "axes": {a.name: a.values for a in sp.axes},
+                                      "presets": {name: {"composition": comp, "description": sp.descriptions.get(name, "")}
+                                                  for name, comp in sp.presets.items()}}
+                          for sp in spaces}, indent=2))
+        return 0
+    for n, sp in enumerate(spaces):
+        names = [a.name for a in sp.axes]
+        rows = [[row["method"], *(row[a] for a in names), row["description"]] for row in sp.table()]
+        head = ["method", *names, "what it is"]
+        widths = [max(len(str(r[c])) for r in [head, *rows]) for c in range(len(head) - 1)]
+        print(("\n" if n else "") + f"{sp.system}: [scenario].method selects a preset; a key of [{sp.section}] "
+              "overrides one axis")
+        for r in [head, *rows]:
+            print("  " + "  ".join(f"{str(v):{w}s}" for v, w in zip(r, widths)) + "  " + r[-1])
+        for a in sp.axes:
+            for value, what in a.values.items():
+                print(f"  [{sp.section}] {a.name} = \"{value}\": {what}")
     return 0
 
 
@@ -214,7 +248,7 @@ def _summary(scn: Scenario, m: dict[str, Any], out: Path) -> None:
         return str(v)
 
     body = "  ".join(f"{k}={f(m.get(k))}" for k in system_of(scn).summary_keys)
-    print(f"{scn.name}/{m['method']}: {body}  -> {out}")
+    print(f"{scn.name}/{scn.composition.label}: {body}  -> {out}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -30,11 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.agents.region import RegionKind
+from rrmpc.agents.region import RegionKind, region_kind
 from rrmpc.scenario import Scenario, scenario_from_dict
 from rrmpc.wire.errors import DesignError
-
-REGION_KIND_OF_METHOD: dict[str, RegionKind] = {"proposed": "proposed", "robust-only": "proposed", "fused": "fused", "standard": "terminal"}
 
 
 def _jsonable(v: Any) -> Any:
@@ -245,7 +243,7 @@ def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n
     rng = np.random.default_rng([int(seed), int(r)])
     data = copy.deepcopy(scn.data)
     fleet = data["fleet"]
-    kind = REGION_KIND_OF_METHOD[data["scenario"]["method"]]
+    kind = region_kind(scn.composition["constraint"])
     rules = []
     for i, veh in enumerate(fleet["vehicles"], start=1):
         g, chk = regs[i][kind]
@@ -281,13 +279,13 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
     designs = _base_designs(scn)
     n_a = fleet_n_a(scn)
     method = scn.method
-    kind = REGION_KIND_OF_METHOD[method]
+    kind = region_kind(scn.composition["constraint"])
     if regs is None or any(kind not in v for v in regs.values()):
         regs = regions(scn, designs, grid, kinds=(kind,))
     conds = check_conditions(scn, {i: d for i, d in enumerate(designs, start=1)}, initial_feasibility=False)
     thm1_ids = list(dict.fromkeys(c.id for c in conds if c.applies and c.id.startswith(("asm6.", "thm1.", "rem7.xi"))))
     thm2_ids = list(dict.fromkeys(c.id for c in conds if c.applies and c.id.startswith(("thm2.", "rem7."))))
-    thm1_holds = all(c.ok for c in conds if c.id in thm1_ids) and method != "standard"
+    thm1_holds = all(c.ok for c in conds if c.id in thm1_ids) and scn.composition["constraint"] in ("robust", "fused")
     thm2_holds = thm1_holds and all(c.ok for c in conds if c.id in thm2_ids)
     omega = np.array([d.omega_star_level for d in designs])
     P = np.array([d.P for d in designs])

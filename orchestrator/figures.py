@@ -1,4 +1,4 @@
-"""What every system's figures share: reading a run's recording, writing a PNG."""
+"""What every system's figures share: reading a run's recording, the methods' legends, writing a PNG."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from rrmpc.scenario import Scenario  # noqa: E402
 
 
 def load_trajectory(run_dir: Path) -> dict[str, np.ndarray]:
@@ -24,3 +26,22 @@ def save_figure(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def method_labels(scn: Scenario, methods: list[str] | tuple[str, ...] | Any) -> dict[str, str]:
+    """The legend of each method: its preset and full composition (`Composition.label`).
+
+    Parameters
+    ----------
+    scn : Scenario
+        The scenario the methods ran on (its explicit axis keys apply to every preset).
+    methods : iterable of str
+        Presets of the scenario's system.
+
+    Returns
+    -------
+    dict of str to str
+        ``{method: "proposed: robust, lengthened, dual mode rechecked, actuator buffer"}``.
+    """
+    section = scn.data[scn.schema.section]
+    return {m: scn.schema.compose(m, section).label for m in methods}

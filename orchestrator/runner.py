@@ -169,6 +169,7 @@ class Orchestrator:
         (self.out / "scenario.toml").write_text(self.scn.to_toml())
         self.events = EventLog(self.out / "events.jsonl")
         self.events.write("run_start", run_id=self.keys.run_id, scenario=self.scn.name, method=self.scn.method,
+                          composition=self.scn.composition.as_dict(),
                           clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint,
                           secure=self.secure)
         t_start = time.monotonic()
@@ -339,7 +340,7 @@ class Orchestrator:
             "run_id": self.keys.run_id,
             "scenario": self.scn.name,
             "system": self.scn.system,
-            "method": self.scn.method,
+            "method": self.scn.composition.to_json(),
             "seed": self.scn.seed,
             "steps": self.scn.steps,
             "clock": self.scn.clock,

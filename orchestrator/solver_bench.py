@@ -121,7 +121,7 @@ def record_vehicle_instances(steps: int = 40, seed: int = 1, designs: list | Non
     """Per agent, the VehicleMpc.solve calls of a `steps`-step fleet closed loop (proposed, random DoS)."""
     designs = designs or fleet_designs()
     # dual mode off while recording: every step solves P_i (with it the fleet latches to -K x early)
-    cfg = config_for_method("proposed", FLEET_N_A, THESIS_COUPLING_WEIGHT, dual_mode=False)
+    cfg = config_for_method("proposed", FLEET_N_A, THESIS_COUPLING_WEIGHT, dual_mode="off")
     ctrls = {i: VehicleController(i, THESIS_VEHICLES[i - 1], designs[i - 1], cfg, list(THESIS_NEIGHBOURS[i]))
              for i in range(1, 5)}
     out: dict[int, list[Instance]] = {i: [] for i in ctrls}

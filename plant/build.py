@@ -14,7 +14,7 @@ from rrmpc.models.auv import AuvParams
 from rrmpc.models.fleet import vehicle_params
 from rrmpc.plant.actuator_buffer import SOURCE_FRESH, ActuatorBuffer
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, SineDisturbance, saturate
-from rrmpc.scenario import AuvConfig, FleetConfig, Scenario, as_scenario
+from rrmpc.scenario import AuvConfig, Composition, FleetConfig, Scenario, as_scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, vehicle_edge
 from rrmpc.wire.messages import (
     AuvActuationRecord,
@@ -29,13 +29,25 @@ if TYPE_CHECKING:
     from rrmpc.plant.fleet_plant import FleetPlant
 
 
-def buffer_mode_for(method: str) -> str:
-    """`standard` has no buffer (zero torque under DoS, eq. 2.16); every other method has one."""
-    return "none" if method == "standard" else "sequence"
+def buffer_mode_for(composition: Composition) -> str:
+    """The actuator axis: ``buffer`` keeps the sequence (2.24)/(2.25), ``zero`` applies zero
+    torque under DoS (2.16).
+
+    Parameters
+    ----------
+    composition : Composition
+        The run's method.
+
+    Returns
+    -------
+    str
+        The `ActuatorBuffer` mode: "sequence" or "none".
+    """
+    return "none" if composition["actuator"] == "zero" else "sequence"
 
 
-def auv_plant(auv: AuvConfig, method: str) -> tuple[AuvPlant, ActuatorBuffer]:
-    """The AUV of (2.1)-(2.4) and its actuator buffer (2.24)/(2.25) for `method`."""
+def auv_plant(auv: AuvConfig, composition: Composition) -> tuple[AuvPlant, ActuatorBuffer]:
+    """The AUV of (2.1)-(2.4) and its actuator buffer (2.24)/(2.25) for `composition`."""
     dist = auv.disturbance
     config = AuvPlantConfig(
         params=AuvParams(),
@@ -47,7 +59,7 @@ def auv_plant(auv: AuvConfig, method: str) -> tuple[AuvPlant, ActuatorBuffer]:
     plant = AuvPlant(config, np.array(auv.initial_state, dtype=float))
     buffer = ActuatorBuffer(
         n_inputs=3,
-        mode=buffer_mode_for(method),  # type: ignore[arg-type]
+        mode=buffer_mode_for(composition),  # type: ignore[arg-type]
         exhausted_fallback=auv.buffer_exhausted,  # type: ignore[arg-type]
     )
     return plant, buffer
@@ -56,10 +68,10 @@ def auv_plant(auv: AuvConfig, method: str) -> tuple[AuvPlant, ActuatorBuffer]:
 def auv_plant_from_scenario(scn: Scenario | dict[str, Any]) -> tuple[AuvPlant, ActuatorBuffer]:
     """`auv_plant` of a scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return auv_plant(scn.auv_config, scn.method)
+    return auv_plant(scn.auv_config, scn.composition)
 
 
-def fleet_plant(fleet: FleetConfig, method: str) -> tuple[FleetPlant, list[ActuatorBuffer]]:
+def fleet_plant(fleet: FleetConfig, composition: Composition) -> tuple[FleetPlant, list[ActuatorBuffer]]:
     """The vehicles of (3.1) and one actuator buffer per vehicle (its veh/i/ca packets)."""
     from rrmpc.plant.fleet_plant import Disturbance, FleetPlant
 
@@ -69,7 +81,7 @@ def fleet_plant(fleet: FleetConfig, method: str) -> tuple[FleetPlant, list[Actua
         [Disturbance(v.disturbance.amplitude_mps, v.disturbance.omega_rad_per_step, v.disturbance.phase_rad)
          for v in fleet.vehicles],
     )
-    mode = buffer_mode_for(method)
+    mode = buffer_mode_for(composition)
     buffers = [ActuatorBuffer(n_inputs=1, mode=mode, exhausted_fallback="hold-last")  # type: ignore[arg-type]
                for _ in fleet.vehicles]
     return plant, buffers
@@ -78,7 +90,7 @@ def fleet_plant(fleet: FleetConfig, method: str) -> tuple[FleetPlant, list[Actua
 def fleet_plant_from_scenario(scn: Scenario | dict[str, Any]) -> tuple[FleetPlant, list[ActuatorBuffer]]:
     """`fleet_plant` of a fleet scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return fleet_plant(scn.fleet_config, scn.method)
+    return fleet_plant(scn.fleet_config, scn.composition)
 
 
 def actuate_auv(plant: AuvPlant, buffer: ActuatorBuffer, k: int) -> AuvActuationRecord:

@@ -19,6 +19,7 @@ from rrmpc.scenario.attacks import (
 from rrmpc.scenario.auv import (
     AUV_EDGES,
     AUV_METHODS,
+    AUV_SPACE,
     FORMULATIONS,
     AuvConfig,
     AuvDisturbance,
@@ -30,7 +31,8 @@ from rrmpc.scenario.auv import (
 )
 from rrmpc.scenario.common import CLOCKS, DetectionConfig, RealtimeConfig, RunConfig, SecurityConfig
 from rrmpc.scenario.document import Scenario, as_scenario, scenario_from_dict, scenario_from_path, scenario_from_text
-from rrmpc.scenario.fleet import FLEET_METHODS, FleetConfig, VehicleConfig, VehicleDisturbance
+from rrmpc.scenario.fleet import FLEET_METHODS, FLEET_SPACE, FleetConfig, VehicleConfig, VehicleDisturbance
+from rrmpc.scenario.methods import PRESET, Axis, Composition, MethodSpace
 from rrmpc.scenario.registry import BUILTIN_SYSTEMS, SYSTEMS, register_system
 from rrmpc.scenario.schedules import (
     KINDS,
@@ -78,6 +80,13 @@ __all__ = [
     "CLOCKS",
     "AUV_METHODS",
     "FLEET_METHODS",
+    # methods as compositions
+    "AUV_SPACE",
+    "FLEET_SPACE",
+    "PRESET",
+    "Axis",
+    "Composition",
+    "MethodSpace",
     "FORMULATIONS",
     "TOPOLOGIES",
     "AUV_EDGES",

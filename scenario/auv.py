@@ -11,11 +11,13 @@ from typing import Any, ClassVar
 
 from rrmpc.scenario.checks import Spec, choice, integer, number, table, text, validate_table, vector
 from rrmpc.scenario.common import SINE_DISTURBANCE
+from rrmpc.scenario.methods import Axis, MethodSpace
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import AUV_CA, AUV_SC
 
 __all__ = [
+    "AUV_SPACE",
     "AUV_METHODS",
     "FORMULATIONS",
     "AUV_EDGES",
@@ -31,10 +33,39 @@ __all__ = [
     "AUV_SYSTEM",
 ]
 
-#: The values of [scenario].method for the AUV.
-AUV_METHODS = ("proposed", "proposed-tau", "standard")
 #: The values of [auv].formulation (the error model's input).
 FORMULATIONS = ("force", "tau")
+#: The design space of the AUV's methods (section 2.3) and its presets.
+AUV_SPACE = MethodSpace(
+    system="auv",
+    section="auv",
+    axes=(
+        Axis("formulation", {
+            "force": "the torque F itself is the zero-order-hold decision, predicted with (2.5) (the redesign)",
+            "tau": "the thesis's tau-input error model (2.13), F from tau by the transform (2.14)/(2.23)",
+        }, short={"force": "force formulation", "tau": "tau formulation"}),
+        Axis("actuator", {
+            "buffer": "the packet transmission buffer: F^a(k|t_s) of the newest sequence under DoS (2.24)/(2.25)",
+            "zero": "nothing buffered: zero torque under DoS (2.16)",
+        }, short={"buffer": "actuator buffer", "zero": "zero torque"}),
+        Axis("constraint", {
+            "robust": "the robustness constraints: tightened state (2.18c) and terminal (2.18d) constraints",
+            "untightened": "the same constraints untightened (zeta = 0, xi = 1)",
+        }),
+    ),
+    presets={
+        "proposed": {"formulation": "force", "actuator": "buffer", "constraint": "robust"},
+        "proposed-tau": {"formulation": "tau", "actuator": "buffer", "constraint": "robust"},
+        "standard": {"formulation": "force", "actuator": "zero", "constraint": "untightened"},
+    },
+    descriptions={
+        "proposed": "robust NMPC with the packet transmission buffer, force formulation",
+        "proposed-tau": "the same with the thesis's tau formulation (the faithful one)",
+        "standard": "the standard MPC of section 2.4: no robustness constraint, no buffer",
+    },
+)
+#: The values of [scenario].method for the AUV (the presets of `AUV_SPACE`).
+AUV_METHODS = AUV_SPACE.names
 #: The attackable edges of the AUV loop (sensor->controller, controller->actuator).
 AUV_EDGES = (AUV_SC, AUV_CA)
 
@@ -75,7 +106,6 @@ MPC_SPEC: Spec = {
 AUV_SPEC: Spec = {
     "initial_state": (vector(6), [-0.1, 0.1, 0.0349, 5.0, 0.9848, 0.0]),
     "reference": (_reference, {"kind": "sine"}),
-    "formulation": (choice(*FORMULATIONS), "force"),
     "sample_period_s": (number(0.0, open_lo=True), 0.1),
     "plant_substeps": (integer(1, 1000), 20),
     "buffer_exhausted": (choice("hold-last", "zero"), "hold-last"),
@@ -89,6 +119,7 @@ AUV_SPEC: Spec = {
         {},
     ),
     "mpc": (table(MPC_SPEC), {}),
+    **AUV_SPACE.spec(),
 }
 
 
@@ -223,8 +254,6 @@ class AuvConfig:
         x(0) = (x_m, y_m, psi_rad, u_mps, v_mps, r_rad_s).
     reference : SineReferenceConfig or CircleReferenceConfig
         The path to track.
-    formulation : str
-        "force" or "tau": the input of the error model.
     sample_period_s : float
         Sampling period delta.
     plant_substeps : int
@@ -239,7 +268,6 @@ class AuvConfig:
 
     initial_state: tuple[float, ...]
     reference: ReferenceConfig
-    formulation: str
     sample_period_s: float
     plant_substeps: int
     buffer_exhausted: str
@@ -259,7 +287,6 @@ class AuvConfig:
         return cls(
             initial_state=tuple(d["initial_state"]),
             reference=reference,
-            formulation=d["formulation"],
             sample_period_s=d["sample_period_s"],
             plant_substeps=d["plant_substeps"],
             buffer_exhausted=d["buffer_exhausted"],
@@ -274,4 +301,4 @@ def _auv_edges(_config: AuvConfig) -> list[str]:
 
 #: The AUV of chapter 2 as a scenario system.
 AUV_SYSTEM = SystemSchema(name="auv", section="auv", methods=AUV_METHODS, spec=AUV_SPEC,
-                          to_config=AuvConfig.from_section, edges=_auv_edges)
+                          to_config=AuvConfig.from_section, edges=_auv_edges, space=AUV_SPACE)

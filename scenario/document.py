@@ -34,6 +34,7 @@ from rrmpc.scenario.common import (
     scenario_spec,
 )
 from rrmpc.scenario.fleet import FleetConfig
+from rrmpc.scenario.methods import Composition
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.toml import dump_toml
@@ -99,6 +100,12 @@ class Scenario:
     @property
     def method(self) -> str:
         return self.run.method
+
+    @property
+    def composition(self) -> Composition:
+        """The method as a composition: the preset of ``[scenario].method`` with the axis keys
+        of the system's section over it (`rrmpc.scenario.methods`)."""
+        return self.schema.compose(self.run.method, self.data[self.schema.section])
 
     @property
     def security(self) -> SecurityConfig:

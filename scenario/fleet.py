@@ -22,12 +22,14 @@ from rrmpc.scenario.checks import (
     vector,
 )
 from rrmpc.scenario.common import SINE_DISTURBANCE
+from rrmpc.scenario.methods import Axis, MethodSpace
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.topology import TOPOLOGIES, resolve_topology
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import neighbour_edge, vehicle_edge
 
 __all__ = [
+    "FLEET_SPACE",
     "FLEET_METHODS",
     "MAX_VEHICLES",
     "VEHICLE_SPEC",
@@ -39,8 +41,58 @@ __all__ = [
     "FLEET_SYSTEM",
 ]
 
-#: The values of [scenario].method for the fleet.
-FLEET_METHODS = ("proposed", "robust-only", "standard", "fused")
+#: The design space of the fleet's methods (section 3.3) and its presets.
+FLEET_SPACE = MethodSpace(
+    system="fleet",
+    section="fleet",
+    axes=(
+        Axis("constraint", {
+            "robust": "the robustness constraint of P_i (section 3.3.1): ||x_n|| <= (1 - n zeta/N_p) c (n >= 1) "
+                      "and ||x_N||_P <= xi eps",
+            "fused": "Remark 7: the state and terminal constraints fused, ||x_n||_P <= Xi(xi, n), n = 1..N_p",
+            "untightened": "the standard DMPC's: ||x_n|| <= c (n >= 1) and ||x_N||_P <= eps (zeta = 0, xi = 1)",
+            "terminal-only": "||x_N||_P <= eps only, no state constraint",
+        }),
+        Axis("neighbour_sequences", {
+            "lengthened": "neighbours broadcast sequences lengthened by N_a (3.9); the buffer (3.10)-(3.11) "
+                          "shifts the newest one under DoS",
+            "zeros": "all-zero neighbour sequences whenever the packet of k-1 is missing (section 3.5.2)",
+        }, short={"zeros": "zero sequences"}),
+        Axis("dual_mode", {
+            "rechecked": "Algorithm 2: (3.12) checked at every step; u = K x (3.13) while it holds for all agents",
+            "latched": "once (3.12) held for all agents, u = K x (3.13) from then on",
+            "off": "P_i is solved at every step",
+        }, short={"rechecked": "dual mode rechecked", "latched": "dual mode latched", "off": "no dual mode"}),
+        Axis("actuator", {
+            "buffer": "the actuator applies the buffered torque sequence under DoS on veh/i/ca",
+            "zero": "the actuator applies zero torque under DoS on veh/i/ca",
+        }, short={"buffer": "actuator buffer", "zero": "zero torque"}),
+    ),
+    presets={
+        "proposed": {"constraint": "robust", "neighbour_sequences": "lengthened", "dual_mode": "rechecked",
+                     "actuator": "buffer"},
+        "lengthening-only": {"constraint": "robust", "neighbour_sequences": "lengthened", "dual_mode": "off",
+                             "actuator": "buffer"},
+        "dual-only": {"constraint": "robust", "neighbour_sequences": "zeros", "dual_mode": "rechecked",
+                      "actuator": "buffer"},
+        "robust-only": {"constraint": "robust", "neighbour_sequences": "zeros", "dual_mode": "off",
+                        "actuator": "buffer"},
+        "standard": {"constraint": "untightened", "neighbour_sequences": "zeros", "dual_mode": "off",
+                     "actuator": "zero"},
+        "fused": {"constraint": "fused", "neighbour_sequences": "lengthened", "dual_mode": "rechecked",
+                  "actuator": "buffer"},
+    },
+    descriptions={
+        "proposed": "the thesis's method: robustness constraint, lengthened sequences, dual mode (Algorithm 2)",
+        "lengthening-only": "proposed without dual mode: isolates the dual mode against proposed",
+        "dual-only": "proposed without lengthening: isolates the lengthened sequences against proposed",
+        "robust-only": "the robustness constraint alone: zero sequences, no dual mode",
+        "standard": "the standard DMPC of section 3.5.2 with its untightened state and terminal constraints",
+        "fused": "proposed with Remark 7's fused constraint",
+    },
+)
+#: The values of [scenario].method for the fleet (the presets of `FLEET_SPACE`).
+FLEET_METHODS = FLEET_SPACE.names
 #: Largest fleet a scenario may declare.
 MAX_VEHICLES = 64
 
@@ -91,6 +143,7 @@ FLEET_SPEC: Spec = {
     "n_a": (auto_or(integer(0, 1000)), "auto"),
     "position_limit_m": (number(0.0, open_lo=True), 1.5),
     "velocity_limit_mps": (number(0.0, open_lo=True), 1.5),
+    **FLEET_SPACE.spec(),
 }
 
 
@@ -255,4 +308,5 @@ def fleet_edges(config: FleetConfig) -> list[str]:
 
 #: The vehicle fleet of chapter 3 as a scenario system.
 FLEET_SYSTEM = SystemSchema(name="fleet", section="fleet", methods=FLEET_METHODS, spec=FLEET_SPEC,
-                            to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology)
+                            to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology,
+                            space=FLEET_SPACE)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rrmpc.scenario.checks import Check, Spec, table
+from rrmpc.scenario.methods import Composition, MethodSpace
 
 __all__ = ["SystemSchema"]
 
@@ -40,6 +41,12 @@ class SystemSchema:
     resolve : callable or None
         ``resolve(section)``: fill-ins that need the whole validated section (e.g. the
         fleet's generated graph), in place; raises ConfigError. None = nothing to do.
+    space : MethodSpace or None
+        The design space of the system's methods (`rrmpc.scenario.methods`): its axes are
+        keys of `spec` and `methods` are its presets. None: the methods are bare names.
+    check_plan : callable or None
+        ``check_plan(config, plan)``: what the system requires of the seeded attack plan
+        (e.g. the fleet's N_a sized from the declared attack model); raises ConfigError.
     """
 
     name: str
@@ -49,6 +56,31 @@ class SystemSchema:
     to_config: Callable[[dict[str, Any]], Any]
     edges: Callable[[Any], list[str]]
     resolve: Callable[[dict[str, Any]], None] | None = None
+    space: MethodSpace | None = None
+    check_plan: Callable[[Any, Any], None] | None = None
+
+    def __post_init__(self) -> None:
+        if self.space is not None and tuple(self.methods) != self.space.names:
+            raise ValueError(f"system {self.name!r}: methods {self.methods} are not the presets {self.space.names}")
+
+    def compose(self, method: str, section: dict[str, Any]) -> Composition:
+        """The composition of a run of `method` with the axis keys of `section` over it.
+
+        Parameters
+        ----------
+        method : str
+            The value of ``[scenario].method``.
+        section : dict
+            The validated system section.
+
+        Returns
+        -------
+        Composition
+            Without a design space: the method alone, with no axes.
+        """
+        if self.space is None:
+            return Composition(method, ())
+        return self.space.compose(method, section)
 
     def check(self) -> Check:
         """The checker of the whole section (a table of `spec`; `resolve` runs later)."""

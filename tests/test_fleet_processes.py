@@ -68,21 +68,43 @@ def _metrics(scn) -> dict:
     return fleet_metrics(scn, sink.arrays(), sink.rec.solve_ms, 0.0, fleet_designs(scn.data))
 
 
+def _with_axes(scn, method: str, **axes: str):
+    """`scn` with another preset and explicit axis keys of [fleet] over it."""
+    import copy
+
+    from rrmpc.scenario import scenario_from_dict
+
+    d = copy.deepcopy(scn.data)
+    d["scenario"]["method"] = method
+    d["fleet"].update(axes)
+    return scenario_from_dict(d)
+
+
 def test_fleet_thesis_acceptance_numbers() -> None:
     scn = load_scenario("fleet-thesis")
     proposed = _metrics(scn)
     standard = _metrics(scn.with_overrides(method="standard"))
-    assert all(proposed["final_in_omega_star"])
+    robust_only = _metrics(scn.with_overrides(method="robust-only"))
+    assert all(proposed["final_in_omega_star"]) and all(standard["final_in_omega_star"])
     assert proposed["state_violations"] == 0 and proposed["input_violations"] == 0
     # Reference numbers (lockstep is a pure function of scenario and seed).
     assert proposed["ds_mean_m"] == pytest.approx(0.01593, abs=2e-4)
-    assert standard["ds_mean_m"] == pytest.approx(0.02261, abs=2e-4)
-    assert proposed["ds_mean_m"] <= standard["ds_mean_m"]
+    assert robust_only["ds_mean_m"] == pytest.approx(0.01594, abs=2e-4)
+    assert standard["ds_mean_m"] == pytest.approx(0.02050, abs=2e-4)
+    # The fair standard DMPC keeps its untightened state constraint: no vehicle leaves X
+    # either; what separates it from robust-only (same zero sequences, no dual mode) is the
+    # tightening, which shortens the transient (ds_mean -22 %).
+    assert standard["state_violations"] == 0 and standard["input_violations"] == 0
+    assert robust_only["ds_mean_m"] < 0.8 * standard["ds_mean_m"]
     # x3(0) is outside the feasible set of the tightened problem: one counted, survived solve.
-    assert proposed["infeasible_solves"] == 1
-    # standard has no robustness constraint: vehicles 3 and 4 leave X.
-    assert standard["state_violations"] == 3
-    assert proposed["dual_mode_step"] == 11
+    assert proposed["infeasible_solves"] == 1 and standard["infeasible_solves"] == 0
+    # Algorithm 2 re-checks (3.12) at every step; here it never fails once it held.
+    assert proposed["dual_mode_step"] == 11 and proposed["feedback_mode_from_step"] == 11
+    assert proposed["dual_mode_exits"] == 0 and proposed["feedback_steps"] == 89
+    # Without any state constraint (terminal only), vehicles 3 and 4 leave X.
+    terminal_only = _metrics(_with_axes(scn, "standard", constraint="terminal-only"))
+    assert terminal_only["state_violations"] == 3
+    assert terminal_only["ds_mean_m"] == pytest.approx(0.02261, abs=2e-4)
 
 
 @pytest.mark.slow

@@ -127,17 +127,33 @@ def test_receive_rejects_bad_packets(designs) -> None:
     assert i.k_s(1) == 4 and i.rejected_packets == 5
 
 
-def test_dual_mode_latched(designs) -> None:
+def test_dual_mode_rechecked_leaves_dual_mode_when_3_12_stops_holding(designs) -> None:
+    """Algorithm 2 (line 3): (3.12) is checked at every step; when it stops holding for some
+    agent, P_i is solved again."""
     cfg = config_for_method("proposed", N_A, THESIS_COUPLING_WEIGHT)
+    assert cfg.dual_mode == "rechecked"
+    c = VehicleController(1, THESIS_VEHICLES[0], designs[0], cfg, [3])
+    x_in, x_out = np.array([0.1, -0.05]), np.array([1.2, 1.0])
+    assert c.in_terminal(x_in) and not c.in_terminal(x_out)
+    out = c.step(0, x_in, all_in_terminal=False)
+    assert out.mode == "mpc" and out.status == "optimal"
+    out = c.step(1, x_in, all_in_terminal=True)
+    assert out.mode == "feedback" and out.u0 == pytest.approx(designs[0].feedback(x_in)) and out.iterations == 0
+    out = c.step(2, x_out, all_in_terminal=False)  # (3.12) fails: back to P_i
+    assert out.mode == "mpc" and out.status != "feedback" and out.iterations > 0 and not out.in_terminal
+    assert c.dual_mode_step == 1 and c.dual_mode_exits == 1 and c.feedback_steps == 1
+    assert c.step(3, x_in, all_in_terminal=True).mode == "feedback"  # and in again
+    assert c.feedback_steps == 2
+
+
+def test_dual_mode_latched_and_off(designs) -> None:
+    cfg = config_for_method("proposed", N_A, THESIS_COUPLING_WEIGHT, dual_mode="latched")
     c = VehicleController(1, THESIS_VEHICLES[0], designs[0], cfg, [3])
     x = np.array([0.1, -0.05])
-    assert c.in_terminal(x)
-    out = c.step(0, x, all_in_terminal=False)
-    assert out.mode == "mpc" and out.status == "optimal"
-    out = c.step(1, x, all_in_terminal=True)
-    assert out.mode == "feedback" and out.u0 == pytest.approx(designs[0].feedback(x)) and out.iterations == 0
+    assert c.step(0, x, all_in_terminal=False).mode == "mpc"
+    assert c.step(1, x, all_in_terminal=True).mode == "feedback"
     out = c.step(2, np.array([1.2, 1.0]), all_in_terminal=False)  # latched
-    assert out.mode == "feedback" and c.dual_mode_step == 1
+    assert out.mode == "feedback" and c.dual_mode_step == 1 and c.dual_mode_exits == 0
     assert abs(out.u0) <= THESIS_VEHICLES[0].input_limit
     # no dual mode for the baselines
     s = VehicleController(1, THESIS_VEHICLES[0], designs[0], config_for_method("standard", N_A), [3])
@@ -146,18 +162,40 @@ def test_dual_mode_latched(designs) -> None:
 
 def test_config_for_method() -> None:
     p = config_for_method("proposed", 4, 0.022)
-    assert (p.constraint, p.neighbour_policy, p.dual_mode, p.n_a) == ("proposed", "lengthened", True, 4)
+    assert (p.constraint, p.neighbour_policy, p.dual_mode, p.n_a) == ("robust", "lengthened", "rechecked", 4)
     f = config_for_method("fused", 4)
-    assert (f.constraint, f.neighbour_policy, f.dual_mode, f.n_a) == ("fused", "lengthened", True, 4)
+    assert (f.constraint, f.neighbour_policy, f.dual_mode, f.n_a) == ("fused", "lengthened", "rechecked", 4)
     r = config_for_method("robust-only", 4)
-    assert (r.constraint, r.neighbour_policy, r.dual_mode, r.n_a) == ("proposed", "zero", False, 0)
+    assert (r.constraint, r.neighbour_policy, r.dual_mode, r.n_a) == ("robust", "zeros", "off", 0)
+    lo = config_for_method("lengthening-only", 4)
+    assert (lo.constraint, lo.neighbour_policy, lo.dual_mode, lo.n_a) == ("robust", "lengthened", "off", 4)
+    do = config_for_method("dual-only", 4)
+    assert (do.constraint, do.neighbour_policy, do.dual_mode, do.n_a) == ("robust", "zeros", "rechecked", 0)
     s = config_for_method("standard", 4, {1: 0.5}, horizon_steps=8)
-    assert (s.constraint, s.neighbour_policy, s.dual_mode, s.n_a, s.horizon_steps) == ("terminal", "zero", False, 0, 8)
+    assert (s.constraint, s.neighbour_policy, s.dual_mode, s.n_a, s.horizon_steps) == (
+        "untightened", "zeros", "off", 0, 8)
     assert s.coupling_weight(1) == 0.5 and s.coupling_weight(2) == 0.0
     with pytest.raises(ValueError):
         config_for_method("nope", 1)
     with pytest.raises(ValueError):
-        VehicleMpcConfig(constraint="box")
+        VehicleMpcConfig(constraint="box")  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        VehicleMpcConfig(dual_mode=True)  # type: ignore[arg-type]
+
+
+def test_state_bounds_of_every_constraint(designs) -> None:
+    """robust (3.3.1) tightens by zeta and xi; untightened is the same with zeta = 0, xi = 1."""
+    from rrmpc.agents.vehicle_mpc import VehicleMpc
+
+    d = designs[0]
+    bounds = {c: VehicleMpc(THESIS_VEHICLES[0], d, VehicleMpcConfig(constraint=c)).state_bounds()  # type: ignore[arg-type]
+              for c in ("robust", "untightened", "terminal-only", "fused")}
+    assert bounds["terminal-only"] == [(N_P, "P", pytest.approx(d.eps))]
+    assert [b for _, _, b in bounds["untightened"]] == pytest.approx([d.c] * (N_P - 1) + [d.eps])
+    assert [b for _, _, b in bounds["robust"]] == pytest.approx(
+        [(1 - n * 0.25 / N_P) * d.c for n in range(1, N_P)] + [0.91 * d.eps])
+    assert [k for _, k, _ in bounds["untightened"]] == ["ball"] * (N_P - 1) + ["P"]
+    assert len(bounds["fused"]) == N_P and {k for _, k, _ in bounds["fused"]} == {"P"}
 
 
 # ---------------------------------------------------------------------------------------- closed loop
@@ -180,8 +218,8 @@ def attack_masks(steps: int, n_a: int, seed: int, p_start: float = 0.15) -> dict
     return masks
 
 
-def closed_loop(designs, method: str, steps: int = 100, seed: int = 1) -> dict:
-    cfg = config_for_method(method, N_A, THESIS_COUPLING_WEIGHT)
+def closed_loop(designs, method: str, steps: int = 100, seed: int = 1, **overrides) -> dict:
+    cfg = config_for_method(method, N_A, THESIS_COUPLING_WEIGHT, **overrides)
     ctrls = {i: VehicleController(i, THESIS_VEHICLES[i - 1], designs[i - 1], cfg, list(THESIS_NEIGHBOURS[i])) for i in range(1, 5)}
     plant = FleetPlant.thesis()
     masks = attack_masks(steps, N_A, seed)
@@ -233,12 +271,16 @@ def test_closed_loop_proposed(runs) -> None:
     assert r["infeasible"][2] >= 1  # agent 3 at k = 0: x3(0) lies outside the feasible set of the tightened P_3
 
 
-def test_closed_loop_standard_vs_proposed(runs) -> None:
+def test_closed_loop_standard_vs_proposed(runs, designs) -> None:
     p, s = runs["proposed"], runs["standard"]
     print("ds_mean", {m: r["ds_mean"] for m, r in runs.items()}, "dv_mean", {m: r["dv_mean"] for m, r in runs.items()})
     assert s["input_saturations"].sum() == 0
-    assert s["state_violations"].sum() > 0  # terminal-only constraint lets x3, x4 leave the box
-    assert p["ds_mean"] < s["ds_mean"]
+    # the fair standard DMPC keeps its untightened state constraint: every vehicle stays in X
+    assert s["state_violations"].sum() == 0 and all(s["final_in_omega_star"])
+    assert p["ds_mean"] < s["ds_mean"]  # the tightening speeds up the transient
+    # with the state constraint dropped (terminal only), x3 and x4 leave the box
+    t = closed_loop(designs, "standard", constraint="terminal-only")
+    assert t["state_violations"].tolist() == [0, 0, 2, 1]
 
 
 def test_closed_loop_other_methods(runs) -> None:

@@ -25,7 +25,7 @@ from rrmpc.agents.build import reference_from_config  # noqa: E402
 from rrmpc.models.auv import AuvParams  # noqa: E402
 from rrmpc.models.reference import reference_states  # noqa: E402
 from rrmpc.orchestrator.auv.metrics import position_errors  # noqa: E402
-from rrmpc.orchestrator.figures import load_trajectory, save_figure  # noqa: E402
+from rrmpc.orchestrator.figures import load_trajectory, method_labels, save_figure  # noqa: E402
 from rrmpc.scenario import Scenario  # noqa: E402
 
 COLOURS = {"proposed": "tab:blue", "proposed-tau": "tab:green", "standard": "tab:red"}
@@ -66,6 +66,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     t_all = max((d["t"] for d in data.values()), key=len)
     ref = reference_states(reference_from_config(scn.auv_config.reference), t_all)
     attacked = first["sc_jammed"] | first["ca_jammed"]
+    labels = method_labels(scn, list(data))
     title = f"{scn.name}: " + ", ".join(data)
     files = []
 
@@ -74,7 +75,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax.plot(ref["x_r"], ref["y_r"], "k--", lw=1.2, label="reference")
     for method, d in data.items():
         x = d["x"]
-        ax.plot(x[:, 0], x[:, 1], color=COLOURS.get(method), lw=1.4, label=method)
+        ax.plot(x[:, 0], x[:, 1], color=COLOURS.get(method), lw=1.4, label=labels[method])
         att = d["sc_jammed"] | d["ca_jammed"]
         for a, b in _spans(att):
             ax.plot(x[a : b + 1, 0], x[a : b + 1, 1], color="0.6", lw=6, alpha=0.5, zorder=0,
@@ -93,10 +94,10 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         _shade(ax, t_all, attacked, dt)
         ax.plot(t_all, r, "k--", lw=1.0, label="reference")
         for method, d in data.items():
-            ax.plot(d["t"], d["x"][:, idx], color=COLOURS.get(method), lw=1.0, label=method)
+            ax.plot(d["t"], d["x"][:, idx], color=COLOURS.get(method), lw=1.0, label=labels[method])
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=4)
+    axes[0].legend(loc="upper right", fontsize=7, ncol=2)
     axes[0].set_title(f"Velocities — {title}")
     axes[-1].set_xlabel("t [s]")
     files.append(save_figure(fig, out_dir / "velocities.png"))
@@ -107,12 +108,13 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     for i, (ax, name) in enumerate(zip(axes, ("F_u [N]", "F_v [N]", "F_r [N m]"))):
         _shade(ax, t_all[:-1], attacked, dt)
         for method, d in data.items():
-            ax.step(d["t"][:-1], d["F_applied"][:, i], where="post", color=COLOURS.get(method), lw=0.9, label=method)
+            ax.step(d["t"][:-1], d["F_applied"][:, i], where="post", color=COLOURS.get(method), lw=0.9,
+                    label=labels[method])
         ax.axhline(p.force_max_n, color="k", ls=":", lw=1, label="bounds")
         ax.axhline(p.force_min_n, color="k", ls=":", lw=1)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=4)
+    axes[0].legend(loc="upper right", fontsize=7, ncol=2)
     axes[0].set_title(f"Applied torques — {title}")
     axes[-1].set_xlabel("t [s]")
     files.append(save_figure(fig, out_dir / "torques.png"))
@@ -122,7 +124,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     _shade(ax, t_all, attacked, dt)
     for method, d in data.items():
         ax.semilogy(d["t"], np.maximum(position_errors(scn, d["t"], d["x"]), 1e-6), color=COLOURS.get(method), lw=1.0,
-                    label=method)
+                    label=labels[method])
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position error [m]")
     ax.set_title(f"Position error — {title}")

@@ -30,8 +30,8 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
     return {
         "system": "auv",
         "scenario": scn.name,
-        "method": scn.method,
-        "formulation": "tau" if scn.method == "proposed-tau" else scn.auv_config.formulation,
+        "method": scn.composition.to_json(),
+        "formulation": scn.composition["formulation"],
         "seed": scn.seed,
         "steps": int(len(arrays["source"])),
         "attacked_steps": int(attacked.sum()),

@@ -17,11 +17,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
-from rrmpc.orchestrator.figures import load_trajectory, save_figure  # noqa: E402
+from rrmpc.orchestrator.figures import load_trajectory, method_labels, save_figure  # noqa: E402
 from rrmpc.scenario import Scenario  # noqa: E402
 
-METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":"}
+METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard": ":",
+                "lengthening-only": (0, (8, 2, 2, 2)), "dual-only": (0, (4, 1, 1, 1, 1, 1))}
+
+
+def _method_handles(labels: dict[str, str]) -> list[Line2D]:
+    """One legend entry per method: its line style and its composition."""
+    return [Line2D([], [], color="k", ls=METHOD_STYLE.get(m, "-"), lw=1.2, label=lab) for m, lab in labels.items()]
 
 
 def _ellipse(P: np.ndarray, level: float, n: int = 200) -> np.ndarray:
@@ -48,6 +55,7 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     m = len(vehicles)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     first_method, first = next(iter(data.items()))
+    labels = method_labels(scn, list(data))
     t = first["t"]
     files = []
 
@@ -74,9 +82,9 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         for i in range(m):
             c = colours[i % len(colours)]
             lab = f"vehicle {i + 1}" if method == first_method else None
-            ax_s.plot(d["t"], d["x"][:, i, 0], ls, color=c, lw=1.1, label=lab)
-            ax_v.plot(d["t"], d["x"][:, i, 1], ls, color=c, lw=1.1)
-            ax_p.plot(d["x"][:, i, 0], d["x"][:, i, 1], ls, color=c, lw=1.0)
+            ax_s.plot(d["t"], d["x"][:, i, 0], ls=ls, color=c, lw=1.1, label=lab)
+            ax_v.plot(d["t"], d["x"][:, i, 1], ls=ls, color=c, lw=1.1)
+            ax_p.plot(d["x"][:, i, 0], d["x"][:, i, 1], ls=ls, color=c, lw=1.0)
             ax_p.plot(*d["x"][0, i], "o", color=c, ms=4)
     for i, des in enumerate(designs):
         c = colours[i % len(colours)]
@@ -92,7 +100,8 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax_v.set_ylabel("v [m/s]")
     ax_v.set_xlabel("t [s]")
     ax_s.legend(fontsize=8, ncol=2)
-    ax_s.set_title("states (" + ", ".join(f"{k}: '{METHOD_STYLE.get(k, '-')}'" for k in data) + ")")
+    ax_v.legend(handles=_method_handles(labels), fontsize=7, loc="lower right")
+    ax_s.set_title("states of every vehicle (colour: vehicle; line style: method)")
     ax_p.set_xlabel("s [m]")
     ax_p.set_ylabel("v [m/s]")
     ax_p.set_title("phase plane; solid ellipses: Omega_i* (Theorem 2)")
@@ -108,12 +117,12 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         ax.plot(e[:, 0], e[:, 1], "k", lw=1.2, label="Omega*")
         for method, d in data.items():
             tail = d["x"][-max(10, len(d["t"]) // 5):, i]
-            ax.plot(tail[:, 0], tail[:, 1], METHOD_STYLE.get(method, "-"), lw=1, label=method)
+            ax.plot(tail[:, 0], tail[:, 1], ls=METHOD_STYLE.get(method, "-"), lw=1, label=labels[method])
             ax.plot(*d["x"][-1, i], "x")
         ax.set_title(f"vehicle {i + 1}: last steps")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+    axes[0][0].legend(fontsize=6)
     files.append(save_figure(fig, out_dir / "omega_star.png"))
 
     # Figure 3.6: torques against limits.
@@ -122,12 +131,12 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         lim_t = vehicles[i]["torque_limit_nm"]
         for method, d in data.items():
             ax.step(d["t"][:-1], d["T_applied"][:, i], where="post", ls=METHOD_STYLE.get(method, "-"), lw=1,
-                    label=method)
+                    label=labels[method])
         ax.axhline(lim_t, color="k", ls=":", lw=1)
         ax.axhline(-lim_t, color="k", ls=":", lw=1)
         ax.set_ylabel(f"T_{i + 1} [N m]")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, ncol=4, loc="upper right")
+    axes[0, 0].legend(fontsize=7, ncol=2, loc="upper right")
     axes[0, 0].set_title(f"applied torques against their limits — {scn.name}")
     axes[-1, 0].set_xlabel("t [s]")
     files.append(save_figure(fig, out_dir / "torques.png"))
@@ -140,15 +149,15 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         dv = np.abs(v - v.mean(axis=1, keepdims=True))
         for i in range(m):
             c = colours[i % len(colours)]
-            ax1.plot(d["t"], ds[:, i], METHOD_STYLE.get(method, "-"), color=c, lw=1,
-                     label=f"{method}, vehicle {i + 1}" if i == 0 or len(data) == 1 else None)
-            ax2.plot(d["t"], dv[:, i], METHOD_STYLE.get(method, "-"), color=c, lw=1)
+            ax1.plot(d["t"], ds[:, i], ls=METHOD_STYLE.get(method, "-"), color=c, lw=1)
+            ax2.plot(d["t"], dv[:, i], ls=METHOD_STYLE.get(method, "-"), color=c, lw=1)
     ax1.set_ylabel("d_s,i [m]")
     ax2.set_ylabel("d_v,i [m/s]")
     ax2.set_xlabel("t [s]")
-    ax1.set_title("deviation from the fleet centre (section 3.5.2): " + ", ".join(
-        f"{k} '{METHOD_STYLE.get(k, '-')}'" for k in data))
-    ax1.legend(fontsize=8, ncol=2)
+    ax1.set_title("deviation from the fleet centre (section 3.5.2); colour: vehicle, line style: method")
+    ax1.legend(handles=[Line2D([], [], color=colours[i % len(colours)], lw=1.2, label=f"vehicle {i + 1}")
+                        for i in range(m)], fontsize=7, ncol=min(m, 8), loc="upper right")
+    ax2.legend(handles=_method_handles(labels), fontsize=7, loc="upper right")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     files.append(save_figure(fig, out_dir / "deviation.png"))
