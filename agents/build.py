@@ -100,15 +100,13 @@ def control_record(out: ControlOutput) -> AuvControlRecord:
 
 # ----------------------------------------------------------------------------- fleet (chapter 3)
 def fleet_n_a(scn: Scenario | dict[str, Any]) -> int:
-    """N_a, the lengthening of (3.9): [fleet].n_a, or from the attack rules (Remark 3):
-    ceil(alpha/(1 - gamma)) of frequency-duration rules, else the longest burst scheduled
-    (the larger of the two when rules mix); 0 without attacks."""
+    """N_a, the lengthening of (3.9): [fleet].n_a, or sized from the declared attack model
+    (`rrmpc.scenario.fleet.fleet_n_a`: Assumption 3's max_duration, Remark 3's
+    ceil(alpha/(1 - gamma)) of Assumption 7), never from the drawn schedule; 0 without attacks."""
+    from rrmpc.scenario.fleet import fleet_n_a as declared
+
     scn = as_scenario(scn)
-    n_a = scn.fleet_config.n_a
-    if n_a is not None:
-        return int(n_a)
-    plan = scn.attack_plan()
-    return int(max(plan.n_a or 0, plan.longest_burst))
+    return declared(scn.fleet_config, scn.attack_plan())
 
 
 def _fleet_config(fleet: FleetConfig | Scenario | dict[str, Any]) -> FleetConfig:

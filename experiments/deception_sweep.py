@@ -21,7 +21,8 @@ from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.scenario import scenario_from_dict
 
 AUV_WHEN = {"kind": "intervals", "intervals": [[100, 20], [300, 20], [450, 20]]}
-FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}  # before the fleet reaches dual mode
+FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]],  # before the fleet reaches dual mode
+              "max_duration": 8}  # the declared bound N_a is sized from
 
 
 def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "proposed",

@@ -2,8 +2,11 @@
 
 The plan is a pure function of the resolved scenario (rules, attackable edges, steps,
 seed): the attacker proxy drops (DoS rules) or deceives (``fdi``/``replay``/``delay``
-rules, see `rrmpc.scenario.schedules`) by it, the controllers size their sequences by its N_a
-(Remark 3), the recording stores it as ground truth. Transport-free.
+rules, see `rrmpc.scenario.schedules`) by it, the recording stores it as ground truth. The
+controllers may know only the declared attack model: `AttackPlan.declared_n_a` sizes N_a
+from the rules' declared bounds (Assumption 3's ``max_duration``, Remark 3's
+ceil(alpha/(1-gamma)) of Assumption 7), never from the draw; a seeded draw that exceeds its
+rule's declared bound is refused. Transport-free.
 
 Edge selectors (the ``edges = [...]`` of an ``[[attack.rules]]`` table) are
 matched against the canonical edge ids of the scenario (``wire.keys``):
@@ -27,11 +30,17 @@ Agent ids are 1-based without leading zeros.  A malformed selector, or one that
 matches no edge of the scenario, is a :class:`SelectorError` (a
 :class:`~rrmpc.wire.errors.ScheduleError`) with a one-line message.
 
-Randomness: for rule r (0-based) and edge e the schedule is drawn with
-``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r, crc32(e))))``,
-so every (rule, edge) pair has its own independent stream, the table does not
+Randomness: a rule draws one schedule per *draw unit*. An ``agent:i`` selector is one unit,
+``agent:i`` itself: the attack is on agent i (Remark 4), so ONE schedule is drawn and
+applied to every one of i's incident neighbour links, which are then jammed on exactly the
+same steps, whatever the kind. Every other selected edge e is its own unit, e. For rule r
+(0-based) and unit u the schedule is drawn with
+``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r, crc32(u))))``,
+so every (rule, unit) pair has its own independent stream, the table does not
 depend on the order of the edge list or on which other edges a rule selects,
-and the same (rules, edges, steps, seed) give identical tables in every process.
+and the same (rules, edges, steps, seed) give identical tables in every process. An edge
+incident to two attacked agents of one rule is jammed when either is; an edge a rule
+selects both through ``agent:i`` and by itself takes the agent's draw only.
 Several DoS rules on one edge are OR-ed. A deception rule's steps come from its ``when``
 schedule drawn the same way; DoS wins over deception at a step, and among deception
 rules the later one wins. The per-packet randomness of ``fdi`` mode "random" comes from
@@ -67,6 +76,7 @@ from rrmpc.wire.keys import AUV_CA, AUV_SC, parse_neighbour_edge, parse_vehicle_
 __all__ = [
     "ATTACKS_FORMAT",
     "expand_selector",
+    "draw_units",
     "edge_stream",
     "deception_stream",
     "AttackPlan",
@@ -138,8 +148,53 @@ def expand_selector(selector: str, edges: Iterable[str]) -> list[str]:
     return hits
 
 
+def draw_units(selectors: Iterable[str], edges: Iterable[str], rule: int | None = None) -> dict[str, list[str]]:
+    """The draw units of one rule: ``{unit: [edges it jams]}`` (see the module docstring).
+
+    Parameters
+    ----------
+    selectors : iterable of str
+        The rule's ``edges``.
+    edges : iterable of str
+        The scenario's canonical edge ids.
+    rule : int or None
+        The 1-based rule number, prefixed to errors.
+
+    Returns
+    -------
+    dict of str to list of str
+        ``"agent:i"`` -> i's incident neighbour links (Remark 4: one draw for all); every
+        other selected edge -> itself. In selector order.
+
+    Raises
+    ------
+    SelectorError
+        For a malformed selector or one that matches nothing.
+    """
+    edges = list(edges)
+    expanded: list[tuple[str, bool, list[str]]] = []
+    for sel in selectors:
+        try:
+            hits = expand_selector(sel, edges)
+        except SelectorError as exc:
+            raise SelectorError(f"attack rule {rule}: {exc}" if rule is not None else str(exc)) from None
+        expanded.append((sel, bool(_AGENT_RE.fullmatch(sel)), hits))
+    covered = {e for _, agent, hits in expanded if agent for e in hits}
+    units: dict[str, list[str]] = {}
+    for sel, agent, hits in expanded:
+        if agent:
+            units.setdefault(sel, hits)
+        else:
+            for e in hits:
+                if e not in covered:
+                    units.setdefault(e, [e])
+    return units
+
+
 def edge_stream(seed: int, rule_index: int, edge: str) -> np.random.Generator:
-    """The generator for (seed, 0-based rule index, edge): stable across processes and runs."""
+    """The generator for (seed, 0-based rule index, draw unit): stable across processes and runs.
+
+    The unit is an edge id, or ``agent:i`` for a rule's attack on agent i (Remark 4)."""
     ss = np.random.SeedSequence(entropy=int(seed),
                                 spawn_key=(int(rule_index), zlib.crc32(edge.encode("utf-8"))))
     return np.random.default_rng(ss)
@@ -197,6 +252,7 @@ class AttackPlan:
         self.rules: list[dict] = [copy.deepcopy(r) for r in rules]
         self.schedules: list[Schedule | Deception] = []
         self.rule_edges: list[list[str]] = []
+        self.rule_units: list[dict[str, list[str]]] = []  # per rule: draw unit -> the edges it jams
         self._table: dict[str, np.ndarray] = {e: np.zeros(self.steps, dtype=bool)
                                               for e in self.edges}
         # -1: no deception at that step; else the 0-based index of the deception rule applied.
@@ -207,21 +263,26 @@ class AttackPlan:
             sched = schedule_from_dict(rule, rule=n)
             if "edges" not in rule:
                 raise ScheduleError(f"attack rule {n}: missing key 'edges'")
-            selected: list[str] = []
-            for sel in rule["edges"]:
-                try:
-                    selected.extend(expand_selector(sel, self.edges))
-                except SelectorError as exc:
-                    raise SelectorError(f"attack rule {n}: {exc}") from None
-            selected = list(OrderedDict.fromkeys(selected))
+            units = draw_units(rule["edges"], self.edges, n)
+            selected = list(OrderedDict.fromkeys(e for unit_edges in units.values() for e in unit_edges))
             self.schedules.append(sched)
             self.rule_edges.append(selected)
-            for e in selected:
-                drawn = sched.jammed(self.steps, edge_stream(self.seed, r, e))
-                if isinstance(sched, Deception):
-                    self._rule_at[e][drawn] = r
-                else:
-                    self._table[e] |= drawn
+            self.rule_units.append(units)
+            for unit, unit_edges in units.items():
+                drawn = sched.jammed(self.steps, edge_stream(self.seed, r, unit))
+                bound = sched.declared_bound
+                if bound is not None and not sched.bounded_by_construction:
+                    longest = max(run_lengths(drawn), key=lambda run: run[1], default=(0, 0))
+                    if longest[1] > bound:
+                        raise ScheduleError(
+                            f"attack rule {n}: the {sched.kind} schedule drawn for {unit} (seed {self.seed}) "
+                            f"has a burst of {longest[1]} steps from step {longest[0]}, longer than its declared "
+                            f"max_duration = {bound}; declare a larger bound or choose another seed")
+                for e in unit_edges:
+                    if isinstance(sched, Deception):
+                        self._rule_at[e][drawn] = r
+                    else:
+                        self._table[e] |= drawn
         for e in self.edges:
             self._rule_at[e][self._table[e]] = -1  # DoS wins: a dropped packet cannot be rewritten
         for a in (*self._table.values(), *self._rule_at.values()):
@@ -304,31 +365,64 @@ class AttackPlan:
         # Replayed, delayed and detected-false packets are losses at the receivers: count them.
         return max(jam, max((d for e in self.edges for _, d in run_lengths(self.attacked(e))), default=0))
 
+    def declared_n_a(self, edges: Iterable[str] | None = None) -> int:
+        """N_a sized from the declared attack model only, never from the draw.
+
+        Parameters
+        ----------
+        edges : iterable of str or None
+            The edges whose losses matter (default: every edge). Only the rules that select
+            one of them count.
+
+        Returns
+        -------
+        int
+            The largest declared bound (``declared_bound`` of `rrmpc.scenario.schedules`:
+            ``max_duration`` of Assumption 3, or Remark 3's ceil(alpha/(1-gamma)) of
+            Assumption 7) of those rules; 0 when none selects them. The same for every seed.
+
+        Raises
+        ------
+        ScheduleError
+            If one of those rules declares no bound (one line naming the rule).
+        """
+        want = set(self.edges if edges is None else edges)
+        bounds = [0]
+        for n, (sched, sel) in enumerate(zip(self.schedules, self.rule_edges), start=1):
+            if not want.intersection(sel):
+                continue
+            bound = sched.declared_bound
+            if bound is None:
+                raise ScheduleError(f"attack rule {n} ({sched.kind}) declares no bound on its bursts: give it "
+                                    "max_duration (Assumption 3), or use frequency-duration (alpha, gamma of "
+                                    "Assumption 7)")
+            bounds.append(bound)
+        return max(bounds)
+
     @property
     def n_a(self) -> int | None:
-        """Attack-duration bound N_a of the plan.
+        """`declared_n_a` over every edge: None without rules or when a rule declares no bound.
 
-        With at least one frequency-duration rule: the max over those rules of
-        Remark 3's ``N_a = ceil(alpha/(1-gamma))`` (a bound on every burst a
-        single such rule draws).  Otherwise the longest burst actually drawn
-        (:attr:`longest_burst`, 0 if nothing was jammed).  ``None`` when there
-        are no rules.  Caveat: several rules OR-ed on one edge can merge into a
-        burst longer than any rule's N_a; compare with :attr:`longest_burst`.
+        Caveat: several rules OR-ed on one edge can merge into a burst longer than any
+        rule's bound; compare with :attr:`longest_burst` (the ground truth drawn).
         """
         if not self.schedules:
             return None
-        fd = [s.n_a for s in self.schedules if isinstance(s, FrequencyDurationSchedule)]
-        fd += [s.when.n_a for s in self.schedules
-               if isinstance(s, Deception) and isinstance(s.when, FrequencyDurationSchedule)]
-        return max(fd) if fd else self.longest_burst
+        try:
+            return self.declared_n_a()
+        except ScheduleError:
+            return None
 
     def to_json(self) -> dict[str, Any]:
         """Ground truth for ``attacks.json`` (plain JSON types only)."""
         rules = []
-        for sched, rule, sel in zip(self.schedules, self.rules, self.rule_edges):
-            d = {"edges": list(rule.get("edges", [])), **sched.to_dict(), "matched_edges": list(sel)}
+        for sched, rule, sel, units in zip(self.schedules, self.rules, self.rule_edges, self.rule_units):
+            d = {"edges": list(rule.get("edges", [])), **sched.to_dict(), "matched_edges": list(sel),
+                 "draws": {u: list(es) for u, es in units.items() if u.startswith("agent:")}}
             if isinstance(sched, FrequencyDurationSchedule):
                 d["n_a"] = sched.n_a
+            if sched.declared_bound is not None:
+                d["declared_bound"] = sched.declared_bound
             rules.append(d)
         out: dict[str, Any] = {
             "format": ATTACKS_FORMAT,

@@ -38,7 +38,7 @@ from rrmpc.scenario.methods import Composition
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.toml import dump_toml
-from rrmpc.wire.errors import ConfigError
+from rrmpc.wire.errors import ConfigError, ScheduleError
 
 __all__ = [
     "Scenario",
@@ -68,6 +68,8 @@ class Scenario:
         The typed ``[[attack.rules]]``.
     schema : SystemSchema
         The system's schema (how `data` was validated).
+    plan : AttackPlan or None
+        The seeded attack plan, drawn (and checked) once at validation.
     """
 
     data: dict[str, Any]
@@ -76,6 +78,7 @@ class Scenario:
     config: Any
     attacks: tuple[AttackRule, ...]
     schema: SystemSchema = field(compare=False, repr=False)
+    plan: AttackPlan | None = field(default=None, compare=False, repr=False)
 
     @property
     def name(self) -> str:
@@ -149,7 +152,9 @@ class Scenario:
         return self.schema.edges(self.config)
 
     def attack_plan(self) -> AttackPlan:
-        """The seeded attack plan (a pure function of the scenario)."""
+        """The seeded attack plan (a pure function of the scenario; drawn once, read-only)."""
+        if self.plan is not None:
+            return self.plan
         return AttackPlan([dict(r) for r in self.attack_rules], self.edges, self.steps, self.seed)
 
     def with_overrides(self, **overrides: Any) -> Scenario:
@@ -209,10 +214,18 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>",
     if schema.resolve is not None:
         schema.resolve(data[schema.section])
     config = schema.to_config(data[schema.section])
-    check_selectors(data["attack"]["rules"], schema.edges(config))
+    edges = schema.edges(config)
+    check_selectors(data["attack"]["rules"], edges)
     attacks = tuple(AttackRule.from_rule(r, n) for n, r in enumerate(data["attack"]["rules"], start=1))
+    try:  # a draw beyond its rule's declared bound is refused here, at the edge
+        plan = AttackPlan([dict(r) for r in data["attack"]["rules"]], edges, data["scenario"]["steps"],
+                          data["scenario"]["seed"])
+    except ScheduleError as exc:
+        raise ConfigError(str(exc)) from None
+    if schema.check_plan is not None:
+        schema.check_plan(config, plan)
     return Scenario(data, RunConfig.from_section(data["scenario"]), RealtimeConfig.from_section(data["realtime"]),
-                    config, attacks, schema)
+                    config, attacks, schema, plan)
 
 
 def scenario_from_text(text_: str, source: str, systems: Mapping[str, SystemSchema] | None = None) -> Scenario:

@@ -23,10 +23,11 @@ from rrmpc.scenario.checks import (
 )
 from rrmpc.scenario.common import SINE_DISTURBANCE
 from rrmpc.scenario.methods import Axis, MethodSpace
+from rrmpc.scenario.schedules import run_lengths
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.topology import TOPOLOGIES, resolve_topology
-from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import neighbour_edge, vehicle_edge
+from rrmpc.wire.errors import ConfigError, ScheduleError
+from rrmpc.wire.keys import neighbour_edge, parse_neighbour_edge, vehicle_edge
 
 __all__ = [
     "FLEET_SPACE",
@@ -38,6 +39,9 @@ __all__ = [
     "VehicleConfig",
     "FleetConfig",
     "fleet_edges",
+    "n_a_edges",
+    "fleet_n_a",
+    "check_fleet_plan",
     "FLEET_SYSTEM",
 ]
 
@@ -244,7 +248,8 @@ class FleetConfig:
     gain_k : tuple of float or None
         Terminal gain K (1x2); None = DLQR.
     n_a : int or None
-        N_a, the lengthening of (3.9); None = from the attack rules (Remark 3).
+        N_a, the lengthening of (3.9); None = "auto": sized from the declared attack model
+        (`fleet_n_a`).
     position_limit_m : float
         |s_i| <= position_limit_m.
     velocity_limit_mps : float
@@ -306,7 +311,84 @@ def fleet_edges(config: FleetConfig) -> list[str]:
     return edges
 
 
+def n_a_edges(config: FleetConfig) -> list[str]:
+    """The edges whose losses the lengthened sequences must cover: every neighbour link j->i,
+    and every sensor link veh/j/sc (a controller without its measurement sends nothing)."""
+    return [e for e in fleet_edges(config) if parse_neighbour_edge(e) or e.endswith("/sc")]
+
+
+def fleet_n_a(config: FleetConfig, plan: Any) -> int:
+    """N_a of (3.9): ``[fleet].n_a``, or with ``"auto"`` sized from the declared attack model only.
+
+    Parameters
+    ----------
+    config : FleetConfig
+        The typed [fleet] section.
+    plan : AttackPlan
+        The scenario's attack plan; only its rules' declared bounds are read
+        (`AttackPlan.declared_n_a` over `n_a_edges`), never the draw, so every seed gives
+        the same N_a: ``max_duration`` of Assumption 3, Remark 3's ceil(alpha/(1-gamma)) of
+        Assumption 7; 0 without attacks on those edges.
+
+    Returns
+    -------
+    int
+        N_a.
+
+    Raises
+    ------
+    ConfigError
+        With "auto", if a rule on those edges declares no bound.
+    """
+    if config.n_a is not None:
+        return int(config.n_a)
+    try:
+        return int(plan.declared_n_a(n_a_edges(config)))
+    except ScheduleError as exc:
+        raise ConfigError(f'fleet.n_a = "auto" sizes N_a from the declared attack model, but {exc}; '
+                          "or set [fleet].n_a") from None
+
+
+def check_fleet_plan(config: FleetConfig, plan: Any) -> None:
+    """Refuse a plan the declared model does not cover (the fleet's `SystemSchema.check_plan`).
+
+    With ``n_a = "auto"``, N_a is sized from the declared bounds (`fleet_n_a`); the draw must
+    then lose at most N_a consecutive packets on every neighbour link j->i, counting the
+    steps jammed on j->i and the steps agent j lost its own measurement (veh/j/sc): several
+    rules OR-ed can merge bursts beyond each rule's bound. An explicit n_a is the
+    experiment's choice (e.g. attacks beyond the bound N_a was designed for) and is not checked.
+
+    Parameters
+    ----------
+    config : FleetConfig
+        The typed [fleet] section.
+    plan : AttackPlan
+        The scenario's seeded attack plan.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the edge, the burst and N_a.
+    """
+    n_a = fleet_n_a(config, plan)
+    if config.n_a is not None:
+        return
+    for e in fleet_edges(config):
+        ji = parse_neighbour_edge(e)
+        if not ji:
+            continue
+        lost = plan.attacked(e) | plan.attacked(vehicle_edge(ji[0], "sc"))
+        runs = run_lengths(lost)
+        if not runs:
+            continue
+        start, longest = max(runs, key=lambda r: r[1])
+        if longest > n_a:
+            raise ConfigError(f"the drawn attacks (seed {plan.seed}) lose {longest} consecutive packets on {e} from "
+                              f"step {start}, more than N_a = {n_a} sized from the declared bounds (rules OR-ed "
+                              "merge bursts): set [fleet].n_a, declare larger bounds or choose another seed")
+
+
 #: The vehicle fleet of chapter 3 as a scenario system.
 FLEET_SYSTEM = SystemSchema(name="fleet", section="fleet", methods=FLEET_METHODS, spec=FLEET_SPEC,
                             to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology,
-                            space=FLEET_SPACE)
+                            space=FLEET_SPACE, check_plan=check_fleet_plan)

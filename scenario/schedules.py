@@ -13,6 +13,8 @@ Kinds (the ``kind`` key of an ``[[attack.rules]]`` table):
     ``intervals = [[start, duration], ...]``: steps ``start .. start+duration-1``
     are jammed.  ``start >= 0``, ``duration >= 1``; overlapping or adjacent
     intervals are merged (union).  Parts beyond the run are ignored.
+    ``max_duration`` (optional) declares Assumption 3's bound; a merged interval
+    longer than it is refused.
 ``bounded-random`` (thesis Assumption 3)
     Bursts of uniform random length in ``[min_duration, max_duration]``
     (``max_duration`` is T_a, in steps) separated by at least ``min_gap`` clean
@@ -34,7 +36,15 @@ Kinds (the ``kind`` key of an ``[[attack.rules]]`` table):
     separated by at least one clean step.  Note that ``alpha < 1`` allows
     no jammed step at all (the window ``[k, k]`` gives ``1 <= alpha``).
 ``bernoulli``
-    Each step is jammed independently with probability ``p``.
+    Each step is jammed independently with probability ``p``.  ``max_duration``
+    (optional) declares a bound on its bursts; such a draw is not bounded by
+    construction, so a seeded draw with a longer burst is refused (`AttackPlan`).
+
+Declared bounds (``declared_bound``): what a defence may know of the attack model, never the
+draw. ``bounded-random``: its ``max_duration`` (Assumption 3's T_a); ``frequency-duration``:
+Remark 3's ``N_a = ceil(alpha/(1-gamma))`` (Assumption 7); ``intervals`` and ``bernoulli``:
+their ``max_duration`` if declared, else None (the rule declares nothing to size N_a from).
+A deception rule's bound is that of its ``when`` schedule.
 
 Common keys of every kind: ``start`` (default 0) and ``stop`` (default: end of
 run, exclusive) restrict the attack to steps ``start <= k < stop``.
@@ -244,6 +254,16 @@ class Schedule:
     def _draw(self, n: int, rng: np.random.Generator) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
+    @property
+    def declared_bound(self) -> int | None:
+        """The longest burst the declared model allows (module docstring), None if it declares none."""
+        return None
+
+    @property
+    def bounded_by_construction(self) -> bool:
+        """Every draw respects `declared_bound` (no seeded draw needs checking against it)."""
+        return False
+
     def to_dict(self) -> dict[str, Any]:
         """Fully resolved, JSON/TOML-able table (``schedule_from_dict`` round-trips it)."""
         d: dict[str, Any] = {"kind": self.KIND}
@@ -263,10 +283,13 @@ class IntervalsSchedule(Schedule):
 
     KIND: ClassVar[str] = "intervals"
     intervals: tuple[tuple[int, int], ...] = field(default=())
+    max_duration: int | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         k = self.KIND
+        if self.max_duration is not None:
+            object.__setattr__(self, "max_duration", _check_int(k, "max_duration", self.max_duration, 1))
         if not isinstance(self.intervals, (list, tuple)):
             raise _fail(k, "intervals", "a list of [start, duration] pairs", self.intervals)
         out = []
@@ -283,6 +306,22 @@ class IntervalsSchedule(Schedule):
                             iv)
             out.append((s, d))
         object.__setattr__(self, "intervals", tuple(out))
+        if self.max_duration is not None and out:
+            full = np.zeros(max(s + d for s, d in out), dtype=bool)
+            for s, d in out:
+                full[s:s + d] = True
+            s0, d0 = max(run_lengths(full), key=lambda r: r[1])
+            if d0 > self.max_duration:
+                raise _fail(k, "intervals", f"bursts of at most max_duration = {self.max_duration} steps "
+                            f"(merged, [{s0}, {d0}] is longer)", self.intervals)
+
+    @property
+    def declared_bound(self) -> int | None:
+        return self.max_duration
+
+    @property
+    def bounded_by_construction(self) -> bool:
+        return True  # checked above, seed-free
 
     def jammed(self, steps: int, rng: np.random.Generator | None = None) -> np.ndarray:
         steps = _check_steps(steps)
@@ -316,6 +355,15 @@ class BoundedRandomSchedule(Schedule):
             raise _fail(k, "min_duration", f"an integer in [1, max_duration={self.max_duration}]",
                         self.min_duration)
         object.__setattr__(self, "min_duration", md)
+
+    @property
+    def declared_bound(self) -> int | None:
+        """Assumption 3's T_a: ``max_duration``."""
+        return self.max_duration
+
+    @property
+    def bounded_by_construction(self) -> bool:
+        return True
 
     def _draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
         out = np.zeros(n, dtype=bool)
@@ -367,6 +415,15 @@ class FrequencyDurationSchedule(Schedule):
         return int(math.ceil(self.alpha / (1.0 - self.gamma) - A7_TOL))
 
     @property
+    def declared_bound(self) -> int | None:
+        """Remark 3's N_a from the declared alpha, gamma of Assumption 7."""
+        return self.n_a
+
+    @property
+    def bounded_by_construction(self) -> bool:
+        return True  # the draw satisfies (3.8), so every burst is <= longest_burst <= N_a
+
+    @property
     def longest_burst(self) -> int:
         """Longest single burst (3.8) admits: ``d <= alpha + gamma*(d-1)``, i.e. floor((alpha-gamma)/(1-gamma))."""
         if self.alpha + A7_TOL < 1.0:
@@ -416,10 +473,18 @@ class BernoulliSchedule(Schedule):
 
     KIND: ClassVar[str] = "bernoulli"
     p: float
+    max_duration: int | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         object.__setattr__(self, "p", _check_num(self.KIND, "p", self.p, 0.0, 1.0))
+        if self.max_duration is not None:
+            object.__setattr__(self, "max_duration", _check_int(self.KIND, "max_duration", self.max_duration, 1))
+
+    @property
+    def declared_bound(self) -> int | None:
+        """The declared ``max_duration`` (a draw is checked against it), or None."""
+        return self.max_duration
 
     def _draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return rng.random(n) < self.p
@@ -523,6 +588,16 @@ class Deception:
     def jammed(self, steps: int, rng: np.random.Generator) -> np.ndarray:
         """Boolean array of length ``steps``: True = the action applies at step k."""
         return self.when.jammed(steps, rng)
+
+    @property
+    def declared_bound(self) -> int | None:
+        """The declared bound of the ``when`` schedule."""
+        return self.when.declared_bound
+
+    @property
+    def bounded_by_construction(self) -> bool:
+        """As the ``when`` schedule."""
+        return self.when.bounded_by_construction
 
     def to_dict(self) -> dict[str, Any]:
         """Fully resolved table (``schedule_from_dict`` round-trips it)."""

@@ -88,8 +88,11 @@ def test_plan_intervals_or_and_queries():
     assert set(t) == set(AUV) and t["auv/ca"].dtype == bool and t["auv/ca"].shape == (200,)
     t["auv/ca"][:] = False  # a copy
     assert plan.jammed("auv/ca", 50)
-    assert plan.n_a == 7 and plan.longest_burst == 7  # no frequency-duration rule
+    assert plan.n_a is None and plan.longest_burst == 7  # intervals without max_duration declare no bound
     assert plan.attacked_edge_steps == 9
+    # declared bounds: each rule's own; the OR of two rules can merge beyond them (longest_burst)
+    declared = AttackPlan([{**rules[0], "max_duration": 5}, {**rules[1], "max_duration": 4}], AUV, 200, 1)
+    assert declared.n_a == 5 and declared.declared_n_a(["auv/ca"]) == 5 and declared.longest_burst == 7
 
 
 def test_plan_no_rules():
@@ -103,12 +106,49 @@ def test_plan_n_a_frequency_duration():
              {"edges": ["*->3"], "kind": "frequency-duration", "alpha": 3, "gamma": 0.25},
              {"edges": ["veh/1/ca"], "kind": "intervals", "intervals": [[1, 4]]}]
     plan = AttackPlan(rules, FLEET, steps=300, seed=4)
-    assert plan.n_a == 10  # max(ceil(5/0.5), ceil(3/0.75)); the intervals rule does not count
+    links = [e for e in FLEET if "->" in e]
+    assert plan.declared_n_a(links) == 10  # max(ceil(5/0.5), ceil(3/0.75)); the veh/1/ca rule does not count
+    assert plan.n_a is None  # over every edge: the intervals rule declares no bound
     assert 4 <= plan.longest_burst <= 10
     assert plan.attacked_steps("veh/2->3") > 0
     # OR-ing rules on one edge may merge bursts beyond N_a: longest_burst reports that
     both = AttackPlan([rules[0], {**rules[0], "edges": ["3->1"]}], FLEET, steps=300, seed=4)
     assert both.n_a == 10 and both.longest_burst >= both.intervals("veh/3->1")[0][1]
+
+
+DECLARED = [
+    ({"kind": "bounded-random", "max_duration": 6, "min_duration": 2, "rate": 0.2}, 6),
+    ({"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}, 3),
+    ({"kind": "bernoulli", "p": 0.2, "max_duration": 12}, 12),
+    ({"kind": "intervals", "intervals": [[10, 3], [40, 5]], "max_duration": 5}, 5),
+    ({"kind": "replay", "delay_steps": 2, "when": {"kind": "bounded-random", "max_duration": 4}}, 4),
+]
+
+
+@pytest.mark.parametrize("rule, n_a", DECLARED, ids=lambda v: v["kind"] if isinstance(v, dict) else str(v))
+def test_declared_n_a_does_not_depend_on_the_draw(rule, n_a):
+    """N_a is a function of the declared attack parameters only: every seed gives the same."""
+    plans = [AttackPlan([{"edges": ["*->*"], **rule}], FLEET, steps=400, seed=seed) for seed in (1, 2, 3)]
+    drawn = [{e: p.attacked(e) for e in FLEET} for p in plans]
+    if rule["kind"] != "intervals":
+        assert not all(np.array_equal(drawn[0][e], drawn[1][e]) for e in FLEET)  # two different draws ...
+    assert {p.declared_n_a() for p in plans} == {n_a} == {p.n_a for p in plans}  # ... one N_a
+    assert all(p.longest_burst <= n_a for p in plans)
+
+
+def test_a_draw_beyond_its_declared_bound_is_refused():
+    rule = {"edges": ["3->1"], "kind": "bernoulli", "p": 0.6, "max_duration": 3}
+    with pytest.raises(ScheduleError) as exc:
+        AttackPlan([rule], FLEET, steps=400, seed=1)
+    msg = str(exc.value)
+    assert msg.startswith("attack rule 1: the bernoulli schedule drawn for veh/3->1 (seed 1) has a burst of ")
+    assert "longer than its declared max_duration = 3" in msg and "\n" not in msg
+    with pytest.raises(ScheduleError, match="bursts of at most max_duration = 4 steps"):
+        AttackPlan([{"edges": ["3->1"], "kind": "intervals", "intervals": [[5, 3], [8, 2]], "max_duration": 4}],
+                   FLEET, steps=40, seed=1)  # merged [5, 5]
+    with pytest.raises(ScheduleError, match=r"attack rule 2 \(bernoulli\) declares no bound"):
+        AttackPlan([{"edges": ["*->*"], "kind": "frequency-duration", "alpha": 2, "gamma": 0.3},
+                    {"edges": ["1->2"], "kind": "bernoulli", "p": 0.1}], FLEET, 100, 1).declared_n_a()
 
 
 def test_streams_independent_and_order_free():
@@ -127,6 +167,46 @@ def test_streams_independent_and_order_free():
     g1 = edge_stream(9, 0, "veh/3->1").random(8)
     g2 = edge_stream(9, 1, "veh/3->1").random(8)
     assert not np.array_equal(g1, g2)
+
+
+RANDOM_KINDS = [
+    {"kind": "bernoulli", "p": 0.3},
+    {"kind": "bounded-random", "max_duration": 4, "rate": 0.2},
+    {"kind": "frequency-duration", "alpha": 3, "gamma": 0.4},
+]
+
+
+@pytest.mark.parametrize("sched", RANDOM_KINDS + [{"kind": "delay", "delay_steps": 2,
+                                                   "when": {"kind": "bernoulli", "p": 0.3}}],
+                         ids=lambda d: d["kind"])
+def test_agent_rule_jams_all_incident_edges_on_the_same_steps(sched):
+    """Remark 4: an attack on agent i blocks all its receiving and broadcasting links at once,
+    whatever the kind: one draw per agent, applied to every incident edge."""
+    plan = AttackPlan([{"edges": ["agent:3"], **sched}], FLEET, steps=300, seed=7)
+    incident = ["veh/3->1", "veh/2->3", "veh/4->3", "veh/3->4"]
+    assert plan.rule_edges[0] == incident and plan.rule_units[0] == {"agent:3": incident}
+    rows = [plan.attacked(e) for e in incident]
+    assert rows[0].sum() > 20
+    for row in rows[1:]:
+        np.testing.assert_array_equal(row, rows[0])
+    assert not plan.attacked("veh/1->2").any()  # not incident to agent 3
+    assert plan.to_json()["rules"][0]["draws"] == {"agent:3": incident}
+
+
+def test_agent_rules_of_two_agents_and_single_edges():
+    """An edge between two attacked agents is jammed when either is; '*->*' still draws per edge."""
+    plan = AttackPlan([{"edges": ["agent:1", "agent:2"], "kind": "bernoulli", "p": 0.2}], FLEET, 300, 5)
+    a1 = plan.table()
+    one = AttackPlan([{"edges": ["agent:1"], "kind": "bernoulli", "p": 0.2}], FLEET, 300, 5).table()
+    two = AttackPlan([{"edges": ["agent:2"], "kind": "bernoulli", "p": 0.2}], FLEET, 300, 5).table()
+    np.testing.assert_array_equal(a1["veh/1->2"], one["veh/1->2"] | two["veh/1->2"])
+    np.testing.assert_array_equal(a1["veh/3->1"], one["veh/3->1"])
+    np.testing.assert_array_equal(a1["veh/2->3"], two["veh/2->3"])
+    # an edge selected through agent:3 and by itself takes the agent's draw only
+    both = AttackPlan([{"edges": ["veh/3->1", "agent:3"], **RANDOM_KINDS[0]}], FLEET, 300, 5)
+    assert list(both.rule_units[0]) == ["agent:3"]
+    every = AttackPlan([{"edges": ["*->*"], **RANDOM_KINDS[0]}], FLEET, 300, 5).table()
+    assert len({every[e].tobytes() for e in FLEET if "->" in e}) == 5
 
 
 def test_step0_clean_in_plan():
@@ -165,7 +245,7 @@ def test_plan_bad_args(kw, msg):
 
 
 def test_to_json_ground_truth():
-    rules = [{"edges": ["auv/ca"], "kind": "intervals", "intervals": [[5, 2]]},
+    rules = [{"edges": ["auv/ca"], "kind": "intervals", "intervals": [[5, 2]], "max_duration": 2},
              {"edges": ["auv/sc"], "kind": "frequency-duration", "alpha": 4, "gamma": 0.4}]
     plan = AttackPlan(rules, AUV, steps=100, seed=3)
     j = plan.to_json()

@@ -299,7 +299,7 @@ def test_fleet_clean_run_has_no_false_alarm_and_a_large_bias_is_caught():
         assert d["tested_steps"] == 100 and d["false_alarms"] == 0, edge
         # statistical bound: with alpha = 1e-3 and 99 tests, P(>= 2 alarms) < 5e-3
         assert d["clean_statistic_max"] < chi2_quantile(1 - alpha, 2)
-    when = {"kind": "intervals", "intervals": [[20, 10], [60, 10]]}
+    when = {"kind": "intervals", "intervals": [[20, 10], [60, 10]], "max_duration": 10}  # declared: sizes N_a
     rule = {"edges": ["veh/1/sc"], "kind": "fdi", "mode": "bias", "magnitude": 0.2, "components": [0], "when": when}
     with tempfile.TemporaryDirectory() as tmp:
         m = run_in_process(scenario("fleet-thesis", [rule], detection=True)).finish(Path(tmp), 0.0)
@@ -337,9 +337,9 @@ def test_auv_clean_run_has_no_false_alarm_and_a_bias_is_detected_at_once():
 # ----------------------------------------------------------------------------- determinism, bit-identity
 def test_deception_runs_are_deterministic():
     rules = [{"edges": ["veh/3->1"], "kind": "delay", "delay_steps": 2,
-              "when": {"kind": "bernoulli", "p": 0.3}},
+              "when": {"kind": "bernoulli", "p": 0.3, "max_duration": 10}},
              {"edges": ["veh/2/sc"], "kind": "fdi", "mode": "random", "magnitude": 0.05,
-              "when": {"kind": "bernoulli", "p": 0.2}}]
+              "when": {"kind": "bernoulli", "p": 0.2, "max_duration": 10}}]
     a = run_in_process(scenario("fleet-thesis", rules, detection=True)).arrays()
     b = run_in_process(scenario("fleet-thesis", rules, detection=True)).arrays()
     assert a.keys() == b.keys()
@@ -371,7 +371,7 @@ def test_distributed_deception_run_is_bit_identical_to_in_process(tmp_path):
 
     from rrmpc.scenario import dump_toml
 
-    when = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}
+    when = {"kind": "intervals", "intervals": [[1, 8], [12, 6]], "max_duration": 8}
     rules = [{"edges": ["veh/3->1"], "kind": "fdi", "mode": "bias", "magnitude": 0.2, "components": [0], "when": when},
              {"edges": ["veh/1/sc"], "kind": "replay", "delay_steps": 3, "restamp": True, "when": when},
              {"edges": ["veh/2/ca"], "kind": "delay", "delay_steps": 2, "when": when},
