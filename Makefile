@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/rrmpc run auv-nominal --method proposed --out $(DEMO)/auv-nominal
 	$(BIN)/rrmpc compare auv-short-dos --methods proposed,standard --out $(DEMO)/auv-short-dos
 	$(BIN)/rrmpc compare auv-long-dos --methods proposed,proposed-tau,standard --out $(DEMO)/auv-long-dos
-	$(BIN)/rrmpc compare fleet-thesis --methods proposed,robust-only,standard,fused --out $(DEMO)/fleet-thesis
+	$(BIN)/rrmpc compare fleet-thesis --methods proposed,lengthening-only,dual-only,robust-only,standard,fused --out $(DEMO)/fleet-thesis
 	@echo "figures and metrics in $(DEMO)/"
 
 ## test: the whole suite, slow and process-level tests included

@@ -6,7 +6,7 @@
 # whose exit ends the demo.
 #
 #   make compose-fleet-demo                            # fleet-thesis, proposed
-#   METHOD=standard make compose-fleet-demo            # robust-only, standard, fused
+#   METHOD=standard make compose-fleet-demo            # any fleet preset (rrmpc methods)
 #
 # Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
 # access control, authenticated packets. The orchestrator's entry point

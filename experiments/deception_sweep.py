@@ -1,7 +1,8 @@
 """Deception sweep (docs/deception.md): fdi / replay / delay on auv/ca, auv/sc and a fleet link.
 
-Every run goes through the in-process harness (the same nodes on a memory bus). One JSON
-line per run on stdout: the case, the method, detection on/off and the metrics that matter.
+Every run goes through the in-process harness (the same nodes on a memory bus), without
+packet MACs, as the tables of docs/deception.md. One JSON line per run on stdout: the case,
+the method, detection on/off and the metrics that matter.
 
     .venv/bin/python experiments/deception_sweep.py [auv|fleet|all] > sweep.jsonl
 """
@@ -33,6 +34,7 @@ def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "
         d["scenario"]["steps"] = steps
     d["attack"]["rules"] = rules
     d["detection"]["residual"] = detection
+    d["security"]["insecure"] = True  # the rewritten packets reach the controllers (a compromised sender)
     scn = scenario_from_dict(d)
     t0 = time.monotonic()
     sink = run_in_process(scn)
