@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import copy
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from runs import rrmpc
+from runs import RRMPC, rrmpc
 
 from rrmpc.agents.build import auv_mpc_config_from_scenario, vehicle_controller_from_scenario
 from rrmpc.orchestrator.harness import run_in_process
@@ -109,6 +110,9 @@ def test_cli_methods_lists_every_preset_with_its_composition() -> None:
     as_json = json.loads(rrmpc("methods", "--json").stdout)
     assert as_json["fleet"]["presets"]["standard"]["composition"]["constraint"] == "untightened"
     assert set(as_json["auv"]["axes"]) == {"formulation", "actuator", "constraint"}
+    head = subprocess.run(" ".join(RRMPC) + " methods | head -n 1", shell=True, capture_output=True, text=True,
+                          timeout=120)
+    assert head.stdout.startswith("auv: ") and "Traceback" not in head.stderr
     bad = rrmpc("run", "fleet-thesis", "--method", "robust")
     assert bad.returncode == 2 and "scenario.method: expected one of proposed, lengthening-only" in bad.stderr
     assert "Traceback" not in bad.stderr
