@@ -129,7 +129,7 @@ LINK_KINDS = {
 def link() -> None:
     """The MAC path over 600 steps: authenticated runs (the default), detection off."""
     cases = [("auv-nominal", "auv/sc", AUV_WHEN), ("auv-nominal", "auv/ca", AUV_WHEN),
-             ("fleet-thesis", "veh/3->1", {"kind": "bernoulli", "p": 0.1})]
+             ("fleet-thesis", "veh/3->1", {"kind": "bernoulli", "p": 0.1, "max_duration": 10})]
     for name in ("auv-nominal", "fleet-thesis"):
         for method in ("proposed", "standard"):
             emit("clean", run(name, [], False, method=method, steps=600, insecure=False), detection=False)

@@ -253,7 +253,7 @@ LINK_CASES = [("auv-nominal", "auv/sc"), ("auv-nominal", "auv/ca"), ("fleet-thes
 LINK_KINDS = [{"kind": "fdi", "mode": "bias", "magnitude": 0.5}, {"kind": "fdi", "mode": "random", "magnitude": 0.1},
               {"kind": "replay", "delay_steps": 3}, {"kind": "replay", "delay_steps": 3, "restamp": True},
               {"kind": "delay", "delay_steps": 2}]
-LINK_WHEN = {"kind": "bernoulli", "p": 0.3}
+LINK_WHEN = {"kind": "bernoulli", "p": 0.3, "max_duration": 10}
 
 
 def _metrics(scn) -> dict:
