@@ -33,14 +33,14 @@ FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]],  # before the
 def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "proposed",
         steps: int | None = None, insecure: bool | None = None) -> dict[str, Any]:
     d = copy.deepcopy(load_scenario(name).data)
-    if insecure is not None:
-        d["security"]["insecure"] = insecure
     d["scenario"]["method"] = method
     if steps is not None:
         d["scenario"]["steps"] = steps
     d["attack"]["rules"] = rules
     d["detection"]["residual"] = detection
-    d["security"]["insecure"] = True  # the rewritten packets reach the controllers (a compromised sender)
+    # Default: the rewritten packets reach the controllers (a compromised sender, the residual
+    # test's case); insecure=False: the MAC path (the link tables).
+    d["security"]["insecure"] = True if insecure is None else insecure
     scn = scenario_from_dict(d)
     t0 = time.monotonic()
     sink = run_in_process(scn)
