@@ -28,6 +28,7 @@ import json
 import os
 import platform
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -257,7 +258,8 @@ class Orchestrator:
             return Path(self.secrets_dir)
         if self.launch == "local":
             if self._temporary_secrets is None:
-                self._temporary_secrets = tempfile.TemporaryDirectory(prefix="rrmpc-secrets-")
+                remove_orphaned_secrets(Path(tempfile.gettempdir()))
+                self._temporary_secrets = tempfile.TemporaryDirectory(prefix=f"{SECRETS_PREFIX}{os.getpid()}-")
             return Path(self._temporary_secrets.name)
         return self.out / SECRETS_DIRNAME
 
@@ -415,6 +417,42 @@ class Orchestrator:
             self.events.close()
         if self.step_log is not None:
             self.step_log.close()
+
+
+#: Prefix of a local run's private credentials directory: ``rrmpc-secrets-<pid>-<random>``.
+SECRETS_PREFIX = "rrmpc-secrets-"
+
+
+def remove_orphaned_secrets(tmp: Path) -> list[Path]:
+    """Remove the credentials directories of local runs whose orchestrator is gone.
+
+    A SIGKILLed orchestrator cannot remove its private directory; the next local run does,
+    when the pid in the directory's name is no longer alive (the keys were good for that
+    run only, whose CA is gone with it). Only this user's directories are touched.
+
+    Parameters
+    ----------
+    tmp : Path
+        The temporary directory the runs use.
+
+    Returns
+    -------
+    list of Path
+        The directories removed.
+    """
+    removed: list[Path] = []
+    for d in tmp.glob(f"{SECRETS_PREFIX}*-*"):
+        pid_text = d.name[len(SECRETS_PREFIX):].split("-", 1)[0]
+        try:
+            if not pid_text.isdigit() or d.stat().st_uid != os.getuid():
+                continue
+            os.kill(int(pid_text), 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+        except (OSError, ValueError):
+            continue
+    return removed
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:

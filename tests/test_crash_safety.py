@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -80,3 +81,17 @@ def test_stopped_controller_ends_the_run_within_the_phase_timeout(tmp_path: Path
 def test_phase_timeout_flag_is_checked() -> None:
     result = rrmpc("run", "auv-nominal", "--phase-timeout", "0", "--steps", "2")
     assert result.returncode == 2 and "--phase-timeout" in result.stderr and result.stderr.count("\n") == 1
+
+
+def test_the_next_local_run_removes_a_killed_runs_credentials(tmp_path: Path) -> None:
+    from rrmpc.orchestrator.runner import SECRETS_PREFIX, remove_orphaned_secrets
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead, alive = int(gone.stdout), os.getpid()
+    orphan = tmp_path / f"{SECRETS_PREFIX}{dead}-abc"
+    mine = tmp_path / f"{SECRETS_PREFIX}{alive}-def"
+    other = tmp_path / f"{SECRETS_PREFIX}xyz"  # not of this naming: never touched
+    for d in (orphan, mine, other):
+        (d / "keys").mkdir(parents=True)
+    assert remove_orphaned_secrets(tmp_path) == [orphan]
+    assert not orphan.exists() and mine.exists() and other.exists()
