@@ -20,9 +20,9 @@ def load_trajectory(run_dir: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-def save_figure(fig: Any, path: Path) -> Path:
-    """Lay out, write as PNG, free the figure."""
-    fig.tight_layout()
+def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> Path:
+    """Lay out (inside ``rect`` of the figure, leaving room for a figure legend), write as PNG, free the figure."""
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -29,6 +30,44 @@ METHOD_STYLE = {"proposed": "-", "fused": "-.", "robust-only": "--", "standard":
 def _method_handles(labels: dict[str, str]) -> list[Line2D]:
     """One legend entry per method: its line style and its composition."""
     return [Line2D([], [], color="k", ls=METHOD_STYLE.get(m, "-"), lw=1.2, label=lab) for m, lab in labels.items()]
+
+
+#: Up to this many vehicles, each gets a legend entry; past it a colour bar names them.
+LEGEND_VEHICLES = 10
+
+
+def _vehicle_colours(m: int) -> list[Any]:
+    """One distinct colour per vehicle: the default cycle up to 10, tab20 up to 20, then a
+    perceptually ordered map (neighbouring indices get neighbouring hues)."""
+    if m <= 10:
+        cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        return [cycle[i % len(cycle)] for i in range(m)]
+    cmap = plt.get_cmap("tab20" if m <= 20 else "turbo")
+    return [cmap(i / max(m - 1, 1)) if m > 20 else cmap(i) for i in range(m)]
+
+
+def _vehicle_key(fig: Any, ax: Any, colours: list[Any], loc: str = "upper right", bar_axes: Any = None) -> None:
+    """Say which colour is which vehicle: a legend on `ax` up to `LEGEND_VEHICLES`, else a
+    colour bar beside `bar_axes` (default `ax`)."""
+    m = len(colours)
+    if m <= LEGEND_VEHICLES:
+        ax.legend(handles=[Line2D([], [], color=c, lw=1.2, label=f"vehicle {i + 1}") for i, c in enumerate(colours)],
+                  fontsize=7, ncol=min(m, 5), loc=loc, title="colour", title_fontsize=7)
+        return
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    cmap = ListedColormap(colours)
+    norm = BoundaryNorm(np.arange(0.5, m + 1.5), m)
+    bar = fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax if bar_axes is None else bar_axes,
+                       pad=0.01, fraction=0.03)
+    bar.set_label("vehicle (colour)")
+    bar.set_ticks(np.unique(np.linspace(1, m, min(m, 9)).round().astype(int)))
+
+
+def _grid(m: int) -> tuple[int, int]:
+    """Rows and columns of small multiples for m vehicles (at most 8 columns)."""
+    cols = min(m, 8, max(1, int(np.ceil(np.sqrt(m)))))
+    return int(np.ceil(m / cols)), cols
 
 
 def _ellipse(P: np.ndarray, level: float, n: int = 200) -> np.ndarray:
@@ -53,8 +92,8 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     designs = fleet_designs(scn.data)
     vehicles = scn.data["fleet"]["vehicles"]
     m = len(vehicles)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    first_method, first = next(iter(data.items()))
+    colours = _vehicle_colours(m)
+    first = next(iter(data.values()))
     labels = method_labels(scn, list(data))
     t = first["t"]
     files = []
@@ -80,14 +119,13 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     for method, d in data.items():
         ls = METHOD_STYLE.get(method, "-")
         for i in range(m):
-            c = colours[i % len(colours)]
-            lab = f"vehicle {i + 1}" if method == first_method else None
-            ax_s.plot(d["t"], d["x"][:, i, 0], ls=ls, color=c, lw=1.1, label=lab)
+            c = colours[i]
+            ax_s.plot(d["t"], d["x"][:, i, 0], ls=ls, color=c, lw=1.1)
             ax_v.plot(d["t"], d["x"][:, i, 1], ls=ls, color=c, lw=1.1)
             ax_p.plot(d["x"][:, i, 0], d["x"][:, i, 1], ls=ls, color=c, lw=1.0)
             ax_p.plot(*d["x"][0, i], "o", color=c, ms=4)
     for i, des in enumerate(designs):
-        c = colours[i % len(colours)]
+        c = colours[i]
         e = _ellipse(des.P, des.omega_star_level)
         ax_p.plot(e[:, 0], e[:, 1], color=c, lw=1.6, alpha=0.8)
         if i == 0:
@@ -99,46 +137,80 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
     ax_s.set_ylabel("s [m]")
     ax_v.set_ylabel("v [m/s]")
     ax_v.set_xlabel("t [s]")
-    ax_s.legend(fontsize=8, ncol=2)
+    _vehicle_key(fig, ax_s, colours, bar_axes=[ax_s, ax_v])
     ax_v.legend(handles=_method_handles(labels), fontsize=7, loc="lower right")
     ax_s.set_title("states of every vehicle (colour: vehicle; line style: method)")
     ax_p.set_xlabel("s [m]")
     ax_p.set_ylabel("v [m/s]")
-    ax_p.set_title("phase plane; solid ellipses: Omega_i* (Theorem 2)")
+    ax_p.set_title("phase plane; o: x_i(0); solid ellipses: Omega_i* (Theorem 2)")
     ax_p.legend(fontsize=8, loc="upper right")
     for ax in (ax_s, ax_v, ax_p):
         ax.grid(alpha=0.3)
     files.append(save_figure(fig, out_dir / "states.png"))
 
     # Inset-scale view of the end: is every vehicle inside its Omega_i*?
-    fig, axes = plt.subplots(1, m, figsize=(3.2 * m, 3.2), squeeze=False)
-    for i, (ax, des) in enumerate(zip(axes[0], designs)):
+    rows, cols = _grid(m)
+    size = 3.2 if m <= 8 else 2.2
+    fig, axes = plt.subplots(rows, cols, figsize=(size * cols, size * rows + 0.9), squeeze=False)
+    n_tail = max(10, len(t) // 5)
+    for i, des in enumerate(designs):
+        ax = axes.flat[i]
         e = _ellipse(des.P, des.omega_star_level)
-        ax.plot(e[:, 0], e[:, 1], "k", lw=1.2, label="Omega*")
+        ax.plot(e[:, 0], e[:, 1], "k", lw=1.2)
         for method, d in data.items():
-            tail = d["x"][-max(10, len(d["t"]) // 5):, i]
-            ax.plot(tail[:, 0], tail[:, 1], ls=METHOD_STYLE.get(method, "-"), lw=1, label=labels[method])
-            ax.plot(*d["x"][-1, i], "x")
-        ax.set_title(f"vehicle {i + 1}: last steps")
+            tail = d["x"][-n_tail:, i]
+            ax.plot(tail[:, 0], tail[:, 1], ls=METHOD_STYLE.get(method, "-"), color=colours[i], lw=1)
+            ax.plot(*d["x"][-1, i], "x", color="k", ms=5)
+        ax.set_title(f"vehicle {i + 1}", fontsize=8 if m > 8 else 10)
         ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=6)
-    files.append(save_figure(fig, out_dir / "omega_star.png"))
+        if i % cols == 0:
+            ax.set_ylabel("v [m/s]")
+        if i // cols == rows - 1 or i + cols >= m:
+            ax.set_xlabel("s [m]")
+    for ax in axes.flat[m:]:
+        ax.set_visible(False)
+    key = [Line2D([], [], color="k", lw=1.2, label="Omega_i* (Theorem 2)"),
+           Line2D([], [], color="k", marker="x", ls="none", label="x_i at the last step"),
+           *[Line2D([], [], color="0.3", ls=METHOD_STYLE.get(meth, "-"), lw=1, label=f"last {n_tail} steps, {lab}")
+             for meth, lab in labels.items()]]
+    ncol = max(1, min(3, len(key), int(fig.get_figwidth() // 4.5)))  # a method's label is ~4.5 in long
+    fig.legend(handles=key, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+    fig.suptitle(f"the last steps against each Omega_i* — {scn.name}", fontsize=10)
+    legend_rows = -(-len(key) // ncol)
+    files.append(save_figure(fig, out_dir / "omega_star.png", rect=(0, (0.35 * legend_rows + 0.1) / fig.get_figheight(),
+                                                                    1, 1 - 0.35 / fig.get_figheight())))
 
     # Figure 3.6: torques against limits.
-    fig, axes = plt.subplots(m, 1, figsize=(10, 1.6 * m + 1), sharex=True, squeeze=False)
-    for i, ax in enumerate(axes[:, 0]):
-        lim_t = vehicles[i]["torque_limit_nm"]
+    if m <= 8:
+        fig, axes = plt.subplots(m, 1, figsize=(10, 1.6 * m + 1), sharex=True, squeeze=False)
+        for i, ax in enumerate(axes[:, 0]):
+            lim_t = vehicles[i]["torque_limit_nm"]
+            for method, d in data.items():
+                ax.step(d["t"][:-1], d["T_applied"][:, i], where="post", ls=METHOD_STYLE.get(method, "-"), lw=1,
+                        label=labels[method])
+            ax.axhline(lim_t, color="k", ls=":", lw=1)
+            ax.axhline(-lim_t, color="k", ls=":", lw=1)
+            ax.set_ylabel(f"T_{i + 1} [N m]")
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, ncol=2, loc="upper right")
+        axes[0, 0].set_title(f"applied torques against their limits (dotted) — {scn.name}")
+        axes[-1, 0].set_xlabel("t [s]")
+    else:  # one axes: every torque as a fraction of its own limit
+        fig, ax = plt.subplots(figsize=(11, 5))
         for method, d in data.items():
-            ax.step(d["t"][:-1], d["T_applied"][:, i], where="post", ls=METHOD_STYLE.get(method, "-"), lw=1,
-                    label=labels[method])
-        ax.axhline(lim_t, color="k", ls=":", lw=1)
-        ax.axhline(-lim_t, color="k", ls=":", lw=1)
-        ax.set_ylabel(f"T_{i + 1} [N m]")
+            for i in range(m):
+                ax.step(d["t"][:-1], d["T_applied"][:, i] / vehicles[i]["torque_limit_nm"], where="post",
+                        ls=METHOD_STYLE.get(method, "-"), color=colours[i], lw=0.8)
+        ax.axhline(1.0, color="k", ls=":", lw=1)
+        ax.axhline(-1.0, color="k", ls=":", lw=1)
+        ax.set_ylabel("T_i / T_i,max [-]")
+        ax.set_xlabel("t [s]")
+        ax.set_title(f"applied torques as a fraction of their limits (dotted: ±1) — {scn.name}")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, ncol=2, loc="upper right")
-    axes[0, 0].set_title(f"applied torques against their limits — {scn.name}")
-    axes[-1, 0].set_xlabel("t [s]")
+        _vehicle_key(fig, ax, colours)
+        ax.legend(handles=_method_handles(labels), fontsize=7, loc="lower right")
     files.append(save_figure(fig, out_dir / "torques.png"))
 
     # Figure 3.7: d_s,i and d_v,i for every method on one plot.
@@ -148,15 +220,14 @@ def _draw(scn: Scenario, data: dict[str, dict[str, np.ndarray]], out_dir: Path) 
         ds = np.abs(s - s.mean(axis=1, keepdims=True))
         dv = np.abs(v - v.mean(axis=1, keepdims=True))
         for i in range(m):
-            c = colours[i % len(colours)]
+            c = colours[i]
             ax1.plot(d["t"], ds[:, i], ls=METHOD_STYLE.get(method, "-"), color=c, lw=1)
             ax2.plot(d["t"], dv[:, i], ls=METHOD_STYLE.get(method, "-"), color=c, lw=1)
     ax1.set_ylabel("d_s,i [m]")
     ax2.set_ylabel("d_v,i [m/s]")
     ax2.set_xlabel("t [s]")
     ax1.set_title("deviation from the fleet centre (section 3.5.2); colour: vehicle, line style: method")
-    ax1.legend(handles=[Line2D([], [], color=colours[i % len(colours)], lw=1.2, label=f"vehicle {i + 1}")
-                        for i in range(m)], fontsize=7, ncol=min(m, 8), loc="upper right")
+    _vehicle_key(fig, ax1, colours, bar_axes=[ax1, ax2])
     ax2.legend(handles=_method_handles(labels), fontsize=7, loc="upper right")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
