@@ -4,6 +4,7 @@
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
+  rrmpc sweep SPEC.toml [--out DIR] [--workers N] [--scheduler ADDR] [--no-figures] [--quiet]
   rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
 
 Exit codes: 0 success, 1 the run failed (the recording up to the failure is kept),
@@ -31,7 +32,7 @@ from rrmpc.wire.errors import CliError, ConfigError
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
-    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,summarise}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,sweep,summarise}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -93,6 +94,19 @@ def _parser() -> argparse.ArgumentParser:
     des.add_argument("--campaign-steps", type=int, default=60, help="steps per campaign run (default 60)")
     des.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
 
+    swp = sub.add_parser("sweep", help="closed loops over a grid or sample of scenario keys x methods x seeds, "
+                                        "on Dask (resumable; sweep.csv and figures)")
+    swp.add_argument("spec", type=Path, help="the sweep spec (TOML; README section Sweeps)")
+    swp.add_argument("--out", type=Path, help="output directory (default runs/sweep-<name>); an existing one resumes")
+    swp.add_argument("--workers", type=int, metavar="N",
+                     help="worker processes of the embedded Dask LocalCluster (default one per core; 0: in this "
+                          "process, no Dask)")
+    swp.add_argument("--scheduler", metavar="ADDR",
+                     help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: env DASK_SCHEDULER_ADDRESS, "
+                          "else the embedded cluster)")
+    swp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    swp.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     summ = sub.add_parser("summarise", help="rebuild trajectory.npz and metrics.json of a run cut short "
                                             "(e.g. a killed orchestrator) from its steps.jsonl")
     summ.add_argument("run_dir", type=Path, help="the run directory (scenario.toml, steps.jsonl)")
@@ -120,6 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_design(args)
         if args.command == "summarise":
             return _cmd_summarise(args)
+        if args.command == "sweep":
+            return _cmd_sweep(args)
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -271,6 +287,19 @@ def _cmd_design(args: argparse.Namespace) -> int:
                           args.campaign_steps, no_regions=args.no_regions)
     except DesignError as exc:
         raise CliError(str(exc)) from None
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from rrmpc.orchestrator.sweep import Executor, run_sweep
+    from rrmpc.orchestrator.sweep_spec import load_spec
+
+    executor = Executor.choose(args.workers, args.scheduler)
+    spec = load_spec(args.spec)
+    out = args.out or Path("runs") / f"sweep-{spec.name}"
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out} exists and is not a directory")
+    run_sweep(spec, out, executor, figures=not args.no_figures, quiet=args.quiet)
+    return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:

@@ -8,9 +8,11 @@ from typing import TextIO
 
 
 class Progress:
-    def __init__(self, total: int, label: str, *, enabled: bool = True, stream: TextIO | None = None) -> None:
+    def __init__(self, total: int, label: str, *, enabled: bool = True, stream: TextIO | None = None,
+                 unit: str = "step") -> None:
         self.total = max(1, total)
         self.label = label
+        self.unit = unit
         self.stream = stream or sys.stderr
         self.enabled = enabled
         self.tty = enabled and self.stream.isatty()
@@ -31,7 +33,8 @@ class Progress:
         rate = done / max(now - self.t0, 1e-9)
         eta = (self.total - done) / rate if rate > 0 else float("inf")
         extra = " ".join(f"{k}={v}" for k, v in fields.items())
-        line = f"{self.label}: step {done}/{self.total} ({100 * done / self.total:3.0f}%) {rate:5.1f} steps/s eta {eta:4.0f}s {extra}"
+        line = (f"{self.label}: {self.unit} {done}/{self.total} ({100 * done / self.total:3.0f}%) {rate:5.1f} "
+                f"{self.unit}s/s eta {eta:4.0f}s {extra}")
         if self.tty:
             self.stream.write("\r" + line[:150].ljust(100))
         else:

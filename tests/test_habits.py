@@ -41,6 +41,9 @@ PUBLIC_MODULES = (
     "rrmpc.orchestrator.system",
     "rrmpc.orchestrator.conductor",
     "rrmpc.orchestrator.harness",
+    "rrmpc.orchestrator.sweep_spec",
+    "rrmpc.orchestrator.sweep",
+    "rrmpc.orchestrator.sweep_figures",
 )
 
 

@@ -8,6 +8,7 @@ The hierarchy is small and maps onto the command line's exit codes::
     │   │   └── SelectorError       a bad edge selector of an attack rule
     │   ├── ZenohConfigError        a bad Zenoh configuration (file, mode, endpoint)
     │   ├── DesignError             bad input for the design command
+    │   ├── SweepError              a bad sweep spec (keys, values, executor address)
     │   └── CliError                bad command-line input
     ├── PacketError (ValueError)    a packet failed validation (dropped and counted)
     └── RunError (RuntimeError)     a run that cannot go on -> exit 1
@@ -27,6 +28,7 @@ __all__ = [
     "SelectorError",
     "ZenohConfigError",
     "DesignError",
+    "SweepError",
     "CliError",
     "PacketError",
     "RunError",
@@ -60,6 +62,10 @@ class ZenohConfigError(ConfigError):
 
 class DesignError(ConfigError):
     """Bad input for the design command (exit 2, one line)."""
+
+
+class SweepError(ConfigError):
+    """A bad sweep spec: unknown key path, bad value, unreachable executor (exit 2, one line)."""
 
 
 class CliError(ConfigError):
