@@ -28,6 +28,7 @@ them and writes what they give:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -37,7 +38,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -227,8 +228,6 @@ def default_workers() -> int:
 class _Cache:
     def __init__(self, root: Path | None) -> None:
         self.root = root
-        if root is not None:
-            root.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path | None:
         return None if self.root is None else self.root / f"{key}.json"
@@ -250,6 +249,7 @@ class _Cache:
         path = self.path(task.key)
         if path is None:
             return
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp-{os.getpid()}")
         tmp.write_text(json.dumps({"format": CACHE_FORMAT, "key": task.key, "fn": _name(task.fn),
                                    "payload": _jsonable(task.payload), "result": result}, indent=0) + "\n")
@@ -265,7 +265,8 @@ def _name(fn: Callable[..., Any]) -> str:
 
 
 def run_tasks(tasks: Sequence[Task], executor: Executor, cache_dir: Path | None, *, label: str = "sweep",
-              quiet: bool = False) -> tuple[list[dict[str, Any]], dict[str, int]]:
+              quiet: bool = False, prepare: Callable[[], None] | None = None
+              ) -> tuple[list[dict[str, Any]], dict[str, int]]:
     """Run every task not in the cache, on the executor; results in task order.
 
     Parameters
@@ -280,13 +281,16 @@ def run_tasks(tasks: Sequence[Task], executor: Executor, cache_dir: Path | None,
         The progress line's label.
     quiet : bool
         No progress on stderr.
+    prepare : callable, optional
+        Called once the executor is reached, before any task runs (e.g. to create the
+        output directory only when the sweep can start).
 
     Returns
     -------
     results : list of dict
         Per task: ``ok``, ``value``, ``error`` (one line or None), ``wall_s``, ``cached``.
     stats : dict
-        ``points``, ``cached``, ``computed``, ``failed``.
+        ``points``, ``unique``, ``cached``, ``computed``, ``failed``.
 
     Raises
     ------
@@ -308,14 +312,10 @@ def run_tasks(tasks: Sequence[Task], executor: Executor, cache_dir: Path | None,
             queued.add(t.key)
     n_cached = len(by_key)
     failed = sum(not r["ok"] for r in by_key.values())
-    if not quiet:
-        sys.stderr.write(f"{label}: {len(tasks)} points, {n_cached} cached, {len(todo)} to run on "
-                         f"{executor.describe()}\n")
-        sys.stderr.flush()
     progress = Progress(len(todo), label, enabled=not quiet and bool(todo), unit="loop")
     done = 0
 
-    def finished(task: Task, result: dict[str, Any], cacheable: bool = True) -> None:
+    def finished(task: Task, result: dict[str, Any], cacheable: bool) -> None:
         nonlocal done, failed
         if cacheable:
             cache.put(task, result)
@@ -324,12 +324,21 @@ def run_tasks(tasks: Sequence[Task], executor: Executor, cache_dir: Path | None,
         failed += not result["ok"]
         progress.update(done, cached=n_cached, failed=failed)
 
-    if todo:
-        if executor.workers == 0 and not executor.scheduler:
+    serial = executor.workers == 0 and not executor.scheduler
+    with contextlib.ExitStack() as stack:
+        client = None if serial or not todo else stack.enter_context(_dask_client(executor))
+        if prepare is not None:
+            prepare()
+        if not quiet:
+            sys.stderr.write(f"{label}: {len(tasks)} points, {n_cached} cached, {len(todo)} to run"
+                             + (f" on {executor.describe()}\n" if todo else "\n"))
+            sys.stderr.flush()
+        progress.t0 = time.monotonic()
+        if serial:
             for t in todo:
-                finished(t, _guarded(t.fn, t.payload))
-        else:
-            _run_dask(todo, executor, finished)
+                finished(t, _guarded(t.fn, t.payload), True)
+        elif todo:
+            _run_dask(client, todo, finished)
         progress.close()
     results = [by_key[t.key] for t in tasks]
     stats = {"points": len(tasks), "unique": len(by_key), "cached": n_cached, "computed": len(todo),
@@ -337,15 +346,15 @@ def run_tasks(tasks: Sequence[Task], executor: Executor, cache_dir: Path | None,
     return results, stats
 
 
-def _run_dask(todo: Sequence[Task], executor: Executor,
-              finished: Callable[[Task, dict[str, Any], bool], None]) -> None:
+@contextlib.contextmanager
+def _dask_client(executor: Executor) -> Iterator[Any]:
+    """A Dask client of the executor: an embedded LocalCluster, or the cluster at its address."""
     import dask
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, LocalCluster
 
     env = {**dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **WORKER_ENV}
-    cluster = None
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": env, "distributed.worker.daemon": True,
-                          "distributed.scheduler.work-stealing": True}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": env, "distributed.worker.daemon": True}):
+        cluster = None
         try:
             if executor.scheduler:
                 client = Client(executor.scheduler, timeout="15s")
@@ -354,28 +363,36 @@ def _run_dask(todo: Sequence[Task], executor: Executor,
                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
         except (OSError, TimeoutError, ValueError) as exc:
+            if cluster is not None:
+                cluster.close()
             where = executor.scheduler or "the embedded LocalCluster"
             raise SweepError(f"cannot reach the Dask scheduler at {where}: {' '.join(str(exc).split())}") from None
         try:
-            futures = {}
-            for t in todo:
-                fut = client.submit(_guarded, t.fn, t.payload, key=f"rrmpc-{t.key}", pure=False, retries=0)
-                futures[fut.key] = (fut, t)
-            for fut in as_completed([f for f, _ in futures.values()]):
-                task = futures.pop(fut.key)[1]
-                try:
-                    result = fut.result()
-                except Exception as exc:  # noqa: BLE001 (a lost worker: reported, not cached, retried next time)
-                    msg = " ".join(f"{type(exc).__name__}: {exc}".split())
-                    finished(task, {"ok": False, "value": None, "error": f"worker failed: {msg}"[:500],
-                                    "wall_s": None}, False)
-                else:
-                    finished(task, result, True)
-                fut.release()
+            yield client
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+
+def _run_dask(client: Any, todo: Sequence[Task], finished: Callable[[Task, dict[str, Any], bool], None]) -> None:
+    """Submit every task; hand each result over as it arrives (any order: rows are sorted later)."""
+    from distributed import as_completed
+
+    futures = {}
+    for t in todo:
+        fut = client.submit(_guarded, t.fn, t.payload, key=f"rrmpc-{t.key}", pure=False, retries=0)
+        futures[fut.key] = (fut, t)
+    for fut in as_completed([f for f, _ in futures.values()]):
+        task = futures.pop(fut.key)[1]
+        try:
+            result = fut.result()
+        except Exception as exc:  # noqa: BLE001 (a lost worker: reported, not cached, retried next time)
+            msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+            finished(task, {"ok": False, "value": None, "error": f"worker failed: {msg}"[:500], "wall_s": None}, False)
+        else:
+            finished(task, result, True)
+        fut.release()
 
 
 # --------------------------------------------------------------------------- the table
@@ -573,14 +590,18 @@ def run_sweep(spec: SweepSpec, out: Path, executor: Executor, *, figures: bool =
     """
     t0 = time.monotonic()
     points = expand(spec)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SweepError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
-    (out / "spec.toml").write_text(spec.text)
-    (out / "base.toml").write_text(spec.base.to_toml())
+
+    def prepare() -> None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
+        (out / "spec.toml").write_text(spec.text)
+        (out / "base.toml").write_text(spec.base.to_toml())
+
     tasks = [Task(p.key, closed_loop_metrics, p.data) for p in points]
-    results, stats = run_tasks(tasks, executor, out / "cache", label=f"sweep {spec.name}", quiet=quiet)
+    results, stats = run_tasks(tasks, executor, out / "cache", label=f"sweep {spec.name}", quiet=quiet,
+                               prepare=prepare)
     keys = [k.text for k in spec.keys]
     rows = table_rows(points, results)
     columns = table_columns(rows, keys)

@@ -207,6 +207,8 @@ def check_path(resolved: dict[str, Any], path: KeyPath) -> None:
                     if last:
                         continue  # an optional key the base leaves out: the schema decides
                     keys = ", ".join(sorted(node))
+                    if n == 0:
+                        raise SweepError(f"'{path}': the base scenario has no [{part}] table (it has: {keys})")
                     raise SweepError(f"'{path}': {_where(path.parts[:n])} has no key '{part}' (it has: {keys})")
                 nxt.append(node[part])
             else:
@@ -579,7 +581,7 @@ def _spec(text: str, source: str, base_dir: Path, default_name: str) -> SweepSpe
     # conflicts: one key set in one place
     owners: dict[str, str] = {}
     groups: list[tuple[str, list[KeyPath]]] = [("[set]", [p for p, _ in fixed]),
-                                               ("the swept keys", [p for a in axes for p in a.paths])]
+                                               (f"[{mode}]", [p for a in axes for p in a.paths])]
     groups += [(f"method {m}", [p for p, _ in comp]) for m, comp in methods]
     for where, owned in groups:
         if len({p.text for p in owned}) != len(owned):
