@@ -3,7 +3,7 @@
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
-  rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S]]
+  rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S] [--workers N] [--scheduler ADDR]]
   rrmpc sweep SPEC.toml [--out DIR] [--workers N] [--scheduler ADDR] [--no-figures] [--quiet]
   rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
 
@@ -93,6 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     des.add_argument("--campaign", type=int, metavar="N", help="also run N random closed loops (Monte Carlo)")
     des.add_argument("--campaign-steps", type=int, default=60, help="steps per campaign run (default 60)")
     des.add_argument("--seed", type=int, default=1, help="campaign seed (default 1)")
+    des.add_argument("--workers", type=int, metavar="N",
+                     help="campaign: Dask workers of the embedded cluster (default one per core; 0: in this process)")
+    des.add_argument("--scheduler", metavar="ADDR",
+                     help="campaign: an existing Dask scheduler (default: env DASK_SCHEDULER_ADDRESS, else embedded)")
 
     swp = sub.add_parser("sweep", help="closed loops over a grid or sample of scenario keys x methods x seeds, "
                                         "on Dask (resumable; sweep.csv and figures)")
@@ -280,11 +284,13 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from rrmpc.orchestrator.design import run_design
+    from rrmpc.orchestrator.sweep import Executor
     from rrmpc.wire.errors import DesignError
 
+    executor = Executor.choose(args.workers, args.scheduler)
     try:
         return run_design(args.scenario, args.out, args.json, args.campaign, args.seed, args.grid,
-                          args.campaign_steps, no_regions=args.no_regions)
+                          args.campaign_steps, no_regions=args.no_regions, executor=executor)
     except DesignError as exc:
         raise CliError(str(exc)) from None
 

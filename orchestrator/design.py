@@ -1,4 +1,4 @@
-"""`rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N --seed S]`: the theory of chapter 3.
+"""`rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N --seed S [--workers N]]`: chapter 3's theory.
 
 1. The design table: every quantity of chapter 3 per vehicle beside the thesis's printed
    value, and pass/fail of every condition (agents.theory.check_conditions, the same
@@ -15,7 +15,12 @@
    controllers keep the base scenario's design (K, P, eps; rho = the scenario's bound), so
    the promises are those of the base scenario's conditions. A run with a hard-infeasible
    solve while Theorem 1's conditions hold, or not ending in Omega_i* while Theorem 2's
-   also hold, is a counterexample and is saved as a runnable scenario TOML.
+   also hold, is a counterexample and is saved as a runnable scenario TOML. The campaign
+   is a sweep on the sweep engine (orchestrator.sweep.run_tasks): the N scenarios are
+   drawn here, each closed loop is one Dask task (`campaign_loop`; an embedded
+   LocalCluster with a worker per core by default, --workers N, --scheduler ADDR), and
+   each finished run is cached in `campaign-cache/`, so a campaign into the same --out
+   resumes; `campaign.json` is the same whatever ran it.
 """
 
 from __future__ import annotations
@@ -23,7 +28,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -272,12 +276,54 @@ def campaign_scenario(scn: Scenario, r: int, seed: int, regs: dict[int, dict], n
     return scenario_from_dict(data, source=f"campaign run {r}")
 
 
-def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, grid: int = 41,
-                 progress: bool = True, regs: dict[int, dict] | None = None) -> dict[str, Any]:
-    from rrmpc.agents.build import fleet_n_a
-    from rrmpc.agents.theory import check_conditions
+def campaign_loop(payload: dict[str, Any]) -> dict[str, Any]:
+    """One campaign closed loop, in process (runs in a sweep worker); its row of ``campaign.json``.
+
+    Parameters
+    ----------
+    payload : dict
+        ``scenario`` (a resolved campaign scenario tree), ``P`` (one terminal matrix per
+        agent) and ``omega`` (the Omega_i* levels) of the base design.
+
+    Returns
+    -------
+    dict
+        ``hard_infeasible_solves``, ``infeasible_agents``, ``first_infeasible_step``,
+        ``final_in_omega_star``, ``final_V``, ``state_violations``, ``attacked_edge_steps``.
+    """
     from rrmpc.orchestrator.harness import run_in_process
 
+    s = scenario_from_dict(payload["scenario"], source="campaign run")
+    arr = run_in_process(s).arrays()
+    x = arr["x"]
+    P = np.asarray(payload["P"], dtype=float)
+    V = np.einsum("mi,mij,mj->m", x[-1], P, x[-1])
+    hard = arr["hard_infeasible"].astype(bool)
+    any_inf = bool(hard.any())
+    return {"hard_infeasible_solves": int(hard.sum()),
+            "infeasible_agents": [int(i + 1) for i in np.flatnonzero(hard.any(axis=0))],
+            "first_infeasible_step": int(np.argmax(hard.any(axis=1))) if any_inf else None,
+            "final_in_omega_star": [bool(v <= o) for v, o in zip(V, payload["omega"])],
+            "final_V": [float(v) for v in V],
+            "state_violations": int(arr["state_violation"].sum()),
+            "attacked_edge_steps": int(arr["edge_jammed"].sum())}
+
+
+def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, grid: int = 41,
+                 progress: bool = True, regs: dict[int, dict] | None = None, executor: Any = None) -> dict[str, Any]:
+    """N random closed loops of `scn` on the sweep engine; writes and returns ``campaign.json``.
+
+    The runs (`campaign_scenario`) are built here; each is one task of
+    `rrmpc.orchestrator.sweep.run_tasks` (`campaign_loop` in a Dask worker, cached under
+    ``campaign-cache/`` by the hash of its scenario and the base design), so a campaign
+    runs on every core, on an existing cluster, and resumes when interrupted.
+    """
+    from rrmpc.agents.build import fleet_n_a
+    from rrmpc.agents.theory import check_conditions
+    from rrmpc.orchestrator.sweep import Executor, Task, run_tasks
+    from rrmpc.orchestrator.sweep_spec import point_key
+
+    executor = executor or Executor()
     designs = _base_designs(scn)
     n_a = fleet_n_a(scn)
     method = scn.method
@@ -289,23 +335,29 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
     thm2_ids = list(dict.fromkeys(c.id for c in conds if c.applies and c.id.startswith(("thm2.", "rem7."))))
     thm1_holds = all(c.ok for c in conds if c.id in thm1_ids) and method != "standard"
     thm2_holds = thm1_holds and all(c.ok for c in conds if c.id in thm2_ids)
-    omega = np.array([d.omega_star_level for d in designs])
-    P = np.array([d.P for d in designs])
+    omega = [float(d.omega_star_level) for d in designs]
+    P = [np.asarray(d.P, dtype=float).tolist() for d in designs]
     cex_dir = out / "counterexamples"
-    runs: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    n_inf = n_omega = 0
     # campaign runs differ from the base in x(0), disturbances and attacks, not in its designs
-    for r in range(n):
-        s = campaign_scenario(scn, r, seed, regs, n_a, steps, [d.eps for d in designs])
-        arr = run_in_process(s).arrays()
-        x = arr["x"]
-        V = np.einsum("mi,mij,mj->m", x[-1], P, x[-1])
-        in_omega = [bool(v <= o) for v, o in zip(V, omega)]
-        hard = arr["hard_infeasible"].astype(bool)
-        infeasible_agents = [int(i + 1) for i in np.flatnonzero(hard.any(axis=0))]
-        any_inf = bool(hard.any())
-        all_omega = all(in_omega)
+    scenarios = [campaign_scenario(scn, r, seed, regs, n_a, steps, [d.eps for d in designs]) for r in range(n)]
+    tasks = []
+    for s in scenarios:
+        payload = {"scenario": s.data, "P": P, "omega": omega}
+        tasks.append(Task(point_key("campaign", s.data, {"P": P, "omega": omega}), campaign_loop, payload))
+    results, _stats = run_tasks(tasks, executor, out / "campaign-cache", label=f"campaign {scn.name}",
+                                quiet=not progress)
+    runs: list[dict[str, Any]] = []
+    n_inf = n_omega = 0
+    for r, (s, res) in enumerate(zip(scenarios, results)):
+        row: dict[str, Any] = {"run": r, "initial_states": [v["initial_state"] for v in s.data["fleet"]["vehicles"]]}
+        if not res["ok"]:
+            row.update({"error": res["error"], "counterexample": []})
+            runs.append(row)
+            continue
+        row.update(res["value"])
+        any_inf = row["hard_infeasible_solves"] > 0
+        all_omega = all(row["final_in_omega_star"])
         n_inf += any_inf
         n_omega += all_omega
         broken = []
@@ -313,12 +365,7 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
             broken.append("Theorem 1 (recursive feasibility): hard-infeasible solve")
         if thm2_holds and not all_omega:
             broken.append("Theorem 2 (convergence to Omega*): not in Omega* at the end")
-        row = {"run": r, "initial_states": [v["initial_state"] for v in s.data["fleet"]["vehicles"]],
-               "hard_infeasible_solves": int(hard.sum()), "infeasible_agents": infeasible_agents,
-               "first_infeasible_step": int(np.argmax(hard.any(axis=1))) if any_inf else None,
-               "final_in_omega_star": in_omega, "final_V": [float(v) for v in V],
-               "state_violations": int(arr["state_violation"].sum()), "attacked_edge_steps": int(arr["edge_jammed"].sum()),
-               "counterexample": broken}
+        row["counterexample"] = broken
         if broken:
             cex_dir.mkdir(parents=True, exist_ok=True)
             path = cex_dir / f"run-{r:04d}.toml"
@@ -326,26 +373,22 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
                             + s.to_toml())
             row["saved"] = str(path)
         runs.append(row)
-        if progress:
-            el = time.monotonic() - t0
-            sys.stderr.write(f"\rcampaign {scn.name}: run {r + 1}/{n}  infeasible {n_inf}  all-in-Omega* {n_omega}"
-                             f"  counterexamples {sum(bool(x['counterexample']) for x in runs)}  {el:5.0f}s")
-            sys.stderr.flush()
-    if progress:
-        sys.stderr.write("\n")
+    ok_runs = [r_ for r_ in runs if "error" not in r_]
     report = {
         "scenario": scn.name, "method": method, "runs": n, "seed": seed, "steps_per_run": steps, "N_a": n_a,
-        "execution": "in-process pure cores (orchestrator.harness.run_in_process), lockstep",
+        "execution": f"in-process pure cores (orchestrator.harness.run_in_process), lockstep, one task per run on "
+                     f"the sweep engine: {executor.describe()}; cached in campaign-cache/",
         "initial_states": f"uniform over the feasible cells of the {kind} region grid ({grid}x{grid}), re-verified",
         "disturbance": "w_i = a sin(omega k + phase), a ~ U[0, rho_i], omega ~ U[0, pi], phase ~ U[0, 2 pi)",
         "attacks": "per neighbour edge j->i: frequency-duration, gamma ~ U[0.05, 0.6], alpha ~ U[1, N_a (1-gamma)]",
         "theorem1_conditions_hold": thm1_holds, "theorem2_conditions_hold": thm2_holds,
         "theorem1_condition_ids": thm1_ids, "theorem2_condition_ids": thm2_ids,
-        "infeasible_run_rate": n_inf / n if n else None,
-        "all_in_omega_star_rate": n_omega / n if n else None,
-        "hard_infeasible_solves_total": int(sum(r_["hard_infeasible_solves"] for r_ in runs)),
-        "per_agent_in_omega_star_rate": [float(np.mean([r_["final_in_omega_star"][i] for r_ in runs])) if runs else None
-                                         for i in range(len(designs))],
+        "infeasible_run_rate": n_inf / len(ok_runs) if ok_runs else None,
+        "all_in_omega_star_rate": n_omega / len(ok_runs) if ok_runs else None,
+        "failed_runs": n - len(ok_runs),
+        "hard_infeasible_solves_total": int(sum(r_["hard_infeasible_solves"] for r_ in ok_runs)),
+        "per_agent_in_omega_star_rate": [float(np.mean([r_["final_in_omega_star"][i] for r_ in ok_runs]))
+                                         if ok_runs else None for i in range(len(designs))],
         "counterexamples": [r_ for r_ in runs if r_["counterexample"]],
         "wall_s": time.monotonic() - t0,
         "runs_detail": runs,
@@ -356,7 +399,7 @@ def run_campaign(scn: Scenario, n: int, seed: int, out: Path, steps: int = 60, g
 
 # --------------------------------------------------------------------------- the command
 def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | None, seed: int, grid: int,
-               steps: int, no_regions: bool = False) -> int:
+               steps: int, no_regions: bool = False, executor: Any = None) -> int:
     from rrmpc.agents.theory import design_report
     from rrmpc.orchestrator.scenarios import load_scenario
 
@@ -384,7 +427,8 @@ def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | N
         report["regions"] = region_summary(regs, scn)
         region_figure(regs, scn, out / "region_of_attraction.png")
     if campaign is not None:
-        c = run_campaign(scn, campaign, seed, out, steps=steps, grid=grid, progress=not as_json, regs=regs)
+        c = run_campaign(scn, campaign, seed, out, steps=steps, grid=grid, progress=not as_json, regs=regs,
+                         executor=executor)
         report["campaign"] = {k: v for k, v in c.items() if k != "runs_detail"}
     report = _jsonable(report)
     (out / "design.json").write_text(json.dumps(report, indent=1) + "\n")
@@ -401,5 +445,5 @@ def run_design(scenario: str, out: Path | None, as_json: bool, campaign: int | N
     return 0
 
 
-__all__ = ["DesignError", "campaign_scenario", "format_table", "region_figure", "region_summary", "regions",
+__all__ = ["DesignError", "campaign_loop", "campaign_scenario", "format_table", "region_figure", "region_summary", "regions",
            "run_campaign", "run_design"]

@@ -337,3 +337,25 @@ def test_interrupted_sweep_resumes_without_recomputing(reference: tuple[Path, Pa
     after = {p.name: p.stat().st_mtime_ns for p in (out / "cache").glob("*.json")}
     assert len(after) == 8 and all(after[k] == v for k, v in cached.items())  # never rewritten
     assert _table(out) == _table(ref) and _digest(out) == _digest(ref)
+
+
+# --------------------------------------------------------------------------- rrmpc design --campaign on the engine
+@pytest.mark.slow
+def test_design_campaign_runs_on_the_sweep_engine(tmp_path: Path) -> None:
+    """The same campaign.json in this process and on 2 Dask workers; a re-run reuses every cached run."""
+    args = ["design", "fleet-thesis", "--campaign", "3", "--campaign-steps", "10", "--grid", "7", "--no-regions",
+            "--seed", "2"]
+    assert main([*args, "--out", str(tmp_path / "serial"), "--workers", "0"]) == 0
+    assert main([*args, "--out", str(tmp_path / "dask"), "--workers", "2"]) == 0
+
+    def report(d: Path) -> dict:
+        c = json.loads((d / "campaign.json").read_text())
+        assert c["runs"] == 3 and c["failed_runs"] == 0
+        return {k: v for k, v in c.items() if k not in ("wall_s", "execution")}
+
+    assert report(tmp_path / "serial") == report(tmp_path / "dask")
+    cache = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "dask" / "campaign-cache").glob("*.json")}
+    assert len(cache) == 3
+    assert main([*args, "--out", str(tmp_path / "dask"), "--workers", "2"]) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "dask" / "campaign-cache").glob("*.json")} == cache
+    assert report(tmp_path / "dask") == report(tmp_path / "serial")
