@@ -286,8 +286,9 @@ def _ratio_map(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, a: 
     im = ax.imshow(lg, cmap="RdBu_r", vmin=-lim, vmax=lim, aspect="auto", origin="lower")
     for i in range(len(v0)):
         for j in range(len(v1)):
+            dark = bool(np.isfinite(lg[i, j]) and abs(lg[i, j]) > 0.6 * lim)
             ax.text(j, i, "n/a" if not math.isfinite(grid[i, j]) else f"{grid[i, j]:.3g}", ha="center", va="center",
-                    fontsize=8)
+                    fontsize=8, color="white" if dark else "black")
     ax.set_xticks(range(len(v1)), [_show(json.loads(v)) for v in v1], rotation=30, fontsize=8)
     ax.set_yticks(range(len(v0)), [_show(json.loads(v)) for v in v0], fontsize=8)
     ax.set_xlabel(ax1.label)
