@@ -29,7 +29,8 @@ Spec format
 ::
 
     [sweep]
-    base = "auv-short-dos"              # built-in name, or a path relative to the spec file
+    base = "auv-short-dos"              # built-in name, or a path relative to the spec file,
+                                        # or a generated fleet: { generate = "fleet", agents = 8, topology = "ring" }
     name = "burst"                      # optional (default: the spec file's stem)
     methods = ["proposed", "standard"]  # optional (default: the base's method)
     seeds = [1, 2, 3]                   # or an integer n: seeds 1..n (default: the base's seed)
@@ -54,6 +55,13 @@ Spec format
     metrics = ["pos_rmse_m"]            # default: the system's headline metric
     ratio = ["proposed", "standard"]    # heat map numerator, denominator (default: first two methods)
     band = "min-max"                    # or "p10-p90", any percentiles
+
+A generated base (the options of `rrmpc generate fleet`: ``agents``, ``topology``,
+``coupling``, ``edge_probability``, ``alpha`` with ``gamma``, ``disturbance_amplitude``,
+``steps``, ``seed``) makes those options keys too, under ``generate.``: ``generate.agents``,
+``generate.topology``, ``generate.seed`` (the graph and the initial states; the scenario's
+seed stays ``sweep.seeds``). A point's fleet is generated from them first, then its other
+keys are applied.
 
 Sample distributions: ``uniform = [lo, hi]``, ``log_uniform = [lo, hi]``, ``integers =
 [lo, hi]`` (inclusive), ``choice = [v, ...]``; drawn with numpy's ``default_rng(seed)`` point
@@ -346,6 +354,8 @@ class SweepSpec:
         The seed band's percentiles (0, 100 for min-max).
     text : str
         The spec file's text.
+    generator : dict or None
+        The options of a generated base (`rrmpc.orchestrator.generate.fleet_scenario`).
     """
 
     name: str
@@ -364,6 +374,7 @@ class SweepSpec:
     ratio: tuple[str, ...] = ()
     band: tuple[float, float] = (0.0, 100.0)
     text: str = field(default="", repr=False)
+    generator: dict[str, Any] | None = None
 
     @property
     def keys(self) -> tuple[KeyPath, ...]:
@@ -471,24 +482,32 @@ def _spec(text: str, source: str, base_dir: Path, default_name: str) -> SweepSpe
     if not isinstance(sw, dict) or "base" not in sw:
         raise SweepError("sweep.base is missing: name the base scenario ([sweep] base = \"auv-nominal\")")
     base_ref = sw["base"]
-    if not isinstance(base_ref, str) or not base_ref:
-        raise SweepError(f"sweep.base: expected a scenario name or path, got {base_ref!r}")
-    ref = base_ref if base_ref in builtin_names() or Path(base_ref).is_absolute() else str(base_dir / base_ref)
-    if base_ref not in builtin_names() and not Path(ref).is_file():
-        raise SweepError(f"sweep.base: '{base_ref}' is neither a built-in scenario ({', '.join(builtin_names())}) "
-                         f"nor a file")
-    try:
-        doc, base = load_document(ref)
-    except ConfigError as exc:
-        raise SweepError(f"sweep.base: {exc}") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise SweepError(f"sweep.base: cannot read {base_ref}: {exc}") from None
+    generator: dict[str, Any] | None = None
+    if isinstance(base_ref, dict):
+        generator = _generator_options(base_ref)
+        base = _generated(generator, "sweep.base")
+        doc = base.data
+        base_ref = "generated " + ", ".join(f"{k}={v}" for k, v in base_ref.items())
+    elif not isinstance(base_ref, str) or not base_ref:
+        raise SweepError(f"sweep.base: expected a scenario name or path, or {{ generate = \"fleet\", ... }}, got "
+                         f"{base_ref!r}")
+    else:
+        ref = base_ref if base_ref in builtin_names() or Path(base_ref).is_absolute() else str(base_dir / base_ref)
+        if base_ref not in builtin_names() and not Path(ref).is_file():
+            raise SweepError(f"sweep.base: '{base_ref}' is neither a built-in scenario ({', '.join(builtin_names())}) "
+                             f"nor a file")
+        try:
+            doc, base = load_document(ref)
+        except ConfigError as exc:
+            raise SweepError(f"sweep.base: {exc}") from None
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise SweepError(f"sweep.base: cannot read {base_ref}: {exc}") from None
     name = sw.get("name", default_name)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name):
         raise SweepError(f"sweep.name: expected letters, digits, '.', '_' or '-', got {name!r}")
     if not isinstance(sw.get("description", ""), str):
         raise SweepError("sweep.description: expected a string")
-    resolved = base.data
+    resolved = base.data if generator is None else {**base.data, GENERATE: generator}
 
     def key_value(k: str, v: Any) -> tuple[KeyPath, Any]:
         path = parse_path(k)
@@ -608,9 +627,56 @@ def _spec(text: str, source: str, base_dir: Path, default_name: str) -> SweepSpe
     band = _band(fig.get("band", "min-max"))
     spec = SweepSpec(name=name, source=source, base_ref=base_ref, base=base, base_doc=doc, methods=tuple(methods),
                      seeds=seeds, fixed=fixed, mode=mode, axes=tuple(axes), sample_size=size, sample_seed=sseed,
-                     metrics=tuple(metrics), ratio=tuple(ratio), band=band, text=text)
+                     metrics=tuple(metrics), ratio=tuple(ratio), band=band, text=text, generator=generator)
     _check_values(spec)
     return spec
+
+
+#: The pseudo-table of a generated base's options, and the options with their defaults.
+GENERATE = "generate"
+_GENERATOR_DEFAULTS: dict[str, Any] = {"agents": 4, "topology": "ring", "coupling": 0.022, "edge_probability": 0.3,
+                                       "alpha": None, "gamma": None, "disturbance_amplitude": 0.0015, "steps": 100,
+                                       "seed": 1}
+
+
+def _generator_options(table: dict[str, Any]) -> dict[str, Any]:
+    if table.get(GENERATE) != "fleet":
+        raise SweepError(f"sweep.base: a generated base needs generate = \"fleet\", got {table.get(GENERATE)!r}")
+    opts = {k: v for k, v in table.items() if k != GENERATE}
+    bad = sorted(set(opts) - set(_GENERATOR_DEFAULTS))
+    if bad:
+        raise SweepError(f"sweep.base: unknown generator option '{bad[0]}' (allowed: {', '.join(_GENERATOR_DEFAULTS)})")
+    return {**_GENERATOR_DEFAULTS, **opts}
+
+
+def _generated(opts: dict[str, Any], what: str) -> Scenario:
+    """The fleet scenario `rrmpc generate fleet` makes of these options."""
+    from rrmpc.orchestrator.generate import fleet_scenario
+
+    bad = sorted(set(opts) - set(_GENERATOR_DEFAULTS))
+    if bad:
+        raise SweepError(f"{what}: '{GENERATE}.{bad[0]}' is not a generator option (allowed: "
+                         f"{', '.join(_GENERATOR_DEFAULTS)})")
+    for key in ("agents", "steps", "seed"):
+        v = opts[key]
+        if not isinstance(v, int) or isinstance(v, bool) or v < (0 if key == "seed" else 1):
+            raise SweepError(f"{what}: {GENERATE}.{key}: expected an integer >= {0 if key == 'seed' else 1}, got {v!r}")
+    for key in ("coupling", "edge_probability", "disturbance_amplitude"):
+        v = opts[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 \
+                or (key == "edge_probability" and v > 1):
+            upper = " and <= 1" if key == "edge_probability" else ""
+            raise SweepError(f"{what}: {GENERATE}.{key}: expected a number >= 0{upper}, got {v!r}")
+    if (opts["alpha"] is None) != (opts["gamma"] is None):
+        raise SweepError(f"{what}: {GENERATE}.alpha and {GENERATE}.gamma go together")
+    attack = None if opts["alpha"] is None else {"kind": "frequency-duration", "alpha": opts["alpha"],
+                                                 "gamma": opts["gamma"]}
+    try:
+        return fleet_scenario(opts["agents"], opts["topology"], coupling_weight=float(opts["coupling"]),
+                              steps=opts["steps"], seed=opts["seed"], edge_probability=float(opts["edge_probability"]),
+                              attack=attack, disturbance_amplitude=float(opts["disturbance_amplitude"]))
+    except (ConfigError, ValueError) as exc:
+        raise SweepError(f"{what}: generated fleet: {exc}") from None
 
 
 def _distribution(k: str, dist: Any) -> tuple[str, Any]:
@@ -729,13 +795,18 @@ def _combinations(spec: SweepSpec) -> list[tuple[tuple[Any, ...], ...]]:
 
 def _resolve(spec: SweepSpec, combo: Sequence[tuple[Any, ...]], method_keys: Sequence[tuple[KeyPath, Any]],
              seed: int | None, what: str) -> Scenario:
-    doc = copy.deepcopy(spec.base_doc)
-    for path, v in spec.fixed:
-        apply_path(doc, path, v)
-    for axis, vals in zip(spec.axes, combo):
-        for path, v in zip(axis.paths, vals):
-            apply_path(doc, path, v)
-    for path, v in method_keys:
+    edits = [*spec.fixed, *((p, v) for axis, vals in zip(spec.axes, combo) for p, v in zip(axis.paths, vals)),
+             *method_keys]
+    if spec.generator is not None:
+        opts = {GENERATE: copy.deepcopy(spec.generator)}
+        for path, v in edits:
+            if path.parts[0] == GENERATE:
+                apply_path(opts, path, v)
+        doc = copy.deepcopy(_generated(opts[GENERATE], what).data)
+        edits = [(p, v) for p, v in edits if p.parts[0] != GENERATE]
+    else:
+        doc = copy.deepcopy(spec.base_doc)
+    for path, v in edits:
         apply_path(doc, path, v)
     if seed is not None:
         apply_path(doc, parse_path(SEED_PATH), seed)

@@ -105,6 +105,29 @@ fused-tight = { "scenario.method" = "fused", "fleet.xi" = 0.9 }
                                            "attack.rules[1].gamma"]
 
 
+def test_generated_fleet_base_sweeps_the_generator_options(tmp_path: Path) -> None:
+    spec = spec_from_text("""
+[sweep]
+base = { generate = "fleet", topology = "ring", alpha = 2.0, gamma = 0.3 }
+[set]
+"scenario.steps" = 7
+"fleet.vehicles[*].disturbance.amplitude" = 0.0
+[grid]
+"generate.agents" = [3, 8]
+"generate.seed" = [1, 2]
+""", "g.toml", tmp_path)
+    points = expand(spec)
+    assert [(p.values["generate.agents"], p.values["generate.seed"]) for p in points] == [(3, 1), (3, 2), (8, 1), (8, 2)]
+    for p in points:
+        vehicles = p.data["fleet"]["vehicles"]
+        assert len(vehicles) == p.values["generate.agents"] and p.data["scenario"]["steps"] == 7
+        assert [v["neighbors"] for v in vehicles][:2] == [[len(vehicles)], [1]]  # the ring
+        assert all(v["disturbance"]["amplitude"] == 0.0 for v in vehicles)
+        assert p.data["scenario"]["seed"] == 1  # generate.seed draws the fleet; sweep.seeds the attacks
+    assert points[0].data["fleet"]["vehicles"][0]["initial_state"] != points[1].data["fleet"]["vehicles"][0][
+        "initial_state"]
+
+
 def test_random_sample_is_seeded_and_grows_by_its_prefix(tmp_path: Path) -> None:
     def spec(size: int, seed: int) -> list[tuple]:
         s = spec_from_text(f"""
@@ -159,6 +182,13 @@ BAD_SPECS = [
     ("bad-ratio", '[sweep]\nbase = "auv-nominal"\nmethods = ["proposed", "standard"]\n[figures]\nratio = ["a", "b"]\n',
      "figures.ratio"),
     ("realtime", '[sweep]\nbase = "auv-nominal"\n[set]\n"scenario.clock" = "realtime"\n', "lockstep"),
+    ("generator-option", '[sweep]\nbase = { generate = "fleet", size = 3 }\n', "unknown generator option 'size'"),
+    ("generator-key", '[sweep]\nbase = { generate = "fleet" }\n[grid]\n"generate.nodes" = [3]\n',
+     "'generate.nodes' is not a generator option"),
+    ("generator-value", '[sweep]\nbase = { generate = "fleet" }\n[grid]\n"generate.agents" = [3, 0]\n',
+     "generate.agents: expected an integer >= 1"),
+    ("generate-without-generator", '[sweep]\nbase = "fleet-thesis"\n[grid]\n"generate.agents" = [3]\n',
+     "no [generate] table"),
     ("bad-combination", '[sweep]\nbase = "auv-short-dos"\n[grid]\n"attack.rules[1].min_duration" = [1, 3]\n'
      '"attack.rules[1].max_duration" = [2, 4]\n', "min_duration"),
 ]
