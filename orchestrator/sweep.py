@@ -600,8 +600,14 @@ def run_sweep(spec: SweepSpec, out: Path, executor: Executor, *, figures: bool =
         (out / "base.toml").write_text(spec.base.to_toml())
 
     tasks = [Task(p.key, closed_loop_metrics, p.data) for p in points]
-    results, stats = run_tasks(tasks, executor, out / "cache", label=f"sweep {spec.name}", quiet=quiet,
-                               prepare=prepare)
+    try:
+        results, stats = run_tasks(tasks, executor, out / "cache", label=f"sweep {spec.name}", quiet=quiet,
+                                   prepare=prepare)
+    except KeyboardInterrupt:
+        n = len(list((out / "cache").glob("*.json"))) if (out / "cache").is_dir() else 0
+        print(f"\nsweep {spec.name}: interrupted; {n} finished point(s) cached in {out / 'cache'}: the same command "
+              f"resumes", file=sys.stderr)
+        raise
     keys = [k.text for k in spec.keys]
     rows = table_rows(points, results)
     columns = table_columns(rows, keys)
