@@ -30,8 +30,19 @@ from rrmpc.scenario import AUV_METHODS, CLOCKS, Scenario
 from rrmpc.wire.errors import CliError, ConfigError
 
 
+def _version() -> str:
+    """The installed distribution's version (``rrmpc --version``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rrmpc")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="{run,compare,scenarios,generate,design,sweep,summarise}")
 
     def common(sp: argparse.ArgumentParser) -> None:
@@ -372,15 +383,19 @@ def summarise_run(scn: Scenario, run_dir: Path) -> dict[str, Any]:
         The metrics written to ``metrics.json``, with ``complete: false`` and
         ``completed_steps``.
     """
+    from rrmpc.orchestrator.detection_metrics import LINK_OUTCOMES, LinkLog
     from rrmpc.orchestrator.events import STEPS_FILE, read_steps
     from rrmpc.wire.errors import PacketError
 
     sink = system_of(scn).sink(scn)
     wall_s = 0.0
     try:
-        for k, done, dropped, wall_s in read_steps(run_dir / STEPS_FILE):  # noqa: B007 (the last one is kept)
+        for k, done, dropped, wall_s, links in read_steps(run_dir / STEPS_FILE):  # noqa: B007 (the last is kept)
             if k >= scn.steps:
                 break
+            sink_links = getattr(sink, "links", None)
+            if isinstance(sink_links, LinkLog):
+                sink_links.add(k, {e: v for e, v in links.items() if v in LINK_OUTCOMES})
             sink.record(k, done, dropped)
     except (PacketError, KeyError, TypeError, ValueError) as exc:  # a step the sink cannot read ends the log
         print(f"rrmpc: warning: {STEPS_FILE} unreadable after step {sink.completed}: {exc}", file=sys.stderr)
