@@ -389,3 +389,11 @@ def test_design_campaign_runs_on_the_sweep_engine(tmp_path: Path) -> None:
     assert main([*args, "--out", str(tmp_path / "dask"), "--workers", "2"]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "dask" / "campaign-cache").glob("*.json")} == cache
     assert report(tmp_path / "dask") == report(tmp_path / "serial")
+
+
+@pytest.mark.parametrize("name, size", [("auv-burst", 90), ("fleet-size", 48)])
+def test_example_specs_are_valid(name: str, size: int) -> None:
+    from rrmpc.orchestrator.sweep_spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "experiments" / "sweeps" / f"{name}.toml")
+    assert spec.size() == size and len(expand(spec)) == size
