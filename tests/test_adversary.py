@@ -1013,14 +1013,22 @@ def test_old_roles_never_join_a_new_run_with_the_same_id_and_port(killed_run: di
     """The killed run's roles, started again from their own command lines (its certificates,
     key rings and nonce), against a new run with the same id and port: none joins."""
     out = base / "rejoined"
+    # The killed run left its private credentials behind (a SIGKILLed orchestrator removes
+    # nothing); the strongest orphan kept a copy, since the next local run removes them.
+    secrets = {Path(cmd[cmd.index("--zenoh-config") + 1]).parent for cmd in killed_run["cmdlines"].values()}
+    (left,) = secrets
+    kept = base / "kept-secrets"
+    shutil.copytree(left, kept)
+    cmdlines = {role: [str(kept / Path(a).name) if a.startswith(str(left)) else a for a in cmd]
+                for role, cmd in killed_run["cmdlines"].items()}
     proc = subprocess.Popen([*RRMPC, "run", SCENARIO, "--steps", str(STEPS), "--out", str(out), "--no-figures",
                              "--quiet", "--run-id", killed_run["run_id"], "--listen", killed_run["listen"]],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     old: dict[str, subprocess.Popen[str]] = {}
     try:
         wait_for_steps(out, 1, proc)  # the new run's router is up and its own roles joined
-        for role, cmd in killed_run["cmdlines"].items():
-            # Its credentials are still there (a SIGKILLed orchestrator removes nothing): an orphan could use them.
+        assert not left.exists()  # the new local run removed the dead run's credentials
+        for role, cmd in cmdlines.items():
             assert Path(cmd[cmd.index("--zenoh-config") + 1]).exists() and "--run-nonce" in cmd
             old[role] = subprocess.Popen([*cmd, "--connect-timeout", "3"], stdout=subprocess.DEVNULL,
                                          stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
