@@ -42,7 +42,7 @@ from pathlib import Path
 from rrmpc.orchestrator.system import registry, system_of
 from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
-from rrmpc.wire.bus import ZenohBus
+from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
@@ -208,6 +208,7 @@ def main(args: argparse.Namespace) -> None:
             raise ValueError(f"role {args.role} is not part of this '{scn.system}' run (roles: {', '.join(roles)})")
         system.startup_checks(args.role, scn, logging.getLogger(f"rrmpc.{args.role}"))
         rt.steps = scn.steps
+        rt.use_qos(run_qos(rt.keys, scn.clock))
         system.build_node(args.role, rt, scn)
         rt.ready()
         rt.serve()

@@ -45,7 +45,7 @@ from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
-from rrmpc.wire.bus import ZenohBus
+from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
@@ -174,7 +174,7 @@ class Orchestrator:
         t_start = time.monotonic()
         failure: RunError | None = None
         self._secrets()
-        with ZenohBus(self._router_config(), connect_timeout_s=0.0) as bus:
+        with ZenohBus(self._router_config(), connect_timeout_s=0.0, qos=run_qos(self.keys, self.scn.clock)) as bus:
             self.bus = bus
             # The orchestrator's own liveliness token: every role ends when it disappears
             # (this process killed, its router gone), so no role outlives its run.

@@ -6,7 +6,10 @@ that, so the very same node objects run distributed or in one process:
 
 * `ZenohBus`: a Zenoh session. Zenoh's callbacks only push samples into a queue; the
   owner's thread calls `ZenohBus.dispatch`, which runs one handler at a time, so a node's
-  behaviour never depends on Zenoh's thread scheduling.
+  behaviour never depends on Zenoh's thread scheduling. Every publisher is declared with
+  an explicit quality of service (`QosPolicy`, `run_qos`): the clock first, data dropped
+  rather than blocked on a congested link in the realtime clock, nothing ever lost in
+  lockstep.
 * `MemoryBus`: an in-memory FIFO. `MemoryBus.drain` delivers every queued message, in
   publication order, to every matching subscription, in subscription order, until the
   queue is empty. Key expressions match with Zenoh's own rules (`zenoh.KeyExpr`).
@@ -20,12 +23,13 @@ import queue
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import zenoh
 
 from rrmpc.wire.errors import ZenohConfigError
+from rrmpc.wire.keys import Keys
 from rrmpc.wire.session import open_session
 
 #: A subscription's handler: ``handler(key, payload)``.
@@ -43,10 +47,110 @@ class Bus(Protocol):
 
 
 @dataclass(frozen=True)
+class Qos:
+    """The quality of service one Zenoh publisher is declared with.
+
+    Attributes
+    ----------
+    congestion_control : zenoh.CongestionControl
+        ``BLOCK``: a full transmission queue makes ``put`` wait (nothing lost);
+        ``DROP``: the message is dropped instead (a congested link loses, never blocks).
+    priority : zenoh.Priority
+        The transmission lane (``REAL_TIME`` goes first).
+    express : bool
+        Send at once instead of waiting to batch it with the next messages.
+    """
+
+    congestion_control: zenoh.CongestionControl
+    priority: zenoh.Priority
+    express: bool
+
+
+#: Nothing lost, default lane, batched: the control plane, and every key in lockstep.
+RELIABLE = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA, express=False)
+
+
+@dataclass(frozen=True)
+class QosPolicy:
+    """Which `Qos` each key's publisher gets: the first rule that matches the key, else ``default``.
+
+    Attributes
+    ----------
+    exact : dict of str to Qos
+        Keys with a QoS of their own (e.g. the clock).
+    prefixes : tuple of (str, Qos)
+        Key prefixes (e.g. every data key), tried in order after ``exact``.
+    default : Qos
+        Every other key.
+    """
+
+    exact: dict[str, Qos] = field(default_factory=dict)
+    prefixes: tuple[tuple[str, Qos], ...] = ()
+    default: Qos = RELIABLE
+
+    def for_key(self, key: str) -> Qos:
+        """The QoS a publisher on ``key`` is declared with.
+
+        Parameters
+        ----------
+        key : str
+            A key expression without wildcards.
+
+        Returns
+        -------
+        Qos
+            The matching rule's QoS.
+        """
+        if key in self.exact:
+            return self.exact[key]
+        for prefix, qos in self.prefixes:
+            if key.startswith(prefix):
+                return qos
+        return self.default
+
+
+def run_qos(keys: Keys, clock: str) -> QosPolicy:
+    """The publishers' QoS of a run on ``clock``.
+
+    * The clock (both clocks): ``REAL_TIME`` priority, express, blocking. A tick is tiny
+      and must neither wait behind data in a queue nor be lost (a lost tick stalls a step).
+    * Data keys (tx and rx of every edge) in ``realtime``: dropped on congestion, express,
+      ``DATA_HIGH``. A packet that cannot leave now would miss its deadline anyway; blocking
+      would hold up the sender's next, fresher packet. In ``lockstep`` they block: the run
+      is a pure function of scenario and seed only if no packet is lost except by the
+      attack schedule, and every phase waits for each packet's receipt, so a dropped one
+      would stall the barrier until its timeout.
+    * Everything else (status reports, mode flags): blocking, never lost (the control plane
+      is the recording and the detection mechanism); mode flags express in ``realtime``,
+      since a controller reads them when it solves.
+
+    Parameters
+    ----------
+    keys : Keys
+        The run's keys.
+    clock : {"lockstep", "realtime"}
+        The run's clock.
+
+    Returns
+    -------
+    QosPolicy
+        The policy for `ZenohBus`.
+    """
+    clock_qos = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, express=True)
+    if clock != "realtime":
+        return QosPolicy(exact={keys.clock(): clock_qos})
+    data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=True)
+    mode = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, express=True)
+    return QosPolicy(exact={keys.clock(): clock_qos},
+                     prefixes=((f"{keys.prefix}/data/", data), (f"{keys.prefix}/ctl/mode/", mode)))
+
+
+@dataclass(frozen=True)
 class _Inbound:
     handler: Handler
     key: str
     payload: bytes
+    at: float  # time.monotonic() when Zenoh handed the sample over
 
 
 class ZenohBus:
@@ -58,13 +162,19 @@ class ZenohBus:
         The session's configuration (mode, endpoints).
     connect_timeout_s : float
         How long to retry opening the session (a client may start before its router).
+    qos : QosPolicy or None
+        The publishers' quality of service (`run_qos`); None: `RELIABLE` on every key until
+        `use_qos` says otherwise (a role learns its run's clock only from the scenario).
     """
 
-    def __init__(self, config: zenoh.Config, connect_timeout_s: float = 30.0) -> None:
+    def __init__(self, config: zenoh.Config, connect_timeout_s: float = 30.0, qos: QosPolicy | None = None) -> None:
         self.session = _open_with_retry(config, connect_timeout_s)
         self._inbox: queue.Queue[_Inbound] = queue.Queue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
+        self.qos = qos or QosPolicy()
+        #: When the message being dispatched arrived (time.monotonic()), for deadline estimates.
+        self.received_at = 0.0
 
     def __enter__(self) -> ZenohBus:
         return self
@@ -74,22 +184,44 @@ class ZenohBus:
 
     def subscribe(self, key_expr: str, handler: Handler) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
-            self._inbox.put(_Inbound(handler, str(sample.key_expr), sample.payload.to_bytes()))
+            self._inbox.put(_Inbound(handler, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
 
         self._declared.append(self.session.declare_subscriber(key_expr, on_sample))
 
     def publish(self, key: str, payload: bytes) -> None:
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(key)
+            qos = self.qos.for_key(key)
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=qos.congestion_control, priority=qos.priority, express=qos.express)
         pub.put(payload)
+
+    def use_qos(self, qos: QosPolicy) -> None:
+        """Declare publishers with ``qos`` from now on; those already declared are declared again.
+
+        Parameters
+        ----------
+        qos : QosPolicy
+            The run's policy (`run_qos`).
+        """
+        self.qos = qos
+        old, self._publishers = self._publishers, {}
+        for pub in old.values():
+            try:
+                pub.undeclare()
+            except Exception:  # an undeclared publisher of a closing session: nothing to free
+                pass
+
+    def pending(self) -> bool:
+        """Whether a message waits in the dispatch queue."""
+        return not self._inbox.empty()
 
     def subscribe_liveliness(self, key_expr: str, handler: Callable[[str, bool], None]) -> None:
         """Call ``handler(key, alive)`` when a liveliness token matching ``key_expr`` appears or goes."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             alive = sample.kind == zenoh.SampleKind.PUT
-            self._inbox.put(_Inbound(lambda key, _p: handler(key, alive), str(sample.key_expr), b""))
+            self._inbox.put(_Inbound(lambda key, _p: handler(key, alive), str(sample.key_expr), b"", time.monotonic()))
 
         self._declared.append(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
 
@@ -118,6 +250,7 @@ class ZenohBus:
             item = self._inbox.get(timeout=timeout_s)
         except queue.Empty:
             return False
+        self.received_at = item.at
         item.handler(item.key, item.payload)
         return True
 
@@ -138,6 +271,8 @@ class MemoryBus:
         self._subscriptions: list[tuple[zenoh.KeyExpr, Handler]] = []
         self._matches: dict[str, list[Handler]] = {}
         self._queue: deque[tuple[str, bytes]] = deque()
+        #: When the message being delivered was delivered (time.monotonic()), as `ZenohBus.received_at`.
+        self.received_at = 0.0
 
     def subscribe(self, key_expr: str, handler: Handler) -> None:
         self._subscriptions.append((zenoh.KeyExpr(key_expr), handler))
@@ -146,11 +281,16 @@ class MemoryBus:
     def publish(self, key: str, payload: bytes) -> None:
         self._queue.append((key, payload))
 
+    def pending(self) -> bool:
+        """Whether a message waits to be delivered."""
+        return bool(self._queue)
+
     def drain(self) -> int:
         """Deliver every queued message (and those published meanwhile); returns how many."""
         delivered = 0
         while self._queue:
             key, payload = self._queue.popleft()
+            self.received_at = time.monotonic()
             for handler in self._handlers(key):
                 handler(key, payload)
             delivered += 1

@@ -37,7 +37,7 @@ from typing import Any, NoReturn
 import zenoh
 
 from rrmpc.wire.auth import KeyRing
-from rrmpc.wire.bus import Bus, Handler, ZenohBus
+from rrmpc.wire.bus import Bus, Handler, QosPolicy, ZenohBus
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
 from rrmpc.wire.packets import (
@@ -93,6 +93,7 @@ class RoleRuntime:
         self.newest: dict[str, int] = {}  # per data edge: the newest step accepted (freshness)
         self.steps: int | None = None  # the run's length once known: a tick beyond it is dropped
         self._owned: ZenohBus | None = None
+        self._idle: list[Callable[[], None]] = []
 
     @classmethod
     def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0,
@@ -154,10 +155,54 @@ class RoleRuntime:
         raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
 
     def serve(self) -> None:
-        """Run the role's handlers until the clock says "stop"."""
+        """Run the role's handlers until the clock says "stop"; the idle work whenever nothing waits."""
         bus = self._zenoh()
         while not self.finished:
             bus.dispatch(0.2)
+            if self._idle and not bus.pending():
+                self.run_idle()
+
+    def when_idle(self, work: Callable[[], None]) -> None:
+        """Call ``work()`` each time the handlers have caught up with every message that arrived.
+
+        A realtime controller solves there, so it sees every measurement that came while it
+        was busy and solves only for the newest. An exception in ``work`` is a counted,
+        logged drop (``handler_error``) on ``ctl:idle``, never the end of the role.
+
+        Parameters
+        ----------
+        work : callable
+            ``work()``, run on the dispatch thread between messages.
+        """
+        self._idle.append(work)
+
+    def run_idle(self) -> None:
+        """Run the idle work once (`serve` does; a memory-bus driver may call it after draining)."""
+        for work in self._idle:
+            try:
+                work()
+            except Stop:
+                raise
+            except Exception as exc:
+                log.debug("idle work %r failed", work, exc_info=True)
+                self.reject("ctl:idle", PacketError(f"idle work failed: {type(exc).__name__}: {str(exc)[:120]}",
+                                                    HANDLER_ERROR))
+
+    def received_at(self) -> float:
+        """When the message being handled arrived (``time.monotonic()``; now if the bus does not say)."""
+        at = getattr(self.bus, "received_at", 0.0)
+        return at if isinstance(at, float) and at > 0.0 else time.monotonic()
+
+    def use_qos(self, qos: QosPolicy) -> None:
+        """Declare this role's publishers with ``qos`` (`rrmpc.wire.bus.run_qos`); no-op off Zenoh.
+
+        Parameters
+        ----------
+        qos : QosPolicy
+            The run's policy, known once the scenario (its clock) is.
+        """
+        if isinstance(self.bus, ZenohBus):
+            self.bus.use_qos(qos)
 
     def _zenoh(self) -> ZenohBus:
         if not isinstance(self.bus, ZenohBus):
