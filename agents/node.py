@@ -17,13 +17,24 @@ ROLE `controller/veh/<i>`, vehicle i's controller per step k (Algorithm 2):
   tick(k, "control")  dual mode (3.13) if every agent's flag is set, else solve P_i;
                       publish the input sequence (torques) on veh/i/ca and the lengthened
                       state sequence (3.9) on veh/i->j for every j that listens to i
-In the realtime clock a controller acts as soon as its measurement arrives, with the
-newest flags it has. The nodes are transport-free: they talk through a `RoleRuntime`
-over any bus.
+In the realtime clock a controller acts as soon as it has caught up with its messages, on
+the newest measurement only, with the newest flags it has (`NewestFirst`): a measurement
+overtaken by a newer one while the controller was busy is skipped (``stale``), never
+solved for. The solve of step k gets what is left before step k's send-by time (the
+actuation tick minus ``[realtime].send_margin_s``, `rrmpc.wire.runtime.StepDeadlines`): a
+measurement taken up past it is not solved (``late``), a solve that ends past it sends
+nothing (``overrun``), and the actuator's buffer covers the step as it covers a packet lost
+to DoS (2.25). Each control report of the realtime clock carries its
+`rrmpc.wire.messages.RealtimeRecord`. The nodes are transport-free: they talk through a
+`RoleRuntime` over any bus.
 """
 
 from __future__ import annotations
 
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,18 +43,147 @@ from rrmpc.agents.auv_controller import AuvController
 from rrmpc.agents.build import control_record, vehicle_control_record, vehicle_torque_sequence
 from rrmpc.agents.detector import ResidualDetector, Verdict
 from rrmpc.agents.vehicle_controller import VehicleController
+from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import AUV_CA, AUV_SC, MODE_PREFIX, neighbour_edge, parse_neighbour_edge, vehicle_edge
 from rrmpc.wire.messages import (
     AuvCommand,
     AuvMeasurement,
     NeighbourSequence,
+    RealtimeRecord,
     VehicleCommand,
     VehicleMeasurement,
     payload_arrays,
     payload_shapes,
     to_wire,
 )
-from rrmpc.wire.runtime import Node, RoleRuntime
+from rrmpc.wire.runtime import Node, RoleRuntime, StepDeadlines
+
+#: Test hook, never set in a real run: ``EVERY:SECONDS`` makes a realtime controller sleep
+#: SECONDS after each solve of a step k > 0 divisible by EVERY, so a test can force budget
+#: overruns without depending on the machine's speed.
+SOLVE_DELAY_ENV = "RRMPC_TEST_SOLVE_DELAY"
+
+
+def solve_delay_from_env() -> tuple[int, float] | None:
+    """The test hook `SOLVE_DELAY_ENV` as (every, seconds), or None when it is not set.
+
+    Returns
+    -------
+    tuple of (int, float) or None
+        Every how many steps a solve is slowed, and by how much.
+
+    Raises
+    ------
+    ConfigError
+        If the variable is set but is not ``EVERY:SECONDS`` with EVERY >= 1 and 0 <= SECONDS <= 10.
+    """
+    text = os.environ.get(SOLVE_DELAY_ENV)
+    if not text:
+        return None
+    every, _, seconds = text.partition(":")
+    try:
+        n, d = int(every), float(seconds)
+    except ValueError:
+        n, d = 0, -1.0
+    if n < 1 or not 0.0 <= d <= 10.0:
+        raise ConfigError(f"{SOLVE_DELAY_ENV}: expected EVERY:SECONDS (EVERY >= 1, 0 <= SECONDS <= 10), got {text!r:.40}")
+    return n, d
+
+
+@dataclass
+class Budget:
+    """One realtime solve: x(k), its send-by time, and what the controller knew when it took x(k) up.
+
+    Attributes
+    ----------
+    k : int
+        The measurement's (and the solve's) step.
+    send_by : float or None
+        The latest ``time.monotonic()`` the result may be sent at (None: no tick heard yet).
+    newest : int
+        The newest measurement step received when x(k) was taken up (k).
+    previous : int
+        The step of the controller's previous solve (-1: none).
+    delay : tuple of (int, float) or None
+        The test hook `SOLVE_DELAY_ENV`.
+    """
+
+    k: int
+    send_by: float | None
+    newest: int
+    previous: int
+    delay: tuple[int, float] | None = None
+    started: float = 0.0
+
+    def start(self) -> None:
+        """The solve begins."""
+        self.started = time.monotonic()
+
+    def finish(self, produced: bool) -> RealtimeRecord:
+        """The solve ended: its record, ``sent`` if in time, ``overrun`` if not (nothing may be
+        sent then), ``refused`` if there was nothing to solve for (the residual test)."""
+        if self.delay is not None and self.k > 0 and self.k % self.delay[0] == 0:
+            time.sleep(self.delay[1])
+        end = time.monotonic()
+        in_time = self.send_by is None or end <= self.send_by
+        outcome = "refused" if not produced else "sent" if in_time else "overrun"
+        return RealtimeRecord(outcome, self.newest, self.previous, (end - self.started) * 1e3,
+                              _slack_ms(self.send_by, end))
+
+
+class NewestFirst:
+    """The realtime discipline of one controller: solve only for the newest measurement, within its budget.
+
+    Measurements are noted as they arrive (`arrived`); once the controller has caught up
+    with every message (`RoleRuntime.when_idle`), every noted step but the newest is
+    reported ``stale`` and dropped, the newest is reported ``late`` if its send-by time has
+    passed, and otherwise handed to ``solve(k, budget)``.
+
+    Parameters
+    ----------
+    rt : RoleRuntime
+        The controller's runtime.
+    deadlines : StepDeadlines
+        The realtime clock's deadlines on this process's clock (observed by the node).
+    solve : callable
+        ``solve(k, budget)``: solve for x(k) and report, sending only by ``budget.send_by``
+        (`Budget`).
+    skip : callable
+        ``skip(k, record)``: report x(k) not solved, with its `RealtimeRecord`.
+    """
+
+    def __init__(self, rt: RoleRuntime, deadlines: StepDeadlines,
+                 solve: Callable[[int, Budget], None], skip: Callable[[int, RealtimeRecord], None]) -> None:
+        self.deadlines, self.solve, self.skip = deadlines, solve, skip
+        self.waiting: set[int] = set()
+        self.previous = -1  # the step last solved
+        self.delay = solve_delay_from_env()
+        rt.when_idle(self.work)
+
+    def arrived(self, k: int) -> None:
+        """x(k) arrived and is valid."""
+        self.waiting.add(k)
+
+    def work(self) -> None:
+        """Handle the newest measurement noted since the last call (the idle work)."""
+        if not self.waiting:
+            return
+        newest = max(self.waiting)
+        older, self.waiting = sorted(self.waiting - {newest}), set()
+        now = time.monotonic()
+        for k in older:
+            self.skip(k, RealtimeRecord("stale", newest, self.previous, None, _slack_ms(self.deadlines.send_by(k), now)))
+        send_by = self.deadlines.send_by(newest)
+        if send_by is not None and now > send_by:
+            self.skip(newest, RealtimeRecord("late", newest, self.previous, None, _slack_ms(send_by, now)))
+            return
+        budget = Budget(newest, send_by, newest, self.previous, self.delay)
+        self.previous = newest
+        self.solve(newest, budget)
+
+
+def _slack_ms(send_by: float | None, t: float) -> float | None:
+    return None if send_by is None else (send_by - t) * 1e3
 
 
 class Measurements:
@@ -149,31 +289,64 @@ class AuvControllerNode(Node):
     sample_period_s : float
         delta (s).
     realtime : bool
-        Solve as soon as a measurement arrives (realtime clock) instead of on the control tick.
+        The realtime clock: solve on the newest measurement once caught up (`NewestFirst`)
+        instead of on the control tick.
     detector : ResidualDetector or None
         The measurement test of ``[detection]`` (None: every valid packet is used).
+    deadline_fraction : float
+        ``[realtime].deadline_fraction`` (realtime only).
+    send_margin_s : float
+        ``[realtime].send_margin_s`` (realtime only).
     """
 
     def __init__(self, rt: RoleRuntime, controller: AuvController, sample_period_s: float, realtime: bool,
-                 detector: ResidualDetector | None = None) -> None:
+                 detector: ResidualDetector | None = None, deadline_fraction: float = 0.9,
+                 send_margin_s: float = 0.005) -> None:
         super().__init__(rt)
         self.controller, self.dt, self.realtime = controller, sample_period_s, realtime
         self.detector = detector
         self.sensor = Measurements(rt, AUV_SC, AuvMeasurement, self.on_measurement)
+        self.newest: NewestFirst | None = None
+        if realtime:
+            self.deadlines = StepDeadlines(sample_period_s, deadline_fraction, send_margin_s)
+            self.newest = NewestFirst(rt, self.deadlines, self.control, self.skip)
 
     def on_measurement(self, k: int) -> None:
-        if self.realtime:
-            self.control(k)
+        if self.newest is not None:
+            self.newest.arrived(k)
 
     def on_tick(self, k: int, phase: str) -> None:
         self.sensor.advance(k)
         if phase == "control" and not self.realtime:
             self.control(k)
 
-    def control(self, k: int) -> None:
+    def skip(self, k: int, record: RealtimeRecord) -> None:
+        """Report x(k) not solved (realtime: stale or late); nothing is sent."""
+        self.sensor.take(k)
+        self.rt.status("phase_done", k=k, phase="control", sent={AUV_CA: False}, control=None,
+                       realtime=to_wire(record))
+
+    def control(self, k: int, budget: Budget | None = None) -> None:
+        """Solve (2.18) for x(k) and send F^a(.|k); realtime: only by ``budget.send_by``.
+
+        Parameters
+        ----------
+        k : int
+            The step.
+        budget : Budget or None
+            Realtime: the solve's budget (`NewestFirst`); None in lockstep.
+        """
         rt = self.rt
         x, verdict = screen(self.detector, k, self.sensor.take(k))
+        extra: dict[str, Any] = {}
+        if budget is not None:
+            budget.start()
         out = self.controller.step(k, x)
+        if budget is not None:
+            record = budget.finish(produced=out is not None)
+            extra["realtime"] = to_wire(record)
+            if record.outcome == "overrun":
+                out = None  # computed for step k, past step k's deadline: never sent (the buffer covers k)
         sent = out is not None
         if out is not None:
             rt.send(AUV_CA, k, k * self.dt, payload_arrays(AuvCommand(np.asarray(out.torque_sequence, dtype=float))),
@@ -181,7 +354,8 @@ class AuvControllerNode(Node):
             if self.detector is not None:
                 self.detector.inputs.record(k, out.torque_sequence)
         rt.status("phase_done", k=k, phase="control", sent={AUV_CA: sent},
-                  control=to_wire(control_record(out)) if out is not None else None, **detection_body(AUV_SC, verdict))
+                  control=to_wire(control_record(out)) if out is not None else None, **detection_body(AUV_SC, verdict),
+                  **extra)
 
 
 class VehicleControllerNode(Node):
@@ -204,14 +378,20 @@ class VehicleControllerNode(Node):
     sample_period_s : float
         T_c (s).
     realtime : bool
-        Act on measurement arrival (realtime clock) instead of on the mode/control ticks.
+        The realtime clock: flag and solve on the newest measurement once caught up
+        (`NewestFirst`) instead of on the mode/control ticks.
     detector : ResidualDetector or None
         The measurement test of ``[detection]`` (None: every valid packet is used).
+    deadline_fraction : float
+        ``[realtime].deadline_fraction`` (realtime only).
+    send_margin_s : float
+        ``[realtime].send_margin_s`` (realtime only).
     """
 
     def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, fleet_roles: list[str],
                  neighbours: list[int], listeners: list[int], sample_period_s: float, realtime: bool,
-                 detector: ResidualDetector | None = None) -> None:
+                 detector: ResidualDetector | None = None, deadline_fraction: float = 0.9,
+                 send_margin_s: float = 0.005) -> None:
         super().__init__(rt)
         self.detector = detector
         self.verdicts: dict[int, Verdict | None] = {}
@@ -227,11 +407,25 @@ class VehicleControllerNode(Node):
         for j in neighbours:
             rt.subscribe(rt.keys.rx(neighbour_edge(j, agent)), self.on_neighbour)
         rt.subscribe(rt.keys.mode_all(), self.on_mode)
+        self.newest: NewestFirst | None = None
+        if realtime:
+            self.deadlines = StepDeadlines(sample_period_s, deadline_fraction, send_margin_s)
+            self.newest = NewestFirst(rt, self.deadlines, self.flag_and_control, self.skip)
 
     def on_measurement(self, k: int) -> None:
-        if self.realtime:
-            self.publish_mode(k)
-            self.control(k)
+        if self.newest is not None:
+            self.newest.arrived(k)
+
+    def flag_and_control(self, k: int, budget: Budget) -> None:
+        """Realtime: the flag (3.12) and the solve of step k, sent only by ``budget.send_by``."""
+        self.publish_mode(k)
+        self.control(k, budget)
+
+    def skip(self, k: int, record: RealtimeRecord) -> None:
+        """Report x_i(k) not solved (realtime: stale or late); nothing is sent, no flag published."""
+        self.sensor.take(k)
+        sent = {vehicle_edge(self.i, "ca"): False, **{neighbour_edge(self.i, j): False for j in self.listeners}}
+        self.rt.status("phase_done", k=k, phase="control", sent=sent, control=None, realtime=to_wire(record))
 
     def on_neighbour(self, key: str, payload: bytes) -> None:
         rt = self.rt
@@ -283,7 +477,16 @@ class VehicleControllerNode(Node):
         have = {**self.flags.get(k - 1, {}), **self.flags.get(k, {})} if self.realtime else self.flags.get(k, {})
         return len(have) == self.m and all(have.values())
 
-    def control(self, k: int) -> None:
+    def control(self, k: int, budget: Budget | None = None) -> None:
+        """Solve P_i (or dual mode) for x_i(k) and send; realtime: only by ``budget.send_by``.
+
+        Parameters
+        ----------
+        k : int
+            The step.
+        budget : Budget or None
+            Realtime: the solve's budget (`NewestFirst`); None in lockstep.
+        """
         rt, i = self.rt, self.i
         for kg, j, seq in sorted(p for p in self.pending if p[0] <= k - 1):
             self.controller.receive(j, kg, seq)
@@ -291,8 +494,18 @@ class VehicleControllerNode(Node):
         x = self.x_now.pop(k, None)
         sent: dict[str, bool] = {vehicle_edge(i, "ca"): False, **{neighbour_edge(i, j): False for j in self.listeners}}
         record: dict[str, Any] | None = None
+        extra: dict[str, Any] = {}
+        out = None
+        if budget is not None:
+            budget.start()
         if x is not None:
             out = self.controller.step(k, x, self.all_in_terminal(k))
+        if budget is not None:
+            rt_record = budget.finish(produced=out is not None)
+            extra["realtime"] = to_wire(rt_record)
+            if rt_record.outcome == "overrun":
+                out = None  # computed for step k, past step k's deadline: never sent (buffers cover k)
+        if out is not None:
             torques = VehicleCommand(vehicle_torque_sequence(out, self.controller.params))
             rt.send(vehicle_edge(i, "ca"), k, k * self.dt, payload_arrays(torques), {"mode": out.mode})
             sequence = payload_arrays(NeighbourSequence(np.asarray(out.lengthened_states, dtype=float)))
@@ -305,7 +518,7 @@ class VehicleControllerNode(Node):
         for old in [s for s in self.flags if s < k - 1]:
             del self.flags[old]
         rt.status("phase_done", k=k, phase="control", sent=sent, control=record,
-                  **detection_body(vehicle_edge(i, "sc"), self.verdicts.pop(k, None)))
+                  **detection_body(vehicle_edge(i, "sc"), self.verdicts.pop(k, None)), **extra)
 
     def on_tick(self, k: int, phase: str) -> None:
         self.sensor.advance(k)

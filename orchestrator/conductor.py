@@ -12,13 +12,20 @@ lockstep  per step k, the system's phases (AUV: sense, control, actuate; the fle
           schedule, and the run is a pure function of scenario and seed. Receivers never
           learn about the attack: they only see that a packet stamped k did not arrive
           before the next phase (Remark 2).
-realtime  ticks at wall-clock times k delta (sense) and (k + deadline_fraction) delta
-          (actuate); whatever has not arrived by then is lost, whoever lost it.
+realtime  ticks at wall-clock times t0 + k delta (sense) and t0 + (k + deadline_fraction)
+          delta (actuate), published by a thread of their own (`rrmpc.orchestrator.realtime.Metronome`)
+          that waits for no role; whatever has not arrived by then is lost, whoever lost
+          it. Step k is recorded once the plant reported its actuation and either every
+          report the step can have is in, or step k+2 has begun and every controller has
+          reported a later step (its reports come in order), or `REPORT_GRACE_S` more
+          have passed: a controller's report that comes after its step's deadline is
+          still recorded; one that comes later still is counted (``late_reports``).
 """
 
 from __future__ import annotations
 
 import functools
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -27,6 +34,7 @@ from typing import Any
 from rrmpc.orchestrator.detection_metrics import LinkLog
 from rrmpc.orchestrator.events import EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.realtime import SWITCH_INTERVAL_S, Metronome, RealtimeLedger
 from rrmpc.orchestrator.status import check_status
 from rrmpc.orchestrator.system import Layout, Sink
 from rrmpc.wire.auth import KeyRing
@@ -34,6 +42,9 @@ from rrmpc.wire.bus import Bus
 from rrmpc.wire.errors import PacketError, RunError
 from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.packets import decode_control, encode_control
+
+#: Realtime: how long after step k+2 has begun step k waits for a busy controller's report.
+REPORT_GRACE_S = 1.0
 
 #: ``wait(done, what, timeout_s)``: return once ``done()`` holds, or raise `RunError` naming ``what``.
 Wait = Callable[[Callable[[], bool], str, float], None]
@@ -152,18 +163,27 @@ class Conductor:
     step_log : StepLog or None
         ``steps.jsonl``, if the run writes one: every recorded step's sink input, flushed
         as it is recorded, so a killed orchestrator's run can still be summarised.
+    attacked : callable or None
+        ``attacked(edge, k) -> bool``, the attack plan's ground truth: the realtime clock
+        does not count a step the plan attacked as a missed deadline (`RealtimeLedger`).
     """
 
     def __init__(self, keys: Keys, bus: Bus, layout: Layout, sink: Sink, steps: int, *,
                  events: EventLog | None = None, progress: Progress | None = None,
-                 ring: KeyRing | None = None, step_log: StepLog | None = None) -> None:
+                 ring: KeyRing | None = None, step_log: StepLog | None = None,
+                 attacked: Callable[[str, int], bool] | None = None) -> None:
         self.keys, self.bus, self.layout, self.sink, self.steps = keys, bus, layout, sink, steps
         self.events, self.progress, self.ring, self.step_log = events, progress, ring, step_log
         self.book = StepBook(layout)
         self.ready: dict[str, dict[str, Any]] = {}
         self.applied: list[dict[str, Any]] = []
         self.drops: list[dict[str, Any]] = []
-        self.overruns = 0
+        self.next_step = 0  # steps before it are recorded
+        self.late_reports = 0  # step reports and decisions that came after their step was recorded
+        self.actuated_at: dict[int, float] = {}  # step -> when the plant's actuation report arrived
+        self.reported: dict[str, int] = {}  # controller -> the newest step it reported its control of
+        self.metronome: Metronome | None = None  # the realtime clock, once it runs
+        self.ledger = RealtimeLedger(layout.senders, layout.receivers, attacked)
         # The receivers' verdict per edge and step: into the sink's log if it keeps one (RecordSink does).
         sink_links = getattr(sink, "links", None)
         self.links: LinkLog = sink_links if isinstance(sink_links, LinkLog) else LinkLog(steps)
@@ -184,19 +204,37 @@ class Conductor:
         if "k" in body and not body["k"] < self.steps:  # checked an int >= 0: a step beyond the run is garbage
             self.drop(key, f"status for step {body['k']} beyond the run's {self.steps} steps")
             return
+        # A step report or decision of a step already recorded: counted; a decision is still
+        # part of the attacker's record (attacks.json), whenever it comes.
+        late = kind in ("phase_done", "decision") and body["k"] < self.next_step
+        if late:
+            self.late_reports += 1
+            if self.events is not None:
+                self.events.write("late_report", role=role, report=kind, k=body["k"], recorded=self.next_step,
+                                  **({"realtime": body["realtime"]} if "realtime" in body else {}))
+        if kind == "phase_done" and "realtime" in body:
+            self.ledger.outcome(body["realtime"])  # whenever it comes: a late report's overrun still counts
+        if kind == "phase_done" and body["phase"] == "control":
+            self.reported[role] = max(body["k"], self.reported.get(role, -1))
         if kind == "ready":
             self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
-        elif kind == "phase_done":
+        elif kind == "phase_done" and not late:
             self.book.done[(role, body["k"], body["phase"])] = body
+            if role == ROLE_PLANT and body["phase"] == "actuate":
+                at = getattr(self.bus, "received_at", 0.0)
+                self.actuated_at[body["k"]] = at if isinstance(at, float) and at > 0 else time.monotonic()
         elif kind == "decision":
             edge, k, fwd = body["edge"], body["k"], body["forwarded"]
-            self.book.decisions[(edge, k)] = fwd
             entry = {"edge": edge, "k": k, "forwarded": fwd}
+            if not late:
+                self.book.decisions[(edge, k)] = fwd
             if "action" in body:
                 entry["action"] = body["action"]
-                self.book.actions[(edge, k)] = body["action"]
+                if not late:
+                    self.book.actions[(edge, k)] = body["action"]
             if body.get("released"):
-                self.book.released[(edge, k)] = list(body["released"])
+                if not late:
+                    self.book.released[(edge, k)] = list(body["released"])
                 entry["released"] = list(body["released"])
             self.applied.append(entry)
         elif kind == "received":
@@ -229,8 +267,13 @@ class Conductor:
         return all(r in self.ready for r in self.layout.roles)
 
     def tick(self, k: int, phase: str) -> None:
-        self.bus.publish(self.keys.clock(), encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id,
-                                                           self.ring))
+        self._send_clock(self._tick_message(k, phase))
+
+    def _tick_message(self, k: int, phase: str) -> bytes:
+        return encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id, self.ring)
+
+    def _send_clock(self, payload: bytes) -> None:
+        self.bus.publish(self.keys.clock(), payload)
 
     def stop(self, reason: str) -> None:
         self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id, self.ring))
@@ -251,28 +294,58 @@ class Conductor:
                     raise RunError(f"{exc}; still waiting on {'; '.join(waiting)}") from None
             self.record_step(k)
 
-    def run_realtime(self, pump: Callable[[float], None], wait: Wait, deadline_fraction: float) -> None:
-        """Wall-clock ticks; ``pump(timeout_s)`` handles what arrives meanwhile."""
+    def run_realtime(self, pump: Callable[[float], None], deadline_fraction: float, report_timeout_s: float) -> None:
+        """Wall-clock ticks from the `Metronome`; ``pump(timeout_s)`` handles what arrives meanwhile.
+
+        Parameters
+        ----------
+        pump : callable
+            ``pump(timeout_s)``: handle one inbound message, waiting up to ``timeout_s``.
+        deadline_fraction : float
+            Where in delta step k's actuation tick falls.
+        report_timeout_s : float
+            How long after step k+1's sense tick the plant's actuation report of step k may
+            still be missing before the run ends with a `RunError`.
+        """
         dt = self.sink.dt
+        metronome = self.metronome = Metronome(time.monotonic() + 0.2, dt, (("sense", 0.0), ("actuate", deadline_fraction)),
+                                               self.steps, self._tick_message, self._send_clock)
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)  # a due tick never waits 5 ms for the GIL
+        metronome.start()
+        try:
+            k = 0
+            while k < self.steps:
+                if metronome.error is not None:
+                    raise RunError(f"the realtime clock failed at step {k}: {type(metronome.error).__name__}: "
+                                   f"{metronome.error}")
+                now = time.monotonic()
+                if self._closes(k, now):
+                    self.record_step(k, overran=self.actuated_at.get(k, now) > metronome.due(k + 1, 0.0))
+                    k += 1
+                    continue
+                if not self.book.has_reported(ROLE_PLANT, k, "actuate") and now > metronome.due(k + 1, 0.0) + report_timeout_s:
+                    raise RunError(f"timed out after {report_timeout_s:.0f} s waiting for step {k} actuation "
+                                   f"(the plant's report)")
+                pump(min(0.01, max(0.0005, metronome.due(k + 2, 0.0) - now)))
+            end = time.monotonic() + 2 * dt  # stragglers: decisions and receipts after the last step
+            while (left := end - time.monotonic()) > 0:
+                pump(min(left, 0.01))
+        finally:
+            metronome.halt()
+            sys.setswitchinterval(switch)
 
-        def wait_until(t: float) -> None:
-            while True:
-                left = t - time.monotonic()
-                if left <= 0:
-                    return
-                pump(min(left, 0.05))
-
-        t0 = time.monotonic() + 0.2
-        for k in range(self.steps):
-            wait_until(t0 + k * dt)
-            self.tick(k, "sense")
-            wait_until(t0 + (k + deadline_fraction) * dt)
-            self.tick(k, "actuate")
-            wait(functools.partial(self.book.has_reported, ROLE_PLANT, k, "actuate"), f"step {k} actuation", 30.0)
-            if time.monotonic() > t0 + (k + 1) * dt:
-                self.overruns += 1
-            self.record_step(k)
-        wait_until(time.monotonic() + 2 * dt)  # late controller reports
+    def _closes(self, k: int, now: float) -> bool:
+        """Whether realtime step k can be recorded (see the module docstring)."""
+        assert self.metronome is not None
+        if not self.book.has_reported(ROLE_PLANT, k, "actuate"):
+            return False
+        if all(self.book.phase_complete(k, phase, roles) for phase, roles in self.layout.phases):
+            return True
+        after = now - self.metronome.due(k + 2, 0.0)
+        if after < 0:
+            return False
+        return after >= REPORT_GRACE_S or all(self.reported.get(c, -1) > k for c in self.ledger.loops)
 
     # ------------------------------------------------------------------ recording
     def link_outcomes(self, k: int, done: dict[tuple[str, str], dict[str, Any]]) -> dict[str, str]:
@@ -291,11 +364,25 @@ class Conductor:
                     out[channel] = "lost"
         return out
 
-    def record_step(self, k: int) -> None:
+    def record_step(self, k: int, overran: bool | None = None) -> None:
+        """Record step k from what the book holds, then forget it.
+
+        Parameters
+        ----------
+        k : int
+            The step (the next one not yet recorded).
+        overran : bool or None
+            Realtime: whether the plant's actuation report came after step k+1's sense
+            tick (`RealtimeLedger`); None in lockstep.
+        """
         done = {(role, phase): body for (role, kk, phase), body in self.book.done.items() if kk == k}
         dropped = {ch for (ch, kk), fwd in self.book.decisions.items() if kk == k and not fwd}
         links = self.link_outcomes(k, done)
         self.links.add(k, links)
+        if overran is not None:
+            self.ledger.add(k, done, links, overran)
+        self.next_step = k + 1
+        self.actuated_at.pop(k, None)
         summary = self.sink.record(k, done, dropped)
         if self.step_log is not None:
             self.step_log.write(k, done, dropped, links)

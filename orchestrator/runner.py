@@ -42,8 +42,9 @@ import numpy as np
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.realtime import degraded, degraded_line
 from rrmpc.orchestrator.system import system_of
-from rrmpc.scenario import Scenario
+from rrmpc.scenario import AttackPlan, Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import RunError
@@ -182,7 +183,7 @@ class Orchestrator:
             self.step_log = StepLog(self.out / STEPS_FILE)
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
                                                    events=self.events, progress=self.progress, ring=self.ring,
-                                                   step_log=self.step_log)
+                                                   step_log=self.step_log, attacked=plan_attacked(self.plan))
             try:
                 self._wire(bus)
                 self._launch()
@@ -191,7 +192,7 @@ class Orchestrator:
                 if self.scn.clock == "lockstep":
                     conductor.run_lockstep(self._wait, self.phase_timeout_s)
                 else:
-                    conductor.run_realtime(self._pump, self._wait, self.scn.realtime.deadline_fraction)
+                    conductor.run_realtime(self._pump, self.scn.realtime.deadline_fraction, self.phase_timeout_s)
             except RunError as exc:
                 failure = exc
             except KeyboardInterrupt:
@@ -406,14 +407,82 @@ class Orchestrator:
             "rejected_forged": self.conductor.drops_by_code().get("forged", 0),
             "drops_by_code": self.conductor.drops_by_code(),
             "authenticated": self.ring is not None,
-            "clock_overruns": self.conductor.overruns if self.scn.clock == "realtime" else 0,
+            "clock_overruns": 0,
+            "realtime_degraded": False,
+            **plan_figures(self.plan, self.sink.completed, self.conductor.applied),
         })
+        if self.scn.clock == "realtime":
+            metrics.update(self._realtime_figures())
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if metrics["realtime_degraded"]:
+            print(degraded_line(metrics, self.scn.realtime.degraded_share), file=sys.stderr)
         if self.events is not None:
             self.events.write("run_end", complete=metrics["complete"], error=metrics["error"], wall_s=self.wall_s)
             self.events.close()
         if self.step_log is not None:
             self.step_log.close()
+
+
+    def _realtime_figures(self) -> dict[str, Any]:
+        """The realtime clock's figures of ``metrics.json`` and its verdict (`rrmpc.orchestrator.realtime`)."""
+        assert self.conductor is not None
+        metronome = self.conductor.metronome
+        summary = self.conductor.ledger.summary(metronome.lateness_ms if metronome is not None else ())
+        threshold = self.scn.realtime.degraded_share
+        summary.update({"late_reports": self.conductor.late_reports, "realtime_degraded_threshold": threshold,
+                        "realtime_degraded": degraded(summary, threshold)})
+        return summary
+
+
+def plan_attacked(plan: AttackPlan) -> Callable[[str, int], bool]:
+    """``attacked(edge, k)``: whether the plan attacks ``edge`` at step ``k`` (any kind).
+
+    Parameters
+    ----------
+    plan : AttackPlan
+        The run's plan.
+
+    Returns
+    -------
+    callable
+        The plan's ground truth as a function (False for an unknown edge or step).
+    """
+    tables = {e: plan.attacked(e) for e in plan.edges}
+
+    def attacked(edge: str, k: int) -> bool:
+        table = tables.get(edge)
+        return bool(table is not None and 0 <= k < table.size and table[k])
+
+    return attacked
+
+
+def plan_figures(plan: AttackPlan, steps: int, applied: list[dict[str, Any]]) -> dict[str, Any]:
+    """The attack's ground truth over the recorded steps, whatever the load.
+
+    The recording's own counts (``attacked_steps``, ``attacked_edge_steps``) are the
+    attacker's decisions that reached the orchestrator while their step was open; in an
+    overloaded realtime run a decision may come later, or a packet never be sent. These
+    figures do not depend on that.
+
+    Parameters
+    ----------
+    plan : AttackPlan
+        The run's plan.
+    steps : int
+        Steps recorded.
+    applied : list of dict
+        Every decision the attacker reported (attacks.json's ``applied``), late ones included.
+
+    Returns
+    -------
+    dict
+        ``plan_attacked_edge_steps`` (sum over edges of the steps the plan jams or deceives)
+        and ``applied_dropped_packets`` (the attacker's drops of packets stamped in those steps).
+    """
+    return {
+        "plan_attacked_edge_steps": int(sum(int(plan.attacked(e)[:steps].sum()) for e in plan.edges)),
+        "applied_dropped_packets": sum(1 for a in applied if not a["forwarded"] and a["k"] < steps),
+    }
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:

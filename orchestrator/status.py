@@ -16,6 +16,7 @@ from typing import Any
 from rrmpc.wire.checks import is_int
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
+from rrmpc.wire.messages import RealtimeRecord, from_wire
 from rrmpc.wire.runtime import TICK_PHASES
 
 #: The attacker's actions (rrmpc.attacker.core.ACTIONS).
@@ -68,6 +69,8 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
             raise _bad("'sent' is not a map of edge -> bool")
         for edge in sent:
             _edge({"edge": edge})
+        if "realtime" in body:
+            from_wire(RealtimeRecord, body["realtime"])
         check_phase(body["phase"], body)
     elif kind == "decision":
         _step(body)

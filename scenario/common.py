@@ -46,6 +46,8 @@ REALTIME_SPEC: Spec = {
     "deadline_fraction": (number(0.05, 1.0), 0.9),
     "startup_timeout_s": (number(1.0), 60.0),
     "phase_timeout_s": (number(0.1), 10.0),
+    "send_margin_s": (number(0.0, 1.0), 0.005),
+    "degraded_share": (number(0.0, 1.0), 0.05),
 }
 
 
@@ -98,12 +100,24 @@ class RealtimeConfig:
         Seconds the orchestrator waits for every role to be ready.
     phase_timeout_s : float
         Seconds one lockstep phase may stay open before the run ends naming the roles it
-        waits on (a hung or stopped role).
+        waits on (a hung or stopped role); in the realtime clock, how long after step
+        k+1's sense tick the plant's actuation report of step k may still be missing.
+    send_margin_s : float
+        The transport's share of a realtime deadline: a controller's sequence for step k
+        must be sent by step k's actuation tick minus this margin (controller, attacker
+        proxy, plant: two hops over the router), else it is not sent at all and the
+        actuator's buffer covers the step.
+    degraded_share : float
+        A realtime run whose share of missed deadlines or of clock overruns exceeds this is
+        marked ``realtime_degraded`` (one line on stderr, ``metrics.json``, comparison
+        tables).
     """
 
     deadline_fraction: float
     startup_timeout_s: float
     phase_timeout_s: float = 10.0
+    send_margin_s: float = 0.005
+    degraded_share: float = 0.05
 
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> RealtimeConfig:

@@ -114,15 +114,20 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
 
     * The clock (both clocks): ``REAL_TIME`` priority, express, blocking. A tick is tiny
       and must neither wait behind data in a queue nor be lost (a lost tick stalls a step).
-    * Data keys (tx and rx of every edge) in ``realtime``: dropped on congestion, express,
-      ``DATA_HIGH``. A packet that cannot leave now would miss its deadline anyway; blocking
-      would hold up the sender's next, fresher packet. In ``lockstep`` they block: the run
-      is a pure function of scenario and seed only if no packet is lost except by the
-      attack schedule, and every phase waits for each packet's receipt, so a dropped one
-      would stall the barrier until its timeout.
+    * Data keys (tx and rx of every edge) in ``realtime``: dropped on congestion, on the
+      ``DATA_HIGH`` lane (ahead of status reports). A packet that cannot leave now would
+      miss its deadline anyway; blocking would hold up the sender's next, fresher packet.
+      Not express: Zenoh queues two batches per lane and drops a message that waits 1 ms
+      for room, and an express message takes a batch of its own, so a plant publishing a
+      measurement per vehicle at once while its transmit thread waits for a CPU would lose
+      some; batched, a burst shares one batch (batching only holds a message while the
+      link is busy). In ``lockstep`` data keys block: the run is a pure function of
+      scenario and seed only if no packet is lost except by the attack schedule, and
+      every phase waits for each packet's receipt, so a dropped one would stall the
+      barrier until its timeout.
     * Everything else (status reports, mode flags): blocking, never lost (the control plane
-      is the recording and the detection mechanism); mode flags express in ``realtime``,
-      since a controller reads them when it solves.
+      is the recording and the detection mechanism); mode flags on ``DATA_HIGH`` in
+      ``realtime``, since a controller reads them when it solves.
 
     Parameters
     ----------
@@ -139,8 +144,8 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
     clock_qos = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, express=True)
     if clock != "realtime":
         return QosPolicy(exact={keys.clock(): clock_qos})
-    data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=True)
-    mode = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, express=True)
+    data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=False)
+    mode = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, express=False)
     return QosPolicy(exact={keys.clock(): clock_qos},
                      prefixes=((f"{keys.prefix}/data/", data), (f"{keys.prefix}/ctl/mode/", mode)))
 

@@ -304,6 +304,42 @@ class AuvControlRecord:
     torque_sequence: Annotated[np.ndarray, Array(float, None, 3)]
 
 
+#: What became of a measurement x(k) in the realtime clock (`rrmpc.agents.node`): solved and sent
+#: in time; solved, but past its send-by time, so not sent (a budget overrun); taken up by the
+#: solver past its send-by time, so not solved; skipped because a newer measurement was there;
+#: solved nothing, because the residual test refused x(k) (nothing is sent, as for a lost one).
+RT_OUTCOMES = ("sent", "overrun", "late", "stale", "refused")
+
+
+@dataclasses.dataclass(frozen=True)
+class RealtimeRecord:
+    """A realtime controller's handling of x(k): the ``realtime`` field of its control report of step k.
+
+    Attributes
+    ----------
+    outcome : str
+        One of `RT_OUTCOMES`.
+    newest_step : int
+        The newest measurement step the controller had received when it took x(k) up (k
+        itself unless the outcome is ``stale``).
+    previous_step : int
+        The step of the controller's solve before (-1: none): a solve uses a newer
+        measurement than every solve before it.
+    solve_ms : float or None
+        Wall-clock time of the solve (None: not solved).
+    slack_ms : float or None
+        The send-by time minus the end of the solve, or minus the moment x(k) was taken up
+        if it was not solved (negative: past it); None while the controller has not yet
+        heard the clock.
+    """
+
+    outcome: Annotated[str, Choices(*RT_OUTCOMES)]
+    newest_step: int
+    previous_step: int
+    solve_ms: float | None
+    slack_ms: float | None
+
+
 @dataclasses.dataclass(frozen=True)
 class AuvActuationRecord:
     """The AUV actuator and physics at step k: (2.24)/(2.25), saturation (2.19), x(k+1)."""

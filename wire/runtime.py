@@ -31,6 +31,7 @@ import os
 import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, NoReturn
 
@@ -356,6 +357,46 @@ class RoleRuntime:
         raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
 
 
+class StepDeadlines:
+    """Where the realtime clock's deadlines fall on this process's clock, learned from its ticks.
+
+    The orchestrator publishes step k's sense tick at t0 + k delta and its actuation tick at
+    t0 + (k + f) delta on its own clock. A tick reaches this process some latency later, so
+    ``arrival - (k + offset) delta`` is t0 plus that latency on this process's clock; the
+    smallest value over the last ``window`` ticks estimates t0 plus the least latency, and a
+    tick delayed in transit or in the dispatch queue does not move it. The estimate needs no
+    shared clock between machines.
+
+    Parameters
+    ----------
+    period_s : float
+        delta.
+    deadline_fraction : float
+        f: step k's actuation tick is at (k + f) delta.
+    margin_s : float
+        The transport's share: a sequence for step k must be sent by the actuation tick
+        minus this (``[realtime].send_margin_s``).
+    window : int
+        How many of the newest ticks the estimate is taken over (clocks of two machines
+        drift apart by a few parts per million).
+    """
+
+    def __init__(self, period_s: float, deadline_fraction: float, margin_s: float, window: int = 64) -> None:
+        self.period_s, self.fraction, self.margin_s = period_s, deadline_fraction, margin_s
+        self._origins: deque[float] = deque(maxlen=window)
+
+    def observe(self, k: int, phase: str, at: float) -> None:
+        """Tick (k, phase) arrived at ``at`` (``time.monotonic()``)."""
+        offset = self.fraction if phase == "actuate" else 0.0
+        self._origins.append(at - (k + offset) * self.period_s)
+
+    def send_by(self, k: int) -> float | None:
+        """The latest ``time.monotonic()`` a sequence for step k may be sent at; None before any tick."""
+        if not self._origins:
+            return None
+        return min(self._origins) + (k + self.fraction) * self.period_s - self.margin_s
+
+
 class Node:
     """Base of every role's node: listens to the clock, ends on "stop", hands ticks to `on_tick`.
 
@@ -364,6 +405,10 @@ class Node:
     rt : RoleRuntime
         The role's runtime; the node subscribes its handlers there.
     """
+
+    #: The realtime clock's deadlines on this process's clock, if the node keeps them
+    #: (a realtime controller); every tick is observed before `on_tick`.
+    deadlines: StepDeadlines | None = None
 
     def __init__(self, rt: RoleRuntime) -> None:
         self.rt = rt
@@ -377,6 +422,8 @@ class Node:
         if kind == "stop":
             self.rt.finished = True
         elif kind == "tick":
+            if self.deadlines is not None:
+                self.deadlines.observe(int(body["k"]), str(body["phase"]), self.rt.received_at())
             self.on_tick(int(body["k"]), str(body["phase"]))
 
     def on_tick(self, k: int, phase: str) -> None:

@@ -44,7 +44,9 @@ class AuvSystem:
             return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn)))
         if role == ROLE_CONTROLLER_AUV:
             return AuvControllerNode(rt, auv_controller_from_scenario(scn), scn.auv_config.sample_period_s,
-                                     realtime=scn.clock == "realtime", detector=auv_detector_from_scenario(scn))
+                                     realtime=scn.clock == "realtime", detector=auv_detector_from_scenario(scn),
+                                     deadline_fraction=scn.realtime.deadline_fraction,
+                                     send_margin_s=scn.realtime.send_margin_s)
         raise ValueError(f"unknown role {role!r} of an AUV run")
 
     def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:

@@ -80,7 +80,9 @@ class FleetSystem:
         roles = [vehicle_controller_role(j) for j in range(1, len(vehicles) + 1)]
         return VehicleControllerNode(rt, controller, i, roles, list(vehicles[i - 1].neighbors), _listeners(vehicles, i),
                                      fleet.sample_period_s, realtime=scn.clock == "realtime",
-                                     detector=vehicle_detector_from_scenario(scn, i))
+                                     detector=vehicle_detector_from_scenario(scn, i),
+                                     deadline_fraction=scn.realtime.deadline_fraction,
+                                     send_margin_s=scn.realtime.send_margin_s)
 
     def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
         """Every vehicle controller logs the theorem conditions its design fails (agents.theory)."""
