@@ -110,6 +110,8 @@ def summarise(run: Path) -> dict | None:
         "pos_rmse_m": m.get("pos_rmse_m"),
         "pos_max_err_m": m.get("pos_max_err_m"),
         "clock_overruns": m.get("clock_overruns"),
+        "deadline_misses": m.get("deadline_misses"),
+        "realtime_degraded": m.get("realtime_degraded"),
         "attacked_steps": m.get("attacked_steps"),
         "proxy_decisions": len(applied),
         "proxy_dropped": sum(1 for a in applied if not a["forwarded"]),
@@ -186,7 +188,7 @@ COLUMNS = [
     ("outage_steps_median", "outage med"), ("outage_steps_max", "outage max"), ("recovery_tail_median_s", "tail med s"),
     ("late_ms_max", "late max ms"), ("tbf_dropped_pkts", "tbf drops"),
     ("proxy_dropped", "proxy drops"), ("pos_rmse_m", "pos RMSE m"), ("pos_max_err_m", "pos max m"),
-    ("clock_overruns", "overruns"), ("complete", "complete"),
+    ("clock_overruns", "overruns"), ("realtime_degraded", "degraded"), ("complete", "complete"),
 ]
 
 

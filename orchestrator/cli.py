@@ -199,7 +199,7 @@ def _execute_in_process(scn: Scenario, out: Path) -> None:
     sink = run_in_process(scn)
     metrics = sink.finish(out, time.monotonic() - t0)
     (out / "attacks.json").write_text(json.dumps({"plan": attack_plan_from_scenario(scn.data).to_json()}, indent=1))
-    metrics.update({"complete": True, "error": None, "clock": "lockstep", "in_process": True})
+    metrics.update({"complete": True, "error": None, "clock": "lockstep", "in_process": True, "realtime_degraded": False})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 
 
@@ -294,10 +294,22 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     for m in methods:
         r = results[m][headline]
         table[m][f"{headline}_ratio_to_{methods[0]}"] = (r / base) if base else None
+        table[m].update(_realtime_columns(results[m]))
     (out / "compare.json").write_text(json.dumps({"scenario": scenarios[methods[0]].name, "methods": table},
                                                  indent=2) + "\n")
-    print(f"comparison in {out}/compare.json")
+    degraded = [m for m in methods if results[m].get("realtime_degraded")]
+    mark = f" (realtime degraded, their figures are not the method's: {', '.join(degraded)})" if degraded else ""
+    print(f"comparison in {out}/compare.json{mark}")
     return 0
+
+
+def _realtime_columns(metrics: dict[str, Any]) -> dict[str, Any]:
+    """A comparison row's realtime columns: the degraded mark and, in the realtime clock, its figures."""
+    row: dict[str, Any] = {"realtime_degraded": bool(metrics.get("realtime_degraded"))}
+    if metrics.get("clock") == "realtime":
+        for key in ("deadline_misses", "deadline_miss_share", "clock_overruns", "clock_overrun_share"):
+            row[key] = metrics.get(key)
+    return row
 
 
 def _cmd_summarise(args: argparse.Namespace) -> int:
@@ -372,6 +384,7 @@ def summarise_run(scn: Scenario, run_dir: Path) -> dict[str, Any]:
         "clock": scn.clock,
         "dropped_invalid_packets": drops,
         "clock_overruns": None,
+        "realtime_degraded": None,  # the realtime figures are the orchestrator's, not in steps.jsonl
         "summarised": True,
     })
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -79,6 +79,8 @@ TOML_CASES: list[tuple[str, str, str]] = [
     ("rule-bernoulli-p", BASE + '[[attack.rules]]\nedges = ["auv/ca"]\nkind = "bernoulli"\np = 1.5\n', "'p'"),
     ("rules-not-array", BASE + "[attack]\nrules = 3\n", "attack.rules"),
     ("realtime-unknown-key", BASE + "[realtime]\nfoo = 1\n", "realtime: unknown key 'foo'"),
+    ("realtime-degraded-share", BASE + "[realtime]\ndegraded_share = 2\n", "degraded_share"),
+    ("realtime-send-margin", BASE + "[realtime]\nsend_margin_s = -0.1\n", "send_margin_s"),
 ]
 TOML_IDS = [c[0] for c in TOML_CASES]
 
