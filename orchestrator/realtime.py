@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -30,6 +31,10 @@ from rrmpc.wire.messages import RT_OUTCOMES
 #: realtime run (CPython's default is 5 ms: a tick due while the recording thread holds the
 #: GIL would wait that long).
 SWITCH_INTERVAL_S = 0.0005
+
+#: The metronome thread's SCHED_FIFO priority, where the process may raise it (Linux, root or
+#: CAP_SYS_NICE): the lowest real-time priority, above every ordinary process.
+FIFO_PRIORITY = 1
 
 
 def jitter_stats(lateness_ms: Sequence[float]) -> dict[str, Any]:
@@ -127,6 +132,7 @@ class Metronome(threading.Thread):
         self.lateness_ms: list[float] = []
         self.published = 0  # ticks published so far
         self.error: BaseException | None = None
+        self.scheduling = "default"  # what `raise_priority` achieved for this thread
         self._halt = threading.Event()
 
     def due(self, k: int, offset: float) -> float:
@@ -135,6 +141,7 @@ class Metronome(threading.Thread):
 
     def run(self) -> None:
         try:
+            self.scheduling = raise_priority()
             for k in range(self.steps):
                 for phase, offset in self.phases:
                     message = self.payload(k, phase)
@@ -155,6 +162,32 @@ class Metronome(threading.Thread):
         self._halt.set()
         if self.is_alive():
             self.join(timeout=5.0)
+
+
+def raise_priority() -> str:
+    """Give the calling thread precedence over ordinary processes, as far as it is allowed.
+
+    The metronome sleeps between ticks and works about 0.1 ms per tick; on a machine whose
+    cores are all busy (the run's own solvers, other programs) a woken thread of ordinary
+    priority waits for the scheduler to find it a core, some milliseconds. ``SCHED_FIFO``
+    (Linux, root or CAP_SYS_NICE) lets it run as soon as it wakes; otherwise a nice value
+    of -10 for the thread; otherwise nothing changes.
+
+    Returns
+    -------
+    str
+        ``"SCHED_FIFO"``, ``"nice -10"`` or ``"default"``: recorded as ``clock_scheduling``.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))  # Linux: this thread only
+        return "SCHED_FIFO"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)  # Linux: this thread only
+        return "nice -10"
+    except (AttributeError, OSError):
+        return "default"
 
 
 class RealtimeLedger:

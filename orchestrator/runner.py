@@ -430,7 +430,8 @@ class Orchestrator:
         summary = self.conductor.ledger.summary(metronome.lateness_ms if metronome is not None else ())
         threshold = self.scn.realtime.degraded_share
         summary.update({"late_reports": self.conductor.late_reports, "realtime_degraded_threshold": threshold,
-                        "realtime_degraded": degraded(summary, threshold)})
+                        "realtime_degraded": degraded(summary, threshold),
+                        "clock_scheduling": metronome.scheduling if metronome is not None else None})
         return summary
 
 

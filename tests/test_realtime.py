@@ -34,7 +34,14 @@ from runs import RRMPC
 from rrmpc.agents.build import auv_controller_from_scenario
 from rrmpc.agents.node import SOLVE_DELAY_ENV, AuvControllerNode, solve_delay_from_env
 from rrmpc.orchestrator.conductor import Conductor
-from rrmpc.orchestrator.realtime import Metronome, RealtimeLedger, degraded, degraded_line, jitter_stats
+from rrmpc.orchestrator.realtime import (
+    Metronome,
+    RealtimeLedger,
+    degraded,
+    degraded_line,
+    jitter_stats,
+    raise_priority,
+)
 from rrmpc.orchestrator.runner import plan_attacked, plan_figures
 from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.orchestrator.system import system_of
@@ -93,6 +100,16 @@ def test_metronome_ticks_on_absolute_times_and_measures_its_lateness() -> None:
     assert dues == [t0 + (k + f) * dt for k in range(5) for f in (0.0, 0.9)]  # one origin: no drift
     assert all(t >= due for (_, t), due in zip(sent, dues))  # never early
     assert len(m.lateness_ms) == 10 and min(m.lateness_ms) >= 0.0
+
+
+def test_metronome_priority_is_what_the_process_may_have() -> None:
+    import threading
+
+    got: list[str] = []
+    t = threading.Thread(target=lambda: got.append(raise_priority()))  # a thread of its own: this one keeps its class
+    t.start()
+    t.join()
+    assert got[0] in ("SCHED_FIFO", "nice -10", "default")
 
 
 def test_metronome_halts_before_its_next_tick() -> None:
