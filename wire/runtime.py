@@ -31,13 +31,14 @@ import os
 import signal
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, NoReturn
 
 import zenoh
 
 from rrmpc.wire.auth import KeyRing
-from rrmpc.wire.bus import Bus, Handler, ZenohBus
+from rrmpc.wire.bus import Bus, Handler, QosPolicy, ZenohBus
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
 from rrmpc.wire.packets import (
@@ -93,6 +94,7 @@ class RoleRuntime:
         self.newest: dict[str, int] = {}  # per data edge: the newest step accepted (freshness)
         self.steps: int | None = None  # the run's length once known: a tick beyond it is dropped
         self._owned: ZenohBus | None = None
+        self._idle: list[Callable[[], None]] = []
 
     @classmethod
     def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0,
@@ -154,10 +156,54 @@ class RoleRuntime:
         raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
 
     def serve(self) -> None:
-        """Run the role's handlers until the clock says "stop"."""
+        """Run the role's handlers until the clock says "stop"; the idle work whenever nothing waits."""
         bus = self._zenoh()
         while not self.finished:
             bus.dispatch(0.2)
+            if self._idle and not bus.pending():
+                self.run_idle()
+
+    def when_idle(self, work: Callable[[], None]) -> None:
+        """Call ``work()`` each time the handlers have caught up with every message that arrived.
+
+        A realtime controller solves there, so it sees every measurement that came while it
+        was busy and solves only for the newest. An exception in ``work`` is a counted,
+        logged drop (``handler_error``) on ``ctl:idle``, never the end of the role.
+
+        Parameters
+        ----------
+        work : callable
+            ``work()``, run on the dispatch thread between messages.
+        """
+        self._idle.append(work)
+
+    def run_idle(self) -> None:
+        """Run the idle work once (`serve` does; a memory-bus driver may call it after draining)."""
+        for work in self._idle:
+            try:
+                work()
+            except Stop:
+                raise
+            except Exception as exc:
+                log.debug("idle work %r failed", work, exc_info=True)
+                self.reject("ctl:idle", PacketError(f"idle work failed: {type(exc).__name__}: {str(exc)[:120]}",
+                                                    HANDLER_ERROR))
+
+    def received_at(self) -> float:
+        """When the message being handled arrived (``time.monotonic()``; now if the bus does not say)."""
+        at = getattr(self.bus, "received_at", 0.0)
+        return at if isinstance(at, float) and at > 0.0 else time.monotonic()
+
+    def use_qos(self, qos: QosPolicy) -> None:
+        """Declare this role's publishers with ``qos`` (`rrmpc.wire.bus.run_qos`); no-op off Zenoh.
+
+        Parameters
+        ----------
+        qos : QosPolicy
+            The run's policy, known once the scenario (its clock) is.
+        """
+        if isinstance(self.bus, ZenohBus):
+            self.bus.use_qos(qos)
 
     def _zenoh(self) -> ZenohBus:
         if not isinstance(self.bus, ZenohBus):
@@ -311,6 +357,46 @@ class RoleRuntime:
         raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
 
 
+class StepDeadlines:
+    """Where the realtime clock's deadlines fall on this process's clock, learned from its ticks.
+
+    The orchestrator publishes step k's sense tick at t0 + k delta and its actuation tick at
+    t0 + (k + f) delta on its own clock. A tick reaches this process some latency later, so
+    ``arrival - (k + offset) delta`` is t0 plus that latency on this process's clock; the
+    smallest value over the last ``window`` ticks estimates t0 plus the least latency, and a
+    tick delayed in transit or in the dispatch queue does not move it. The estimate needs no
+    shared clock between machines.
+
+    Parameters
+    ----------
+    period_s : float
+        delta.
+    deadline_fraction : float
+        f: step k's actuation tick is at (k + f) delta.
+    margin_s : float
+        The transport's share: a sequence for step k must be sent by the actuation tick
+        minus this (``[realtime].send_margin_s``).
+    window : int
+        How many of the newest ticks the estimate is taken over (clocks of two machines
+        drift apart by a few parts per million).
+    """
+
+    def __init__(self, period_s: float, deadline_fraction: float, margin_s: float, window: int = 64) -> None:
+        self.period_s, self.fraction, self.margin_s = period_s, deadline_fraction, margin_s
+        self._origins: deque[float] = deque(maxlen=window)
+
+    def observe(self, k: int, phase: str, at: float) -> None:
+        """Tick (k, phase) arrived at ``at`` (``time.monotonic()``)."""
+        offset = self.fraction if phase == "actuate" else 0.0
+        self._origins.append(at - (k + offset) * self.period_s)
+
+    def send_by(self, k: int) -> float | None:
+        """The latest ``time.monotonic()`` a sequence for step k may be sent at; None before any tick."""
+        if not self._origins:
+            return None
+        return min(self._origins) + (k + self.fraction) * self.period_s - self.margin_s
+
+
 class Node:
     """Base of every role's node: listens to the clock, ends on "stop", hands ticks to `on_tick`.
 
@@ -319,6 +405,10 @@ class Node:
     rt : RoleRuntime
         The role's runtime; the node subscribes its handlers there.
     """
+
+    #: The realtime clock's deadlines on this process's clock, if the node keeps them
+    #: (a realtime controller); every tick is observed before `on_tick`.
+    deadlines: StepDeadlines | None = None
 
     def __init__(self, rt: RoleRuntime) -> None:
         self.rt = rt
@@ -332,6 +422,8 @@ class Node:
         if kind == "stop":
             self.rt.finished = True
         elif kind == "tick":
+            if self.deadlines is not None:
+                self.deadlines.observe(int(body["k"]), str(body["phase"]), self.rt.received_at())
             self.on_tick(int(body["k"]), str(body["phase"]))
 
     def on_tick(self, k: int, phase: str) -> None:
