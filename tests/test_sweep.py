@@ -391,7 +391,7 @@ def test_design_campaign_runs_on_the_sweep_engine(tmp_path: Path) -> None:
     assert report(tmp_path / "dask") == report(tmp_path / "serial")
 
 
-@pytest.mark.parametrize("name, size", [("auv-burst", 90), ("fleet-size", 48), ("auv-fraction", 40), ("auv-burst-length", 60),
+@pytest.mark.parametrize("name, size", [("auv-burst", 90), ("fleet-size", 48), ("auv-fraction", 30), ("auv-burst-length", 50),
                                         ("fleet-map-thesis", 240), ("fleet-map-generated", 60),
                                         ("fleet-margin-na", 150), ("fleet-margin-coupling", 80)])
 def test_example_specs_are_valid(name: str, size: int) -> None:
