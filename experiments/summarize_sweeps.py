@@ -98,12 +98,60 @@ def summarize(sweep_dir: Path) -> None:
                                 f"{max(ratios):.5f}"])
 
 
+def plot_auv(sweep_dir: Path, out: Path) -> None:
+    """pos RMSE (log scale) per method against the measured attacked fraction and the burst
+    length, median over seeds with a min-max band: the sweep's own figure plots against the
+    raw rule keys, in linear scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in csv.DictReader((sweep_dir / "sweep.csv").open()) if not r["error"]]
+    burst = "attack.rules[1].min_duration"  # a swept key only in the burst-length sweep
+    by_burst = burst in rows[0]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts: dict[str, list[tuple[float, float]]] = defaultdict(list)
+        for r in rows:
+            if r["method"] == method:
+                x = float(r["attacked_steps"]) / float(r["steps"])
+                pts[r[burst] if by_burst else r["attack.rules[1].rate"]].append((x, float(r["pos_rmse_m"])))
+        xs, med, lo, hi = [], [], [], []
+        for key, v in pts.items():
+            a = np.array(v)
+            xs.append(float(key) if by_burst else float(np.median(a[:, 0])) * 100)
+            med.append(np.median(a[:, 1]))
+            lo.append(a[:, 1].min())
+            hi.append(a[:, 1].max())
+        order = np.argsort(xs)
+        xs_a, med_a, lo_a, hi_a = (np.asarray(z)[order] for z in (xs, med, lo, hi))
+        ax.plot(xs_a, med_a, "o-", label=method)
+        ax.fill_between(xs_a, lo_a, hi_a, alpha=0.2)
+    ax.set_yscale("log")
+    ax.set_ylabel("position RMSE [m]")
+    if by_burst:
+        ax.axvline(8, color="k", ls=":", lw=1)
+        ax.text(8.1, ax.get_ylim()[1] * 0.5, "N = 8", fontsize=8)
+        ax.set_xlabel("burst length [steps] (about 30 % of the steps attacked)")
+    else:
+        ax.set_xlabel("attacked steps [%] (median over seeds; bursts of 1-7 steps)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, title="proposed = force formulation; proposed-tau = the thesis's tau", title_fontsize=8)
+    ax.set_title(f"{sweep_dir.name}: median and min-max over seeds")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str]) -> int:
     base = Path(argv[1]) if len(argv) > 1 else Path("runs/exp")
     for d in sorted(base.iterdir()):
         if (d / "sweep.csv").is_file():
             summarize(d)
             print(f"summarized {d.name}")
+            if d.name.startswith("auv-"):
+                plot_auv(d, ROOT.parent / "docs" / "experiments" / f"{d.name}_rmse.png")
     return 0
 
 
