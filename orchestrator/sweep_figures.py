@@ -149,6 +149,25 @@ def _positions(spec: SweepSpec, axis: Axis, rows: Sequence[dict[str, Any]]) -> t
     return {k: float(i) for i, k in enumerate(seen)}, list(seen.values()), False
 
 
+def _figure_legend(fig: Any, handles: list[Any], labels: list[str]) -> float:
+    """A legend below the axes, in as many columns as the figure's width holds whole labels
+    (a method's composition can be long); returns the figure fraction it takes at the bottom."""
+    if not handles:
+        return 0.03
+    label_in = 0.075 * max(len(lab) for lab in labels) + 0.6  # at fontsize 9, with the handle
+    ncol = max(1, min(4, len(labels), int(fig.get_figwidth() // label_in)))
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, frameon=False, fontsize=9)
+    rows = -(-len(labels) // ncol)
+    return min(0.45, (0.22 * rows + 0.15) / fig.get_figheight())
+
+
+def _log_if_wide(ax: Any, values: list[float]) -> None:
+    """A log y axis when positive values span more than two decades (tracking errors under DoS do)."""
+    pos = [v for v in values if v > 0]
+    if pos and len(pos) == len(values) and max(pos) / min(pos) > 100:
+        ax.set_yscale("log")
+
+
 def _versus(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, axis_i: int, out: Path) -> str:
     plt = _plt()
     axis = spec.axes[axis_i]
@@ -163,6 +182,7 @@ def _versus(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, axis_i
     nrows = math.ceil(len(panels) / cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 3.8 * nrows), squeeze=False, sharey=True)
     legend = _method_legend(spec)
+    plotted: list[float] = []
     for pi, panel in enumerate(panels):
         ax = axes[pi // cols][pi % cols]
         for mi, (label, _) in enumerate(spec.methods):
@@ -178,6 +198,7 @@ def _versus(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, axis_i
             xs = sorted(groups, key=lambda k: pos[k])
             med, lo, hi = zip(*(_band(groups[k], spec.band) for k in xs))
             xv = [pos[k] for k in xs]
+            plotted += [*lo, *hi]
             colour = f"C{mi % 10}"
             if spec.mode == "sample":
                 ax.errorbar(xv, med, yerr=[np.subtract(med, lo), np.subtract(hi, med)], fmt="o", ms=3, color=colour,
@@ -195,13 +216,13 @@ def _versus(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, axis_i
         ax.grid(alpha=0.3)
     for pi in range(len(panels), nrows * cols):
         axes[pi // cols][pi % cols].axis("off")
+    _log_if_wide(axes[0][0], plotted)  # the y axis is shared
     handles, labels = axes[0][0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), frameon=False, fontsize=9)
+    bottom = _figure_legend(fig, handles, labels)
     spread = "seeds" if panels != [None] or not others else "seeds and the other swept keys"
     fig.suptitle(f"{spec.name}: {metric} vs {axis.label}\nline: median, band: {_band_text(spec.band)} over {spread} "
                  f"({len(spec.seeds)} seed(s))", fontsize=10)
-    fig.tight_layout(rect=(0, 0.08, 1, 0.92))
+    fig.tight_layout(rect=(0, bottom, 1, 0.92))
     name = f"{slug(metric)}_vs_{slug(axis.label)}.png"
     fig.savefig(out / name, dpi=110)
     plt.close(fig)
@@ -250,10 +271,10 @@ def _outcome(spec: SweepSpec, rows: Sequence[dict[str, Any]], axis: Axis, out: P
             ax.set_xticks(range(len(ticks)), [_show(t) for t in ticks], rotation=30, fontsize=8)
     axes[0][0].set_ylabel("fraction of runs")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), frameon=False, fontsize=9)
+    bottom = _figure_legend(fig, handles, labels)
     note = "" if terminal else "; the system reports no terminal-set membership"
     fig.suptitle(f"{spec.name}: outcome vs {axis.label} (over seeds and the other swept keys{note})", fontsize=10)
-    fig.tight_layout(rect=(0, 0.1, 1, 0.93))
+    fig.tight_layout(rect=(0, bottom, 1, 0.93))
     name = f"outcome_vs_{slug(axis.label)}.png"
     fig.savefig(out / name, dpi=110)
     plt.close(fig)
