@@ -291,6 +291,31 @@ band = "p10-p90"
         assert (out / n).stat().st_size > 10_000, n
 
 
+def test_sample_sweep_and_a_sweep_without_keys_draw_their_figures(tmp_path: Path) -> None:
+    sample = _write(tmp_path, """
+[sweep]
+base = "fleet-thesis"
+methods = ["proposed", "standard"]
+[set]
+"scenario.steps" = 3
+[sample]
+size = 3
+seed = 5
+[sample.keys]
+"fleet.coupling_weight" = { uniform = [0.0, 0.05] }
+""", "sample.toml")
+    assert main(["sweep", str(sample), "--out", str(tmp_path / "s"), "--workers", "0", "--quiet"]) == 0
+    rows = _table(tmp_path / "s")
+    assert len(rows) == 6 and len({r["fleet.coupling_weight"] for r in rows}) == 3
+    assert (tmp_path / "s" / "ds_mean_m_vs_fleet.coupling_weight.png").stat().st_size > 10_000
+    plain = _write(tmp_path, '[sweep]\nbase = "fleet-thesis"\nmethods = ["proposed", "standard"]\nseeds = 2\n'
+                             '[set]\n"scenario.steps" = 3\n', "plain.toml")
+    assert main(["sweep", str(plain), "--out", str(tmp_path / "p"), "--workers", "0", "--quiet"]) == 0
+    assert json.loads((tmp_path / "p" / "sweep.json").read_text())["figures"] == ["ds_mean_m_by_method.png",
+                                                                                  "outcome_by_method.png"]
+    assert all((tmp_path / "p" / n).stat().st_size > 5_000 for n in ("ds_mean_m_by_method.png", "outcome_by_method.png"))
+
+
 # --------------------------------------------------------------------------- Dask
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> tuple[Path, Path]:
