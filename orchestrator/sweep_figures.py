@@ -199,7 +199,8 @@ def _versus(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, axis_i
     if handles:
         fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), frameon=False, fontsize=9)
     spread = "seeds" if panels != [None] or not others else "seeds and the other swept keys"
-    fig.suptitle(f"{spec.name}: {metric} vs {axis.label}\nline: median, band: {_band_text(spec.band)} over {spread} "
+    shape = "point: median, bar" if spec.mode == "sample" else "line: median, band"
+    fig.suptitle(f"{spec.name}: {metric} vs {axis.label}\n{shape}: {_band_text(spec.band)} over {spread} "
                  f"({len(spec.seeds)} seed(s))", fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 0.92))
     name = f"{slug(metric)}_vs_{slug(axis.label)}.png"
