@@ -1,7 +1,8 @@
 """Deception sweep (docs/deception.md): fdi / replay / delay on auv/ca, auv/sc and a fleet link.
 
-Every run goes through the in-process harness (the same nodes on a memory bus). One JSON
-line per run on stdout: the case, the method, detection on/off and the metrics that matter.
+Every run goes through the in-process harness (the same nodes on a memory bus), without
+packet MACs, as the tables of docs/deception.md. One JSON line per run on stdout: the case,
+the method, detection on/off and the metrics that matter.
 
     .venv/bin/python experiments/deception_sweep.py [auv|fleet|all|link] > sweep.jsonl
 
@@ -25,19 +26,21 @@ from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.scenario import scenario_from_dict
 
 AUV_WHEN = {"kind": "intervals", "intervals": [[100, 20], [300, 20], [450, 20]]}
-FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]]}  # before the fleet reaches dual mode
+FLEET_WHEN = {"kind": "intervals", "intervals": [[1, 8], [12, 6]],  # before the fleet reaches dual mode
+              "max_duration": 8}  # the declared bound N_a is sized from
 
 
 def run(name: str, rules: list[dict[str, Any]], detection: bool, method: str = "proposed",
         steps: int | None = None, insecure: bool | None = None) -> dict[str, Any]:
     d = copy.deepcopy(load_scenario(name).data)
-    if insecure is not None:
-        d["security"]["insecure"] = insecure
     d["scenario"]["method"] = method
     if steps is not None:
         d["scenario"]["steps"] = steps
     d["attack"]["rules"] = rules
     d["detection"]["residual"] = detection
+    # Default: the rewritten packets reach the controllers (a compromised sender, the residual
+    # test's case); insecure=False: the MAC path (the link tables).
+    d["security"]["insecure"] = True if insecure is None else insecure
     scn = scenario_from_dict(d)
     t0 = time.monotonic()
     sink = run_in_process(scn)
@@ -126,7 +129,7 @@ LINK_KINDS = {
 def link() -> None:
     """The MAC path over 600 steps: authenticated runs (the default), detection off."""
     cases = [("auv-nominal", "auv/sc", AUV_WHEN), ("auv-nominal", "auv/ca", AUV_WHEN),
-             ("fleet-thesis", "veh/3->1", {"kind": "bernoulli", "p": 0.1})]
+             ("fleet-thesis", "veh/3->1", {"kind": "bernoulli", "p": 0.1, "max_duration": 10})]
     for name in ("auv-nominal", "fleet-thesis"):
         for method in ("proposed", "standard"):
             emit("clean", run(name, [], False, method=method, steps=600, insecure=False), detection=False)
