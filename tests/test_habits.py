@@ -40,6 +40,7 @@ PUBLIC_MODULES = (
     "rrmpc.agents.node",
     "rrmpc.orchestrator.system",
     "rrmpc.orchestrator.conductor",
+    "rrmpc.orchestrator.realtime",
     "rrmpc.orchestrator.harness",
 )
 
