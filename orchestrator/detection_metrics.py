@@ -50,6 +50,7 @@ class DetectionLog:
 
 #: What a data edge's receivers made of the packet stamped k its sender sent (`LinkLog`).
 LINK_OUTCOMES = ("accepted", "rejected", "lost")
+ACCEPTED, REJECTED, LOST = range(len(LINK_OUTCOMES))  # their codes in `LinkLog.outcome`
 
 
 class LinkLog:
@@ -111,14 +112,13 @@ def link_detection(plan: Any, links: LinkLog, n: int) -> dict[str, Any]:
             on = kinds[kind][:n] & sent
             if not on.any():
                 continue
-            rejected = int((on & (got == 1)).sum())
-            lost = int((on & (got == 2)).sum())
+            rejected = int((on & (got == REJECTED)).sum())
+            lost = int((on & (got == LOST)).sum())
             entry[kind] = {"attacked_steps": int(on.sum()), "detected": rejected + lost, "rejected": rejected,
                            "lost": lost, "recall": _ratio(rejected + lost, int(on.sum()))}
-        clean = sent & ~plan.attacked(edge)[:n]
-        false_alarms = int((clean & (got != 0)).sum())
-        entry.update({"clean_steps": int(clean.sum()), "false_alarms": false_alarms,
-                      "false_alarm_rate": _ratio(false_alarms, int(clean.sum()))})
+        clean, false_alarms = _clean_steps(plan, edge, got)
+        entry.update({"clean_steps": clean, "false_alarms": false_alarms,
+                      "false_alarm_rate": _ratio(false_alarms, clean)})
         out[edge] = entry
     return out
 
@@ -142,11 +142,13 @@ def link_false_alarms(plan: Any, links: LinkLog, n: int) -> int:
     int
         The count over every edge.
     """
-    total = 0
-    for edge, got in links.outcome.items():
-        clean = (got[:n] >= 0) & ~plan.attacked(edge)[:n]
-        total += int((clean & (got[:n] != 0)).sum())
-    return total
+    return sum(_clean_steps(plan, edge, got[:n])[1] for edge, got in links.outcome.items())
+
+
+def _clean_steps(plan: Any, edge: str, got: np.ndarray) -> tuple[int, int]:
+    """(steps sent with no attack on `edge`, those of them not accepted) over the outcomes `got`."""
+    clean = (got >= 0) & ~plan.attacked(edge)[: got.size]
+    return int(clean.sum()), int((clean & (got != ACCEPTED)).sum())
 
 
 def _ratio(a: int, b: int) -> float | None:
