@@ -12,6 +12,7 @@ import numpy as np
 
 from rrmpc.agents.auv_controller import AuvController, ControlOutput
 from rrmpc.agents.auv_mpc import AuvMpcConfig
+from rrmpc.agents.solvers import SolverSettings
 from rrmpc.models.auv import AuvParams
 from rrmpc.models.reference import CircleReference, Reference, SineReference
 from rrmpc.scenario import (
@@ -21,6 +22,7 @@ from rrmpc.scenario import (
     FleetConfig,
     ReferenceConfig,
     Scenario,
+    SolverConfig,
     as_scenario,
 )
 from rrmpc.wire.messages import AuvControlRecord, VehicleControlRecord
@@ -37,7 +39,15 @@ def reference_from_config(ref: ReferenceConfig) -> Reference:
     return SineReference(ref.speed_mps, ref.amplitude_m, ref.time_constant_s)
 
 
-def auv_mpc_config(auv: AuvConfig, composition: Composition) -> AuvMpcConfig:
+def solver_settings(solver: SolverConfig | None) -> SolverSettings:
+    """The controllers' `SolverSettings` of a ``[solver]`` table (None: IPOPT, the reference)."""
+    if solver is None:
+        return SolverSettings()
+    return SolverSettings(path=solver.path, scale=solver.scale, qpsol=solver.qpsol,  # type: ignore[arg-type]
+                          sqp_max_iter=solver.sqp_max_iter)
+
+
+def auv_mpc_config(auv: AuvConfig, composition: Composition, solver: SolverConfig | None = None) -> AuvMpcConfig:
     """The NLP of a point of the AUV's design space (`rrmpc.scenario.AUV_SPACE`).
 
     Parameters
@@ -47,6 +57,8 @@ def auv_mpc_config(auv: AuvConfig, composition: Composition) -> AuvMpcConfig:
     composition : Composition
         ``formulation`` (force | tau) is the error model's input; ``constraint`` robust
         keeps the robustness constraints (2.18c)/(2.18d), untightened sets zeta = 0, xi = 1.
+    solver : SolverConfig or None
+        The ``[solver]`` table (None: IPOPT).
 
     Returns
     -------
@@ -66,24 +78,25 @@ def auv_mpc_config(auv: AuvConfig, composition: Composition) -> AuvMpcConfig:
         terminal_shrink_xi=mpc.xi,
         state_shrink_zeta=mpc.zeta,
         error_bound_m_rad=mpc.c_e,
+        solver=solver_settings(solver),
     )
 
 
 def auv_mpc_config_from_scenario(scn: Scenario | dict[str, Any]) -> AuvMpcConfig:
     """`auv_mpc_config` of an AUV scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return auv_mpc_config(scn.auv_config, scn.composition)
+    return auv_mpc_config(scn.auv_config, scn.composition, scn.solver)
 
 
-def auv_controller(auv: AuvConfig, composition: Composition) -> AuvController:
+def auv_controller(auv: AuvConfig, composition: Composition, solver: SolverConfig | None = None) -> AuvController:
     """The AUV controller of chapter 2 for `composition` (see `auv_mpc_config`)."""
-    return AuvController(auv_mpc_config(auv, composition), AuvParams(), reference_from_config(auv.reference))
+    return AuvController(auv_mpc_config(auv, composition, solver), AuvParams(), reference_from_config(auv.reference))
 
 
 def auv_controller_from_scenario(scn: Scenario | dict[str, Any]) -> AuvController:
     """`auv_controller` of an AUV scenario (or its resolved tree)."""
     scn = as_scenario(scn)
-    return auv_controller(scn.auv_config, scn.composition)
+    return auv_controller(scn.auv_config, scn.composition, scn.solver)
 
 
 def control_record(out: ControlOutput) -> AuvControlRecord:
@@ -158,7 +171,7 @@ def vehicle_design(fleet: FleetConfig, agent_id: int) -> VehicleDesign:
 
 
 def vehicle_controller(fleet: FleetConfig, agent_id: int, composition: Composition, n_a: int,
-                       design: VehicleDesign | None = None) -> VehicleController:
+                       design: VehicleDesign | None = None, solver: SolverConfig | None = None) -> VehicleController:
     """Agent i's controller for a point of the fleet's design space (`rrmpc.scenario.FLEET_SPACE`).
 
     Parameters
@@ -173,6 +186,8 @@ def vehicle_controller(fleet: FleetConfig, agent_id: int, composition: Compositi
         N_a of (3.9) (used by lengthened sequences only).
     design : VehicleDesign or None
         Agent i's terminal ingredients (computed when None).
+    solver : SolverConfig or None
+        The ``[solver]`` table (None: IPOPT).
 
     Returns
     -------
@@ -190,7 +205,7 @@ def vehicle_controller(fleet: FleetConfig, agent_id: int, composition: Compositi
     config = config_for_composition(
         composition.as_dict(), n_a, fleet.coupling_weight, method=composition.preset,
         horizon_steps=fleet.horizon_steps, q_diag=fleet.q_diag, r=fleet.r,
-        zeta=fleet.zeta, xi=fleet.xi,
+        zeta=fleet.zeta, xi=fleet.xi, solver=solver_settings(solver),
     )
     return VehicleController(agent_id, params, design, config, list(veh.neighbors))
 
@@ -199,7 +214,7 @@ def vehicle_controller_from_scenario(scn: Scenario | dict[str, Any], agent_id: i
                                      design: VehicleDesign | None = None) -> VehicleController:
     """`vehicle_controller` of a fleet scenario (or its resolved tree): its composition and N_a."""
     scn = as_scenario(scn)
-    return vehicle_controller(scn.fleet_config, agent_id, scn.composition, fleet_n_a(scn), design)
+    return vehicle_controller(scn.fleet_config, agent_id, scn.composition, fleet_n_a(scn), design, scn.solver)
 
 
 def vehicle_control_record(out: VehicleOutput) -> VehicleControlRecord:

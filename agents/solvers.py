@@ -327,6 +327,8 @@ def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: Solve
         raise RuntimeError(f"solver path 'ipopt-compiled' needs a C compiler: {settings.compiler!r} not found on PATH")
     directory.mkdir(parents=True, exist_ok=True)
     solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    # Said before the work: the AUV's NLPs take about a minute each on a small machine.
+    log.warning("compiling the NLP %r to C once (cached in %s; later runs load it)", name, directory)
     with tempfile.TemporaryDirectory(prefix="rrmpc-cg-") as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {})
         cg.add(solver.oracle())

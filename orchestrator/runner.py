@@ -345,6 +345,7 @@ class Orchestrator:
             "scenario": self.scn.name,
             "system": self.scn.system,
             "method": self.scn.composition.to_json(),
+            "solver": self.scn.solver.to_json(),
             "seed": self.scn.seed,
             "steps": self.scn.steps,
             "clock": self.scn.clock,

@@ -29,7 +29,15 @@ from rrmpc.scenario.auv import (
     ReferenceConfig,
     SineReferenceConfig,
 )
-from rrmpc.scenario.common import CLOCKS, DetectionConfig, RealtimeConfig, RunConfig, SecurityConfig
+from rrmpc.scenario.common import (
+    CLOCKS,
+    SOLVER_PATHS,
+    DetectionConfig,
+    RealtimeConfig,
+    RunConfig,
+    SecurityConfig,
+    SolverConfig,
+)
 from rrmpc.scenario.document import Scenario, as_scenario, scenario_from_dict, scenario_from_path, scenario_from_text
 from rrmpc.scenario.fleet import FLEET_METHODS, FLEET_SPACE, FleetConfig, VehicleConfig, VehicleDisturbance
 from rrmpc.scenario.methods import PRESET, Axis, Composition, MethodSpace
@@ -61,6 +69,8 @@ __all__ = [
     "RealtimeConfig",
     "SecurityConfig",
     "DetectionConfig",
+    "SolverConfig",
+    "SOLVER_PATHS",
     "AuvConfig",
     "AuvMpcSettings",
     "AuvDisturbance",

@@ -1,4 +1,5 @@
-"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]``, ``[security]`` and ``[detection]``."""
+"""The sections every scenario has: ``[scenario]`` (what to run), ``[realtime]``, ``[security]``,
+``[detection]`` and ``[solver]``."""
 
 from __future__ import annotations
 
@@ -19,6 +20,9 @@ __all__ = [
     "SecurityConfig",
     "DETECTION_SPEC",
     "DetectionConfig",
+    "SOLVER_PATHS",
+    "SOLVER_SPEC",
+    "SolverConfig",
 ]
 
 #: The values of [scenario].clock.
@@ -195,3 +199,61 @@ class DetectionConfig:
     def from_section(cls, d: dict[str, Any]) -> DetectionConfig:
         """From the validated [detection] table."""
         return cls(**d)
+
+
+#: The values of [solver].path (`rrmpc.agents.solvers`).
+SOLVER_PATHS = ("ipopt", "ipopt-compiled", "sqp")
+
+
+def _scale(key: str, v: Any) -> bool | str:
+    """``"auto"`` (the path's default: on for sqp, off for the IPOPT paths) or a boolean."""
+    if v == "auto" or isinstance(v, bool):
+        return v
+    raise ConfigError(f"{key}: expected \"auto\", true or false, got {type(v).__name__} {v!r}")
+
+
+#: The keys of [solver].
+SOLVER_SPEC: Spec = {
+    "path": (choice(*SOLVER_PATHS), "ipopt"),
+    "qpsol": (choice("qrqp", "osqp"), "qrqp"),
+    "scale": (_scale, "auto"),
+    "sqp_max_iter": (integer(1, 1000), 50),
+}
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """The validated ``[solver]`` table: how every controller of the run solves its NLPs.
+
+    The controllers' NLPs and results do not depend on it beyond the tolerances of
+    docs/solvers.md: "ipopt" (default) is the reference, "ipopt-compiled" gives the same
+    iterates from generated C (bit-identical closed loops on the built-in scenarios),
+    "sqp" the same local optimum within the stated tolerances.
+
+    Attributes
+    ----------
+    path : {"ipopt", "ipopt-compiled", "sqp"}
+        The solver path (`rrmpc.agents.solvers.SolverSettings.path`).
+    qpsol : {"qrqp", "osqp"}
+        The sparse QP solver of the "sqp" path.
+    scale : bool or None
+        Solve the NLP in the controllers' declared scaled variables; None ("auto" in the
+        TOML): the path's default, on for "sqp", off for the IPOPT paths.
+    sqp_max_iter : int
+        SQP iterations before the "sqp" path falls back to IPOPT.
+    """
+
+    path: str = "ipopt"
+    qpsol: str = "qrqp"
+    scale: bool | None = None
+    sqp_max_iter: int = 50
+
+    @classmethod
+    def from_section(cls, d: dict[str, Any]) -> SolverConfig:
+        """From the validated [solver] table ("auto" scale is None)."""
+        return cls(**{**d, "scale": None if d["scale"] == "auto" else d["scale"]})
+
+    def to_json(self) -> dict[str, Any]:
+        """The table as recorded in metrics.json (``scale`` "auto" when None)."""
+        return {"path": self.path, "qpsol": self.qpsol, "scale": "auto" if self.scale is None else self.scale,
+                "sqp_max_iter": self.sqp_max_iter}

@@ -27,10 +27,12 @@ from rrmpc.scenario.common import (
     DETECTION_SPEC,
     REALTIME_SPEC,
     SECURITY_SPEC,
+    SOLVER_SPEC,
     DetectionConfig,
     RealtimeConfig,
     RunConfig,
     SecurityConfig,
+    SolverConfig,
     scenario_spec,
 )
 from rrmpc.scenario.fleet import FleetConfig
@@ -122,6 +124,12 @@ class Scenario:
                                                                          "margin": 2.0}))
 
     @property
+    def solver(self) -> SolverConfig:
+        """The typed ``[solver]`` table (how every controller solves its NLPs; IPOPT by default)."""
+        return SolverConfig.from_section(self.data.get("solver", {"path": "ipopt", "qpsol": "qrqp", "scale": "auto",
+                                                                   "sqp_max_iter": 50}))
+
+    @property
     def attack_rules(self) -> list[dict[str, Any]]:
         """The resolved ``[[attack.rules]]`` tables (dicts)."""
         return self.data["attack"]["rules"]
@@ -177,6 +185,7 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         "realtime": (table(REALTIME_SPEC), {}),
         "security": (table(SECURITY_SPEC), {}),
         "detection": (table(DETECTION_SPEC), {}),
+        "solver": (table(SOLVER_SPEC), {}),
     }
 
 

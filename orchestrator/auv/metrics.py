@@ -31,6 +31,7 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
         "system": "auv",
         "scenario": scn.name,
         "method": scn.composition.to_json(),
+        "solver": scn.solver.to_json(),
         "formulation": scn.composition["formulation"],
         "seed": scn.seed,
         "steps": int(len(arrays["source"])),

@@ -1,0 +1,89 @@
+"""The ``[solver]`` scenario section: validated at the edge, applied to every controller, recorded.
+
+The solver paths themselves (tolerances on recorded instances, the compile cache) are tested in
+test_solver_paths.py; here the scenario chooses them and a closed loop runs on them.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from runs import rrmpc
+
+from rrmpc.agents.build import auv_mpc_config_from_scenario, vehicle_controller_from_scenario
+from rrmpc.agents.solvers import SolverSettings
+from rrmpc.orchestrator.harness import run_in_process
+from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.scenario import SolverConfig, scenario_from_dict
+from rrmpc.wire.errors import ConfigError
+
+
+def _with_solver(name: str, steps: int | None = None, **solver: object):
+    d = copy.deepcopy(load_scenario(name).data)
+    d["solver"] = dict(solver)
+    if steps is not None:
+        d["scenario"]["steps"] = steps
+    return scenario_from_dict(d)
+
+
+def test_default_is_ipopt_the_reference() -> None:
+    scn = load_scenario("auv-nominal")
+    assert scn.solver == SolverConfig()
+    assert scn.data["solver"] == {"path": "ipopt", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50}
+    assert auv_mpc_config_from_scenario(scn).solver == SolverSettings()
+
+
+@pytest.mark.parametrize(("solver", "message"), [
+    ({"path": "cvxpy"}, "solver.path: expected one of ipopt, ipopt-compiled, sqp"),
+    ({"qpsol": "gurobi"}, "solver.qpsol: expected one of qrqp, osqp"),
+    ({"scale": 3}, 'solver.scale: expected "auto", true or false, got int 3'),
+    ({"sqp_max_iter": 0}, "solver.sqp_max_iter: 0 is out of range [1, 1000]"),
+    ({"tolerance": 1e-3}, "solver: unknown key 'tolerance'"),
+])
+def test_bad_solver_keys_are_one_line_errors(solver: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        _with_solver("auv-nominal", **solver)
+    assert message in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_the_section_reaches_every_controller_and_survives_the_round_trip() -> None:
+    scn = _with_solver("fleet-thesis", path="sqp", qpsol="osqp", scale=True, sqp_max_iter=20)
+    for i in range(1, 5):
+        s = vehicle_controller_from_scenario(scn, i).mpc.config.solver
+        assert (s.path, s.qpsol, s.scale, s.sqp_max_iter) == ("sqp", "osqp", True, 20)
+    auv = _with_solver("auv-nominal", path="ipopt-compiled", scale=False)
+    assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", scale=False)
+    again = scenario_from_dict(scn.data)
+    assert again.solver == scn.solver and "[solver]" in scn.to_toml()
+
+
+def test_cli_refuses_a_bad_solver_path_in_one_line(tmp_path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text('[scenario]\nsystem = "auv"\n[solver]\npath = "fast"\n')
+    res = rrmpc("run", str(f), "--in-process", "--out", str(tmp_path / "out"))
+    assert res.returncode != 0
+    assert "solver.path" in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
+    """fleet-thesis, 12 steps under its DoS: the compiled path is bit-identical to IPOPT, SQP
+    matches it to the paths' tolerance (docs/solvers.md), and metrics.json names the path."""
+    monkeypatch.setenv("RRMPC_CACHE_DIR", str(tmp_path / "cache"))
+    runs = {}
+    for path in ("ipopt", "ipopt-compiled", "sqp"):
+        sink = run_in_process(_with_solver("fleet-thesis", steps=12, path=path))
+        (tmp_path / path).mkdir()
+        runs[path] = (sink.arrays(), sink.finish(tmp_path / path, 0.0))
+    ref, m_ref = runs["ipopt"]
+    assert m_ref["solver"]["path"] == "ipopt"
+    comp, m_comp = runs["ipopt-compiled"]
+    assert m_comp["solver"]["path"] == "ipopt-compiled"
+    assert np.array_equal(comp["x"], ref["x"]) and np.array_equal(comp["T_applied"], ref["T_applied"])
+    sqp, m_sqp = runs["sqp"]
+    assert m_sqp["solver"] == {"path": "sqp", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50}
+    assert np.max(np.abs(sqp["x"] - ref["x"])) < 1e-5
+    assert m_sqp["ds_mean_m"] == pytest.approx(m_ref["ds_mean_m"], rel=1e-4)
