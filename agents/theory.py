@@ -315,28 +315,53 @@ def violated(conditions: Sequence[Condition]) -> list[Condition]:
     return [c for c in conditions if c.applies and not c.ok]
 
 
-def startup_warnings(scenario_data: Scenario | dict[str, Any], agent: int,
-                     design: VehicleDesign | None = None) -> list[str]:
-    """The lines a vehicle controller logs at start-up: `agent i violates <id>: <detail>`."""
-    designs = {agent: design} if design is not None else None
-    return [f"agent {c.agent} violates {c.id}: {c.detail}"
-            for c in violated(check_conditions(scenario_data, designs, agents=[agent]))]
+def _agent_ranges(agents: Sequence[int]) -> str:
+    """1,2,3,5 -> "1-3, 5"."""
+    runs: list[list[int]] = []
+    for a in sorted(set(agents)):
+        if runs and a == runs[-1][1] + 1:
+            runs[-1][1] = a
+        else:
+            runs.append([a, a])
+    return ", ".join(str(lo) if lo == hi else f"{lo}-{hi}" for lo, hi in runs)
 
 
-def log_startup_warnings(scenario_data: Scenario | dict[str, Any], agent: int, design: VehicleDesign | None = None,
-                         logger: Any = None) -> list[str]:
-    """Log `startup_warnings` at WARNING (never raises: a failed check is itself logged)."""
-    import logging
+def run_findings(scenario_data: Scenario | dict[str, Any], designs: Sequence[VehicleDesign]) -> dict[str, Any]:
+    """The theory checks of a whole run, once: every condition of the scenario's method on
+    every agent, and one summary line naming the failing ones (grouped by condition).
 
-    log = logger or logging.getLogger(f"rrmpc.controller/veh/{agent}")
-    try:
-        lines = startup_warnings(scenario_data, agent, design)
-    except Exception as exc:  # noqa: BLE001 -- the checks must never stop a controller
-        log.warning("agent %d: theory checks failed to run: %s", agent, exc)
-        return []
-    for line in lines:
-        log.warning("%s", line)
-    return lines
+    Parameters
+    ----------
+    scenario_data : Scenario or dict
+        A fleet scenario.
+    designs : sequence of VehicleDesign
+        Every agent's terminal ingredients, in agent order.
+
+    Returns
+    -------
+    dict
+        ``conditions`` (every `Condition` as a dict), ``violated`` (``[{id, source, agents,
+        detail}]``, the detail of the first failing agent), ``checked`` (how many distinct
+        conditions apply) and ``summary`` (one line).
+    """
+    dmap = {i: d for i, d in enumerate(designs, start=1)}
+    conds = check_conditions(scenario_data, dmap)
+    applying = sorted({c.id for c in conds if c.applies})
+    failing: dict[str, list[Condition]] = {}
+    for c in violated(conds):
+        failing.setdefault(c.id, []).append(c)
+    groups: list[dict[str, Any]] = [{"id": cid, "source": cs[0].source, "agents": [c.agent for c in cs],
+                                     "detail": cs[0].detail} for cid, cs in failing.items()]
+    if not groups:
+        summary = f"theory checks: all {len(applying)} conditions of the method hold on every agent (1-{len(designs)})"
+    else:
+        named = "; ".join(
+            f"{cid}{'' if cs[0].source == 'thesis' else f' ({cs[0].source})'} on agent{'s' if len(cs) > 1 else ''} "
+            f"{_agent_ranges([c.agent for c in cs])}" for cid, cs in failing.items())
+        summary = (f"theory checks: {len(groups)} of {len(applying)} conditions fail, so the theorems do not cover "
+                   f"this run (it still runs): {named}")
+    return {"checked": len(applying), "conditions": [c.to_dict() for c in conds], "violated": groups,
+            "summary": summary}
 
 
 # --------------------------------------------------------------------------- the full report
@@ -399,5 +424,5 @@ def design_report(scenario_data: Scenario | dict[str, Any], designs: list[Vehicl
 
 
 __all__ = ["THESIS", "Condition", "bound_B", "bound_c_j", "bound_c_j_fused", "check_conditions", "coupling_bounds",
-           "design_report", "fused_Xi", "log_startup_warnings", "lyapunov_13", "p13_comparison", "startup_warnings",
+           "design_report", "fused_Xi", "lyapunov_13", "p13_comparison", "run_findings",
            "theorem_quantities", "violated"]

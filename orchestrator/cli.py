@@ -228,7 +228,32 @@ def _default_out(scn: Scenario) -> Path:
 def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None = None,
              launch: str = "local", listen: str | None = None, secrets_dir: Path | None = None,
              tls_hosts: Sequence[str] = ()) -> dict[str, Any]:
-    """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run."""
+    """One run into `out`; returns its metrics. Raises SystemExit(1) on a failed run.
+
+    A system's run-level checks (`System.findings`) are printed in one line before the run
+    and written to ``design.json`` beside the recording (also when the run fails)."""
+    findings = system_of(scn).findings(scn)
+    if findings is not None:
+        print(f"rrmpc: {findings['summary']} (details: {out / 'design.json'})", file=sys.stderr)
+    try:
+        _execute_run(scn, out, args, run_id=run_id, launch=launch, listen=listen, secrets_dir=secrets_dir,
+                     tls_hosts=tls_hosts)
+    finally:
+        if findings is not None and out.is_dir():
+            (out / "design.json").write_text(json.dumps(findings, indent=1) + "\n")
+    metrics = json.loads((out / "metrics.json").read_text())
+    if findings is not None:
+        metrics["theory"] = {"checked": findings["checked"], "violated": [v["id"] for v in findings["violated"]]}
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    if not args.no_figures:
+        _figures(scn, {scn.method: out}, out)
+    _summary(scn, metrics, out)
+    return metrics
+
+
+def _execute_run(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str | None,
+                 launch: str, listen: str | None, secrets_dir: Path | None, tls_hosts: Sequence[str]) -> None:
+    """The run itself, in-process or over processes and Zenoh (`_execute`)."""
     from rrmpc.orchestrator.runner import Orchestrator
     from rrmpc.wire.errors import RunError
 
@@ -247,11 +272,6 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
         except RunError as exc:
             print(f"rrmpc: error: run failed: {exc} (recording so far in {out})", file=sys.stderr)
             raise SystemExit(1) from None
-    if not args.no_figures:
-        _figures(scn, {scn.method: out}, out)
-    metrics = json.loads((out / "metrics.json").read_text())
-    _summary(scn, metrics, out)
-    return metrics
 
 
 def _figures(scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
@@ -314,7 +334,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from rrmpc.orchestrator.generate import fleet_scenario
+    from rrmpc.orchestrator.generate import fleet_scenario, generated_toml
 
     if (args.alpha is None) != (args.gamma is None):
         raise CliError("--alpha and --gamma go together")
@@ -326,9 +346,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
                              seed=args.seed, edge_probability=args.edge_probability, attack=attack)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    args.out.write_text(scn.to_toml())
+    args.out.write_text(generated_toml(scn))
+    attacks = ("no attack rule (--alpha A --gamma G adds frequency-duration DoS on every link)" if attack is None
+               else f"frequency-duration DoS on every link (alpha {args.alpha}, gamma {args.gamma})")
     print(f"wrote {args.out}: {args.agents} vehicles, {args.topology} graph "
-          f"{[v['neighbors'] for v in scn.data['fleet']['vehicles']]}")
+          f"{[v['neighbors'] for v in scn.data['fleet']['vehicles']]}, {attacks}")
     return 0
 
 

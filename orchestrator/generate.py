@@ -1,7 +1,8 @@
 """Scenario generators for fleets of any size: `rrmpc generate fleet ...`.
 
 Writes a complete scenario file (every key resolved, the graph listed explicitly) so the
-generated file is what gets reviewed, versioned and run. Vehicles cycle through Table 3.1
+generated file is what gets reviewed, versioned and run; keys that the written file cannot
+use are left out (`generated_toml`). Vehicles cycle through Table 3.1
 (with the torque limits of section 3.5.1); initial states and disturbance phases are drawn
 from a seeded generator inside the state constraint.
 """
@@ -13,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.scenario import TOPOLOGIES, Scenario, generate_topology, scenario_from_dict
+from rrmpc.scenario import TOPOLOGIES, Scenario, dump_toml, generate_topology, scenario_from_dict, scenario_from_text
 
 TABLE_3_1 = (  # mass_kg, drag_coeff, tire_radius_m, torque_limit_nm
     (1000.0, 0.99, 0.30, 1300.0),
@@ -63,3 +64,18 @@ def fleet_scenario(
         "attack": {"rules": rules},
     }
     return scenario_from_dict(raw, source="generated scenario")
+
+
+def generated_toml(scn: Scenario) -> str:
+    """The resolved scenario as TOML, without the keys it cannot use: the graph is listed
+    explicitly, so ``topology_seed`` and ``random_edge_probability`` (read only by
+    ``topology = "random"``) go, and so does an ``[attack]`` table without rules."""
+    data = {k: dict(v) if isinstance(v, dict) else v for k, v in scn.data.items()}
+    if data["fleet"].get("topology") == "explicit":
+        data["fleet"].pop("topology_seed", None)
+        data["fleet"].pop("random_edge_probability", None)
+    if not data.get("attack", {}).get("rules"):
+        data.pop("attack", None)
+    text = dump_toml(data)
+    scenario_from_text(text, "generated scenario")  # what is written must load back to the same run
+    return text

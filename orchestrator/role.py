@@ -206,7 +206,6 @@ def main(args: argparse.Namespace) -> None:
         roles = system.layout(scn).roles
         if args.role not in roles:
             raise ValueError(f"role {args.role} is not part of this '{scn.system}' run (roles: {', '.join(roles)})")
-        system.startup_checks(args.role, scn, logging.getLogger(f"rrmpc.{args.role}"))
         rt.steps = scn.steps
         rt.use_qos(run_qos(rt.keys, scn.clock))
         system.build_node(args.role, rt, scn)

@@ -18,7 +18,6 @@ process inherits from the orchestrator, so all of a run's processes see the same
 from __future__ import annotations
 
 import importlib
-import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -115,8 +114,10 @@ class System(Protocol):
     def build_node(self, role: str, rt: RoleRuntime, scn: Scenario) -> Node:
         """The node of ``role`` for ``scn``, wired to ``rt`` (any bus)."""
 
-    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
-        """Findings a role process reports once at start (e.g. theorem conditions)."""
+    def findings(self, scn: Scenario) -> dict[str, Any] | None:
+        """What the orchestrator checks once per run before it starts (e.g. the theorems'
+        conditions): a dict with a one-line ``summary``, written to the run's ``design.json``;
+        None when the system has no such checks."""
 
     def sink(self, scn: Scenario) -> Sink:
         """A fresh recording of a run of ``scn``."""

@@ -8,7 +8,6 @@ Reference numbers for fleet-thesis (eps = 0.70, docs/theory.md): K = [0.8021, 1.
 from __future__ import annotations
 
 import copy
-import logging
 
 import numpy as np
 import pytest
@@ -19,8 +18,7 @@ from rrmpc.agents.theory import (
     THESIS,
     bound_c_j,
     check_conditions,
-    log_startup_warnings,
-    startup_warnings,
+    run_findings,
     theorem_quantities,
     violated,
 )
@@ -103,28 +101,28 @@ def test_theorem_quantities_reference_numbers(thesis) -> None:
     assert cj[0] == pytest.approx(68.1566, abs=1e-3)
 
 
-def test_violating_3_21a_is_named_and_warned(thesis, caplog) -> None:
+def test_violating_3_21a_is_named_once_per_run(thesis) -> None:
     scn, _, _ = thesis
     data = _with_fleet(scn, xi=0.3)
     conds = check_conditions(data, agents=[2], initial_feasibility=False)
     bad = {c.id for c in violated(conds)}
     assert "thm1.xi_interval (3.21a)" in bad
-    # the function the vehicle controller calls at start-up (agents.node.run_vehicle)
-    with caplog.at_level(logging.WARNING, logger="rrmpc.controller/veh/2"):
-        lines = log_startup_warnings(data, 2, logger=logging.getLogger("rrmpc.controller/veh/2"))
-    assert any(line.startswith("agent 2 violates thm1.xi_interval (3.21a): xi = 0.3") for line in lines)
-    recs = [r for r in caplog.records if r.levelno == logging.WARNING]
-    assert any("agent 2 violates thm1.xi_interval (3.21a)" in r.getMessage() for r in recs)
-    assert len(recs) == len(lines)
+    # what the orchestrator prints once per run and writes to the run's design.json
+    f = run_findings(data, fleet_designs(data))
+    group = next(g for g in f["violated"] if g["id"] == "thm1.xi_interval (3.21a)")
+    assert group["agents"] == [1, 2, 3, 4] and group["detail"].startswith("xi = 0.3")
+    assert "thm1.xi_interval (3.21a) on agents 1-4" in f["summary"] and "\n" not in f["summary"]
+    assert f["summary"].startswith(f"theory checks: {len(f['violated'])} of {f['checked']} conditions fail")
 
 
-def test_startup_warnings_of_a_covered_scenario_are_empty(thesis) -> None:
+def test_findings_of_a_covered_scenario(thesis) -> None:
     """A small coupling (below the (3.24) bound, and with the derived (3.27) one failing
     only because eps is small) and eps = auto: only the derived (3.27) form can remain."""
     scn, _, _ = thesis
     data = _with_fleet(scn, coupling_weight=0.005, epsilon="auto")
-    lines = startup_warnings(data, 1)
-    assert not any("(3.24)" in line or "3.21" in line for line in lines), lines
+    f = run_findings(data, fleet_designs(data))
+    ids = {g["id"] for g in f["violated"]}
+    assert not any("(3.24)" in i or "3.21" in i for i in ids), ids
 
 
 def test_fused_method_applies_remark7(thesis) -> None:

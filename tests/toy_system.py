@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -176,8 +175,8 @@ class ToySystem:
             return AttackerNode(rt, AttackerCore(attack_plan_from_scenario(scn)))
         return ToyController(rt, scn.config)
 
-    def startup_checks(self, role: str, scn: Any, log: logging.Logger) -> None:
-        log.info("toy system, role %s", role)
+    def findings(self, scn: Any) -> None:
+        return None
 
     def sink(self, scn: Any) -> ToySink:
         return ToySink(scn)

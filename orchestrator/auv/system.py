@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 from rrmpc.agents.build import auv_controller_from_scenario
@@ -49,8 +48,8 @@ class AuvSystem:
                                      send_margin_s=scn.realtime.send_margin_s)
         raise ValueError(f"unknown role {role!r} of an AUV run")
 
-    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
-        """The AUV has no start-up findings of its own."""
+    def findings(self, scn: Scenario) -> None:
+        """The AUV has no run-level checks of its own (its design is the thesis's, section 2.4)."""
 
     def sink(self, scn: Scenario) -> AuvSink:
         return AuvSink(scn)

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
+from rrmpc.agents.build import fleet_designs, vehicle_controller_from_scenario, vehicle_design_of
 from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
-from rrmpc.agents.theory import log_startup_warnings
+from rrmpc.agents.theory import run_findings
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
 from rrmpc.orchestrator.fleet.recording import FleetSink
@@ -84,11 +84,10 @@ class FleetSystem:
                                      deadline_fraction=scn.realtime.deadline_fraction,
                                      send_margin_s=scn.realtime.send_margin_s)
 
-    def startup_checks(self, role: str, scn: Scenario, log: logging.Logger) -> None:
-        """Every vehicle controller logs the theorem conditions its design fails (agents.theory)."""
-        if role not in (ROLE_PLANT, ROLE_ATTACKER):
-            i = self._agent(role, scn)
-            log_startup_warnings(scn, i, vehicle_design_of(scn, i), log)
+    def findings(self, scn: Scenario) -> dict[str, Any]:
+        """The conditions of Assumptions 6/8 and Theorems 1/2 on every vehicle, once per run
+        (`rrmpc.agents.theory.run_findings`): one summary line and the run's ``design.json``."""
+        return run_findings(scn, fleet_designs(scn.fleet_config))
 
     def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)
