@@ -90,6 +90,14 @@ class SolverSettings:
         Absolute and relative tolerance given to OSQP (unused by qrqp).
     fallback_to_ipopt : bool
         On an SQP failure, solve the same problem with IPOPT from the same warm start.
+    rti_iterations : int
+        Real-time mode of the "sqp" path (0: off, the exact solve). At most this many SQP
+        iterations from the caller's warm start (the shifted previous solution); an iterate
+        that is not converged is still accepted when it satisfies every constraint and bound
+        to ``rti_tol_pr`` (``solver_path = "sqp-rti"``), else the IPOPT fallback solves the
+        same problem from the same warm start.
+    rti_tol_pr : float
+        Largest constraint or bound violation (scaled NLP) of an accepted real-time iterate.
     compiler : str
         C compiler of the "ipopt-compiled" path (looked up on PATH).
     compiler_flags : tuple of str
@@ -104,6 +112,8 @@ class SolverSettings:
     sqp_tol_du: float = 1.0e-8
     qp_tol: float = 1.0e-8
     fallback_to_ipopt: bool = True
+    rti_iterations: int = 0
+    rti_tol_pr: float = 1.0e-6
     compiler: str = "gcc"
     compiler_flags: tuple[str, ...] = ("-O1",)
 
@@ -114,6 +124,10 @@ class SolverSettings:
             raise ValueError(f"qpsol must be one of {', '.join(QP_SOLVERS)}, got {self.qpsol!r}")
         if self.sqp_max_iter < 1 or self.sqp_tol_pr <= 0 or self.sqp_tol_du <= 0 or self.qp_tol <= 0:
             raise ValueError("sqp_max_iter and the tolerances must be positive")
+        if self.rti_iterations < 0 or self.rti_tol_pr <= 0:
+            raise ValueError("rti_iterations must be >= 0 and rti_tol_pr positive")
+        if self.rti_iterations and self.path != "sqp":
+            raise ValueError(f"the real-time mode (rti_iterations > 0) needs the sqp path, not {self.path!r}")
         object.__setattr__(self, "compiler_flags", tuple(self.compiler_flags))
 
     @property
@@ -165,7 +179,7 @@ def sqp_options(settings: SolverSettings) -> dict[str, Any]:
     return {
         "qpsol": settings.qpsol,
         "qpsol_options": qp_opts,
-        "max_iter": int(settings.sqp_max_iter),
+        "max_iter": int(settings.rti_iterations or settings.sqp_max_iter),
         "tol_pr": float(settings.sqp_tol_pr),
         "tol_du": float(settings.sqp_tol_du),
         "print_header": False,
@@ -231,12 +245,17 @@ class NlpSolver:
             st["fallback"] = False
             self._stats = st
             return sol
-        sol = self._main(**self._scale_in(args))
+        scaled_args = self._scale_in(args)
+        sol = self._main(**scaled_args)
         st = dict(self._main.stats())
         out = self._scale_out(sol)
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
         st["solver_path"] = self.settings.path
         st["fallback"] = False
+        if not ok and self.settings.rti_iterations and self._feasible(sol, scaled_args):
+            ok = True  # a real-time iterate: not converged, but within every constraint
+            st.update(success=True, solver_path="sqp-rti", rti_status=str(st.get("return_status", "unknown")),
+                      return_status="Solved_To_Acceptable_Level")
         if not ok and self._fallback is not None:
             self.fallbacks += 1
             first_status, first_iters = str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
@@ -251,6 +270,21 @@ class NlpSolver:
 
     def stats(self) -> dict[str, Any]:
         return self._stats
+
+    def _feasible(self, sol: dict[str, Any], scaled_args: dict[str, Any]) -> bool:
+        """Whether the scaled iterate `sol` violates no constraint or bound by more than rti_tol_pr."""
+        x = np.asarray(sol["x"], float).reshape(-1)
+        g = np.asarray(sol["g"], float).reshape(-1)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(g))):
+            return False
+        inf = np.inf
+        viol = 0.0
+        for v, lo_key, hi_key, n in ((x, "lbx", "ubx", self.n_x), (g, "lbg", "ubg", self.n_g)):
+            lo = np.broadcast_to(scaled_args.get(lo_key, -inf), (n,))
+            hi = np.broadcast_to(scaled_args.get(hi_key, inf), (n,))
+            if n:
+                viol = max(viol, float(np.max(np.maximum(lo - v, 0.0))), float(np.max(np.maximum(v - hi, 0.0))))
+        return viol <= self.settings.rti_tol_pr
 
     # ------------------------------------------------------------------ scaling maps
     def _scale_in(self, args: dict[str, Any]) -> dict[str, Any]:

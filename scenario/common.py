@@ -218,6 +218,8 @@ SOLVER_SPEC: Spec = {
     "qpsol": (choice("qrqp", "osqp"), "qrqp"),
     "scale": (_scale, "auto"),
     "sqp_max_iter": (integer(1, 1000), 50),
+    "rti_iterations": (integer(0, 100), 0),
+    "rti_tol_pr": (number(0.0, open_lo=True), 1e-6),
 }
 
 
@@ -241,12 +243,20 @@ class SolverConfig:
         TOML): the path's default, on for "sqp", off for the IPOPT paths.
     sqp_max_iter : int
         SQP iterations before the "sqp" path falls back to IPOPT.
+    rti_iterations : int
+        The real-time mode of the "sqp" path: 0 (default) solves to convergence; K > 0
+        accepts the K-th SQP iterate from the shifted warm start when it satisfies every
+        constraint to ``rti_tol_pr``, else falls back to IPOPT (docs/solvers.md).
+    rti_tol_pr : float
+        Largest constraint violation (scaled NLP) of an accepted real-time iterate.
     """
 
     path: str = "ipopt"
     qpsol: str = "qrqp"
     scale: bool | None = None
     sqp_max_iter: int = 50
+    rti_iterations: int = 0
+    rti_tol_pr: float = 1e-6
 
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> SolverConfig:
@@ -256,4 +266,5 @@ class SolverConfig:
     def to_json(self) -> dict[str, Any]:
         """The table as recorded in metrics.json (``scale`` "auto" when None)."""
         return {"path": self.path, "qpsol": self.qpsol, "scale": "auto" if self.scale is None else self.scale,
-                "sqp_max_iter": self.sqp_max_iter}
+                "sqp_max_iter": self.sqp_max_iter, "rti_iterations": self.rti_iterations,
+                "rti_tol_pr": self.rti_tol_pr}

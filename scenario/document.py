@@ -127,7 +127,8 @@ class Scenario:
     def solver(self) -> SolverConfig:
         """The typed ``[solver]`` table (how every controller solves its NLPs; IPOPT by default)."""
         return SolverConfig.from_section(self.data.get("solver", {"path": "ipopt", "qpsol": "qrqp", "scale": "auto",
-                                                                   "sqp_max_iter": 50}))
+                                                                   "sqp_max_iter": 50, "rti_iterations": 0,
+                                                                   "rti_tol_pr": 1e-6}))
 
     @property
     def attack_rules(self) -> list[dict[str, Any]]:
@@ -216,6 +217,9 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>",
         if other.name != system and other.section in raw:
             raise ConfigError(f"[{other.section}] given but scenario.system is '{system}'")
     data = validate_table("", raw, _top_spec(schema, systems))
+    if data["solver"]["rti_iterations"] and data["solver"]["path"] != "sqp":
+        raise ConfigError(f"solver.rti_iterations: the real-time mode needs path = \"sqp\", "
+                          f"got path = \"{data['solver']['path']}\"")
     method = data["scenario"]["method"]
     if method not in schema.methods:
         raise ConfigError(f"scenario.method: expected one of {', '.join(schema.methods)} for system '{system}', "

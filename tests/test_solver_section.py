@@ -31,7 +31,8 @@ def _with_solver(name: str, steps: int | None = None, **solver: object):
 def test_default_is_ipopt_the_reference() -> None:
     scn = load_scenario("auv-nominal")
     assert scn.solver == SolverConfig()
-    assert scn.data["solver"] == {"path": "ipopt", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50}
+    assert scn.data["solver"] == {"path": "ipopt", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
+                                  "rti_iterations": 0, "rti_tol_pr": 1e-6}
     assert auv_mpc_config_from_scenario(scn).solver == SolverSettings()
 
 
@@ -84,6 +85,57 @@ def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
     assert m_comp["solver"]["path"] == "ipopt-compiled"
     assert np.array_equal(comp["x"], ref["x"]) and np.array_equal(comp["T_applied"], ref["T_applied"])
     sqp, m_sqp = runs["sqp"]
-    assert m_sqp["solver"] == {"path": "sqp", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50}
+    assert m_sqp["solver"] == {"path": "sqp", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
+                               "rti_iterations": 0, "rti_tol_pr": 1e-6}
     assert np.max(np.abs(sqp["x"] - ref["x"])) < 1e-5
     assert m_sqp["ds_mean_m"] == pytest.approx(m_ref["ds_mean_m"], rel=1e-4)
+
+
+def _toy(settings: SolverSettings, circle: bool):
+    """min x0^4 + (x1 - 1)^2 s.t. x0 + x1 = 1 (linear: one SQP step is feasible, not converged),
+    or min (x0 - 2)^2 + (x1 - 1)^2 s.t. x0^2 + x1^2 = 1 (a linearised step is not feasible)."""
+    import casadi as ca
+
+    from rrmpc.agents.ipopt import ipopt_options
+    from rrmpc.agents.solvers import build_solver
+
+    x = ca.SX.sym("x", 2)
+    if circle:
+        f, g = (x[0] - 2) ** 2 + (x[1] - 1) ** 2, x[0] ** 2 + x[1] ** 2
+    else:
+        f, g = x[0] ** 4 + (x[1] - 1) ** 2, x[0] + x[1]
+    return build_solver("toy", {"x": x, "p": ca.SX.sym("p", 0), "f": f, "g": g}, ipopt_options(200, 1e-10), settings)
+
+
+def test_real_time_mode_accepts_a_feasible_iterate_and_falls_back_on_an_infeasible_one() -> None:
+    rti = SolverSettings(path="sqp", rti_iterations=1, scale=False)
+    s = _toy(rti, circle=False)
+    sol = s(x0=[1.0, 0.0], lbx=-5, ubx=5, lbg=1, ubg=1)
+    st = s.stats()
+    assert st["solver_path"] == "sqp-rti" and st["success"] and not st["fallback"]
+    x = np.asarray(sol["x"]).ravel()
+    assert abs(x[0] + x[1] - 1) < 1e-12  # feasible after one step, but not yet the optimum:
+    exact = _toy(SolverSettings(path="sqp", scale=False), circle=False)
+    x_exact = np.asarray(exact(x0=[1.0, 0.0], lbx=-5, ubx=5, lbg=1, ubg=1)["x"]).ravel()
+    assert exact.stats()["solver_path"] == "sqp" and not np.allclose(x, x_exact, atol=1e-3)
+    # far from the circle one linearised step cannot satisfy x0^2 + x1^2 = 1: the IPOPT solve of
+    # the same problem from the same start is returned
+    c = _toy(rti, circle=True)
+    sol = c(x0=[3.0, -2.0], lbx=-5, ubx=5, lbg=1, ubg=1)
+    assert c.stats()["solver_path"] == "sqp->ipopt" and c.stats()["fallback"]
+    assert np.allclose(np.asarray(sol["x"]).ravel(), np.array([2.0, 1.0]) / np.sqrt(5.0), atol=1e-7)
+
+
+def test_real_time_mode_needs_the_sqp_path() -> None:
+    with pytest.raises(ConfigError, match='solver.rti_iterations: the real-time mode needs path = "sqp", got path = "ipopt"'):
+        _with_solver("auv-nominal", rti_iterations=1)
+    with pytest.raises(ValueError, match="needs the sqp path"):
+        SolverSettings(path="ipopt-compiled", rti_iterations=2)
+
+
+def test_fleet_closed_loop_in_real_time_mode() -> None:
+    """fleet-thesis, 30 steps: one SQP iteration per solve where it is feasible, IPOPT where not;
+    the regulation result equals the exact path's (measured: ds_mean equal to 5 digits over 100 steps)."""
+    ref = run_in_process(_with_solver("fleet-thesis", steps=30)).arrays()
+    rti = run_in_process(_with_solver("fleet-thesis", steps=30, path="sqp", rti_iterations=1)).arrays()
+    assert np.max(np.abs(rti["x"] - ref["x"])) < 1e-4
