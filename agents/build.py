@@ -6,6 +6,10 @@ The builders take the typed sections (`AuvConfig`, `FleetConfig`) and the method
 
 from __future__ import annotations
 
+import hashlib
+import os
+import pickle
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -136,23 +140,123 @@ def fleet_designs(fleet: FleetConfig | Scenario | dict[str, Any]) -> list[Vehicl
 
 _DESIGNS: dict[tuple[Any, ...], VehicleDesign] = {}
 
+#: Environment variable naming a directory of precomputed vehicle designs (`write_designs`):
+#: a role process started by the orchestrator reads its design there instead of computing it.
+DESIGN_DIR_ENV = "RRMPC_DESIGN_DIR"
+
+
+def design_key(fleet: FleetConfig | Scenario | dict[str, Any], agent_id: int) -> tuple[Any, ...]:
+    """Everything agent i's design depends on: its vehicle, rho, and the [fleet] keys of the design.
+
+    Parameters
+    ----------
+    fleet : FleetConfig or Scenario or dict
+        The typed [fleet] section, or a Scenario (or its resolved tree).
+    agent_id : int
+        i (1-based).
+
+    Returns
+    -------
+    tuple
+        Floats, ints, None and tuples of them only (its ``repr`` is exact and stable).
+    """
+    cfg = _fleet_config(fleet)
+    v = cfg.vehicles[agent_id - 1]
+    return (v.mass_kg, v.drag_coeff, v.tire_radius_m, v.torque_limit_nm, abs(v.disturbance.amplitude_mps),
+            cfg.sample_period_s, cfg.position_limit_m, cfg.velocity_limit_mps, tuple(cfg.q_diag), cfg.r,
+            None if cfg.gain_k is None else tuple(cfg.gain_k), cfg.epsilon, cfg.horizon_steps)
+
+
+def design_file(directory: Path, key: tuple[Any, ...]) -> Path:
+    """The file of the design of ``key`` in ``directory``: named by the SHA-256 of the key (content-addressed).
+
+    Parameters
+    ----------
+    directory : Path
+        A design directory (`write_designs`).
+    key : tuple
+        A `design_key`.
+
+    Returns
+    -------
+    Path
+        ``directory/vehicle-design-<sha256>.pickle``.
+    """
+    digest = hashlib.sha256(repr(("vehicle-design", 1, key)).encode()).hexdigest()
+    return directory / f"vehicle-design-{digest}.pickle"
+
+
+def write_designs(fleet: FleetConfig | Scenario | dict[str, Any], directory: Path) -> int:
+    """Compute every distinct vehicle design of the fleet once and write each into ``directory``.
+
+    The designs are pure functions of the scenario, so a role process that reads its design
+    here (`vehicle_design_of` with `DESIGN_DIR_ENV` set) gets the very object it would have
+    computed, bit for bit. ``directory`` must be private to this user (the files are pickles).
+
+    Parameters
+    ----------
+    fleet : FleetConfig or Scenario or dict
+        The typed [fleet] section, or a Scenario (or its resolved tree).
+    directory : Path
+        Where the files go (created, mode 0700).
+
+    Returns
+    -------
+    int
+        The number of distinct designs.
+    """
+    cfg = _fleet_config(fleet)
+    directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    keys: dict[tuple[Any, ...], int] = {}
+    for i in range(1, cfg.size + 1):
+        keys.setdefault(design_key(cfg, i), i)
+    for key, i in keys.items():
+        path = design_file(directory, key)
+        if path.exists():
+            continue
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(vehicle_design_of(cfg, i), protocol=pickle.HIGHEST_PROTOCOL))
+        tmp.replace(path)  # atomic: a reader sees the whole file or none
+    return len(keys)
+
+
+def _read_design(key: tuple[Any, ...]) -> VehicleDesign | None:
+    """The design of ``key`` from the `DESIGN_DIR_ENV` directory, if it is set, private and holds it."""
+    from rrmpc.agents.fleet_design import VehicleDesign
+
+    text = os.environ.get(DESIGN_DIR_ENV)
+    if not text:
+        return None
+    directory = Path(text)
+    try:
+        st = directory.stat()
+        if st.st_uid != os.getuid() or st.st_mode & 0o022:
+            return None  # not ours alone: never unpickle what another user could have written
+        data = design_file(directory, key).read_bytes()
+    except OSError:
+        return None
+    design = pickle.loads(data)
+    return design if isinstance(design, VehicleDesign) else None
+
 
 def vehicle_design_of(fleet: FleetConfig | Scenario | dict[str, Any], agent_id: int) -> VehicleDesign:
     """`vehicle_design`, computed once per distinct design input and agent in a process.
 
     The design takes about a second (verified eps search) and depends only on the vehicle's
-    parameters, rho, and the [fleet] keys of its design, not on x(0), N_i or Q_ji: a
-    vehicle controller process computes only its own, and the recording, metrics, figures
-    and in-process runs of a process (a whole design campaign) share them. Designs are
-    frozen, hence shareable."""
+    parameters, rho, and the [fleet] keys of its design (`design_key`), not on x(0), N_i or
+    Q_ji: the recording, metrics, figures and in-process runs of a process (a whole design
+    campaign) share them. A role process started by the orchestrator reads it from the
+    orchestrator's design directory (`DESIGN_DIR_ENV`, `write_designs`), where each distinct
+    design was computed once for the whole run; without it, it computes its own. Designs
+    are frozen, hence shareable."""
     cfg = _fleet_config(fleet)
-    v = cfg.vehicles[agent_id - 1]
-    key = (v.mass_kg, v.drag_coeff, v.tire_radius_m, v.torque_limit_nm, abs(v.disturbance.amplitude_mps),
-           cfg.sample_period_s, cfg.position_limit_m, cfg.velocity_limit_mps, tuple(cfg.q_diag), cfg.r,
-           None if cfg.gain_k is None else tuple(cfg.gain_k), cfg.epsilon, cfg.horizon_steps)
+    key = design_key(cfg, agent_id)
     design = _DESIGNS.get(key)
     if design is None:
-        design = _DESIGNS[key] = vehicle_design(cfg, agent_id)
+        design = _read_design(key)
+        if design is None:
+            design = vehicle_design(cfg, agent_id)
+        _DESIGNS[key] = design
     return design
 
 

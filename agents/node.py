@@ -460,8 +460,14 @@ class VehicleControllerNode(Node):
         if isinstance(k, bool) or not max(0, self.sensor.step_now - 1) <= k <= self.sensor.step_now + 1:
             rt.drops.drop(key, f"mode flag for step {k!r:.30} outside [now - 1, now + 1]", code="bad_step")
             return
-        self.flags.setdefault(k, {})[sender] = flag
-        rt.status("received", edge=MODE_PREFIX + sender, k=k)
+        flags = self.flags.setdefault(k, {})
+        flags[sender] = flag
+        if self.realtime:
+            rt.status("received", edge=MODE_PREFIX + sender, k=k)
+        elif len(flags) - (rt.role in flags) == len(self.others):
+            # Lockstep: every flag of step k comes, so one receipt for all of them, not one per
+            # flag (m(m-1) status messages a step for m vehicles).
+            rt.status("received", edges=sorted(MODE_PREFIX + s for s in flags if s != rt.role), k=k)
 
     def publish_mode(self, k: int) -> None:
         rt = self.rt

@@ -231,10 +231,10 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
     """Every condition of module docstring for the given agents (default all) of a fleet scenario.
 
     `scenario` is a Scenario (or its resolved tree). `designs` maps agent id -> VehicleDesign
-    (computed with agents.build.vehicle_design when missing; a neighbour's design is needed
-    for thm2/rem7 and computed if absent).
+    (from agents.build.vehicle_design_of when missing: computed once per process, or read from
+    the run's design directory; a neighbour's design is needed for thm2/rem7).
     """
-    from rrmpc.agents.build import vehicle_design
+    from rrmpc.agents.build import vehicle_design_of
 
     scn = as_scenario(scenario)
     if scn.system != "fleet":
@@ -246,7 +246,7 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
     for i in agents:
         for j in [i, *vehicles[i - 1].neighbors]:
             if j not in designs:
-                designs[j] = vehicle_design(fleet, j)
+                designs[j] = vehicle_design_of(fleet, j)
     s = _agent_inputs(scn)
     constraint, N, zeta, xi = s["constraint"], s["N"], s["zeta"], s["xi"]
     thm1, rem7 = constraint == "robust", constraint == "fused"

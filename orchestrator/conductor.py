@@ -65,42 +65,73 @@ class StepBook:
 
     actions: dict[tuple[str, int], str] = field(default_factory=dict)
 
-    def _unverdicted(self, channel: str, k: int, may_reject: bool = True) -> Iterator[str]:
-        """The receivers of `channel` that neither acknowledged stamp k nor (if `may_reject`) rejected it."""
-        for r in self.layout.receivers.get(channel, ()):
-            if (channel, k, r) not in self.received and not (may_reject and (channel, k, r) in self.rejected):
-                yield r
+    #: Open phases' resumable checks (`phase_complete`), by (step, phase); None once complete.
+    _checks: dict[tuple[int, str], Iterator[tuple[str, str]] | None] = field(default_factory=dict)
 
-    def _gaps(self, k: int, phase: str, roles: tuple[str, ...]) -> Iterator[tuple[str, str]]:
-        """What keeps step k's phase open, as (role, what it has not reported yet), lazily."""
+    def _verdict(self, channel: str, k: int, r: str, may_reject: bool) -> bool:
+        """Whether receiver ``r`` acknowledged stamp k of ``channel`` (or, if ``may_reject``, rejected it)."""
+        return (channel, k, r) in self.received or (may_reject and (channel, k, r) in self.rejected)
+
+    def _gaps(self, k: int, phase: str, roles: tuple[str, ...], resume: bool = False) -> Iterator[tuple[str, str]]:
+        """What keeps step k's phase open, as (role, what it has not reported yet), lazily.
+
+        With ``resume`` the generator yields a gap again until it is closed and only then
+        goes on: every condition, once it holds, holds for the rest of the step (the book
+        only grows within a step), so one generator serves every check of a phase at a cost
+        of one condition per check, plus each condition once (`phase_complete`).
+        """
         for role in roles:
-            body = self.done.get((role, k, phase))
-            if body is None:
+            while (body := self.done.get((role, k, phase))) is None:
                 yield role, f"no '{phase}' report"
+                if not resume:
+                    break
+            if body is None:
                 continue
             for channel, sent in body.get("sent", {}).items():
                 if not sent:
                     continue
+                receivers = self.layout.receivers.get(channel, ())
                 if self.layout.attackable(channel):
-                    forwarded = self.decisions.get((channel, k))
-                    if forwarded is None:
+                    while (forwarded := self.decisions.get((channel, k))) is None:
                         yield ROLE_ATTACKER, f"no decision on {channel}"
+                        if not resume:
+                            break
+                    if forwarded is None:
                         continue
                     for kr in self.released.get((channel, k), ()):
-                        for r in self._unverdicted(channel, kr):
-                            yield r, f"no verdict on {channel} step {kr}"
+                        for r in receivers:
+                            while not self._verdict(channel, kr, r, True):
+                                yield r, f"no verdict on {channel} step {kr}"
+                                if not resume:
+                                    break
                     if not forwarded:
                         continue
                 # Genuine bytes must be received; a tampered packet may be rejected by its receivers.
                 may_reject = self.actions.get((channel, k), "forward") != "forward"
-                for r in self._unverdicted(channel, k, may_reject):
-                    yield r, f"no receipt of {channel}"
+                for r in receivers:
+                    while not self._verdict(channel, k, r, may_reject):
+                        yield r, f"no receipt of {channel}"
+                        if not resume:
+                            break
 
     def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
         """Every role reported the phase done, every packet it sent on an attackable edge has
         the attacker's decision, and every delivered packet was acknowledged by its receivers
-        (or, if the proxy tampered with it, rejected)."""
-        return next(self._gaps(k, phase, roles), None) is None
+        (or, if the proxy tampered with it, rejected).
+
+        Checked after every inbound message: the check resumes where the last one of the
+        phase stopped (`_gaps` with ``resume``), so a phase of n conditions costs O(n) over
+        all its checks, not O(n) per check."""
+        key = (k, phase)
+        if key not in self._checks:
+            self._checks[key] = self._gaps(k, phase, roles, resume=True)
+        check = self._checks[key]
+        if check is None:
+            return True
+        if next(check, None) is not None:
+            return False
+        self._checks[key] = None
+        return True
 
     def waiting_on(self, k: int, phase: str, roles: tuple[str, ...]) -> list[str]:
         """Who keeps step k's phase open: each role with what it has not reported yet.
@@ -137,6 +168,8 @@ class StepBook:
                 del book[edge_step]
         self.received = {r for r in self.received if r[1] > k}
         self.rejected = {r for r in self.rejected if r[1] > k}
+        for check in [key for key in self._checks if key[0] <= k]:
+            del self._checks[check]
 
 
 class Conductor:
@@ -238,7 +271,8 @@ class Conductor:
                 entry["released"] = list(body["released"])
             self.applied.append(entry)
         elif kind == "received":
-            self.book.received.add((body["edge"], body["k"], role))
+            for edge in body["edges"] if "edges" in body else (body["edge"],):
+                self.book.received.add((edge, body["k"], role))
         elif kind == "drop":
             code = body.get("code") or "invalid"
             self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"], "code": code})

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from rrmpc.scenario import TOPOLOGIES, Scenario, generate_topology, scenario_from_dict
+from rrmpc.scenario.fleet import MAX_VEHICLES
 
 TABLE_3_1 = (  # mass_kg, drag_coeff, tire_radius_m, torque_limit_nm
     (1000.0, 0.99, 0.30, 1300.0),
@@ -39,8 +40,9 @@ def fleet_scenario(
     """A validated fleet scenario of `agents` vehicles on a generated graph."""
     if topology not in TOPOLOGIES or topology == "explicit":
         raise ValueError(f"topology must be one of line, ring, random, got {topology!r}")
-    if agents < 1:
-        raise ValueError(f"agents must be >= 1, got {agents}")
+    if not 1 <= agents <= MAX_VEHICLES:
+        raise ValueError(f"agents must be in 1..{MAX_VEHICLES} (the largest fleet a scenario may declare), "
+                         f"got {agents}")
     rng = np.random.default_rng(seed)
     nbrs = generate_topology(topology, agents, edge_probability, seed)
     vehicles = []

@@ -39,14 +39,13 @@ import sys
 import time
 from pathlib import Path
 
-from rrmpc.orchestrator.system import registry, system_of
+from rrmpc.orchestrator.system import BUILTIN, registry, system_of
 from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
-from rrmpc.wire.security import role_file_stem
 from rrmpc.wire.session import zenoh_config_from_args
 
 #: Exit code of a role whose orchestrator went away mid-run.
@@ -155,6 +154,8 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     ConfigError
         If the files are not there within ``timeout_s`` (one line naming what is missing).
     """
+    from rrmpc.wire.security import role_file_stem  # the certificate stack only where credentials are read
+
     config = directory / f"{role_file_stem(role)}.json5"
     keys = directory / keyring_filename(role)
     deadline = time.monotonic() + timeout_s
@@ -238,6 +239,44 @@ def _positive(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
+
+
+#: What a fork server of role processes imports once for all of them (`forked_main`): this
+#: module, the built-in systems (their nodes, the models, NumPy, CasADi) and Zenoh.
+PRELOAD = ("rrmpc.orchestrator.role", *(spec.partition(":")[0] for spec in BUILTIN), "casadi", "numpy", "zenoh")
+
+
+def forked_main(argv: list[str], env: dict[str, str], cwd: str, log_path: str) -> None:
+    """A role process forked from a fork server that imported `PRELOAD`: as ``python -m`` this module.
+
+    The process starts a session of its own (the orchestrator signals its group, as for an
+    exec'ed role), writes its stdout and stderr to ``log_path``, takes ``env`` and ``cwd``
+    as they were when the orchestrator launched it, and runs `main` with ``argv`` exactly as
+    the command line of ``python -m rrmpc.orchestrator.role`` would.
+
+    Parameters
+    ----------
+    argv : list of str
+        The role's arguments (``--role ROLE --run-id ID ...``).
+    env : dict of str to str
+        Its environment.
+    cwd : str
+        Its working directory.
+    log_path : str
+        Its log file (appended to).
+    """
+    os.setsid()
+    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    os.environ.clear()
+    os.environ.update(env)
+    os.chdir(cwd)
+    sys.argv = ["rrmpc.orchestrator.role", *argv]
+    run_role(main, _parser())
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
+from rrmpc.orchestrator.role import PRELOAD, forked_main
 from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import AttackPlan, Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
@@ -75,6 +76,91 @@ ROLE_MODULE = "rrmpc.orchestrator.role"
 
 #: Environment variable fixing the run nonce (roles launched elsewhere, e.g. compose, share it).
 RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
+
+#: Environment variable choosing how local role processes start: ``fork`` (the default where
+#: the platform has a fork server: forked from one process that imported `PRELOAD` once) or
+#: ``exec`` (a fresh interpreter per role, ``python -m rrmpc.orchestrator.role``, as roles
+#: started by hand are).
+ROLE_START_ENV = "RRMPC_ROLE_START"
+
+#: How often the orchestrator polls its role processes for an exit (s).
+CHILD_POLL_S = 0.1
+
+
+class RoleProcess(Protocol):
+    """The part of `subprocess.Popen` the orchestrator uses of a local role process."""
+
+    @property
+    def pid(self) -> int:
+        """The process id (also its process group's: every role starts a session of its own)."""
+
+    def poll(self) -> int | None:
+        """The exit code, or None while it runs."""
+
+    def wait(self, timeout: float | None = None) -> int:
+        """The exit code once it ended; `subprocess.TimeoutExpired` after ``timeout`` s."""
+
+
+class ForkedRole:
+    """A role process forked by the fork server (`rrmpc.orchestrator.role.forked_main`), as a `RoleProcess`.
+
+    Parameters
+    ----------
+    process : multiprocessing.process.BaseProcess
+        The started process.
+    """
+
+    def __init__(self, process: Any) -> None:
+        self.process = process
+
+    @property
+    def pid(self) -> int:
+        """The process id."""
+        return int(self.process.pid)
+
+    def poll(self) -> int | None:
+        """The exit code (negative: the signal that ended it), or None while it runs."""
+        code = self.process.exitcode
+        return None if code is None else int(code)
+
+    def wait(self, timeout: float | None = None) -> int:
+        """The exit code once it ended; `subprocess.TimeoutExpired` after ``timeout`` s."""
+        self.process.join(timeout)
+        code = self.poll()
+        if code is None:
+            raise subprocess.TimeoutExpired(ROLE_MODULE, timeout or 0.0)
+        return code
+
+
+def role_start_method() -> str:
+    """How local role processes start: `ROLE_START_ENV`, else ``fork`` where the platform has a fork server.
+
+    Returns
+    -------
+    str
+        ``fork`` or ``exec``.
+
+    Raises
+    ------
+    RunError
+        If `ROLE_START_ENV` holds anything else.
+    """
+    import multiprocessing
+
+    method = os.environ.get(ROLE_START_ENV, "").strip() or (
+        "fork" if "forkserver" in multiprocessing.get_all_start_methods() else "exec")
+    if method not in ("fork", "exec"):
+        raise RunError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
+    return method
+
+
+def _fork_server() -> Any:
+    """The multiprocessing context whose fork server imports `PRELOAD` once (started at its first use)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))
+    return ctx
 
 
 class Orchestrator:
@@ -151,7 +237,8 @@ class Orchestrator:
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
         self.alive: set[str] = set()
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self.children: dict[str, RoleProcess] = {}
+        self._children_polled = 0.0
         self.plan = scn.attack_plan()
         self.sink = self.system.sink(scn)
         self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
@@ -160,6 +247,8 @@ class Orchestrator:
         self.conductor: Conductor | None = None
         self.step_log: StepLog | None = None
         self.wall_s = 0.0
+        self._t_start = 0.0
+        self.ready_s: float | None = None  # from the start of the run to every role ready
         self.ring: KeyRing | None = None  # the orchestrator's keys (None: insecure run)
         self.key_files: dict[str, Path] = {}
 
@@ -174,7 +263,7 @@ class Orchestrator:
                           composition=self.scn.composition.as_dict(),
                           clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint,
                           secure=self.secure)
-        t_start = time.monotonic()
+        t_start = self._t_start = time.monotonic()
         failure: RunError | None = None
         self._secrets()
         with ZenohBus(self._router_config(), connect_timeout_s=0.0, qos=run_qos(self.keys, self.scn.clock)) as bus:
@@ -188,6 +277,7 @@ class Orchestrator:
                                                    step_log=self.step_log, attacked=plan_attacked(self.plan))
             try:
                 self._wire(bus)
+                self.progress.startup(0, len(self.roles))
                 self._launch()
                 self._await_ready()
                 self._write_manifest(bus)
@@ -239,15 +329,29 @@ class Orchestrator:
                       f"('/' written '_') with ca.pem, <role>.pem and <role>.key; CA sha256 "
                       f"{self.secrets.ca_fingerprint}", file=sys.stderr)
             return
+        env = dict(os.environ)
+        prepare = getattr(self.system, "role_environment", None)
+        if prepare is not None:  # computed once here, not in every role process
+            env.update(prepare(self.scn, self._secret_dir() / "shared"))
+        method = role_start_method()
+        ctx = _fork_server() if method == "fork" else None
         for role in self.roles:
-            cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint, "--run-nonce", self.run_nonce,
-                   *self._keys_arg(role)]
+            args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self.endpoint,
+                    "--run-nonce", self.run_nonce, *self._keys_arg(role)]
             if self.secrets is not None:
-                cmd += ["--zenoh-config", str(self.secrets.roles[role].config)]
-            log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
-            self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                                   stdin=subprocess.DEVNULL, start_new_session=True)
+                args += ["--zenoh-config", str(self.secrets.roles[role].config)]
+            log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
+            if ctx is not None:
+                log_path.write_bytes(b"")
+                process = ctx.Process(target=forked_main, args=(args, env, os.getcwd(), str(log_path)),
+                                      name=role, daemon=True)
+                process.start()
+                self.children[role] = ForkedRole(process)
+                continue
+            log = log_path.open("wb")
+            self.children[role] = subprocess.Popen([sys.executable, "-m", ROLE_MODULE, *args], stdout=log,
+                                                   stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
+                                                   start_new_session=True)
             log.close()
 
     # ------------------------------------------------------------------ secrets
@@ -284,7 +388,14 @@ class Orchestrator:
         timeout = self.scn.realtime.startup_timeout_s
         if self.launch != "local":
             timeout = max(timeout, 300.0)
-        self._wait(self.conductor.all_ready, "every role to be ready", timeout)
+        conductor, roles = self.conductor, len(self.roles)
+
+        def all_ready() -> bool:
+            self.progress.startup(len(conductor.ready), roles)
+            return conductor.all_ready()
+
+        self._wait(all_ready, "every role to be ready", timeout)
+        self.ready_s = time.monotonic() - self._t_start
         for role in self.roles:
             self.events.write("role_ready", role=role, **self.conductor.ready[role])
 
@@ -307,6 +418,10 @@ class Orchestrator:
         self._check_children()
 
     def _check_children(self) -> None:
+        now = time.monotonic()
+        if now - self._children_polled < CHILD_POLL_S:
+            return
+        self._children_polled = now
         for role, proc in self.children.items():
             code = proc.poll()
             if code is not None:
@@ -413,6 +528,7 @@ class Orchestrator:
             "authenticated": self.ring is not None,
             "clock_overruns": 0,
             "realtime_degraded": False,
+            "startup": {"roles": len(self.roles), "ready_s": None if self.ready_s is None else round(self.ready_s, 3)},
             **plan_figures(self.plan, self.sink.completed, self.conductor.applied),
         })
         if self.scn.clock == "realtime":
@@ -525,7 +641,7 @@ def plan_figures(plan: AttackPlan, steps: int, applied: list[dict[str, Any]]) ->
     }
 
 
-def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+def _signal_group(proc: RoleProcess, sig: int) -> None:
     try:
         os.killpg(proc.pid, sig)
     except ProcessLookupError:

@@ -19,6 +19,9 @@ from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
 from rrmpc.wire.messages import RealtimeRecord, from_wire
 from rrmpc.wire.runtime import TICK_PHASES
 
+#: Most channels one "received" status may acknowledge at once (its ``edges``).
+MAX_RECEIPT_EDGES = 1024
+
 #: The attacker's actions (rrmpc.attacker.core.ACTIONS).
 _ACTIONS = ("forward", "drop", "fdi", "replay", "hold")
 
@@ -83,7 +86,14 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
                    "a list of steps")
     elif kind == "received":
         _step(body)
-        _edge(body)
+        if "edges" in body:  # one receipt for several channels of step k (a lockstep step's mode flags)
+            edges = body["edges"]
+            if not isinstance(edges, list) or not 1 <= len(edges) <= MAX_RECEIPT_EDGES or "edge" in body:
+                raise _bad(f"'edges' is not a list of 1..{MAX_RECEIPT_EDGES} channels (without 'edge')")
+            for edge in edges:
+                _edge({"edge": edge})
+        else:
+            _edge(body)
     elif kind == "drop":
         _edge(body)
         _typed(body, "reason", lambda v: isinstance(v, str), "a string")

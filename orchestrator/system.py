@@ -121,6 +121,10 @@ class System(Protocol):
     def sink(self, scn: Scenario) -> Sink:
         """A fresh recording of a run of ``scn``."""
 
+    # Optional: ``role_environment(scn, directory) -> dict[str, str]``, what the orchestrator
+    # computes once for all its local role processes (into ``directory``, private to the run)
+    # and the environment variables that tell them where (the fleet's vehicle designs).
+
     def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         """The figures of one run, or of several methods overlaid, into ``out_dir``."""
 

@@ -97,8 +97,10 @@ FLEET_SPACE = MethodSpace(
 )
 #: The values of [scenario].method for the fleet (the presets of `FLEET_SPACE`).
 FLEET_METHODS = FLEET_SPACE.names
-#: Largest fleet a scenario may declare.
-MAX_VEHICLES = 64
+#: Largest fleet a scenario may declare: the largest measured end to end, one process per vehicle
+#: on a 2-core machine (README, Scale). Beyond it the all-to-all mode flags (N(N-1) deliveries per
+#: step) and one process per vehicle make a lockstep step take seconds.
+MAX_VEHICLES = 128
 
 
 def _neighbors(key: str, v: Any) -> list[int]:

@@ -6,7 +6,7 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
-from rrmpc.agents.build import vehicle_controller_from_scenario, vehicle_design_of
+from rrmpc.agents.build import DESIGN_DIR_ENV, vehicle_controller_from_scenario, vehicle_design_of, write_designs
 from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import log_startup_warnings
@@ -89,6 +89,25 @@ class FleetSystem:
         if role not in (ROLE_PLANT, ROLE_ATTACKER):
             i = self._agent(role, scn)
             log_startup_warnings(scn, i, vehicle_design_of(scn, i), log)
+
+    def role_environment(self, scn: Scenario, directory: Path) -> dict[str, str]:
+        """Each distinct vehicle design computed once, into ``directory``, for the local role processes.
+
+        Parameters
+        ----------
+        scn : Scenario
+            The run's scenario.
+        directory : Path
+            A private directory of the run (removed with it).
+
+        Returns
+        -------
+        dict of str to str
+            The environment of the role processes: `DESIGN_DIR_ENV`, where each vehicle
+            controller reads its design (`rrmpc.agents.build.write_designs`).
+        """
+        write_designs(scn.fleet_config, directory)
+        return {DESIGN_DIR_ENV: str(directory)}
 
     def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)

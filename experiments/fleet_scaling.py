@@ -1,0 +1,201 @@
+"""Start-up, wall time per step and memory of process-per-agent fleets, lockstep, per fleet size.
+
+    .venv/bin/python experiments/fleet_scaling.py [--agents 4,8,16,32,64,128] [--steps 20] [--out FILE]
+                                                  [--baseline FILE]
+
+Each N runs one generated fleet (``rrmpc generate fleet --agents N --topology ring
+--coupling 0.1 --alpha 2 --gamma 0.3``, seed 1) over separate processes with the lockstep
+clock, one after the other, into a temporary directory. Reported, never asserted, per N:
+
+* ``startup_s``: from the orchestrator's start (``Orchestrator.run``) to step 0 recorded
+  (every role launched, joined, built and ready, then one step);
+* ``ready_s``: from the start to every role ready (step 0 not included), from the run's
+  ``metrics.json`` where it says (``startup``), else not known (None);
+* ``wall_per_step_s``: from step 0 recorded to the last step recorded, per step;
+* ``rss_mb`` / ``pss_mb``: resident and proportional set size (``/proc/PID/smaps_rollup``)
+  of every role process, sampled every half second while the steps run, each process's
+  largest sample; given as the total over the roles, the mean and max per vehicle
+  controller, and the plant, attacker and orchestrator (this process) apart;
+* ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
+* the 1-minute load average before and after the run (the machine is shared).
+
+``--baseline FILE`` copies an earlier result (e.g. of the code before a change) into the
+output under ``baseline``, for the comparison table printed at the end. The result goes
+to ``--out`` (default ``runs/fleet-scaling.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rrmpc.orchestrator.generate import fleet_scenario
+from rrmpc.orchestrator.runner import Orchestrator
+from rrmpc.wire.errors import RunError
+
+#: The generated fleet: `rrmpc generate fleet --topology ring --coupling 0.1 --alpha 2 --gamma 0.3`.
+ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
+
+
+def memory_mb(pid: int) -> tuple[float, float] | None:
+    """(RSS, PSS) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable)."""
+    try:
+        text = Path(f"/proc/{pid}/smaps_rollup").read_text()
+    except OSError:
+        return None
+    fields = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] in ("Rss:", "Pss:"):
+            fields[parts[0]] = float(parts[1]) / 1024.0
+    if "Rss:" not in fields or "Pss:" not in fields:
+        return None
+    return fields["Rss:"], fields["Pss:"]
+
+
+class Sampler(threading.Thread):
+    """Samples the run: the time step 0 is recorded, and each role process's largest RSS/PSS while steps run."""
+
+    def __init__(self, orch: Orchestrator, t0: float) -> None:
+        super().__init__(daemon=True)
+        self.orch, self.t0 = orch, t0
+        self.first_step_s: float | None = None
+        self.peak: dict[str, tuple[float, float]] = {}
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        last_memory = 0.0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if self.first_step_s is None and self.orch.sink.completed >= 1:
+                self.first_step_s = now - self.t0
+            if self.first_step_s is not None and now - last_memory >= 0.5:
+                last_memory = now
+                procs = {role: p.pid for role, p in list(self.orch.children.items())}
+                procs["orchestrator"] = os.getpid()
+                for role, pid in procs.items():
+                    m = memory_mb(pid)
+                    if m is not None:
+                        old = self.peak.get(role, (0.0, 0.0))
+                        self.peak[role] = (max(old[0], m[0]), max(old[1], m[1]))
+            self.stop.wait(0.02)
+
+
+def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
+    """One lockstep run of the generated ring of ``agents`` vehicles; its figures (see the module docstring)."""
+    scn = fleet_scenario(agents, "ring", coupling_weight=0.1, steps=steps, seed=1, attack=dict(ATTACK))
+    out = work / f"fleet-{agents}"
+    load_before = os.getloadavg()[0]
+    t0 = time.monotonic()
+    orch = Orchestrator(scn, out, f"scale{agents}", progress=True, label=f"N={agents}")
+    sampler = Sampler(orch, t0)
+    sampler.start()
+    error = None
+    try:
+        orch.run()
+    except RunError as exc:
+        error = str(exc)
+    total_s = time.monotonic() - t0
+    sampler.stop.set()
+    sampler.join()
+    metrics = json.loads((out / "metrics.json").read_text())
+    walls = [json.loads(line)["wall_s"] for line in (out / "steps.jsonl").read_text().splitlines()]
+    peak = sampler.peak
+    vehicles = [v for r, v in peak.items() if r.startswith("controller/")]
+    roles = [v for r, v in peak.items() if r != "orchestrator"]
+    startup = metrics.get("startup") or {}
+
+    def per(role: str) -> dict[str, float] | None:
+        return None if role not in peak else {"rss_mb": round(peak[role][0], 1), "pss_mb": round(peak[role][1], 1)}
+
+    return {
+        "agents": agents,
+        "steps": steps,
+        "complete": metrics.get("complete"),
+        "error": error,
+        "startup_s": None if sampler.first_step_s is None else round(sampler.first_step_s, 2),
+        "ready_s": startup.get("ready_s"),
+        "total_s": round(total_s, 2),
+        "wall_per_step_s": round((walls[-1] - walls[0]) / (len(walls) - 1), 3) if len(walls) > 1 else None,
+        "processes": len(roles) + 1,
+        "total_rss_mb": round(sum(v[0] for v in roles), 1),
+        "total_pss_mb": round(sum(v[1] for v in roles), 1),
+        "vehicle_rss_mb_mean": round(statistics.mean(v[0] for v in vehicles), 1) if vehicles else None,
+        "vehicle_pss_mb_mean": round(statistics.mean(v[1] for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_mb_max": round(max(v[0] for v in vehicles), 1) if vehicles else None,
+        "vehicle_pss_mb_max": round(max(v[1] for v in vehicles), 1) if vehicles else None,
+        "plant": per("plant"),
+        "attacker": per("attacker"),
+        "orchestrator": per("orchestrator"),
+        "solve_ms_p50": metrics.get("solve_ms_p50"),
+        "solve_ms_p99": metrics.get("solve_ms_p99"),
+        "load_before": round(load_before, 2),
+        "load_after": round(os.getloadavg()[0], 2),
+    }
+
+
+def _table(rows: list[dict[str, Any]], title: str) -> None:
+    print(title)
+    print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'PSS/veh MB':>10s} "
+          f"{'total RSS MB':>12s} {'total PSS MB':>12s} {'solve p50/p99 ms':>17s} {'load':>11s}")
+    for r in rows:
+        def f(v: Any, fmt: str) -> str:
+            return "-" if v is None else format(v, fmt)
+        solve = f"{f(r['solve_ms_p50'], '.1f')}/{f(r['solve_ms_p99'], '.1f')}"
+        print(f"{r['agents']:4d} {f(r['startup_s'], '10.1f')} {f(r['ready_s'], '8.1f')} "
+              f"{f(r['wall_per_step_s'], '7.3f')} {f(r['vehicle_rss_mb_mean'], '10.1f')} "
+              f"{f(r['vehicle_pss_mb_mean'], '10.1f')} {f(r['total_rss_mb'], '12.0f')} "
+              f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} {r['load_before']:5.2f}>{r['load_after']:5.2f}"
+              + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", default="4,8,16,32,64,128", help="fleet sizes, in order (default 4,8,16,32,64,128)")
+    ap.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
+    ap.add_argument("--out", type=Path, default=Path("runs/fleet-scaling.json"), help="the result (JSON)")
+    ap.add_argument("--baseline", type=Path, help="an earlier result of this script, kept for comparison")
+    args = ap.parse_args()
+    try:
+        sizes = [int(a) for a in args.agents.split(",") if a.strip()]
+    except ValueError:
+        print(f"fleet_scaling: --agents: not a list of integers: {args.agents!r}", file=sys.stderr)
+        return 2
+    if not sizes or min(sizes) < 1 or args.steps < 2:
+        print("fleet_scaling: --agents needs sizes >= 1 and --steps >= 2", file=sys.stderr)
+        return 2
+    baseline = None
+    if args.baseline is not None:
+        try:
+            baseline = json.loads(args.baseline.read_text())
+        except (OSError, ValueError) as exc:
+            print(f"fleet_scaling: --baseline {args.baseline}: {exc}", file=sys.stderr)
+            return 2
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rrmpc-fleet-scaling-") as tmp:
+        for n in sizes:
+            rows.append(measure(n, args.steps, Path(tmp)))
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    result: dict[str, Any] = {"scenario": "generated ring, coupling 0.1, frequency-duration alpha 2 gamma 0.3, seed 1",
+                              "clock": "lockstep", "cpus": os.cpu_count(), "rows": rows}
+    if baseline is not None:
+        result["baseline"] = baseline.get("rows", baseline)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    if baseline is not None:
+        _table(result["baseline"], "baseline")
+    _table(rows, "this code")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
