@@ -12,10 +12,15 @@ clock, one after the other, into a temporary directory. Reported, never asserted
 * ``ready_s``: from the start to every role ready (step 0 not included), from the run's
   ``metrics.json`` where it says (``startup``), else not known (None);
 * ``wall_per_step_s``: from step 0 recorded to the last step recorded, per step;
-* ``rss_mb`` / ``pss_mb``: resident and proportional set size (``/proc/PID/smaps_rollup``)
-  of every role process, sampled every half second while the steps run, each process's
-  largest sample; given as the total over the roles, the mean and max per vehicle
-  controller, and the plant, attacker and orchestrator (this process) apart;
+* ``rss_mb`` / ``pss_mb`` / ``uss_mb``: resident, proportional and unique (private) set size
+  (``/proc/PID/smaps_rollup``) of every role process, sampled every half second while the
+  steps run, each process's largest sample; given as the total over the role processes (and
+  the fork server they were forked from, if any), the mean and max per vehicle controller,
+  and the plant, attacker, orchestrator (this process) and fork server apart. RSS counts
+  every page a process maps, shared ones included, so it overstates what N processes cost
+  together; PSS splits each shared page among its sharers (the totals add up);
+* ``startup_cpu_s_roles`` / ``startup_cpu_s_per_vehicle``: CPU seconds (user + system) the
+  role processes had used when step 0 was recorded, in all and per vehicle controller;
 * ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
 * the 1-minute load average before and after the run (the machine is shared).
 
@@ -45,8 +50,10 @@ from rrmpc.wire.errors import RunError
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 
 
-def memory_mb(pid: int) -> tuple[float, float] | None:
-    """(RSS, PSS) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable)."""
+def memory_mb(pid: int) -> tuple[float, float, float] | None:
+    """(RSS, PSS, USS) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable).
+
+    USS is the process's private pages (``Private_Clean`` + ``Private_Dirty``): what it alone costs."""
     try:
         text = Path(f"/proc/{pid}/smaps_rollup").read_text()
     except OSError:
@@ -54,11 +61,28 @@ def memory_mb(pid: int) -> tuple[float, float] | None:
     fields = {}
     for line in text.splitlines():
         parts = line.split()
-        if len(parts) >= 2 and parts[0] in ("Rss:", "Pss:"):
+        if len(parts) >= 2 and parts[0] in ("Rss:", "Pss:", "Private_Clean:", "Private_Dirty:"):
             fields[parts[0]] = float(parts[1]) / 1024.0
-    if "Rss:" not in fields or "Pss:" not in fields:
+    if len(fields) < 4:
         return None
-    return fields["Rss:"], fields["Pss:"]
+    return fields["Rss:"], fields["Pss:"], fields["Private_Clean:"] + fields["Private_Dirty:"]
+
+
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds process ``pid`` used so far (``/proc/PID/stat``; None: gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def fork_server_pid() -> int | None:
+    """The pid of this process's fork server of role processes, if one runs (its memory counts too)."""
+    from multiprocessing import forkserver
+
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    return pid if isinstance(pid, int) else None
 
 
 class Sampler(threading.Thread):
@@ -68,7 +92,8 @@ class Sampler(threading.Thread):
         super().__init__(daemon=True)
         self.orch, self.t0 = orch, t0
         self.first_step_s: float | None = None
-        self.peak: dict[str, tuple[float, float]] = {}
+        self.peak: dict[str, tuple[float, float, float]] = {}
+        self.startup_cpu_s: dict[str, float] = {}  # each role's CPU seconds when step 0 was recorded
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -77,15 +102,22 @@ class Sampler(threading.Thread):
             now = time.monotonic()
             if self.first_step_s is None and self.orch.sink.completed >= 1:
                 self.first_step_s = now - self.t0
+                for role, p in list(self.orch.children.items()):
+                    cpu = cpu_s(p.pid)
+                    if cpu is not None:
+                        self.startup_cpu_s[role] = cpu
             if self.first_step_s is not None and now - last_memory >= 0.5:
                 last_memory = now
                 procs = {role: p.pid for role, p in list(self.orch.children.items())}
                 procs["orchestrator"] = os.getpid()
+                server = fork_server_pid()
+                if server is not None:
+                    procs["fork server"] = server
                 for role, pid in procs.items():
                     m = memory_mb(pid)
                     if m is not None:
-                        old = self.peak.get(role, (0.0, 0.0))
-                        self.peak[role] = (max(old[0], m[0]), max(old[1], m[1]))
+                        old = self.peak.get(role, (0.0, 0.0, 0.0))
+                        self.peak[role] = (max(old[0], m[0]), max(old[1], m[1]), max(old[2], m[2]))
             self.stop.wait(0.02)
 
 
@@ -110,11 +142,15 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
     walls = [json.loads(line)["wall_s"] for line in (out / "steps.jsonl").read_text().splitlines()]
     peak = sampler.peak
     vehicles = [v for r, v in peak.items() if r.startswith("controller/")]
-    roles = [v for r, v in peak.items() if r != "orchestrator"]
+    roles = [v for r, v in peak.items() if r != "orchestrator"]  # the role processes and the fork server
     startup = metrics.get("startup") or {}
+    vcpu = [c for r, c in sampler.startup_cpu_s.items() if r.startswith("controller/")]
 
     def per(role: str) -> dict[str, float] | None:
-        return None if role not in peak else {"rss_mb": round(peak[role][0], 1), "pss_mb": round(peak[role][1], 1)}
+        if role not in peak:
+            return None
+        rss, pss, uss = peak[role]
+        return {"rss_mb": round(rss, 1), "pss_mb": round(pss, 1), "uss_mb": round(uss, 1)}
 
     return {
         "agents": agents,
@@ -124,17 +160,21 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
         "startup_s": None if sampler.first_step_s is None else round(sampler.first_step_s, 2),
         "ready_s": startup.get("ready_s"),
         "total_s": round(total_s, 2),
+        "startup_cpu_s_per_vehicle": round(statistics.mean(vcpu), 3) if vcpu else None,
+        "startup_cpu_s_roles": round(sum(sampler.startup_cpu_s.values()), 2),
         "wall_per_step_s": round((walls[-1] - walls[0]) / (len(walls) - 1), 3) if len(walls) > 1 else None,
         "processes": len(roles) + 1,
         "total_rss_mb": round(sum(v[0] for v in roles), 1),
         "total_pss_mb": round(sum(v[1] for v in roles), 1),
         "vehicle_rss_mb_mean": round(statistics.mean(v[0] for v in vehicles), 1) if vehicles else None,
         "vehicle_pss_mb_mean": round(statistics.mean(v[1] for v in vehicles), 1) if vehicles else None,
+        "vehicle_uss_mb_mean": round(statistics.mean(v[2] for v in vehicles), 1) if vehicles else None,
         "vehicle_rss_mb_max": round(max(v[0] for v in vehicles), 1) if vehicles else None,
         "vehicle_pss_mb_max": round(max(v[1] for v in vehicles), 1) if vehicles else None,
         "plant": per("plant"),
         "attacker": per("attacker"),
         "orchestrator": per("orchestrator"),
+        "fork_server": per("fork server"),
         "solve_ms_p50": metrics.get("solve_ms_p50"),
         "solve_ms_p99": metrics.get("solve_ms_p99"),
         "load_before": round(load_before, 2),

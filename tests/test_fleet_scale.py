@@ -1,0 +1,148 @@
+"""Large fleets, one process per vehicle: what a role process imports, the designs the orchestrator
+serves, the fleet-size limit, the start-up progress and the one receipt per step of the mode flags.
+
+Behaviour only; the timings are in ``experiments/fleet_scaling.py`` (reported, never asserted).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from runs import assert_identical, load_npz, rrmpc
+
+import rrmpc.agents.build as build
+from rrmpc.orchestrator.generate import fleet_scenario
+from rrmpc.orchestrator.harness import run_in_process
+from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.status import MAX_RECEIPT_EDGES, check_status
+from rrmpc.scenario.fleet import MAX_VEHICLES
+from rrmpc.wire.errors import PacketError
+
+ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
+
+#: What a role process has no use for: the plotting stack, the sweep engine, SciPy, and the
+#: certificate stack (Zenoh does TLS itself; a role reads credentials only with --secrets-dir).
+NOT_IN_A_ROLE = ("matplotlib", "dask", "distributed", "scipy", "cryptography", "pandas")
+
+#: A vehicle role process as the fork server makes it: the fork server's imports (PRELOAD),
+#: then what the role does before it serves (registry, scenario, start-up checks, its node).
+ROLE_IMPORTS = """
+import importlib, json, logging, sys
+from rrmpc.orchestrator.role import PRELOAD
+for name in PRELOAD:
+    importlib.import_module(name)
+from rrmpc.orchestrator.generate import fleet_scenario
+from rrmpc.orchestrator.system import registry, system_of
+from rrmpc.scenario import scenario_from_text
+from rrmpc.wire.bus import MemoryBus
+from rrmpc.wire.runtime import RoleRuntime
+registry()
+scn = scenario_from_text(fleet_scenario(3, "ring").to_toml(), "test")
+system = system_of(scn)
+system.startup_checks("controller/veh/2", scn, logging.getLogger("test"))
+system.build_node("controller/veh/2", RoleRuntime("controller/veh/2", "test", MemoryBus()), scn)
+print(json.dumps(sorted({m.split(".")[0] for m in sys.modules})))
+"""
+
+
+def test_a_vehicle_role_process_imports_no_plotting_sweep_or_certificate_stack() -> None:
+    out = subprocess.run([sys.executable, "-c", ROLE_IMPORTS], capture_output=True, text=True, timeout=120,
+                         stdin=subprocess.DEVNULL)
+    assert out.returncode == 0, out.stderr
+    modules = set(json.loads(out.stdout.splitlines()[-1]))
+    assert {"casadi", "numpy", "zenoh", "rrmpc"} <= modules
+    assert not modules & set(NOT_IN_A_ROLE), sorted(modules & set(NOT_IN_A_ROLE))
+
+
+def _assert_same_design(a: Any, b: Any) -> None:
+    """Field by field, bit for bit: arrays by their bytes, everything else by its repr (exact for floats, NaN too)."""
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), f.name
+        else:
+            assert repr(x) == repr(y), f.name
+
+
+def test_served_designs_equal_the_computed_ones(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    scn = fleet_scenario(12, "ring", coupling_weight=0.1, steps=5, attack=dict(ATTACK))
+    directory = tmp_path / "designs"
+    # The generated fleet cycles through the four vehicles of Table 3.1: four distinct designs.
+    assert build.write_designs(scn.fleet_config, directory) == 4
+    assert len(list(directory.glob("vehicle-design-*.pickle"))) == 4
+    monkeypatch.setattr(build, "_DESIGNS", {})
+    monkeypatch.setenv(build.DESIGN_DIR_ENV, str(directory))
+    for i in (1, 2, 7, 12):
+        served = build.vehicle_design_of(scn, i)
+        _assert_same_design(served, build.vehicle_design(scn.fleet_config, i))
+    # A directory another user could write is never read: the design is computed instead.
+    monkeypatch.setattr(build, "_DESIGNS", {})
+    directory.chmod(0o777)
+    for path in directory.iterdir():
+        path.write_bytes(b"not a pickle")
+    _assert_same_design(build.vehicle_design_of(scn, 3), build.vehicle_design(scn.fleet_config, 3))
+
+
+def test_generate_accepts_the_limit_and_refuses_beyond_it_in_one_line(tmp_path: Path) -> None:
+    ok = rrmpc("generate", "fleet", "--agents", str(MAX_VEHICLES), "--out", str(tmp_path / "max.toml"))
+    assert MAX_VEHICLES >= 128
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "max.toml").read_text().count("[[fleet.vehicles]]") == MAX_VEHICLES
+    bad = rrmpc("generate", "fleet", "--agents", str(MAX_VEHICLES + 1), "--out", str(tmp_path / "more.toml"))
+    assert bad.returncode == 2 and not (tmp_path / "more.toml").exists()
+    assert bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+    assert f"1..{MAX_VEHICLES}" in bad.stderr
+
+
+def test_progress_shows_start_up_and_no_eta_before_steps_are_timed() -> None:
+    stream = io.StringIO()
+    progress = Progress(20, "fleet", stream=stream)
+    progress.startup(0, 130)
+    progress.startup(1, 130)  # within a second of the last line: not repeated off a TTY
+    progress.startup(130, 130)  # every role ready: always shown
+    for done in range(1, 21):
+        progress.update(done)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("fleet: start-up") and lines[0].endswith("roles ready 0/130")
+    assert lines[1].endswith("roles ready 130/130") and len([ln for ln in lines if "start-up" in ln]) == 2
+    steps = {int(ln.split("step ")[1].split("/")[0]): ln for ln in lines if "step " in ln}
+    assert sorted(steps) == [1, *range(2, 21, 2)]  # the first step, then a line per 10 % off a TTY
+    assert "eta   --" in steps[1] and "eta   --" in steps[2]  # not yet measured: no ETA at all
+    assert all("eta   --" not in ln and "steps/s" in ln for d, ln in steps.items() if d > 2)
+
+
+def test_one_receipt_may_acknowledge_several_mode_flags() -> None:
+    edges = [f"mode:controller/veh/{i}" for i in range(1, 6)]
+    check_status("received", {"k": 3, "edges": edges}, lambda phase, body: None)
+    for body in ({"k": 3, "edges": []}, {"k": 3, "edges": "mode:controller/veh/1"},
+                 {"k": 3, "edges": edges, "edge": edges[0]}, {"k": 3, "edges": ["no such edge!"]},
+                 {"k": 3, "edges": edges * (MAX_RECEIPT_EDGES // len(edges) + 1)}):
+        with pytest.raises(PacketError):
+            check_status("received", body, lambda phase, b: None)
+
+
+@pytest.mark.process
+def test_twelve_vehicle_processes_equal_the_in_process_run(tmp_path: Path) -> None:
+    scn = fleet_scenario(12, "ring", coupling_weight=0.1, steps=12, attack=dict(ATTACK))
+    path = tmp_path / "ring12.toml"
+    path.write_text(scn.to_toml())
+    out = tmp_path / "run"
+    res = rrmpc("run", str(path), "--out", str(out), "--no-figures", "--quiet")
+    assert res.returncode == 0, res.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    pids = {r["pid"] for r in manifest["roles"].values()}
+    assert len(manifest["roles"]) == 15 and len(pids) == 15 and os.getpid() not in pids
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] and metrics["startup"]["roles"] == 14 and metrics["startup"]["ready_s"] > 0
+    np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
+    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
