@@ -299,19 +299,58 @@ def vehicle_controller(fleet: FleetConfig, agent_id: int, composition: Compositi
         The pure controller core.
     """
     from rrmpc.agents.vehicle_controller import VehicleController
-    from rrmpc.agents.vehicle_mpc import config_for_composition
     from rrmpc.models.fleet import vehicle_params
 
     veh = fleet.vehicles[agent_id - 1]
     params = vehicle_params(fleet)[agent_id - 1]
     if design is None:
         design = vehicle_design(fleet, agent_id)
-    config = config_for_composition(
+    config = _controller_config(fleet, composition, n_a, solver)
+    return VehicleController(agent_id, params, design, config, list(veh.neighbors))
+
+
+def _controller_config(fleet: FleetConfig, composition: Composition, n_a: int, solver: SolverConfig | None) -> Any:
+    """The `VehicleMpcConfig` of the method, the same for every vehicle of the fleet."""
+    from rrmpc.agents.vehicle_mpc import config_for_composition
+
+    return config_for_composition(
         composition.as_dict(), n_a, fleet.coupling_weight, method=composition.preset,
         horizon_steps=fleet.horizon_steps, q_diag=fleet.q_diag, r=fleet.r,
         zeta=fleet.zeta, xi=fleet.xi, solver=solver_settings(solver),
     )
-    return VehicleController(agent_id, params, design, config, list(veh.neighbors))
+
+
+def prebuild_vehicle_controllers(scn: Scenario | dict[str, Any]) -> int:
+    """Build, in a process that will fork the vehicle controllers of ``scn``, what they all need once.
+
+    Every distinct vehicle design (`vehicle_design_of`) and the NLP of P_i once per distinct
+    vehicle, design and neighbour count (`rrmpc.agents.vehicle_mpc.prebuild`: a forked
+    controller takes its copy instead of building it). Nothing here changes what a
+    controller computes: each piece is the one it would have built.
+
+    Parameters
+    ----------
+    scn : Scenario or dict
+        A fleet scenario (or its resolved tree).
+
+    Returns
+    -------
+    int
+        The number of controller NLPs built.
+    """
+    from rrmpc.agents.vehicle_controller import neighbour_slots
+    from rrmpc.agents.vehicle_mpc import prebuild
+    from rrmpc.models.fleet import vehicle_params
+
+    scn = as_scenario(scn)
+    fleet = scn.fleet_config
+    config = _controller_config(fleet, scn.composition, fleet_n_a(scn), scn.solver)
+    params = vehicle_params(fleet)
+    built = 0
+    for i in range(1, fleet.size + 1):
+        design = vehicle_design_of(fleet, i)
+        built += prebuild(params[i - 1], design, config, neighbour_slots(config, fleet.vehicles[i - 1].neighbors))
+    return built
 
 
 def vehicle_controller_from_scenario(scn: Scenario | dict[str, Any], agent_id: int,

@@ -36,6 +36,8 @@ code, so the region is the controller's region.
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Literal
@@ -109,6 +111,42 @@ class RegionGrid:
     def area(self, box_area: float) -> float:
         """Area estimate [m * m/s]: the feasible fraction of the grid times the area of X."""
         return self.fraction * box_area
+
+
+_FEASIBILITY: dict[bytes, FirstProblemFeasibility] = {}
+
+
+def first_problem_feasibility(params: VehicleParams, design: VehicleDesign, kind: RegionKind, horizon_steps: int,
+                              zeta: float, xi: float) -> FirstProblemFeasibility:
+    """`FirstProblemFeasibility` of these inputs, built once per process (x_0 is its parameter).
+
+    The start-up check of every vehicle controller asks it (`rrmpc.agents.theory`); a process
+    that forks the controllers builds it once per distinct design for all of them.
+
+    Parameters
+    ----------
+    params : VehicleParams
+        The vehicle.
+    design : VehicleDesign
+        Its terminal ingredients.
+    kind : RegionKind
+        The constraint type of P_i.
+    horizon_steps : int
+        N_p.
+    zeta, xi : float
+        The tightening.
+
+    Returns
+    -------
+    FirstProblemFeasibility
+        The phase-1 NLP (each call of `FirstProblemFeasibility.violation` solves it afresh).
+    """
+    key = hashlib.sha256(pickle.dumps((params, design, kind, int(horizon_steps), float(zeta), float(xi)),
+                                      protocol=5)).digest()
+    found = _FEASIBILITY.get(key)
+    if found is None:
+        found = _FEASIBILITY[key] = FirstProblemFeasibility(params, design, kind, horizon_steps, zeta, xi)
+    return found
 
 
 class FirstProblemFeasibility:

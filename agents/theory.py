@@ -265,14 +265,13 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
         add("asm6.omega_in_X", chk.box_excess <= 0,
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
-            from rrmpc.agents.region import FirstProblemFeasibility, RegionKind, region_kind
+            from rrmpc.agents.region import RegionKind, first_problem_feasibility, region_kind
             from rrmpc.models.fleet import vehicle_params
 
             kind: RegionKind | None = None if constraint == "terminal-only" else region_kind(constraint)
             x0 = np.array(vehicles[i - 1].initial_state, float)
             if kind is not None:
-                viol = FirstProblemFeasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta,
-                                               xi).violation(x0)
+                viol = first_problem_feasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta, xi).violation(x0)
                 add("asm8.x0_feasible", viol <= 1e-7,
                     f"P_{i} ({kind}) from x({i})(0) = {x0.tolist()}: least largest relative violation {viol:.3g}")
         lo, hi = q["xi_interval"]

@@ -33,6 +33,7 @@ packet of k-1 did not arrive (k_s != k-1). Both: all zeros before the first rece
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,6 +72,25 @@ class VehicleOutput:
     in_terminal: bool = False  # (3.12) for this agent's x(k)
 
 
+def neighbour_slots(config: VehicleMpcConfig, neighbours: Sequence[int]) -> int:
+    """The neighbour sequence slots of P_i: ``config.max_neighbours``, else |N_i| (at least 1).
+
+    Parameters
+    ----------
+    config : VehicleMpcConfig
+        The method's configuration.
+    neighbours : sequence of int
+        N_i.
+
+    Returns
+    -------
+    int
+        The ``n_slots`` of agent i's `VehicleMpc`.
+    """
+    slots = config.max_neighbours if config.max_neighbours is not None else len(neighbours)
+    return max(1, int(slots))
+
+
 class VehicleController:
     """Pure controller core of agent i (1-based id); neighbours = N_i (agents it receives from)."""
 
@@ -96,7 +116,7 @@ class VehicleController:
             raise ValueError(f"max_neighbours={slots} < {len(self.neighbours)} neighbours")
         self.N = int(config.horizon_steps)
         self.n_a = int(config.n_a)
-        self.mpc = VehicleMpc(params, design, config, n_slots=max(1, slots))
+        self.mpc = VehicleMpc(params, design, config, n_slots=neighbour_slots(config, self.neighbours))
         self._buf: dict[int, np.ndarray] = {}
         self._prev: dict[int, tuple[np.ndarray, int]] = {}  # the sequence the newest one replaced (held back if future)
         self._ks: dict[int, int] = {}

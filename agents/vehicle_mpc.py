@@ -40,7 +40,9 @@ the hard NLP.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import pickle
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -186,6 +188,67 @@ class _Nlp:
     n_slack: int
 
 
+#: NLPs built ahead of their use (`prebuild`), by `nlp_key`: each is taken by the first
+#: `VehicleMpc` of its inputs, once, so no two controllers of a process share one.
+_PREBUILT: dict[bytes, tuple[Any, ...]] = {}
+
+
+def nlp_key(params: VehicleParams, design: VehicleDesign, config: VehicleMpcConfig, n_slots: int) -> bytes | None:
+    """The digest of everything P_i's NLP is built from (None: the inputs do not pickle).
+
+    Parameters
+    ----------
+    params : VehicleParams
+        The vehicle.
+    design : VehicleDesign
+        Its terminal ingredients.
+    config : VehicleMpcConfig
+        The method's configuration.
+    n_slots : int
+        Neighbour sequence slots.
+
+    Returns
+    -------
+    bytes or None
+        SHA-256 of the pickled inputs (bit-exact for floats and arrays).
+    """
+    try:
+        return hashlib.sha256(pickle.dumps((params, design, config, max(1, int(n_slots))), protocol=5)).digest()
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return None
+
+
+def prebuild(params: VehicleParams, design: VehicleDesign, config: VehicleMpcConfig, n_slots: int) -> bool:
+    """Build P_i's NLP now, for the first `VehicleMpc` of these inputs in this process (or a fork of it).
+
+    A process that forks the vehicle controllers (the run's zygote) builds each distinct NLP
+    once; each forked controller then takes its own copy instead of building it. The NLP is
+    the very one `VehicleMpc` builds from the same inputs (`nlp_key`).
+
+    Parameters
+    ----------
+    params : VehicleParams
+        The vehicle.
+    design : VehicleDesign
+        Its terminal ingredients.
+    config : VehicleMpcConfig
+        The method's configuration.
+    n_slots : int
+        Neighbour sequence slots.
+
+    Returns
+    -------
+    bool
+        Whether it was built (False: already there, or inputs that do not pickle).
+    """
+    key = nlp_key(params, design, config, n_slots)
+    if key is None or key in _PREBUILT:
+        return False
+    mpc = VehicleMpc(params, design, config, n_slots)
+    _PREBUILT[key] = (mpc._rollout, mpc._cost, mpc._hard, mpc._soft)
+    return True
+
+
 class VehicleMpc:
     """P_i for one vehicle, built once for (params, design, config, n_slots)."""
 
@@ -195,7 +258,12 @@ class VehicleMpc:
         self.n_slots = max(1, int(n_slots))
         self.u_max = params.input_limit
         self.n_p = NX + self.n_slots * self.N * NX + self.n_slots
-        self._build()
+        key = nlp_key(params, design, config, self.n_slots) if _PREBUILT else None
+        built = _PREBUILT.pop(key, None) if key is not None else None
+        if built is None:
+            self._build()
+        else:
+            self._rollout, self._cost, self._hard, self._soft = built
         self._prev_k: int | None = None
         self._prev_u: np.ndarray | None = None
 

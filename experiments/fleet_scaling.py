@@ -15,12 +15,14 @@ clock, one after the other, into a temporary directory. Reported, never asserted
 * ``rss_mb`` / ``pss_mb`` / ``uss_mb``: resident, proportional and unique (private) set size
   (``/proc/PID/smaps_rollup``) of every role process, sampled every half second while the
   steps run, each process's largest sample; given as the total over the role processes (and
-  the fork server they were forked from, if any), the mean and max per vehicle controller,
-  and the plant, attacker, orchestrator (this process) and fork server apart. RSS counts
+  the zygote they were forked from, if any), the mean and max per vehicle controller, and
+  the plant, attacker, orchestrator (this process) and zygote apart. RSS counts
   every page a process maps, shared ones included, so it overstates what N processes cost
   together; PSS splits each shared page among its sharers (the totals add up);
 * ``startup_cpu_s_roles`` / ``startup_cpu_s_per_vehicle``: CPU seconds (user + system) the
   role processes had used when step 0 was recorded, in all and per vehicle controller;
+* ``steps_cpu_share``: while the steps run, the CPU seconds per second used by the role
+  processes (and the zygote) and by the orchestrator (this process: its router included);
 * ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
 * the 1-minute load average before and after the run (the machine is shared).
 
@@ -77,14 +79,6 @@ def cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def fork_server_pid() -> int | None:
-    """The pid of this process's fork server of role processes, if one runs (its memory counts too)."""
-    from multiprocessing import forkserver
-
-    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
-    return pid if isinstance(pid, int) else None
-
-
 class Sampler(threading.Thread):
     """Samples the run: the time step 0 is recorded, and each role process's largest RSS/PSS while steps run."""
 
@@ -94,6 +88,9 @@ class Sampler(threading.Thread):
         self.first_step_s: float | None = None
         self.peak: dict[str, tuple[float, float, float]] = {}
         self.startup_cpu_s: dict[str, float] = {}  # each role's CPU seconds when step 0 was recorded
+        # (when, CPU s of the role processes, CPU s of this process) at the first and the last memory sample
+        self.first_cpu: tuple[float, float, float] | None = None
+        self.last_cpu: tuple[float, float, float] | None = None
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -110,9 +107,13 @@ class Sampler(threading.Thread):
                 last_memory = now
                 procs = {role: p.pid for role, p in list(self.orch.children.items())}
                 procs["orchestrator"] = os.getpid()
-                server = fork_server_pid()
-                if server is not None:
-                    procs["fork server"] = server
+                zygote = getattr(self.orch, "zygote", None)
+                if zygote is not None:
+                    procs["zygote"] = zygote.proc.pid
+                cpu = {role: cpu_s(pid) for role, pid in procs.items() if role != "orchestrator"}
+                self.last_cpu = (now, sum(c for c in cpu.values() if c is not None), time.process_time())
+                if self.first_cpu is None:
+                    self.first_cpu = self.last_cpu
                 for role, pid in procs.items():
                     m = memory_mb(pid)
                     if m is not None:
@@ -142,9 +143,14 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
     walls = [json.loads(line)["wall_s"] for line in (out / "steps.jsonl").read_text().splitlines()]
     peak = sampler.peak
     vehicles = [v for r, v in peak.items() if r.startswith("controller/")]
-    roles = [v for r, v in peak.items() if r != "orchestrator"]  # the role processes and the fork server
+    roles = [v for r, v in peak.items() if r != "orchestrator"]  # the role processes and the zygote
     startup = metrics.get("startup") or {}
     vcpu = [c for r, c in sampler.startup_cpu_s.items() if r.startswith("controller/")]
+    steps_cpu = None
+    if sampler.first_cpu is not None and sampler.last_cpu is not None and sampler.last_cpu[0] > sampler.first_cpu[0]:
+        span = sampler.last_cpu[0] - sampler.first_cpu[0]
+        steps_cpu = {"roles": round((sampler.last_cpu[1] - sampler.first_cpu[1]) / span, 2),
+                     "orchestrator": round((sampler.last_cpu[2] - sampler.first_cpu[2]) / span, 2)}
 
     def per(role: str) -> dict[str, float] | None:
         if role not in peak:
@@ -174,7 +180,8 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
         "plant": per("plant"),
         "attacker": per("attacker"),
         "orchestrator": per("orchestrator"),
-        "fork_server": per("fork server"),
+        "zygote": per("zygote"),
+        "steps_cpu_share": steps_cpu,
         "solve_ms_p50": metrics.get("solve_ms_p50"),
         "solve_ms_p99": metrics.get("solve_ms_p99"),
         "load_before": round(load_before, 2),

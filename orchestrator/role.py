@@ -39,8 +39,8 @@ import sys
 import time
 from pathlib import Path
 
-from rrmpc.orchestrator.system import BUILTIN, registry, system_of
-from rrmpc.scenario import scenario_from_text
+from rrmpc.orchestrator.system import registry, system_of
+from rrmpc.scenario import Scenario, scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
@@ -183,6 +183,33 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     return config, keys, nonce
 
 
+#: The scenario parsed last in this process, with its text (`parse_scenario`).
+_parsed: tuple[str, Scenario] | None = None
+
+
+def parse_scenario(text: str) -> Scenario:
+    """The scenario of ``text`` as the orchestrator served it; parsed once per process.
+
+    A role forked by the run's zygote (`rrmpc.orchestrator.zygote`) finds the text the
+    zygote parsed from the orchestrator's reply already parsed; any other text is parsed
+    (and validated) here. A scenario is a pure function of its text.
+
+    Parameters
+    ----------
+    text : str
+        The scenario's TOML, as in the orchestrator's scenario reply.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+    """
+    global _parsed
+    if _parsed is None or _parsed[0] != text:
+        _parsed = (text, scenario_from_text(text, "scenario from the orchestrator"))
+    return _parsed[1]
+
+
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
     file_nonce = None
@@ -202,7 +229,7 @@ def main(args: argparse.Namespace) -> None:
         info = rt.fetch_scenario(timeout_s=args.orchestrator_timeout)
         check_run(info, args.run_id, nonce)
         registry()  # every system's section is known to the loader
-        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
+        scn = parse_scenario(info["scenario_toml"])
         system = system_of(scn)
         roles = system.layout(scn).roles
         if args.role not in roles:
@@ -239,44 +266,6 @@ def _positive(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
-
-
-#: What a fork server of role processes imports once for all of them (`forked_main`): this
-#: module, the built-in systems (their nodes, the models, NumPy, CasADi) and Zenoh.
-PRELOAD = ("rrmpc.orchestrator.role", *(spec.partition(":")[0] for spec in BUILTIN), "casadi", "numpy", "zenoh")
-
-
-def forked_main(argv: list[str], env: dict[str, str], cwd: str, log_path: str) -> None:
-    """A role process forked from a fork server that imported `PRELOAD`: as ``python -m`` this module.
-
-    The process starts a session of its own (the orchestrator signals its group, as for an
-    exec'ed role), writes its stdout and stderr to ``log_path``, takes ``env`` and ``cwd``
-    as they were when the orchestrator launched it, and runs `main` with ``argv`` exactly as
-    the command line of ``python -m rrmpc.orchestrator.role`` would.
-
-    Parameters
-    ----------
-    argv : list of str
-        The role's arguments (``--role ROLE --run-id ID ...``).
-    env : dict of str to str
-        Its environment.
-    cwd : str
-        Its working directory.
-    log_path : str
-        Its log file (appended to).
-    """
-    os.setsid()
-    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os.dup2(fd, 1)
-    os.dup2(fd, 2)
-    os.close(fd)
-    os.environ.clear()
-    os.environ.update(env)
-    os.chdir(cwd)
-    sys.argv = ["rrmpc.orchestrator.role", *argv]
-    run_role(main, _parser())
 
 
 if __name__ == "__main__":

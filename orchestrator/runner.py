@@ -44,8 +44,8 @@ from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
-from rrmpc.orchestrator.role import PRELOAD, forked_main
 from rrmpc.orchestrator.system import system_of
+from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus, run_qos
@@ -78,9 +78,9 @@ ROLE_MODULE = "rrmpc.orchestrator.role"
 RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
 
 #: Environment variable choosing how local role processes start: ``fork`` (the default where
-#: the platform has a fork server: forked from one process that imported `PRELOAD` once) or
-#: ``exec`` (a fresh interpreter per role, ``python -m rrmpc.orchestrator.role``, as roles
-#: started by hand are).
+#: the platform forks: from the run's zygote, `rrmpc.orchestrator.zygote`, which imported and
+#: prepared once what every role needs) or ``exec`` (a fresh interpreter per role, ``python -m
+#: rrmpc.orchestrator.role``, as roles started by hand are).
 ROLE_START_ENV = "RRMPC_ROLE_START"
 
 #: How often the orchestrator polls its role processes for an exit (s).
@@ -101,39 +101,8 @@ class RoleProcess(Protocol):
         """The exit code once it ended; `subprocess.TimeoutExpired` after ``timeout`` s."""
 
 
-class ForkedRole:
-    """A role process forked by the fork server (`rrmpc.orchestrator.role.forked_main`), as a `RoleProcess`.
-
-    Parameters
-    ----------
-    process : multiprocessing.process.BaseProcess
-        The started process.
-    """
-
-    def __init__(self, process: Any) -> None:
-        self.process = process
-
-    @property
-    def pid(self) -> int:
-        """The process id."""
-        return int(self.process.pid)
-
-    def poll(self) -> int | None:
-        """The exit code (negative: the signal that ended it), or None while it runs."""
-        code = self.process.exitcode
-        return None if code is None else int(code)
-
-    def wait(self, timeout: float | None = None) -> int:
-        """The exit code once it ended; `subprocess.TimeoutExpired` after ``timeout`` s."""
-        self.process.join(timeout)
-        code = self.poll()
-        if code is None:
-            raise subprocess.TimeoutExpired(ROLE_MODULE, timeout or 0.0)
-        return code
-
-
 def role_start_method() -> str:
-    """How local role processes start: `ROLE_START_ENV`, else ``fork`` where the platform has a fork server.
+    """How local role processes start: `ROLE_START_ENV`, else ``fork`` where the platform forks.
 
     Returns
     -------
@@ -145,22 +114,10 @@ def role_start_method() -> str:
     RunError
         If `ROLE_START_ENV` holds anything else.
     """
-    import multiprocessing
-
-    method = os.environ.get(ROLE_START_ENV, "").strip() or (
-        "fork" if "forkserver" in multiprocessing.get_all_start_methods() else "exec")
+    method = os.environ.get(ROLE_START_ENV, "").strip() or ("fork" if hasattr(os, "fork") else "exec")
     if method not in ("fork", "exec"):
         raise RunError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
     return method
-
-
-def _fork_server() -> Any:
-    """The multiprocessing context whose fork server imports `PRELOAD` once (started at its first use)."""
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(list(PRELOAD))
-    return ctx
 
 
 class Orchestrator:
@@ -238,6 +195,7 @@ class Orchestrator:
         self.roles = self.layout.roles
         self.alive: set[str] = set()
         self.children: dict[str, RoleProcess] = {}
+        self.zygote: Zygote | None = None  # the role processes' zygote (role start "fork")
         self._children_polled = 0.0
         self.plan = scn.attack_plan()
         self.sink = self.system.sink(scn)
@@ -333,20 +291,17 @@ class Orchestrator:
         prepare = getattr(self.system, "role_environment", None)
         if prepare is not None:  # computed once here, not in every role process
             env.update(prepare(self.scn, self._secret_dir() / "shared"))
-        method = role_start_method()
-        ctx = _fork_server() if method == "fork" else None
+        if role_start_method() == "fork":
+            self.zygote = Zygote(self.scn.to_toml(), env, self.out / "logs" / "zygote.log",
+                                 self.scn.realtime.startup_timeout_s)
         for role in self.roles:
             args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self.endpoint,
                     "--run-nonce", self.run_nonce, *self._keys_arg(role)]
             if self.secrets is not None:
                 args += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
-            if ctx is not None:
-                log_path.write_bytes(b"")
-                process = ctx.Process(target=forked_main, args=(args, env, os.getcwd(), str(log_path)),
-                                      name=role, daemon=True)
-                process.start()
-                self.children[role] = ForkedRole(process)
+            if self.zygote is not None:
+                self.children[role] = self.zygote.fork(args, log_path)
                 continue
             log = log_path.open("wb")
             self.children[role] = subprocess.Popen([sys.executable, "-m", ROLE_MODULE, *args], stdout=log,
@@ -512,6 +467,8 @@ class Orchestrator:
             except subprocess.TimeoutExpired:
                 _signal_group(proc, signal.SIGKILL)
                 proc.wait()
+        if self.zygote is not None:
+            self.zygote.close()
 
     def _finish(self, failure: RunError | None) -> None:
         assert self.conductor is not None

@@ -123,7 +123,9 @@ class System(Protocol):
 
     # Optional: ``role_environment(scn, directory) -> dict[str, str]``, what the orchestrator
     # computes once for all its local role processes (into ``directory``, private to the run)
-    # and the environment variables that tell them where (the fleet's vehicle designs).
+    # and the environment variables that tell them where (the fleet's vehicle designs); and
+    # ``warm_role_process(scn) -> None``, what the run's zygote (`rrmpc.orchestrator.zygote`)
+    # builds once before it forks the role processes, which then find it built.
 
     def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         """The figures of one run, or of several methods overlaid, into ``out_dir``."""

@@ -33,20 +33,21 @@ ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 #: certificate stack (Zenoh does TLS itself; a role reads credentials only with --secrets-dir).
 NOT_IN_A_ROLE = ("matplotlib", "dask", "distributed", "scipy", "cryptography", "pandas")
 
-#: A vehicle role process as the fork server makes it: the fork server's imports (PRELOAD),
-#: then what the role does before it serves (registry, scenario, start-up checks, its node).
+#: A vehicle role process as the run's zygote makes it: the zygote's imports (PRELOAD) and
+#: warm-up, then what the role does before it serves (scenario, start-up checks, its node).
 ROLE_IMPORTS = """
 import importlib, json, logging, sys
-from rrmpc.orchestrator.role import PRELOAD
+from rrmpc.orchestrator.zygote import PRELOAD, _warm
 for name in PRELOAD:
     importlib.import_module(name)
 from rrmpc.orchestrator.generate import fleet_scenario
-from rrmpc.orchestrator.system import registry, system_of
-from rrmpc.scenario import scenario_from_text
+text = fleet_scenario(3, "ring").to_toml()
+_warm(text)
+from rrmpc.orchestrator.role import parse_scenario
+from rrmpc.orchestrator.system import system_of
 from rrmpc.wire.bus import MemoryBus
 from rrmpc.wire.runtime import RoleRuntime
-registry()
-scn = scenario_from_text(fleet_scenario(3, "ring").to_toml(), "test")
+scn = parse_scenario(text)
 system = system_of(scn)
 system.startup_checks("controller/veh/2", scn, logging.getLogger("test"))
 system.build_node("controller/veh/2", RoleRuntime("controller/veh/2", "test", MemoryBus()), scn)
@@ -146,3 +147,21 @@ def test_twelve_vehicle_processes_equal_the_in_process_run(tmp_path: Path) -> No
     assert metrics["complete"] and metrics["startup"]["roles"] == 14 and metrics["startup"]["ready_s"] > 0
     np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
     assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
+
+
+def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    import rrmpc.agents.vehicle_mpc as vehicle_mpc
+
+    scn = fleet_scenario(8, "ring", coupling_weight=0.1, steps=5, attack=dict(ATTACK))
+    monkeypatch.setattr(vehicle_mpc, "_PREBUILT", {})
+    # Four vehicle types of Table 3.1, one neighbour each on the ring: four distinct NLPs.
+    assert build.prebuild_vehicle_controllers(scn) == 4 and len(vehicle_mpc._PREBUILT) == 4
+    taken = build.vehicle_controller_from_scenario(scn, 1, build.vehicle_design_of(scn, 1))
+    assert len(vehicle_mpc._PREBUILT) == 3  # vehicle 1 took its NLP ...
+    own = build.vehicle_controller_from_scenario(scn, 5, build.vehicle_design_of(scn, 5))
+    assert own.mpc._hard is not taken.mpc._hard  # ... and vehicle 5, of the same type, built its own
+    monkeypatch.setattr(vehicle_mpc, "_PREBUILT", {})
+    fresh = build.vehicle_controller_from_scenario(scn, 1, build.vehicle_design_of(scn, 1))
+    x, seqs = np.array([0.8, -0.3]), [np.full((fresh.N, 2), 0.1)]
+    a, b = taken.mpc.solve(0, x, seqs, [0.1]), fresh.mpc.solve(0, x, seqs, [0.1])
+    assert np.asarray(a.inputs).tobytes() == np.asarray(b.inputs).tobytes() and a.status == b.status

@@ -6,10 +6,17 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
-from rrmpc.agents.build import DESIGN_DIR_ENV, vehicle_controller_from_scenario, vehicle_design_of, write_designs
+from rrmpc.agents.build import (
+    DESIGN_DIR_ENV,
+    design_key,
+    prebuild_vehicle_controllers,
+    vehicle_controller_from_scenario,
+    vehicle_design_of,
+    write_designs,
+)
 from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
-from rrmpc.agents.theory import log_startup_warnings
+from rrmpc.agents.theory import check_conditions, log_startup_warnings
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
 from rrmpc.orchestrator.fleet.recording import FleetSink
@@ -108,6 +115,26 @@ class FleetSystem:
         """
         write_designs(scn.fleet_config, directory)
         return {DESIGN_DIR_ENV: str(directory)}
+
+    def warm_role_process(self, scn: Scenario) -> None:
+        """In the run's zygote, before it forks the roles: what every vehicle controller builds, once.
+
+        Each distinct design and controller NLP (`rrmpc.agents.build.prebuild_vehicle_controllers`),
+        and the phase-1 NLP of each distinct design's start-up check (`startup_checks`:
+        `rrmpc.agents.region.first_problem_feasibility`, x(0) is its parameter).
+
+        Parameters
+        ----------
+        scn : Scenario
+            The run's scenario.
+        """
+        prebuild_vehicle_controllers(scn)
+        checked = set()
+        for i in range(1, scn.fleet_config.size + 1):
+            key = design_key(scn.fleet_config, i)
+            if key not in checked:
+                checked.add(key)
+                check_conditions(scn, agents=[i])
 
     def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)
