@@ -41,6 +41,11 @@ bench: $(STAMP)
 bench-solvers: $(STAMP)
 	$(BIN)/python -m rrmpc.orchestrator.bench --solvers
 
+## bench-fleet: start-up, wall per step and memory of process-per-agent fleets of 4..128 vehicles (reported, never asserted)
+.PHONY: bench-fleet
+bench-fleet: $(STAMP)
+	$(BIN)/python experiments/fleet_scaling.py --out runs/fleet-scaling.json
+
 ## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
 .PHONY: jam-demo
 JAM_DEMO ?= runs/jam-demo

@@ -1,7 +1,7 @@
 """Start-up, wall time per step and memory of process-per-agent fleets, lockstep, per fleet size.
 
     .venv/bin/python experiments/fleet_scaling.py [--agents 4,8,16,32,64,128] [--steps 20] [--out FILE]
-                                                  [--baseline FILE]
+                                                  [--baseline FILE] [--role-start fork|exec]
 
 Each N runs one generated fleet (``rrmpc generate fleet --agents N --topology ring
 --coupling 0.1 --alpha 2 --gamma 0.3``, seed 1) over separate processes with the lockstep
@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from rrmpc.orchestrator.generate import fleet_scenario
-from rrmpc.orchestrator.runner import Orchestrator
+from rrmpc.orchestrator.runner import ROLE_START_ENV, Orchestrator, role_start_method
 from rrmpc.wire.errors import RunError
 
 #: The generated fleet: `rrmpc generate fleet --topology ring --coupling 0.1 --alpha 2 --gamma 0.3`.
@@ -210,7 +210,11 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
     ap.add_argument("--out", type=Path, default=Path("runs/fleet-scaling.json"), help="the result (JSON)")
     ap.add_argument("--baseline", type=Path, help="an earlier result of this script, kept for comparison")
+    ap.add_argument("--role-start", choices=("fork", "exec"),
+                    help=f"how the role processes start (${ROLE_START_ENV}; default: the runner's)")
     args = ap.parse_args()
+    if args.role_start is not None:
+        os.environ[ROLE_START_ENV] = args.role_start
     try:
         sizes = [int(a) for a in args.agents.split(",") if a.strip()]
     except ValueError:
@@ -232,7 +236,8 @@ def main() -> int:
             rows.append(measure(n, args.steps, Path(tmp)))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     result: dict[str, Any] = {"scenario": "generated ring, coupling 0.1, frequency-duration alpha 2 gamma 0.3, seed 1",
-                              "clock": "lockstep", "cpus": os.cpu_count(), "rows": rows}
+                              "clock": "lockstep", "cpus": os.cpu_count(), "role_start": role_start_method(),
+                              "rows": rows}
     if baseline is not None:
         result["baseline"] = baseline.get("rows", baseline)
     args.out.parent.mkdir(parents=True, exist_ok=True)
