@@ -88,9 +88,10 @@ class Sampler(threading.Thread):
         self.first_step_s: float | None = None
         self.peak: dict[str, tuple[float, float, float]] = {}
         self.startup_cpu_s: dict[str, float] = {}  # each role's CPU seconds when step 0 was recorded
-        # (when, CPU s of the role processes, CPU s of this process) at the first and the last memory sample
-        self.first_cpu: tuple[float, float, float] | None = None
-        self.last_cpu: tuple[float, float, float] | None = None
+        # (when, CPU s of each role process, CPU s of this process) at the first memory sample and
+        # at the last one all the processes of the first were still there at
+        self.first_cpu: tuple[float, dict[str, float], float] | None = None
+        self.last_cpu: tuple[float, dict[str, float], float] | None = None
         self.stop = threading.Event()
 
     def run(self) -> None:
@@ -110,10 +111,11 @@ class Sampler(threading.Thread):
                 zygote = getattr(self.orch, "zygote", None)
                 if zygote is not None:
                     procs["zygote"] = zygote.proc.pid
-                cpu = {role: cpu_s(pid) for role, pid in procs.items() if role != "orchestrator"}
-                self.last_cpu = (now, sum(c for c in cpu.values() if c is not None), time.process_time())
+                cpu = {role: c for role, pid in procs.items() if role != "orchestrator" and (c := cpu_s(pid)) is not None}
                 if self.first_cpu is None:
-                    self.first_cpu = self.last_cpu
+                    self.first_cpu = (now, cpu, time.process_time())
+                elif set(cpu) >= set(self.first_cpu[1]):  # every process still there: a span to measure over
+                    self.last_cpu = (now, cpu, time.process_time())
                 for role, pid in procs.items():
                     m = memory_mb(pid)
                     if m is not None:
@@ -149,7 +151,8 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
     steps_cpu = None
     if sampler.first_cpu is not None and sampler.last_cpu is not None and sampler.last_cpu[0] > sampler.first_cpu[0]:
         span = sampler.last_cpu[0] - sampler.first_cpu[0]
-        steps_cpu = {"roles": round((sampler.last_cpu[1] - sampler.first_cpu[1]) / span, 2),
+        roles_cpu = sum(sampler.last_cpu[1][r] - c for r, c in sampler.first_cpu[1].items())
+        steps_cpu = {"roles": round(roles_cpu / span, 2),
                      "orchestrator": round((sampler.last_cpu[2] - sampler.first_cpu[2]) / span, 2)}
 
     def per(role: str) -> dict[str, float] | None:

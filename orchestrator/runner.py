@@ -49,7 +49,7 @@ from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus, run_qos
-from rrmpc.wire.errors import RunError
+from rrmpc.wire.errors import ConfigError, RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
 from rrmpc.wire.security import (
@@ -111,12 +111,12 @@ def role_start_method() -> str:
 
     Raises
     ------
-    RunError
-        If `ROLE_START_ENV` holds anything else.
+    ConfigError
+        If `ROLE_START_ENV` holds anything else (one line).
     """
     method = os.environ.get(ROLE_START_ENV, "").strip() or ("fork" if hasattr(os, "fork") else "exec")
     if method not in ("fork", "exec"):
-        raise RunError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
+        raise ConfigError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
     return method
 
 
@@ -182,6 +182,7 @@ class Orchestrator:
         if self.secure:
             self.endpoint = tls_endpoint(self.endpoint)
         self.launch = launch
+        self.role_start = role_start_method() if launch == "local" else None  # bad $RRMPC_ROLE_START: refused here
         self.secrets_dir = secrets_dir
         self.tls_hosts = tuple(tls_hosts)
         self.secrets: RunSecrets | None = None
@@ -291,7 +292,7 @@ class Orchestrator:
         prepare = getattr(self.system, "role_environment", None)
         if prepare is not None:  # computed once here, not in every role process
             env.update(prepare(self.scn, self._secret_dir() / "shared"))
-        if role_start_method() == "fork":
+        if self.role_start == "fork":
             self.zygote = Zygote(self.scn.to_toml(), env, self.out / "logs" / "zygote.log",
                                  self.scn.realtime.startup_timeout_s)
         for role in self.roles:

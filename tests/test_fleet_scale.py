@@ -17,12 +17,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from runs import assert_identical, load_npz, rrmpc
+from runs import RRMPC, assert_identical, load_npz, rrmpc
 
 import rrmpc.agents.build as build
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.orchestrator.status import MAX_RECEIPT_EDGES, check_status
 from rrmpc.scenario.fleet import MAX_VEHICLES
 from rrmpc.wire.errors import PacketError
@@ -165,3 +166,23 @@ def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monke
     x, seqs = np.array([0.8, -0.3]), [np.full((fresh.N, 2), 0.1)]
     a, b = taken.mpc.solve(0, x, seqs, [0.1]), fresh.mpc.solve(0, x, seqs, [0.1])
     assert np.asarray(a.inputs).tobytes() == np.asarray(b.inputs).tobytes() and a.status == b.status
+
+
+@pytest.mark.process
+def test_roles_started_as_fresh_interpreters_give_the_same_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    env = {**os.environ, "RRMPC_ROLE_START": "exec"}
+    res = subprocess.run([*RRMPC, "run", "fleet-thesis", "--steps", "8", "--out", str(out), "--no-figures", "--quiet"],
+                         capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL, env=env)
+    assert res.returncode == 0, res.stderr
+    assert not (out / "logs" / "zygote.log").exists()
+    np.savez(tmp_path / "h.npz", **run_in_process(load_scenario("fleet-thesis").with_overrides(steps=8)).arrays())
+    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
+
+
+def test_an_unknown_role_start_is_refused_in_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "RRMPC_ROLE_START": "spawn"}
+    res = subprocess.run([*RRMPC, "run", "fleet-thesis", "--steps", "2", "--out", str(tmp_path / "run"), "--quiet"],
+                         capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, env=env)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "Traceback" not in res.stderr
+    assert "RRMPC_ROLE_START must be fork or exec" in res.stderr
