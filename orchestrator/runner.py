@@ -199,8 +199,9 @@ class Orchestrator:
         self.zygote: Zygote | None = None  # the role processes' zygote (role start "fork")
         self._children_polled = 0.0
         self.plan = scn.attack_plan()
-        self.sink = self.system.sink(scn)
         self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
+        self.progress.startup(0, len(self.roles))  # from the first second: the sink may compute designs first
+        self.sink = self.system.sink(scn)
         self.events: EventLog | None = None
         self.bus: ZenohBus | None = None
         self.conductor: Conductor | None = None
