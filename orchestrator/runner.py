@@ -5,7 +5,11 @@ clients. It serves the resolved scenario, watches every role's liveliness token 
 process, and drives the run's clock through a `Conductor` over the router's `ZenohBus`
 (the clocks are described in `rrmpc.orchestrator.conductor`). Every role process is
 ``python -m rrmpc.orchestrator.role --role ROLE``: it builds its node from the scenario
-through the system registry.
+through the system registry. Local roles are forked with those arguments from the run's
+zygote (`rrmpc.orchestrator.zygote`), which imported the roles and built what they share
+once (``$RRMPC_ROLE_START=exec``: one fresh interpreter each); what a system computes once
+for all its roles (`System` ``role_environment``: the fleet's vehicle designs) goes into
+the run's private directory.
 
 Secure by default: the router listens on TLS only and admits a session only with a
 certificate of the run's own CA (mutual TLS); its access control lets each role publish
@@ -294,8 +298,8 @@ class Orchestrator:
         if prepare is not None:  # computed once here, not in every role process
             env.update(prepare(self.scn, self._secret_dir() / "shared"))
         if self.role_start == "fork":
-            self.zygote = Zygote(self.scn.to_toml(), env, self.out / "logs" / "zygote.log",
-                                 self.scn.realtime.startup_timeout_s)
+            # Not under logs/, which holds one log per role: the zygote's stderr, removed if empty.
+            self.zygote = Zygote(self.scn.to_toml(), env, self.out / "zygote.log", self.scn.realtime.startup_timeout_s)
         for role in self.roles:
             args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self.endpoint,
                     "--run-nonce", self.run_nonce, *self._keys_arg(role)]

@@ -81,6 +81,7 @@ def _fork_role(argv: list[str], log_path: str) -> int:
         os.dup2(log, 1)
         os.dup2(log, 2)
         os.close(log)
+        _name_process(argv)
         from rrmpc.orchestrator.role import _parser, main
         from rrmpc.wire.runtime import run_role
 
@@ -98,6 +99,21 @@ def _fork_role(argv: list[str], log_path: str) -> int:
                 pass
         os._exit(code)
     return 0  # not reached
+
+
+def _name_process(argv: list[str]) -> None:
+    """Name the forked process after its role (``/proc/PID/comm``, what ``ps`` and ``top`` show).
+
+    Its command line stays the zygote's: Linux keeps it where the zygote was exec'ed.
+    """
+    try:
+        role = argv[argv.index("--role") + 1]
+        import ctypes
+
+        name = "rrmpc " + role.removeprefix("controller/")
+        ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (ValueError, IndexError, OSError, AttributeError):
+        pass  # a name only: the role runs all the same
 
 
 def _reap() -> None:
@@ -160,7 +176,7 @@ class Zygote:
     env : dict of str to str
         The environment of the zygote, hence of every role it forks.
     log_path : Path
-        The zygote's own log (stderr).
+        The zygote's own log (stderr; removed at `close` if empty).
     timeout_s : float
         How long the zygote may take to import and warm up.
 
@@ -251,7 +267,7 @@ class Zygote:
             return self.exit_codes[pid]
 
     def close(self) -> None:
-        """End the zygote (its stdin closed); killed if it does not end within 3 s."""
+        """End the zygote (its stdin closed; killed if it does not end within 3 s); an empty log is removed."""
         try:
             self._stdin.close()
         except OSError:
@@ -261,6 +277,11 @@ class Zygote:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        try:
+            if self.log_path.stat().st_size == 0:
+                self.log_path.unlink()
+        except OSError:
+            pass
 
 
 class ForkedRole:

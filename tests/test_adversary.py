@@ -933,15 +933,25 @@ def test_the_same_probes_get_through_an_insecure_run(insecure_run: dict[str, Any
 # ----------------------------------------------------------------------------- 8: SIGKILL of the orchestrator
 @pytest.fixture(scope="module")
 def killed_run(base: Path) -> Iterator[dict[str, Any]]:
-    """A lockstep 300-step AUV run whose orchestrator is SIGKILLed after step 40.
+    """A lockstep 300-step AUV run whose orchestrator is SIGKILLed after step 40 (roles forked from its zygote)."""
+    yield from _killed_run(base / "killed", "killed", {})
 
-    The command lines of its roles are kept: started again, they are what an orphan of
-    this run would be.
+
+@pytest.fixture(scope="module")
+def killed_exec_run(base: Path) -> Iterator[dict[str, Any]]:
+    """The same with roles started as fresh interpreters (``RRMPC_ROLE_START=exec``).
+
+    The command lines of its roles are kept (``/proc/PID/cmdline``; a forked role's is its
+    zygote's): started again, they are what an orphan of this run would be.
     """
-    out, listen, run_id = base / "killed", free_tcp_endpoint(), "killed"
+    yield from _killed_run(base / "killed-exec", "killed-exec", {"RRMPC_ROLE_START": "exec"})
+
+
+def _killed_run(out: Path, run_id: str, env: dict[str, str]) -> Iterator[dict[str, Any]]:
+    listen = free_tcp_endpoint()
     proc = subprocess.Popen([*RRMPC, "run", SCENARIO, "--steps", "300", "--out", str(out), "--no-figures", "--quiet",
                              "--run-id", run_id, "--listen", listen], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, env={**os.environ, **env})
     pids: dict[str, int] = {}
     cmdlines: dict[str, list[str]] = {}
     try:
@@ -1008,21 +1018,21 @@ def test_summarise_rebuilds_the_flushed_prefix_bit_for_bit(killed_run: dict[str,
 
 @pytest.mark.process
 @pytest.mark.slow
-def test_old_roles_never_join_a_new_run_with_the_same_id_and_port(killed_run: dict[str, Any], base: Path,
+def test_old_roles_never_join_a_new_run_with_the_same_id_and_port(killed_exec_run: dict[str, Any], base: Path,
                                                                   clean: dict[str, np.ndarray]) -> None:
     """The killed run's roles, started again from their own command lines (its certificates,
     key rings and nonce), against a new run with the same id and port: none joins."""
     out = base / "rejoined"
     # The killed run left its private credentials behind (a SIGKILLed orchestrator removes
     # nothing); the strongest orphan kept a copy, since the next local run removes them.
-    secrets = {Path(cmd[cmd.index("--zenoh-config") + 1]).parent for cmd in killed_run["cmdlines"].values()}
+    secrets = {Path(cmd[cmd.index("--zenoh-config") + 1]).parent for cmd in killed_exec_run["cmdlines"].values()}
     (left,) = secrets
     kept = base / "kept-secrets"
     shutil.copytree(left, kept)
     cmdlines = {role: [str(kept / Path(a).name) if a.startswith(str(left)) else a for a in cmd]
-                for role, cmd in killed_run["cmdlines"].items()}
+                for role, cmd in killed_exec_run["cmdlines"].items()}
     proc = subprocess.Popen([*RRMPC, "run", SCENARIO, "--steps", str(STEPS), "--out", str(out), "--no-figures",
-                             "--quiet", "--run-id", killed_run["run_id"], "--listen", killed_run["listen"]],
+                             "--quiet", "--run-id", killed_exec_run["run_id"], "--listen", killed_exec_run["listen"]],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     old: dict[str, subprocess.Popen[str]] = {}
     try:

@@ -1,7 +1,9 @@
 """Chapter 3 end to end: one controller process per vehicle, the plant, the attacker, over Zenoh.
 
 * `rrmpc run fleet-thesis` runs six processes that exchange sequences only over Zenoh, and
-  its trajectory is bit-identical run to run and to the in-process harness;
+  its trajectory is bit-identical run to run and to the in-process harness; so is a
+  generated 12-vehicle ring's (15 processes forked from the run's zygote), and a run whose
+  roles start as fresh interpreters (``RRMPC_ROLE_START=exec``);
 * `rrmpc compare` of the four methods writes every figure;
 * the acceptance numbers on fleet-thesis and on a generated 6-vehicle ring;
 * a vehicle controller that exits mid-run is detected and the recording stays readable.
@@ -25,6 +27,9 @@ from rrmpc.orchestrator.fleet.recording import fleet_metrics
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
+
+#: The DoS of the generated scaling fleets (`rrmpc generate fleet --alpha 2 --gamma 0.3`).
+ATTACK_FD = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +66,37 @@ def test_fleet_lockstep_is_bit_identical_and_equals_harness(fleet_runs: list[Pat
     scn = load_scenario("fleet-thesis").with_overrides(steps=60)
     np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
     assert_identical(a, load_npz(tmp_path / "h.npz"))
+
+
+@pytest.mark.process
+def test_twelve_vehicle_processes_equal_the_in_process_run(tmp_path: Path) -> None:
+    scn = fleet_scenario(12, "ring", coupling_weight=0.1, steps=12, attack=dict(ATTACK_FD))
+    path = tmp_path / "ring12.toml"
+    path.write_text(scn.to_toml())
+    out = tmp_path / "run"
+    res = rrmpc("run", str(path), "--out", str(out), "--no-figures", "--quiet")
+    assert res.returncode == 0, res.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    pids = {r["pid"] for r in manifest["roles"].values()}
+    assert len(manifest["roles"]) == 15 and len(pids) == 15 and os.getpid() not in pids
+    assert len(list((out / "logs").glob("*.log"))) == 14  # one per role: the zygote's is not among them
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] and metrics["startup"]["roles"] == 14 and metrics["startup"]["ready_s"] > 0
+    np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
+    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
+
+
+@pytest.mark.process
+def test_roles_started_as_fresh_interpreters_give_the_same_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    env = {**os.environ, "RRMPC_ROLE_START": "exec"}
+    res = subprocess.run([*RRMPC, "run", "fleet-thesis", "--steps", "8", "--out", str(out), "--no-figures", "--quiet"],
+                         capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL, env=env)
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in (out / "logs").iterdir()) == sorted(
+        f"{r.replace('/', '_')}.log" for r in ("plant", "attacker", *(f"controller/veh/{i}" for i in range(1, 5))))
+    np.savez(tmp_path / "h.npz", **run_in_process(load_scenario("fleet-thesis").with_overrides(steps=8)).arrays())
+    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
 
 
 def _metrics(scn) -> dict:

@@ -1,5 +1,7 @@
 """Large fleets, one process per vehicle: what a role process imports, the designs the orchestrator
-serves, the fleet-size limit, the start-up progress and the one receipt per step of the mode flags.
+serves, the controller NLPs the zygote builds, the fleet-size limit, the start-up progress, the
+one receipt per step of the mode flags and the role start method. The 12-vehicle ring's
+processes against the in-process run are in ``tests/test_fleet_processes.py``.
 
 Behaviour only; the timings are in ``experiments/fleet_scaling.py`` (reported, never asserted).
 """
@@ -17,13 +19,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from runs import RRMPC, assert_identical, load_npz, rrmpc
+from runs import RRMPC, rrmpc
 
 import rrmpc.agents.build as build
 from rrmpc.orchestrator.generate import fleet_scenario
-from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.progress import Progress
-from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.orchestrator.status import MAX_RECEIPT_EDGES, check_status
 from rrmpc.scenario.fleet import MAX_VEHICLES
 from rrmpc.wire.errors import PacketError
@@ -133,23 +133,6 @@ def test_one_receipt_may_acknowledge_several_mode_flags() -> None:
             check_status("received", body, lambda phase, b: None)
 
 
-@pytest.mark.process
-def test_twelve_vehicle_processes_equal_the_in_process_run(tmp_path: Path) -> None:
-    scn = fleet_scenario(12, "ring", coupling_weight=0.1, steps=12, attack=dict(ATTACK))
-    path = tmp_path / "ring12.toml"
-    path.write_text(scn.to_toml())
-    out = tmp_path / "run"
-    res = rrmpc("run", str(path), "--out", str(out), "--no-figures", "--quiet")
-    assert res.returncode == 0, res.stderr
-    manifest = json.loads((out / "manifest.json").read_text())
-    pids = {r["pid"] for r in manifest["roles"].values()}
-    assert len(manifest["roles"]) == 15 and len(pids) == 15 and os.getpid() not in pids
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["complete"] and metrics["startup"]["roles"] == 14 and metrics["startup"]["ready_s"] > 0
-    np.savez(tmp_path / "h.npz", **run_in_process(scn).arrays())
-    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
-
-
 def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monkeypatch: pytest.MonkeyPatch) -> None:
     import rrmpc.agents.vehicle_mpc as vehicle_mpc
 
@@ -166,18 +149,6 @@ def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monke
     x, seqs = np.array([0.8, -0.3]), [np.full((fresh.N, 2), 0.1)]
     a, b = taken.mpc.solve(0, x, seqs, [0.1]), fresh.mpc.solve(0, x, seqs, [0.1])
     assert np.asarray(a.inputs).tobytes() == np.asarray(b.inputs).tobytes() and a.status == b.status
-
-
-@pytest.mark.process
-def test_roles_started_as_fresh_interpreters_give_the_same_run(tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    env = {**os.environ, "RRMPC_ROLE_START": "exec"}
-    res = subprocess.run([*RRMPC, "run", "fleet-thesis", "--steps", "8", "--out", str(out), "--no-figures", "--quiet"],
-                         capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL, env=env)
-    assert res.returncode == 0, res.stderr
-    assert not (out / "logs" / "zygote.log").exists()
-    np.savez(tmp_path / "h.npz", **run_in_process(load_scenario("fleet-thesis").with_overrides(steps=8)).arrays())
-    assert_identical(load_npz(out / "trajectory.npz"), load_npz(tmp_path / "h.npz"))
 
 
 def test_an_unknown_role_start_is_refused_in_one_line(tmp_path: Path) -> None:
