@@ -231,10 +231,10 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
     """Every condition of module docstring for the given agents (default all) of a fleet scenario.
 
     `scenario` is a Scenario (or its resolved tree). `designs` maps agent id -> VehicleDesign
-    (computed with agents.build.vehicle_design when missing; a neighbour's design is needed
-    for thm2/rem7 and computed if absent).
+    (from agents.build.vehicle_design_of when missing: computed once per process, or read from
+    the run's design directory; a neighbour's design is needed for thm2/rem7).
     """
-    from rrmpc.agents.build import vehicle_design
+    from rrmpc.agents.build import vehicle_design_of
 
     scn = as_scenario(scenario)
     if scn.system != "fleet":
@@ -246,7 +246,7 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
     for i in agents:
         for j in [i, *vehicles[i - 1].neighbors]:
             if j not in designs:
-                designs[j] = vehicle_design(fleet, j)
+                designs[j] = vehicle_design_of(fleet, j)
     s = _agent_inputs(scn)
     constraint, N, zeta, xi = s["constraint"], s["N"], s["zeta"], s["xi"]
     thm1, rem7 = constraint == "robust", constraint == "fused"
@@ -265,14 +265,13 @@ def check_conditions(scenario: Scenario | dict[str, Any], designs: dict[int, Veh
         add("asm6.omega_in_X", chk.box_excess <= 0,
             f"max over Omega(eps={_fmt(d.eps)}) of |s| - s_max, |v| - v_max = {_fmt(chk.box_excess)}")
         if initial_feasibility:
-            from rrmpc.agents.region import FirstProblemFeasibility, RegionKind, region_kind
+            from rrmpc.agents.region import RegionKind, first_problem_feasibility, region_kind
             from rrmpc.models.fleet import vehicle_params
 
             kind: RegionKind | None = None if constraint == "terminal-only" else region_kind(constraint)
             x0 = np.array(vehicles[i - 1].initial_state, float)
             if kind is not None:
-                viol = FirstProblemFeasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta,
-                                               xi).violation(x0)
+                viol = first_problem_feasibility(vehicle_params(fleet)[i - 1], d, kind, N, zeta, xi).violation(x0)
                 add("asm8.x0_feasible", viol <= 1e-7,
                     f"P_{i} ({kind}) from x({i})(0) = {x0.tolist()}: least largest relative violation {viol:.3g}")
         lo, hi = q["xi_interval"]

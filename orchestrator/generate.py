@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from rrmpc.scenario import TOPOLOGIES, Scenario, dump_toml, generate_topology, scenario_from_dict, scenario_from_text
+from rrmpc.scenario.fleet import MAX_VEHICLES
 
 TABLE_3_1 = (  # mass_kg, drag_coeff, tire_radius_m, torque_limit_nm
     (1000.0, 0.99, 0.30, 1300.0),
@@ -40,8 +41,9 @@ def fleet_scenario(
     """A validated fleet scenario of `agents` vehicles on a generated graph."""
     if topology not in TOPOLOGIES or topology == "explicit":
         raise ValueError(f"topology must be one of line, ring, random, got {topology!r}")
-    if agents < 1:
-        raise ValueError(f"agents must be >= 1, got {agents}")
+    if not 1 <= agents <= MAX_VEHICLES:
+        raise ValueError(f"agents must be in 1..{MAX_VEHICLES} (the largest fleet a scenario may declare), "
+                         f"got {agents}")
     rng = np.random.default_rng(seed)
     nbrs = generate_topology(topology, agents, edge_probability, seed)
     vehicles = []

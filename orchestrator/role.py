@@ -40,13 +40,12 @@ import time
 from pathlib import Path
 
 from rrmpc.orchestrator.system import registry, system_of
-from rrmpc.scenario import scenario_from_text
+from rrmpc.scenario import Scenario, scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
-from rrmpc.wire.security import role_file_stem
 from rrmpc.wire.session import zenoh_config_from_args
 
 #: Exit code of a role whose orchestrator went away mid-run.
@@ -155,6 +154,8 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     ConfigError
         If the files are not there within ``timeout_s`` (one line naming what is missing).
     """
+    from rrmpc.wire.security import role_file_stem  # the certificate stack only where credentials are read
+
     config = directory / f"{role_file_stem(role)}.json5"
     keys = directory / keyring_filename(role)
     deadline = time.monotonic() + timeout_s
@@ -182,6 +183,33 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     return config, keys, nonce
 
 
+#: The scenario parsed last in this process, with its text (`parse_scenario`).
+_parsed: tuple[str, Scenario] | None = None
+
+
+def parse_scenario(text: str) -> Scenario:
+    """The scenario of ``text`` as the orchestrator served it; parsed once per process.
+
+    A role forked by the run's zygote (`rrmpc.orchestrator.zygote`) finds the text the
+    zygote parsed from the orchestrator's reply already parsed; any other text is parsed
+    (and validated) here. A scenario is a pure function of its text.
+
+    Parameters
+    ----------
+    text : str
+        The scenario's TOML, as in the orchestrator's scenario reply.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+    """
+    global _parsed
+    if _parsed is None or _parsed[0] != text:
+        _parsed = (text, scenario_from_text(text, "scenario from the orchestrator"))
+    return _parsed[1]
+
+
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
     file_nonce = None
@@ -201,7 +229,7 @@ def main(args: argparse.Namespace) -> None:
         info = rt.fetch_scenario(timeout_s=args.orchestrator_timeout)
         check_run(info, args.run_id, nonce)
         registry()  # every system's section is known to the loader
-        scn = scenario_from_text(info["scenario_toml"], "scenario from the orchestrator")
+        scn = parse_scenario(info["scenario_toml"])
         system = system_of(scn)
         roles = system.layout(scn).roles
         if args.role not in roles:

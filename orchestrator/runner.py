@@ -5,7 +5,11 @@ clients. It serves the resolved scenario, watches every role's liveliness token 
 process, and drives the run's clock through a `Conductor` over the router's `ZenohBus`
 (the clocks are described in `rrmpc.orchestrator.conductor`). Every role process is
 ``python -m rrmpc.orchestrator.role --role ROLE``: it builds its node from the scenario
-through the system registry.
+through the system registry. Local roles are forked with those arguments from the run's
+zygote (`rrmpc.orchestrator.zygote`), which imported the roles and built what they share
+once (``$RRMPC_ROLE_START=exec``: one fresh interpreter each); what a system computes once
+for all its roles (`System` ``role_environment``: the fleet's vehicle designs) goes into
+the run's private directory.
 
 Secure by default: the router listens on TLS only and admits a session only with a
 certificate of the run's own CA (mutual TLS); its access control lets each role publish
@@ -36,7 +40,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,10 +49,11 @@ from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
 from rrmpc.orchestrator.system import system_of
+from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
 from rrmpc.wire.auth import KeyRing, compromised_senders, generate_keyrings, write_keyrings
 from rrmpc.wire.bus import ZenohBus, run_qos
-from rrmpc.wire.errors import RunError
+from rrmpc.wire.errors import ConfigError, RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
 from rrmpc.wire.security import (
@@ -75,6 +80,48 @@ ROLE_MODULE = "rrmpc.orchestrator.role"
 
 #: Environment variable fixing the run nonce (roles launched elsewhere, e.g. compose, share it).
 RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
+
+#: Environment variable choosing how local role processes start: ``fork`` (the default where
+#: the platform forks: from the run's zygote, `rrmpc.orchestrator.zygote`, which imported and
+#: prepared once what every role needs) or ``exec`` (a fresh interpreter per role, ``python -m
+#: rrmpc.orchestrator.role``, as roles started by hand are).
+ROLE_START_ENV = "RRMPC_ROLE_START"
+
+#: How often the orchestrator polls its role processes for an exit (s).
+CHILD_POLL_S = 0.1
+
+
+class RoleProcess(Protocol):
+    """The part of `subprocess.Popen` the orchestrator uses of a local role process."""
+
+    @property
+    def pid(self) -> int:
+        """The process id (also its process group's: every role starts a session of its own)."""
+
+    def poll(self) -> int | None:
+        """The exit code, or None while it runs."""
+
+    def wait(self, timeout: float | None = None) -> int:
+        """The exit code once it ended; `subprocess.TimeoutExpired` after ``timeout`` s."""
+
+
+def role_start_method() -> str:
+    """How local role processes start: `ROLE_START_ENV`, else ``fork`` where the platform forks.
+
+    Returns
+    -------
+    str
+        ``fork`` or ``exec``.
+
+    Raises
+    ------
+    ConfigError
+        If `ROLE_START_ENV` holds anything else (one line).
+    """
+    method = os.environ.get(ROLE_START_ENV, "").strip() or ("fork" if hasattr(os, "fork") else "exec")
+    if method not in ("fork", "exec"):
+        raise ConfigError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
+    return method
 
 
 class Orchestrator:
@@ -139,6 +186,7 @@ class Orchestrator:
         if self.secure:
             self.endpoint = tls_endpoint(self.endpoint)
         self.launch = launch
+        self.role_start = role_start_method() if launch == "local" else None  # bad $RRMPC_ROLE_START: refused here
         self.secrets_dir = secrets_dir
         self.tls_hosts = tuple(tls_hosts)
         self.secrets: RunSecrets | None = None
@@ -151,15 +199,20 @@ class Orchestrator:
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
         self.alive: set[str] = set()
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self.children: dict[str, RoleProcess] = {}
+        self.zygote: Zygote | None = None  # the role processes' zygote (role start "fork")
+        self._children_polled = 0.0
         self.plan = scn.attack_plan()
-        self.sink = self.system.sink(scn)
         self.progress = Progress(scn.steps, label or f"{scn.name}/{scn.method}", enabled=progress)
+        self.progress.startup(0, len(self.roles))  # from the first second: the sink may compute designs first
+        self.sink = self.system.sink(scn)
         self.events: EventLog | None = None
         self.bus: ZenohBus | None = None
         self.conductor: Conductor | None = None
         self.step_log: StepLog | None = None
         self.wall_s = 0.0
+        self._t_start = 0.0
+        self.ready_s: float | None = None  # from the start of the run to every role ready
         self.ring: KeyRing | None = None  # the orchestrator's keys (None: insecure run)
         self.key_files: dict[str, Path] = {}
 
@@ -174,7 +227,7 @@ class Orchestrator:
                           composition=self.scn.composition.as_dict(),
                           clock=self.scn.clock, seed=self.scn.seed, steps=self.scn.steps, endpoint=self.endpoint,
                           secure=self.secure)
-        t_start = time.monotonic()
+        t_start = self._t_start = time.monotonic()
         failure: RunError | None = None
         self._secrets()
         with ZenohBus(self._router_config(), connect_timeout_s=0.0, qos=run_qos(self.keys, self.scn.clock)) as bus:
@@ -188,6 +241,7 @@ class Orchestrator:
                                                    step_log=self.step_log, attacked=plan_attacked(self.plan))
             try:
                 self._wire(bus)
+                self.progress.startup(0, len(self.roles))
                 self._launch()
                 self._await_ready()
                 self._write_manifest(bus)
@@ -239,15 +293,26 @@ class Orchestrator:
                       f"('/' written '_') with ca.pem, <role>.pem and <role>.key; CA sha256 "
                       f"{self.secrets.ca_fingerprint}", file=sys.stderr)
             return
+        env = dict(os.environ)
+        prepare = getattr(self.system, "role_environment", None)
+        if prepare is not None:  # computed once here, not in every role process
+            env.update(prepare(self.scn, self._secret_dir() / "shared"))
+        if self.role_start == "fork":
+            # Not under logs/, which holds one log per role: the zygote's stderr, removed if empty.
+            self.zygote = Zygote(self.scn.to_toml(), env, self.out / "zygote.log", self.scn.realtime.startup_timeout_s)
         for role in self.roles:
-            cmd = [sys.executable, "-m", ROLE_MODULE, "--role", role, "--run-id", self.keys.run_id,
-                   "--mode", "client", "--connect", self.endpoint, "--run-nonce", self.run_nonce,
-                   *self._keys_arg(role)]
+            args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self.endpoint,
+                    "--run-nonce", self.run_nonce, *self._keys_arg(role)]
             if self.secrets is not None:
-                cmd += ["--zenoh-config", str(self.secrets.roles[role].config)]
-            log = (self.out / "logs" / f"{role.replace('/', '_')}.log").open("wb")
-            self.children[role] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                                   stdin=subprocess.DEVNULL, start_new_session=True)
+                args += ["--zenoh-config", str(self.secrets.roles[role].config)]
+            log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
+            if self.zygote is not None:
+                self.children[role] = self.zygote.fork(args, log_path)
+                continue
+            log = log_path.open("wb")
+            self.children[role] = subprocess.Popen([sys.executable, "-m", ROLE_MODULE, *args], stdout=log,
+                                                   stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
+                                                   start_new_session=True)
             log.close()
 
     # ------------------------------------------------------------------ secrets
@@ -284,7 +349,14 @@ class Orchestrator:
         timeout = self.scn.realtime.startup_timeout_s
         if self.launch != "local":
             timeout = max(timeout, 300.0)
-        self._wait(self.conductor.all_ready, "every role to be ready", timeout)
+        conductor, roles = self.conductor, len(self.roles)
+
+        def all_ready() -> bool:
+            self.progress.startup(len(conductor.ready), roles)
+            return conductor.all_ready()
+
+        self._wait(all_ready, "every role to be ready", timeout)
+        self.ready_s = time.monotonic() - self._t_start
         for role in self.roles:
             self.events.write("role_ready", role=role, **self.conductor.ready[role])
 
@@ -307,6 +379,10 @@ class Orchestrator:
         self._check_children()
 
     def _check_children(self) -> None:
+        now = time.monotonic()
+        if now - self._children_polled < CHILD_POLL_S:
+            return
+        self._children_polled = now
         for role, proc in self.children.items():
             code = proc.poll()
             if code is not None:
@@ -397,6 +473,8 @@ class Orchestrator:
             except subprocess.TimeoutExpired:
                 _signal_group(proc, signal.SIGKILL)
                 proc.wait()
+        if self.zygote is not None:
+            self.zygote.close()
 
     def _finish(self, failure: RunError | None) -> None:
         assert self.conductor is not None
@@ -413,6 +491,7 @@ class Orchestrator:
             "authenticated": self.ring is not None,
             "clock_overruns": 0,
             "realtime_degraded": False,
+            "startup": {"roles": len(self.roles), "ready_s": None if self.ready_s is None else round(self.ready_s, 3)},
             **plan_figures(self.plan, self.sink.completed, self.conductor.applied),
         })
         if self.scn.clock == "realtime":
@@ -525,7 +604,7 @@ def plan_figures(plan: AttackPlan, steps: int, applied: list[dict[str, Any]]) ->
     }
 
 
-def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+def _signal_group(proc: RoleProcess, sig: int) -> None:
     try:
         os.killpg(proc.pid, sig)
     except ProcessLookupError:

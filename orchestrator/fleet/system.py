@@ -6,7 +6,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rrmpc.agents.build import fleet_designs, vehicle_controller_from_scenario, vehicle_design_of
+from rrmpc.agents.build import (
+    DESIGN_DIR_ENV,
+    fleet_designs,
+    prebuild_vehicle_controllers,
+    vehicle_controller_from_scenario,
+    vehicle_design_of,
+    write_designs,
+)
 from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import run_findings
@@ -88,6 +95,37 @@ class FleetSystem:
         """The conditions of Assumptions 6/8 and Theorems 1/2 on every vehicle, once per run
         (`rrmpc.agents.theory.run_findings`): one summary line and the run's ``design.json``."""
         return run_findings(scn, fleet_designs(scn.fleet_config))
+
+    def role_environment(self, scn: Scenario, directory: Path) -> dict[str, str]:
+        """Each distinct vehicle design computed once, into ``directory``, for the local role processes.
+
+        Parameters
+        ----------
+        scn : Scenario
+            The run's scenario.
+        directory : Path
+            A private directory of the run (removed with it).
+
+        Returns
+        -------
+        dict of str to str
+            The environment of the role processes: `DESIGN_DIR_ENV`, where each vehicle
+            controller reads its design (`rrmpc.agents.build.write_designs`).
+        """
+        write_designs(scn.fleet_config, directory)
+        return {DESIGN_DIR_ENV: str(directory)}
+
+    def warm_role_process(self, scn: Scenario) -> None:
+        """In the run's zygote, before it forks the roles: what every vehicle controller builds, once.
+
+        Each distinct design and controller NLP (`rrmpc.agents.build.prebuild_vehicle_controllers`).
+
+        Parameters
+        ----------
+        scn : Scenario
+            The run's scenario.
+        """
+        prebuild_vehicle_controllers(scn)
 
     def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)
