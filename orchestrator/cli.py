@@ -232,6 +232,10 @@ def _execute(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: str 
 
     A system's run-level checks (`System.findings`) are printed in one line before the run
     and written to ``design.json`` beside the recording (also when the run fails)."""
+    if not args.in_process and launch == "local":
+        from rrmpc.orchestrator.runner import role_start_method
+
+        role_start_method()  # a bad $RRMPC_ROLE_START is refused before anything is said or started
     findings = system_of(scn).findings(scn)
     if findings is not None:
         print(f"rrmpc: {findings['summary']} (details: {out / 'design.json'})", file=sys.stderr)
