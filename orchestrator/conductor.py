@@ -217,7 +217,8 @@ class Conductor:
         if kind == "phase_done" and body["phase"] == "control":
             self.reported[role] = max(body["k"], self.reported.get(role, -1))
         if kind == "ready":
-            self.ready[role] = {"pid": body["pid"], "zid": body["zid"]}
+            self.ready[role] = {"pid": body["pid"], "zid": body["zid"],
+                                "host": body.get("host"), "container": body.get("container")}
         elif kind == "phase_done" and not late:
             self.book.done[(role, body["k"], body["phase"])] = body
             if role == ROLE_PLANT and body["phase"] == "actuate":

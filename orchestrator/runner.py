@@ -51,6 +51,7 @@ from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import RunError
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.packets import encode_control
+from rrmpc.wire.runtime import host_identity
 from rrmpc.wire.security import (
     SECRETS_DIRNAME,
     RunSecrets,
@@ -339,7 +340,7 @@ class Orchestrator:
             if role in self.children:
                 entry["launched_pid"] = self.children[role].pid
             roles[role] = entry
-        roles["orchestrator"] = {"pid": os.getpid(), "zid": bus.zid(), "zenoh_mode": "router"}
+        roles["orchestrator"] = {"pid": os.getpid(), "zid": bus.zid(), "zenoh_mode": "router", **host_identity()}
         manifest = {
             "run_id": self.keys.run_id,
             "scenario": self.scn.name,

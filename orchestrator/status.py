@@ -60,6 +60,11 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
     if kind == "ready":
         if not is_int(body.get("pid")) or not isinstance(body.get("zid"), str):
             raise _bad("ready needs an int pid and a str zid")
+        # Where the role runs (host name, container id or null): optional, but typed and bounded.
+        for key in ("host", "container"):
+            value = body.get(key)
+            if value is not None and not (isinstance(value, str) and 0 < len(value) <= 255 and value.isprintable()):
+                raise _bad(f"ready's '{key}' is not a printable string of 1-255 characters or null")
     elif kind == "phase_done":
         _step(body)
         if not isinstance(body.get("phase"), str) or body["phase"] not in TICK_PHASES:

@@ -12,6 +12,7 @@ import json
 import os
 import re
 import shlex
+import socket
 import subprocess
 import sys
 import tomllib
@@ -553,3 +554,45 @@ def test_compose_flow_on_the_host(tmp_path):
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:
         assert np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc"), k
+
+
+# --- where a role runs: host name and container id in the manifest -----------
+
+CID = "3f" * 32
+
+
+@pytest.mark.parametrize("cgroup, mountinfo, expected", [
+    # cgroup v1 under docker: the id is in every controller's path
+    (f"12:pids:/docker/{CID}\n0::/\n", "", CID),
+    # a systemd-driven engine names a scope
+    (f"0::/system.slice/docker-{CID}.scope\n", "", CID),
+    # cgroup v2, private namespace: only the engine's bind mounts tell
+    ("0::/\n", f"612 600 0:52 /var/lib/docker/containers/{CID}/hostname /etc/hostname rw - ext4 /dev/sda1 rw\n", CID),
+    # the host: containers' shm mounts are in its table, but not on /etc/hostname
+    ("0::/user.slice/session-1.scope\n",
+     f"700 25 0:60 / /var/lib/docker/containers/{CID}/mounts/shm rw - tmpfs shm rw\n"
+     "26 1 8:1 / / rw - ext4 /dev/sda1 rw\n", None),
+    # a foreign cgroup path whose hex part is no container id
+    ("4:memory:/process_api/3150c4b2dbfe5c2dd06f824d4516d9cb\n", "", None),
+])
+def test_container_id_from_cgroup_or_mountinfo(tmp_path, cgroup, mountinfo, expected):
+    from rrmpc.wire.runtime import container_id
+
+    (tmp_path / "cgroup").write_text(cgroup)
+    (tmp_path / "mountinfo").write_text(mountinfo)
+    assert container_id(tmp_path / "cgroup", tmp_path / "mountinfo") == expected
+    assert container_id(tmp_path / "absent", tmp_path / "absent") is None
+
+
+def test_ready_status_carries_host_and_container():
+    from rrmpc.orchestrator.status import check_status
+    from rrmpc.wire.errors import PacketError
+    from rrmpc.wire.runtime import host_identity
+
+    ident = host_identity()
+    assert ident["host"] == socket.gethostname()
+    check_status("ready", {"pid": 1, "zid": "z", **ident}, lambda *_: None)
+    check_status("ready", {"pid": 1, "zid": "z", "host": "veh3", "container": None}, lambda *_: None)
+    for bad in ({"host": ""}, {"host": 3}, {"container": "x" * 256}, {"host": "a\nb"}):
+        with pytest.raises(PacketError, match="ready's"):
+            check_status("ready", {"pid": 1, "zid": "z", **bad}, lambda *_: None)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -74,6 +75,12 @@ def test_manifest_lists_distinct_processes(two_runs: tuple[Path, Path]) -> None:
     assert len(set(pids)) == len(pids) and len(set(zids)) == len(zids)
     for role in ("plant", "controller/auv", "attacker"):
         assert roles[role]["pid"] == roles[role]["launched_pid"]
+    # Where each role ran: this host, and this process's container (None outside one) for all.
+    from rrmpc.wire.runtime import container_id
+
+    for role, entry in roles.items():
+        assert entry["host"] == socket.gethostname(), role
+        assert entry["container"] == container_id(), role
     assert manifest["seed"] == 1 and manifest["clock"] == "lockstep"
     metrics = json.loads((two_runs[0] / "metrics.json").read_text())
     assert metrics["complete"] is True and metrics["steps"] == 80

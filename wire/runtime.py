@@ -9,7 +9,7 @@ Protocol of the control plane (never attacked; docs/contracts.md sections 2-3):
 
 * the orchestrator serves the resolved scenario on `Keys.scenario()` (a queryable);
 * each role declares a liveliness token `Keys.alive(role)` and publishes status messages
-  on `Keys.status(role)`: "ready" {pid, zid}, "phase_done" {k, phase, sent{edge: bool}, ...},
+  on `Keys.status(role)`: "ready" {pid, zid, host, container}, "phase_done" {k, phase, sent{edge: bool}, ...},
   "received" {edge, k}, "decision" {edge, k, forwarded}, "drop" {edge, reason}, "error";
 * the orchestrator publishes on `Keys.clock()`: "tick" {k, phase} and "stop" {reason}.
 
@@ -28,11 +28,14 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 import signal
+import socket
 import sys
 import time
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NoReturn
 
 import zenoh
@@ -244,7 +247,7 @@ class RoleRuntime:
 
     def ready(self) -> None:
         """Tell the orchestrator this role is wired and waits for the clock."""
-        self.status("ready", pid=os.getpid(), zid=self.zid)
+        self.status("ready", pid=os.getpid(), zid=self.zid, **host_identity())
 
     def channel(self, key: str) -> str:
         """The channel a key's drops are reported under: its edge for an rx key, else ``ctl:<section>``."""
@@ -355,6 +358,68 @@ class RoleRuntime:
             except ValueError:
                 continue
         raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
+
+
+#: A container id (64 hex digits) in a cgroup path: ``/docker/<id>``, ``docker-<id>.scope``, ``libpod-<id>``, ...
+_CGROUP_CONTAINER_RE = re.compile(r"(?:docker|libpod|crio|cri-containerd)[/-]([0-9a-f]{64})(?:\.scope)?(?:/|$)")
+#: The files a container engine bind-mounts from the container's own directory, ``.../containers/<id>/hostname``.
+_ENGINE_MOUNTS = ("/etc/hostname", "/etc/hosts", "/etc/resolv.conf")
+_MOUNT_CONTAINER_RE = re.compile(r"/containers/([0-9a-f]{64})/")
+
+
+def container_id(cgroup: str | os.PathLike[str] = "/proc/self/cgroup",
+                 mountinfo: str | os.PathLike[str] = "/proc/self/mountinfo") -> str | None:
+    """The id of the container this process runs in, or None outside a container.
+
+    The cgroup path names it under cgroup v1 (``.../docker/<id>``); under cgroup v2 with a
+    private cgroup namespace it reads ``0::/``, so the engine's bind mounts of
+    ``/etc/hostname``, ``/etc/hosts`` and ``/etc/resolv.conf`` from
+    ``.../containers/<id>/`` are looked at next. Only those mount points count: the host's
+    own mount table also lists containers' directories (their ``shm``), which says nothing
+    about this process.
+
+    Parameters
+    ----------
+    cgroup, mountinfo : path-like
+        The files to read (the defaults are this process's; tests pass others).
+
+    Returns
+    -------
+    str or None
+        64 lowercase hex digits, or None if neither file names a container (or cannot be read).
+    """
+    try:
+        for line in Path(cgroup).read_text().splitlines():
+            m = _CGROUP_CONTAINER_RE.search(line.split(":", 2)[-1])
+            if m:
+                return m.group(1)
+    except OSError:
+        pass
+    try:
+        for line in Path(mountinfo).read_text().splitlines():
+            fields = line.split()
+            if len(fields) > 4 and fields[4] in _ENGINE_MOUNTS:
+                m = _MOUNT_CONTAINER_RE.search(fields[3] + "/")
+                if m:
+                    return m.group(1)
+    except OSError:
+        pass
+    return None
+
+
+def host_identity() -> dict[str, str | None]:
+    """Where this process runs: ``{"host": socket.gethostname(), "container": container_id()}``.
+
+    Every role reports it with its "ready" status; the orchestrator writes it into the
+    run's ``manifest.json`` (a compose run: one service name and container id per role).
+
+    Returns
+    -------
+    dict
+        ``host`` (the host name; in a compose service, the service's ``hostname:``) and
+        ``container`` (the container id, or None outside a container).
+    """
+    return {"host": socket.gethostname(), "container": container_id()}
 
 
 class StepDeadlines:
