@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench image compose-demo compose-fleet-demo clean
+.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -47,9 +47,14 @@ JAM_DEMO ?= runs/jam-demo
 jam-demo: $(STAMP)
 	bash experiments/real_link_jamming.sh $(JAM_DEMO)
 
+## wheelhouse: the wheels of the dependencies for the image (CPython 3.11, manylinux x86_64) in docker/wheels/;
+## `docker compose up` / `build` needs it, nothing is fetched during the build (docker/README.md)
+wheelhouse: $(STAMP)
+	PYTHON=$(BIN)/python docker/wheelhouse.sh
+
 ## image: the container image rrmpc:latest, built from nothing pulled (docker/README.md)
-image:
-	docker/build-image.sh
+image: $(STAMP)
+	PYTHON=$(BIN)/python docker/build-image.sh
 
 ## compose-demo: the network demo, each role in its own container over mutual TLS (docker-compose.yml);
 ## an outsider container probes the router meanwhile, and the trajectory is compared with the host's (docker/README.md)
@@ -59,6 +64,11 @@ compose-demo: image
 ## compose-fleet-demo: the fleet demo, one container per vehicle controller (docker-compose.fleet.yml), probed and compared alike
 compose-fleet-demo: image
 	docker/compose-demo.sh docker-compose.fleet.yml
+
+## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, a
+## second plain `up`, a generated 6-vehicle fleet; then everything it made removed, and checked (docker/README.md)
+compose-test: $(STAMP)
+	docker/compose-test.sh
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -25,14 +25,21 @@
 services:
   orchestrator:
     image: rrmpc:latest
-    pull_policy: never
+    # Built from the repository when the image is missing (`up --build` rebuilds it); the
+    # other services run the same image. The wheelhouse must be there: `make wheelhouse`.
+    build:
+      context: .
+      dockerfile: docker/Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+        GIT_REVISION: ${GIT_REVISION:-unknown}
     init: true
     hostname: orchestrator
     command: >-
       compose-orchestrator rrmpc run fleet-thesis --method ${METHOD:-proposed}
-      --launch external --run-id compose-fleet
+      --launch external --run-id compose-fleet-@RUN@
       --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
-      --out /runs/${OUT:-compose-fleet/@UTC@}
+      --out /runs/${OUT:-compose-fleet/@RUN@}
     volumes:
       - ./runs:/runs
       - secrets:/secrets
@@ -53,7 +60,7 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role plant --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -68,7 +75,7 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role attacker --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -83,7 +90,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh1
-    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -98,7 +105,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh2
-    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -113,7 +120,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh3
-    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -128,7 +135,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh4
-    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:

@@ -22,14 +22,21 @@
 services:
   orchestrator:
     image: rrmpc:latest
-    pull_policy: never
+    # Built from the repository when the image is missing (`up --build` rebuilds it); the
+    # other services run the same image. The wheelhouse must be there: `make wheelhouse`.
+    build:
+      context: .
+      dockerfile: docker/Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+        GIT_REVISION: ${GIT_REVISION:-unknown}
     init: true
     hostname: orchestrator
     command: >-
       compose-orchestrator rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
-      --launch external --run-id compose
+      --launch external --run-id compose-@RUN@
       --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
-      --out /runs/${OUT:-compose/@UTC@}
+      --out /runs/${OUT:-compose/@RUN@}
     volumes:
       - ./runs:/runs
       - secrets:/secrets
@@ -50,7 +57,7 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role plant --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -65,7 +72,7 @@ services:
     pull_policy: never
     init: true
     hostname: controller
-    command: python -m rrmpc.orchestrator.role --role controller/auv --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/auv --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -80,7 +87,7 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role attacker --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:

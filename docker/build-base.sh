@@ -37,9 +37,10 @@ if [[ "$force" == 1 || ! -s "$tarball" ]]; then
         log "debootstrap needs root"; exit 1
     fi
     if ! command -v debootstrap >/dev/null 2>&1; then
-        log "installing debootstrap from Debian's packages"
-        apt-get update -qq
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
+        log "debootstrap is not installed: installing it from Debian's packages (apt-get)"
+        if ! apt_log="$( { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap; } 2>&1)"; then
+            printf '%s\n' "$apt_log" | tail -n 5 >&2; log "error: could not install debootstrap"; exit 1
+        fi
     fi
     rootfs="$(mktemp -d "$ctx/rootfs.XXXXXX")"
     trap 'rm -rf "$rootfs"' EXIT

@@ -1,86 +1,46 @@
 #!/usr/bin/env bash
-# Build rrmpc:latest without pulling anything:
-#   1. the base image (docker/build-base.sh, skipped when it exists),
-#   2. wheels of the project's dependencies (read from pyproject.toml) for the
-#      base image's platform (CPython 3.11, manylinux x86_64) into
-#      docker/context/wheels, from PyPI through pip,
-#   3. the project's source into docker/context/src (and the compose demos'
-#      orchestrator entry point, docker/compose-orchestrator.sh),
-#   4. docker build -f docker/Dockerfile docker/context.
+# Build rrmpc:latest without pulling anything (`make image`):
+#   1. the base image BASE_IMAGE: when it is the local rrmpc-base:* (the
+#      default here, where no registry is reachable), docker/build-base.sh
+#      makes it (skipped when it exists); any other base (python:3.11-slim)
+#      must be there already or be pullable by the engine,
+#   2. the wheelhouse docker/wheels/ (docker/wheelhouse.sh, skipped when up to
+#      date),
+#   3. docker build -f docker/Dockerfile with the repository as the context
+#      (.dockerignore keeps it to the sources), the same build `docker compose
+#      build` runs from the compose files' build: section.
 #
-#   IMAGE=...      image name (default rrmpc:latest)
-#   REFRESH=1      download the wheels again even when requirements are unchanged
-#   FORCE=1        passed on to build-base.sh (rebuild the base too)
+#   IMAGE=...       image name (default rrmpc:latest)
+#   BASE_IMAGE=...  the base (default rrmpc-base:bookworm)
+#   REFRESH=1       passed on to wheelhouse.sh (download the wheels again)
+#   FORCE=1         passed on to build-base.sh (rebuild the base too)
 set -euo pipefail
 
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
-ctx="$here/context"
 image="${IMAGE:-rrmpc:latest}"
-py="${PYTHON:-python3}"
+export BASE_IMAGE="${BASE_IMAGE:-rrmpc-base:bookworm}"
 
 log() { printf '[build-image] %s\n' "$*" >&2; }
 t0=$(date +%s)
 
-"$here/build-base.sh"
+case "$BASE_IMAGE" in
+    rrmpc-base:*) "$here/build-base.sh" ;;
+esac
 t1=$(date +%s)
-
-# --- 2. wheels ---------------------------------------------------------------
-mkdir -p "$ctx/wheels"
-"$py" - "$root/pyproject.toml" >"$ctx/requirements.txt.new" <<'PY'
-import sys, tomllib
-with open(sys.argv[1], "rb") as f:
-    project = tomllib.load(f)["project"]
-print("\n".join(project["dependencies"]))
-PY
-# The platform of rrmpc-base:bookworm: CPython 3.11, glibc 2.36, x86_64. pip
-# does not widen a manylinux_2_X tag to older glibc versions, so list them all.
-platform_args=(--python-version 3.11 --implementation cp --abi cp311 --only-binary=:all:
-               --platform manylinux2014_x86_64 --platform manylinux2010_x86_64
-               --platform manylinux1_x86_64)
-for glibc_minor in $(seq 36 -1 5); do
-    platform_args+=(--platform "manylinux_2_${glibc_minor}_x86_64")
-done
-stamp="$( { cat "$ctx/requirements.txt.new"; echo "${platform_args[*]}"; } | sha256sum | cut -d' ' -f1)"
-if [[ "${REFRESH:-0}" != 1 && -f "$ctx/wheels/.stamp" && "$(cat "$ctx/wheels/.stamp")" == "$stamp" ]]; then
-    log "wheels up to date ($(ls "$ctx/wheels" | grep -c '\.whl$') files; REFRESH=1 downloads again)"
-else
-    log "downloading wheels for cp311 manylinux x86_64"
-    rm -rf "$ctx/wheels"; mkdir -p "$ctx/wheels"
-    "$py" -m pip download --quiet --disable-pip-version-check --dest "$ctx/wheels" \
-        "${platform_args[@]}" -r "$ctx/requirements.txt.new" pip "setuptools>=68" wheel
-    echo "$stamp" >"$ctx/wheels/.stamp"
-fi
-mv "$ctx/requirements.txt.new" "$ctx/requirements.txt"
+"$here/wheelhouse.sh"
 t2=$(date +%s)
 
-# --- 3. source ---------------------------------------------------------------
-rm -rf "$ctx/src"; mkdir -p "$ctx/src"
-cp "$root/pyproject.toml" "$ctx/src/"
-if [[ -f "$root/README.md" ]]; then cp "$root/README.md" "$ctx/src/"
-else echo "# rrmpc" >"$ctx/src/README.md"; fi   # pyproject names it as the readme
-for pkg in agents models plant attacker orchestrator scenario wire; do
-    cp -r "$root/$pkg" "$ctx/src/$pkg"
-done
-find "$ctx/src" \( -name __pycache__ -o -name '*.pyc' \) -prune -exec rm -rf {} +
-
-cp "$here/slim-venv.py" "$ctx/slim-venv.py"
-cp "$here/compose-orchestrator.sh" "$ctx/compose-orchestrator.sh"
-
-# Keep the rootfs cache out of what is sent to the daemon.
-printf '%s\n' 'rootfs-*' 'rootfs.*' 'debootstrap.log' 'wheels/.stamp' >"$ctx/.dockerignore"
-
-# --- 4. image ----------------------------------------------------------------
 rev="$(git -C "$root" rev-parse HEAD 2>/dev/null || echo unknown)"
-if [[ -n "$(git -C "$root" status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml docker/compose-orchestrator.sh 2>/dev/null)" ]]; then
+if [[ -n "$(git -C "$root" status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml docker/compose-orchestrator.sh docker/Dockerfile 2>/dev/null)" ]]; then
     rev="$rev-dirty"
 fi
 old_id="$(docker image inspect -f '{{.Id}}' "$image" 2>/dev/null || true)"
-log "docker build -t $image (revision $rev)"
+log "docker build -t $image from $BASE_IMAGE (revision $rev)"
 # The classic builder: this engine has no BuildKit/buildx, and nothing here needs it.
 DOCKER_BUILDKIT=0 docker build --quiet -t "$image" \
-    --build-arg "GIT_REVISION=$rev" \
-    -f "$here/Dockerfile" "$ctx" 2> >(grep -vE 'legacy builder is deprecated|BuildKit is currently disabled|DOCKER_BUILDKIT=0 *$|environment-variable\.$|^$' >&2) >/dev/null
+    --build-arg "BASE_IMAGE=$BASE_IMAGE" --build-arg "GIT_REVISION=$rev" \
+    -f "$here/Dockerfile" "$root" 2> >(grep -vE 'legacy builder is deprecated|BuildKit is currently disabled|DOCKER_BUILDKIT=0 *$|environment-variable\.$|^$' >&2) >/dev/null
 new_id="$(docker image inspect -f '{{.Id}}' "$image")"
 if [[ -n "$old_id" && "$old_id" != "$new_id" ]]; then
     docker image rm "$old_id" >/dev/null 2>&1 || true   # the untagged previous build

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Run a compose demo and exit with the orchestrator's exit code. Assumes
-# rrmpc:latest exists (`make image`).
+# Run a compose demo and exit with the orchestrator's exit code. Builds
+# rrmpc:latest through compose when it is missing (the compose files' build:
+# section, from BASE_IMAGE; the wheelhouse must be there: `make wheelhouse`).
 #
 #   docker/compose-demo.sh                             # docker-compose.yml (AUV)
 #   docker/compose-demo.sh docker-compose.fleet.yml    # the fleet
@@ -73,7 +74,10 @@ else log "neither 'docker compose' nor 'docker-compose' is available"; exit 2; f
 # Relative paths in every file (./runs) are relative to the repository, wherever the file is.
 compose+=(--project-directory "$root" "${file_args[@]}")
 
-docker image inspect rrmpc:latest >/dev/null 2>&1 || { log "no image rrmpc:latest: run 'make image'"; exit 2; }
+if ! docker image inspect rrmpc:latest >/dev/null 2>&1; then
+    log "no image rrmpc:latest: building it (${compose[*]} build, base ${BASE_IMAGE:-python:3.11-slim})"
+    "${compose[@]}" build orchestrator >/dev/null || { log "the build failed (is the wheelhouse there? make wheelhouse)"; exit 2; }
+fi
 mkdir -p runs   # bind-mounted at /runs; created here so it is not made by the daemon
 
 logs_pid=
@@ -101,13 +105,14 @@ if [[ "${OUTSIDER:-1}" != 0 ]]; then
 fi
 
 state() { docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$1"; }
-orch="$("${compose[@]}" ps -q orchestrator)"
+# -a: compose v2 lists only running containers without it (v1 lists all).
+orch="$("${compose[@]}" ps -a -q orchestrator)"
 # Container ids looked up once: each compose call costs ~0.3 s, too much per
 # role per poll with a fleet's worth of controllers.
 roles=(); role_ids=()
 for svc in $("${compose[@]}" config --services); do
     [[ "$svc" == orchestrator ]] && continue
-    roles+=("$svc"); role_ids+=("$("${compose[@]}" ps -q "$svc")")
+    roles+=("$svc"); role_ids+=("$("${compose[@]}" ps -a -q "$svc")")
 done
 failed_at=
 rc=

@@ -39,6 +39,12 @@ for i in "${!cmd[@]}"; do
     esac
 done
 [[ -n "$run_id" && -n "$port" ]] || { log "cannot read --run-id and --listen from the orchestrator's command"; exit 2; }
+# A fresh run id per start (compose-orchestrator puts a token for @RUN@): the
+# one this run got is in the secrets volume.
+if [[ "$run_id" == *@* ]]; then
+    run_id="$(docker exec "$orch" cat /secrets/run-id 2>/dev/null || true)"
+    [[ -n "$run_id" ]] || { log "the orchestrator has no /secrets/run-id (yet)"; exit 3; }
+fi
 # The run's CA certificate is public (the CA's private key is never written);
 # an outsider is assumed to have it.
 ca="$(docker exec "$orch" cat /secrets/ca.pem 2>/dev/null || true)"

@@ -25,7 +25,18 @@ DIR/<role file stem>.keys.json``; the role waits up to ``--connect-timeout`` s f
 files to appear (one line and exit 2 if they do not). If ``DIR/run-nonce`` is there too
 (whoever starts the orchestrator with ``$RRMPC_RUN_NONCE`` may write it, as
 ``docker/compose-orchestrator.sh`` does) it is the run nonce, unless ``--run-nonce`` or
-``$RRMPC_RUN_NONCE`` says otherwise.
+``$RRMPC_RUN_NONCE`` says otherwise. Without ``--run-id`` the run id is ``DIR/run-id``
+(written by ``docker/compose-orchestrator.sh``, which draws a fresh one per start), waited
+for like the other files; with it, the two must agree.
+
+After the run, a role started with ``--secrets-dir`` stays until ``DIR/run-ended`` says its
+orchestrator exited (at most ``--linger-timeout`` s; `linger`), so that ``compose up
+--exit-code-from orchestrator`` gets the orchestrator's own exit code.
+
+A role never waits long for a run that is not there: ``DIR/run-ended`` (``{"run_id",
+"code"}``, written by ``docker/compose-orchestrator.sh`` when its ``rrmpc run`` exits, e.g.
+because it refused the run) ends the wait for the files and for the router at once, with
+one line and exit 2.
 """
 
 from __future__ import annotations
@@ -37,14 +48,16 @@ import logging
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 from rrmpc.orchestrator.system import registry, system_of
 from rrmpc.scenario import scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import ROLE_ORCHESTRATOR
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, validate_run_id
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.security import role_file_stem
 from rrmpc.wire.session import zenoh_config_from_args
@@ -58,8 +71,20 @@ RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
 #: File of a ``--secrets-dir`` holding the run nonce (optional; see the module docstring).
 RUN_NONCE_FILE = "run-nonce"
 
+#: File of a ``--secrets-dir`` holding the run id (optional with ``--run-id``; see the module docstring).
+RUN_ID_FILE = "run-id"
+
+#: File of a ``--secrets-dir`` saying the run's orchestrator exited: ``{"run_id": ..., "code": N}``.
+RUN_ENDED_FILE = "run-ended"
+
+#: Exit code of ``rrmpc run`` for bad input (a refused run).
+_EXIT_REFUSED = 2
+
 #: How often a role polls its ``--secrets-dir`` for its files.
 _SECRETS_POLL_S = 0.1
+
+#: How long a role stays after its orchestrator exited (`linger`): the orchestrator's container exits first.
+_LINGER_AFTER_S = 1.0
 
 log = logging.getLogger("rrmpc.role")
 
@@ -132,8 +157,46 @@ def check_run(info: dict[str, object], run_id: str, run_nonce: str | None) -> No
                           "(run nonce mismatch: another run with the same id and endpoint); not joining")
 
 
-def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, Path, str | None]:
-    """The role's Zenoh config and key ring in ``directory``, once both exist (and the run nonce if given).
+class SecretsFiles(NamedTuple):
+    """What a role takes from its ``--secrets-dir`` (`await_secrets`)."""
+
+    config: Path  #: ``<stem>.json5``, the Zenoh client configuration
+    keys: Path  #: ``<stem>.keys.json``, the key ring
+    nonce: str | None  #: the content of ``run-nonce`` (None: absent)
+    run_id: str | None  #: the content of ``run-id`` (None: absent and not needed)
+
+
+def run_ended(directory: Path, run_id: str | None) -> str | None:
+    """Why the run is not there to join, if ``directory`` says its orchestrator exited; else None.
+
+    Parameters
+    ----------
+    directory : Path
+        The run's secrets directory.
+    run_id : str or None
+        The run this role joins, if known: a marker of another run (a stale file) is ignored.
+
+    Returns
+    -------
+    str or None
+        One line naming the run and the orchestrator's exit code, or None.
+    """
+    try:
+        marker = json.loads((directory / RUN_ENDED_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # absent (the usual case) or being written: looked at again at the next poll
+    if not isinstance(marker, dict):
+        return None
+    ended, code = marker.get("run_id"), marker.get("code")
+    if run_id is not None and ended != run_id:
+        return None
+    why = "it refused the run: bad input, see its log" if code == _EXIT_REFUSED else "see its log"
+    return (f"run {str(ended)[:64]} is not there to join: its orchestrator exited with code {str(code)[:8]} "
+            f"({why}); not joining")
+
+
+def await_secrets(directory: Path, role: str, timeout_s: float, run_id: str | None = None) -> SecretsFiles:
+    """The role's Zenoh config and key ring in ``directory``, once both exist (and the run nonce and id).
 
     Parameters
     ----------
@@ -142,24 +205,36 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
     role : str
         This role.
     timeout_s : float
-        How long to wait for the two files.
+        How long to wait for the files.
+    run_id : str or None
+        The role's ``--run-id``; None: the run id is ``run-id`` in ``directory``, waited for too.
 
     Returns
     -------
-    tuple of (Path, Path, str or None)
+    SecretsFiles
         ``<stem>.json5``, ``<stem>.keys.json`` (both there and parsing as JSON, i.e. completely
-        written) and the content of ``run-nonce`` (None if absent).
+        written), the content of ``run-nonce`` (None if absent) and the run id (``run_id`` if
+        given, else the content of ``run-id``).
 
     Raises
     ------
     ConfigError
-        If the files are not there within ``timeout_s`` (one line naming what is missing).
+        If the files are not there within ``timeout_s`` (one line naming what is missing), if
+        the run's orchestrator has exited already (``run-ended``), or if ``run-id`` names
+        another run than ``run_id``.
     """
     config = directory / f"{role_file_stem(role)}.json5"
     keys = directory / keyring_filename(role)
+    id_file = directory / RUN_ID_FILE
     deadline = time.monotonic() + timeout_s
     while True:
+        file_id = _read_optional(directory, RUN_ID_FILE)
+        ended = run_ended(directory, run_id or file_id)
+        if ended is not None:
+            raise ConfigError(ended)
         missing = [p.name for p in (config, keys) if not p.is_file()]
+        if run_id is None and file_id is None:
+            missing.append(id_file.name)
         if not missing:
             # Written by another process right now? Both are JSON: wait until they parse.
             try:
@@ -172,30 +247,47 @@ def await_secrets(directory: Path, role: str, timeout_s: float) -> tuple[Path, P
             raise ConfigError(f"--secrets-dir {directory}: no {' or '.join(missing)} within {timeout_s:g} s "
                               "(is the orchestrator writing this run's secrets there?)")
         time.sleep(_SECRETS_POLL_S)
-    nonce_file = directory / RUN_NONCE_FILE
+    if run_id is not None and file_id is not None and file_id != run_id:
+        raise ConfigError(f"--run-id {run_id}, but --secrets-dir {directory} holds the secrets of run "
+                          f"{file_id[:64]}; not joining")
+    return SecretsFiles(config, keys, _read_optional(directory, RUN_NONCE_FILE), run_id or file_id)
+
+
+def _read_optional(directory: Path, name: str) -> str | None:
+    """The stripped content of ``directory/name``, None if absent or empty; `ConfigError` if unreadable."""
     try:
-        nonce = nonce_file.read_text().strip() or None
+        return (directory / name).read_text().strip() or None
     except FileNotFoundError:
-        nonce = None
+        return None
     except OSError as exc:
-        raise ConfigError(f"--secrets-dir {directory}: cannot read {RUN_NONCE_FILE}: {exc.strerror or exc}") from None
-    return config, keys, nonce
+        raise ConfigError(f"--secrets-dir {directory}: cannot read {name}: {exc.strerror or exc}") from None
 
 
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
     file_nonce = None
+    give_up: Callable[[], str | None] | None = None
     if args.secrets_dir is not None:
         if args.zenoh_config is not None or args.keys is not None:
             raise ConfigError("--secrets-dir names the role's --zenoh-config and --keys: give either, not both")
-        config, keys, file_nonce = await_secrets(Path(args.secrets_dir), args.role, args.connect_timeout)
-        args.zenoh_config, args.keys = str(config), str(keys)
+        if args.run_id is not None:
+            validate_run_id(args.run_id)
+        directory = Path(args.secrets_dir)
+        files = await_secrets(directory, args.role, args.connect_timeout, args.run_id)
+        args.zenoh_config, args.keys, file_nonce, args.run_id = str(files.config), str(files.keys), files.nonce, \
+            files.run_id
+        run_id = files.run_id
+
+        def give_up() -> str | None:
+            return run_ended(directory, run_id)
+    elif args.run_id is None:
+        raise ConfigError("--run-id is required (or --secrets-dir DIR, whose run-id file names the run)")
     ring = KeyRing.read(args.keys) if args.keys is not None else None
     if ring is None:
         logging.getLogger(f"rrmpc.{args.role}").warning("no --keys: this role's packets are not authenticated")
     nonce = args.run_nonce or os.environ.get(RUN_NONCE_ENV) or file_nonce
     with RoleRuntime.join(args.role, args.run_id, zenoh_config_from_args(args), args.connect_timeout,
-                          ring=ring) as rt:
+                          ring=ring, give_up=give_up) as rt:
         watch = OrchestratorWatch(rt)
         watch.await_orchestrator(args.orchestrator_timeout)
         info = rt.fetch_scenario(timeout_s=args.orchestrator_timeout)
@@ -212,10 +304,41 @@ def main(args: argparse.Namespace) -> None:
         system.build_node(args.role, rt, scn)
         rt.ready()
         rt.serve()
+    if give_up is not None:
+        linger(Path(args.secrets_dir), args.run_id, args.linger_timeout)
+
+
+def linger(directory: Path, run_id: str, timeout_s: float) -> None:
+    """After the run: wait until its orchestrator has exited (``run-ended``), at most ``timeout_s``.
+
+    The orchestrator still writes the metrics and draws the figures after the roles are
+    stopped; a role container that exited first would make ``compose up
+    --exit-code-from orchestrator`` (which implies ``--abort-on-container-exit``) stop the
+    orchestrator's container before it is done. So a role started with ``--secrets-dir``
+    leaves only once the orchestrator's entry point wrote ``run-ended``, and a moment
+    later, so that the orchestrator's container is the first to exit.
+
+    Parameters
+    ----------
+    directory : Path
+        The run's secrets directory.
+    run_id : str
+        The run.
+    timeout_s : float
+        The longest wait (the orchestrator may have died without a word).
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if run_ended(directory, run_id) is not None:
+            time.sleep(_LINGER_AFTER_S)
+            return
+        time.sleep(_SECRETS_POLL_S * 2)
+    log.warning("the orchestrator of run %s did not exit within %g s of the run's end; exiting", run_id, timeout_s)
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = role_arg_parser("rrmpc.orchestrator.role", "One role of a run (plant, attacker or a controller).")
+    parser = role_arg_parser("rrmpc.orchestrator.role", "One role of a run (plant, attacker or a controller).",
+                             run_id_required=False)
     parser.add_argument("--role", required=True, help="plant, attacker, controller/auv, controller/veh/<i>, ...")
     parser.add_argument("--keys", help="this role's key ring file of the run (secrets/<role>.keys.json)")
     parser.add_argument("--run-nonce", help=f"the run's nonce (the orchestrator passes it; default ${RUN_NONCE_ENV}, "
@@ -227,6 +350,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="seconds to retry reaching the router (default 30)")
     parser.add_argument("--orchestrator-timeout", type=_positive, default=5.0, metavar="S",
                         help="seconds to wait for the orchestrator on the router (default 5)")
+    parser.add_argument("--linger-timeout", type=_positive, default=120.0, metavar="S",
+                        help="with --secrets-dir: after the run, wait up to S s for the orchestrator to exit "
+                             "(DIR/run-ended), so compose's --exit-code-from orchestrator sees it exit first "
+                             "(default 120)")
     return parser
 
 

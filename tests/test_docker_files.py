@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from rrmpc.wire.errors import ConfigError
+
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
 FLEET_COMPOSE = ROOT / "docker-compose.fleet.yml"
@@ -37,7 +39,9 @@ ROLE_PACKAGES = {"agents", "plant", "attacker", "orchestrator"}
 IMAGE = "rrmpc:latest"
 ENTRY = "compose-orchestrator"  # docker/compose-orchestrator.sh, in the image
 SECRETS = "/secrets"
-BASE_IMAGE = "rrmpc-base:bookworm"
+LOCAL_BASE = "rrmpc-base:bookworm"  # docker/build-base.sh, where no registry is reachable
+DEFAULT_BASE = "python:3.11-slim"  # the official image, the Dockerfile's and the compose files' default
+RUN_TOKEN = "@RUN@"  # compose-orchestrator puts a fresh run token for it
 
 
 # --- a reader for the YAML subset docker-compose.yml uses -------------------
@@ -208,13 +212,20 @@ def test_default_method_fits_the_system(demo, services):
     assert method in (FLEET_METHODS if demo == "fleet" else AUV_METHODS), method
 
 
-def test_every_service_runs_the_local_image_and_never_pulls(services):
+def test_every_service_runs_the_one_image_the_orchestrator_builds(services):
+    """`compose up` builds rrmpc:latest once (the orchestrator's build:); no role pulls or builds."""
     for name, svc in services.items():
         assert svc["image"] == IMAGE, name
-        assert svc["pull_policy"] == "never", name
-        assert "build" not in svc, f"{name}: the image is built by `make image`, not by compose"
         assert svc.get("init") is True, f"{name}: needs init so SIGTERM reaches Python as PID 1"
         assert svc["hostname"] == name, name
+        if name == "orchestrator":
+            assert svc["build"] == {"context": ".", "dockerfile": "docker/Dockerfile",
+                                    "args": {"BASE_IMAGE": "${BASE_IMAGE:-" + DEFAULT_BASE + "}",
+                                             "GIT_REVISION": "${GIT_REVISION:-unknown}"}}, svc["build"]
+            assert "pull_policy" not in svc, "compose builds the orchestrator's image when it is missing"
+        else:
+            assert "build" not in svc, f"{name}: one build, the orchestrator's"
+            assert svc["pull_policy"] == "never", name
 
 
 def test_role_commands_run_the_design_role_packages(services):
@@ -246,6 +257,7 @@ def test_roles_join_the_orchestrators_router(services):
     m = re.fullmatch(r"tcp/0\.0\.0\.0:(\d+)", listen)
     assert m, listen
     run_id = option(orch, "--run-id")
+    assert run_id.endswith("-" + RUN_TOKEN), "a fresh run id per start"
     assert option(orch, "--secrets-dir") == SECRETS
     tls_hosts = [orch[i + 1] for i, a in enumerate(orch) if a == "--tls-host"]
     assert tls_hosts == ["orchestrator"], tls_hosts
@@ -257,7 +269,7 @@ def test_roles_join_the_orchestrators_router(services):
         if service == "orchestrator":
             continue
         args = argv(svc)
-        assert option(args, "--run-id") == run_id, service
+        assert "--run-id" not in args, f"{service}: the run id is the one in the volume ({SECRETS}/run-id)"
         assert option(args, "--mode") == "client", service
         endpoint = option(args, "--connect")
         assert endpoint == f"tls/orchestrator:{m.group(1)}", service
@@ -305,24 +317,46 @@ def test_demos_keep_apart():
     orch = {demo: rrmpc_argv(read_compose(path)["services"]["orchestrator"]) for demo, path in COMPOSE_FILES.items()}
     assert option(orch["auv"], "--run-id") != option(orch["fleet"], "--run-id")
     # compose-demo.sh names runs/compose-<X>/<time> after docker-compose.<X>.yml; plain `up` uses the
-    # default, where the entry point puts the UTC time for @UTC@ (a second `up` needs no cleanup).
-    assert default(option(orch["auv"], "--out")) == "/runs/compose/@UTC@"
-    assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet/@UTC@"
+    # default, where the entry point puts a fresh run token for @RUN@ (a second `up` needs no cleanup).
+    assert default(option(orch["auv"], "--out")) == "/runs/compose/" + RUN_TOKEN
+    assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet/" + RUN_TOKEN
 
 
 # --- Dockerfile and scripts ------------------------------------------------
 
-def test_dockerfile_starts_only_from_the_local_base():
+def test_dockerfile_starts_only_from_its_base_argument():
+    """FROM ${BASE_IMAGE} (default python:3.11-slim) or an earlier stage, nothing else."""
+    text = (DOCKER / "Dockerfile").read_text()
+    assert re.search(r"^ARG BASE_IMAGE=" + re.escape(DEFAULT_BASE) + "$", text, re.MULTILINE)
+    assert text.index("ARG BASE_IMAGE=") < text.index("FROM ")
     stages: set[str] = set()
     froms = []
-    for line in (DOCKER / "Dockerfile").read_text().splitlines():
+    for line in text.splitlines():
         m = re.match(r"\s*FROM\s+(\S+)(?:\s+AS\s+(\S+))?", line, re.IGNORECASE)
         if m:
             froms.append(m.group(1))
-            assert m.group(1) == BASE_IMAGE or m.group(1) in stages, line
+            assert m.group(1) == "${BASE_IMAGE}" or m.group(1) in stages, line
             if m.group(2):
                 stages.add(m.group(2))
-    assert froms and froms[-1] == BASE_IMAGE
+    assert froms and froms[-1] == "${BASE_IMAGE}"
+
+
+def test_build_context_is_the_sources_and_the_wheelhouse():
+    """.dockerignore lets in only what the Dockerfile copies; every COPY source is let in."""
+    rules = [r for r in (ROOT / ".dockerignore").read_text().splitlines() if r and not r.startswith("#")]
+    assert rules[0] == "*", "a whitelist: everything else (.git, .venv, runs/, the rootfs cache) stays out"
+    allowed = {r[1:] for r in rules if r.startswith("!")}
+    text = re.sub(r"\\\n", " ", (DOCKER / "Dockerfile").read_text())
+    for line in text.splitlines():
+        m = re.match(r"\s*COPY\s+(?!--from)(.+)\s+\S+$", line)
+        if m:
+            for src in m.group(1).split():
+                src = src.rstrip("/")
+                assert src in allowed or any(src.startswith(a + "/") for a in allowed), f"{src} is not in the context"
+    assert "docker/wheels" in allowed and not {".git", ".venv", "runs", "docker/context"} & allowed
+    assert (DOCKER / "wheels" / "README.md").is_file(), "the wheelhouse folder exists in a fresh clone"
+    gitignore = (ROOT / ".gitignore").read_text().split()
+    assert "docker/wheels/*" in gitignore and "!docker/wheels/README.md" in gitignore
 
 
 def test_dockerfile_installs_from_wheels_only():
@@ -332,28 +366,33 @@ def test_dockerfile_installs_from_wheels_only():
     assert installs
     for cmd in installs:
         assert "--no-index" in cmd, cmd
+    assert "make wheelhouse" in text, "an empty wheelhouse fails the build with the command that fills it"
 
 
 def test_build_base_debootstraps_and_imports():
     text = (DOCKER / "build-base.sh").read_text()
     assert "debootstrap --variant=minbase" in text
-    assert "docker import" in text and BASE_IMAGE.split(":")[0] in text
+    assert "docker import" in text and LOCAL_BASE.split(":")[0] in text
     assert "FORCE" in text
     packages = re.search(r'packages="([^"]+)"', text).group(1).split(",")
     assert {"python3", "python3-venv", "ca-certificates", "iproute2"} <= set(packages)
 
 
-def test_build_image_reads_dependencies_from_pyproject():
-    text = (DOCKER / "build-image.sh").read_text()
-    assert "pip\" -m pip download" in text or "pip download" in text
+def test_wheelhouse_reads_dependencies_from_pyproject():
+    text = (DOCKER / "wheelhouse.sh").read_text()
+    assert "-m pip download" in text
     assert "--abi cp311" in text and "--only-binary=:all:" in text
     assert '"dependencies"' in text, "the wheel list must come from pyproject.toml"
+    assert "['project']['dependencies']" in (DOCKER / "Dockerfile").read_text(), "the build installs pyproject's list"
+    build = (DOCKER / "build-image.sh").read_text()
+    assert "wheelhouse.sh" in build and '--build-arg "BASE_IMAGE=$BASE_IMAGE"' in build
+    dockerfile = (DOCKER / "Dockerfile").read_text()
     for pkg in ROLE_PACKAGES | {"wire"}:
-        assert pkg in text
+        assert f"COPY {pkg} /tmp/src/{pkg}" in dockerfile, pkg
 
 
-@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "compose-demo.sh", "compose-orchestrator.sh",
-                                    "compose-outsider.sh"])
+@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "wheelhouse.sh", "compose-demo.sh",
+                                    "compose-orchestrator.sh", "compose-outsider.sh"])
 def test_scripts_are_executable_bash(script):
     path = DOCKER / script
     assert os.access(path, os.X_OK), f"{script} is not executable"
@@ -395,12 +434,14 @@ def test_no_hosts_named_in_docker_files():
 
 def test_make_targets_and_gitignore():
     makefile = (ROOT / "Makefile").read_text()
-    assert re.search(r"^image:.*\n\tdocker/build-image\.sh$", makefile, re.MULTILINE)
+    assert re.search(r"^image:.*\n\t.*docker/build-image\.sh$", makefile, re.MULTILINE)
+    assert re.search(r"^wheelhouse:.*\n\t.*docker/wheelhouse\.sh$", makefile, re.MULTILINE)
+    assert re.search(r"^compose-test:.*\n\tdocker/compose-test\.sh$", makefile, re.MULTILINE)
     assert re.search(r"^compose-demo: image\n\tdocker/compose-demo\.sh$", makefile, re.MULTILINE)
     assert re.search(r"^compose-fleet-demo: image\n\tdocker/compose-demo\.sh docker-compose\.fleet\.yml$",
                      makefile, re.MULTILINE)
     phony = re.search(r"^\.PHONY:(.*)$", makefile, re.MULTILINE).group(1).split()
-    assert {"image", "compose-demo", "compose-fleet-demo"} <= set(phony)
+    assert {"wheelhouse", "image", "compose-demo", "compose-fleet-demo", "compose-test"} <= set(phony)
     assert "docker/context/" in (ROOT / ".gitignore").read_text().split()
 
 
@@ -412,32 +453,69 @@ ECHO = [sys.executable, "-c", "import json, os, sys; print(json.dumps([os.enviro
 
 def test_image_has_the_orchestrator_entry_point():
     dockerfile = (DOCKER / "Dockerfile").read_text()
-    assert f"COPY compose-orchestrator.sh /usr/local/bin/{ENTRY}" in dockerfile
-    assert 'cp "$here/compose-orchestrator.sh" "$ctx/compose-orchestrator.sh"' in (DOCKER / "build-image.sh").read_text()
+    assert f"COPY docker/compose-orchestrator.sh /usr/local/bin/{ENTRY}" in dockerfile
 
 
-def test_entry_point_empties_the_volume_and_writes_a_fresh_nonce(tmp_path):
+def test_entry_point_empties_the_volume_and_writes_a_fresh_nonce_and_run_id(tmp_path):
     secrets_dir = tmp_path / "secrets"
     secrets_dir.mkdir()
     (secrets_dir / "plant.keys.json").write_text("{} stale")
     (secrets_dir / "old").mkdir()
     env = {k: v for k, v in os.environ.items() if k != "RRMPC_RUN_NONCE"}
-    nonces = []
+    nonces, run_ids = [], []
     for _ in range(2):
         out = subprocess.run(["bash", str(ENTRY_SCRIPT), *ECHO, "--secrets-dir", str(secrets_dir),
-                              "--out", "/runs/compose/@UTC@"], env=env, capture_output=True, text=True, check=True)
+                              "--run-id", f"compose-{RUN_TOKEN}", "--out", f"/runs/compose/{RUN_TOKEN}",
+                              "--stamp", "@UTC@"], env=env, capture_output=True, text=True, check=True)
         nonce, args = json.loads(out.stdout)
-        assert sorted(p.name for p in secrets_dir.iterdir()) == ["run-nonce"], "the previous run's files are gone"
+        assert sorted(p.name for p in secrets_dir.iterdir()) == ["run-ended", "run-id", "run-nonce"], \
+            "the previous run's files are gone"
         assert (secrets_dir / "run-nonce").read_text() == nonce + "\n"
-        assert (secrets_dir / "run-nonce").stat().st_mode & 0o777 == 0o600
+        for name in ("run-nonce", "run-id", "run-ended"):
+            assert (secrets_dir / name).stat().st_mode & 0o777 == 0o600, name
         assert re.fullmatch(r"[0-9a-f]{32}", nonce)
         assert args[:2] == ["--secrets-dir", str(secrets_dir)]
-        assert re.fullmatch(r"/runs/compose/\d{8}T\d{6}Z", args[3]), args
+        token = re.fullmatch(r"compose-(\d{8}T\d{6}Z-[0-9a-f]{4})", args[3]).group(1)
+        assert args[5] == f"/runs/compose/{token}", "one token for the run id and the results directory"
+        assert args[7] == token.split("-")[0], "@UTC@ is the time alone"
+        assert (secrets_dir / "run-id").read_text() == args[3] + "\n"
+        assert json.loads((secrets_dir / "run-ended").read_text()) == {"run_id": args[3], "code": 0}
         nonces.append(nonce)
+        run_ids.append(args[3])
     assert nonces[0] != nonces[1], "a fresh nonce per start"
+    assert run_ids[0] != run_ids[1], "a fresh run id per start"
     out = subprocess.run(["bash", str(ENTRY_SCRIPT), *ECHO, f"--secrets-dir={secrets_dir}"],
                          env={**env, "RRMPC_RUN_NONCE": "given"}, capture_output=True, text=True, check=True)
     assert json.loads(out.stdout)[0] == "given" and (secrets_dir / "run-nonce").read_text() == "given\n"
+    assert not (secrets_dir / "run-id").exists(), "no --run-id, no run-id file"
+
+
+def test_entry_point_passes_the_exit_code_and_marks_the_run_ended(tmp_path):
+    res = subprocess.run(["bash", str(ENTRY_SCRIPT), sys.executable, "-c", "import sys; sys.exit(7)",
+                          "--secrets-dir", str(tmp_path), "--run-id", "r-@RUN@"], capture_output=True, text=True)
+    assert res.returncode == 7
+    marker = json.loads((tmp_path / "run-ended").read_text())
+    assert marker["code"] == 7 and marker["run_id"].startswith("r-")
+
+
+def test_entry_point_passes_sigterm_on(tmp_path):
+    """compose stop: SIGTERM to the entry point reaches rrmpc run, whose exit code comes back."""
+    import signal
+    import time
+
+    child = ("import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: sys.exit(42)); "
+             "print('up', flush=True); time.sleep(60)")
+    proc = subprocess.Popen(["bash", str(ENTRY_SCRIPT), sys.executable, "-c", child, "--secrets-dir", str(tmp_path)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 42 and time.monotonic() - t0 < 10
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert json.loads((tmp_path / "run-ended").read_text())["code"] == 42
 
 
 @pytest.mark.parametrize("args", [[], ["--secrets-dir", "relative"], ["--secrets-dir", "/"]])
@@ -470,7 +548,7 @@ def test_role_secrets_dir_excludes_explicit_files(tmp_path, flag):
 def test_await_secrets_waits_for_complete_files(tmp_path):
     import threading
 
-    from rrmpc.orchestrator.role import RUN_NONCE_FILE, await_secrets
+    from rrmpc.orchestrator.role import RUN_ID_FILE, RUN_NONCE_FILE, await_secrets
 
     config, keys = tmp_path / "controller_auv.json5", tmp_path / "controller_auv.keys.json"
     config.write_text('{"mode": "client", ')  # half written
@@ -485,13 +563,76 @@ def test_await_secrets_waits_for_complete_files(tmp_path):
     timer = threading.Timer(0.3, finish)
     timer.start()
     try:
-        got = await_secrets(tmp_path, "controller/auv", 60.0)
+        got = await_secrets(tmp_path, "controller/auv", 60.0, "r1")
     finally:
         timer.join()
     assert written.is_set(), "returned before the files were complete"
-    assert got == (config, keys, "abc")
+    assert got == (config, keys, "abc", "r1")
     (tmp_path / RUN_NONCE_FILE).unlink()
-    assert await_secrets(tmp_path, "controller/auv", 1.0)[2] is None
+    assert await_secrets(tmp_path, "controller/auv", 1.0, "r1").nonce is None
+    # No --run-id: the run id is the file's, waited for like the others.
+    with pytest.raises(ConfigError, match="no run-id within 0.2 s"):
+        await_secrets(tmp_path, "controller/auv", 0.2)
+    (tmp_path / RUN_ID_FILE).write_text("compose-x\n")
+    assert await_secrets(tmp_path, "controller/auv", 1.0).run_id == "compose-x"
+    with pytest.raises(ConfigError, match="--run-id other, but .* holds the secrets of run compose-x"):
+        await_secrets(tmp_path, "controller/auv", 1.0, "other")
+
+
+def test_await_secrets_gives_up_at_once_when_the_run_ended(tmp_path):
+    import time
+
+    from rrmpc.orchestrator.role import RUN_ENDED_FILE, RUN_ID_FILE, await_secrets
+
+    (tmp_path / RUN_ID_FILE).write_text("compose-y\n")
+    (tmp_path / RUN_ENDED_FILE).write_text('{"run_id": "compose-old", "code": 2}\n')  # another run's: ignored
+    with pytest.raises(ConfigError, match="no controller_auv.json5"):
+        await_secrets(tmp_path, "controller/auv", 0.3)
+    (tmp_path / RUN_ENDED_FILE).write_text('{"run_id": "compose-y", "code": 2}\n')
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError) as err:
+        await_secrets(tmp_path, "controller/auv", 60.0)
+    assert time.monotonic() - t0 < 1.0
+    assert str(err.value) == ("run compose-y is not there to join: its orchestrator exited with code 2 "
+                              "(it refused the run: bad input, see its log); not joining")
+
+
+@pytest.mark.parametrize("written", ["run-id", "secrets"])
+def test_role_of_a_refused_run_exits_2_at_once(tmp_path, written):
+    """The orchestrator refused the run: its roles say so in one line and exit 2 within a second or two,
+    whether they were still waiting for their files or already trying to reach the router."""
+    import threading
+    import time
+
+    (tmp_path / "run-id").write_text("compose-z\n")
+    marker = tmp_path / "run-ended"
+    if written == "secrets":  # the files are there, the router never comes: the marker ends the retries
+        (tmp_path / "plant.json5").write_text('{"mode": "client"}')
+        from rrmpc.wire.auth import generate_keyrings, write_keyrings
+
+        write_keyrings({"plant": generate_keyrings("compose-z", ["plant"], {})["plant"]}, tmp_path)
+        timer = threading.Timer(3.0, marker.write_text, ['{"run_id": "compose-z", "code": 2}\n'])
+        timer.start()
+    else:
+        marker.write_text('{"run_id": "compose-z", "code": 2}\n')
+    t0 = time.monotonic()
+    res = _role("--role", "plant", "--mode", "client", "--connect", "tcp/127.0.0.1:9", "--secrets-dir", str(tmp_path),
+                "--connect-timeout", "60")
+    if written == "secrets":
+        timer.join()
+        assert time.monotonic() - t0 > 3.0, "it was retrying the router"
+    assert res.returncode == 2, res.stderr
+    assert time.monotonic() - t0 < 15, "no waiting out --connect-timeout"
+    lines = res.stderr.strip().splitlines()
+    assert lines[-1] == ("rrmpc.orchestrator.role: error: run compose-z is not there to join: its orchestrator "
+                         "exited with code 2 (it refused the run: bad input, see its log); not joining"), res.stderr
+
+
+def test_role_needs_a_run_id_or_a_secrets_dir():
+    res = _role("--role", "plant", "--mode", "client", "--connect", "tcp/127.0.0.1:9")
+    assert res.returncode == 2
+    assert res.stderr.strip() == ("rrmpc.orchestrator.role: error: --run-id is required (or --secrets-dir DIR, whose "
+                                  "run-id file names the run)")
 
 
 def test_tls_host_flag_is_checked(capsys):

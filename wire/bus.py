@@ -28,7 +28,7 @@ from typing import Any, Protocol
 
 import zenoh
 
-from rrmpc.wire.errors import ZenohConfigError
+from rrmpc.wire.errors import ConfigError, ZenohConfigError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.session import open_session
 
@@ -170,10 +170,15 @@ class ZenohBus:
     qos : QosPolicy or None
         The publishers' quality of service (`run_qos`); None: `RELIABLE` on every key until
         `use_qos` says otherwise (a role learns its run's clock only from the scenario).
+    give_up : callable or None
+        Asked between two attempts to open the session: a reason (str) ends the retries
+        at once with a `ConfigError` of that reason (e.g. the run is known to be over);
+        None goes on retrying.
     """
 
-    def __init__(self, config: zenoh.Config, connect_timeout_s: float = 30.0, qos: QosPolicy | None = None) -> None:
-        self.session = _open_with_retry(config, connect_timeout_s)
+    def __init__(self, config: zenoh.Config, connect_timeout_s: float = 30.0, qos: QosPolicy | None = None,
+                 give_up: Callable[[], str | None] | None = None) -> None:
+        self.session = _open_with_retry(config, connect_timeout_s, give_up)
         self._inbox: queue.Queue[_Inbound] = queue.Queue()
         self._publishers: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -309,11 +314,13 @@ class MemoryBus:
         return handlers
 
 
-def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:
+def _open_with_retry(config: zenoh.Config, timeout_s: float,
+                     give_up: Callable[[], str | None] | None = None) -> zenoh.Session:
     """Clients may start before the router listens (compose, manual launch): retry.
 
     With ``timeout_s <= 0`` (a router opening its own endpoint) there is one attempt, and
-    its `ZenohConfigError` says why it failed."""
+    its `ZenohConfigError` says why it failed. ``give_up`` (see `ZenohBus`) may end the
+    retries early with a `ConfigError`."""
     if timeout_s <= 0:
         return open_session(config)
     deadline = time.monotonic() + timeout_s
@@ -321,6 +328,9 @@ def _open_with_retry(config: zenoh.Config, timeout_s: float) -> zenoh.Session:
         try:
             return open_session(config)
         except Exception as exc:  # zenoh raises ZError with a message; keep it to one line
+            reason = give_up() if give_up is not None else None
+            if reason is not None:
+                raise ConfigError(reason) from None
             if time.monotonic() > deadline:
                 raise ZenohConfigError(f"cannot open the Zenoh session: {str(exc).splitlines()[0]}") from None
             time.sleep(0.5)

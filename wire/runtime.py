@@ -101,7 +101,7 @@ class RoleRuntime:
 
     @classmethod
     def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0,
-             ring: KeyRing | None = None) -> RoleRuntime:
+             ring: KeyRing | None = None, give_up: Callable[[], str | None] | None = None) -> RoleRuntime:
         """A role process's runtime: its own Zenoh session and liveliness token.
 
         Use it as a context manager (``with RoleRuntime.join(...) as rt:``): leaving the
@@ -117,6 +117,8 @@ class RoleRuntime:
             How long to retry reaching the router.
         ring : KeyRing or None
             As for the constructor.
+        give_up : callable or None
+            As for `ZenohBus`: a reason it returns ends the retries to reach the router.
 
         Returns
         -------
@@ -124,7 +126,7 @@ class RoleRuntime:
             The runtime, owning its `ZenohBus`.
         """
         keys = Keys(validate_run_id(run_id))
-        bus = ZenohBus(config, connect_timeout_s)
+        bus = ZenohBus(config, connect_timeout_s, give_up=give_up)
         try:
             bus.declare_token(keys.alive(validate_role(role)))
             rt = cls(role, run_id, bus, zid=bus.zid(), ring=ring)
@@ -515,7 +517,7 @@ def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
             raise PacketError("malformed stop message", "bad_body")
 
 
-def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
+def role_arg_parser(prog: str, description: str, run_id_required: bool = True) -> argparse.ArgumentParser:
     """The command line every role process shares: ``--run-id``, ``--log-level`` and Zenoh's options.
 
     Parameters
@@ -524,6 +526,9 @@ def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
         The program name shown in messages.
     description : str
         One line for ``--help``.
+    run_id_required : bool
+        Whether ``--run-id`` must be given (False: the role learns it otherwise and checks
+        for itself that it has one).
 
     Returns
     -------
@@ -531,7 +536,7 @@ def role_arg_parser(prog: str, description: str) -> argparse.ArgumentParser:
         The parser, for the role to add its own options to.
     """
     parser = argparse.ArgumentParser(prog=prog, description=description)
-    parser.add_argument("--run-id", required=True, help="run id (the orchestrator prints it)")
+    parser.add_argument("--run-id", required=run_id_required, help="run id (the orchestrator prints it)")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_zenoh_args(parser)
     return parser
