@@ -3,6 +3,8 @@
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
+  rrmpc generate fleet --agents N [--topology ring|line|random ...] --out FILE.toml
+  rrmpc generate compose (--agents N [...] | --scenario FILE.toml) --out FILE.yml
   rrmpc methods [--json]              (every preset of every system and its composition)
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S] [--workers N] [--scheduler ADDR]]
   rrmpc sweep SPEC.toml [--out DIR] [--workers N] [--scheduler ADDR] [--no-figures] [--quiet]
@@ -90,9 +92,12 @@ def _parser() -> argparse.ArgumentParser:
     meth = sub.add_parser("methods", help="list every method preset and its composition, per system")
     meth.add_argument("--json", action="store_true", help="print the design spaces as JSON")
 
-    gen = sub.add_parser("generate", help="write a fleet scenario on a generated graph (line, ring, random)")
-    gen.add_argument("system", choices=("fleet",))
-    gen.add_argument("--agents", type=int, required=True, help="number of vehicles")
+    gen = sub.add_parser("generate", help="write a fleet scenario on a generated graph (line, ring, random), "
+                                          "or a compose file running one (one container per vehicle)")
+    gen.add_argument("what", choices=("fleet", "compose"), metavar="{fleet,compose}",
+                     help="fleet: the scenario (--out FILE.toml); compose: a compose file (--out FILE.yml) and, "
+                          "unless --scenario names one, the generated scenario beside it (FILE.toml)")
+    gen.add_argument("--agents", type=int, help="number of vehicles (required unless --scenario)")
     gen.add_argument("--topology", choices=("line", "ring", "random"), default="ring")
     gen.add_argument("--edge-probability", type=float, default=0.3, help="random graphs: P(j -> i)")
     gen.add_argument("--coupling", type=float, default=0.022, help="coupling weight: Q_ji = w I")
@@ -100,7 +105,13 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=1)
     gen.add_argument("--alpha", type=float, help="frequency-duration DoS on every neighbour link (Assumption 7)")
     gen.add_argument("--gamma", type=float, help="with --alpha")
-    gen.add_argument("--out", type=Path, required=True, help="the .toml file to write")
+    gen.add_argument("--out", type=Path, required=True, help="the file to write (.toml; compose: .yml)")
+    gen.add_argument("--scenario", type=Path, help="compose: run this fleet scenario file instead of generating one")
+    gen.add_argument("--method", default="proposed", help="compose: the default method (${METHOD:-...}; default "
+                                                          "proposed)")
+    gen.add_argument("--repo", type=Path, default=Path("."),
+                     help="compose: the repository's top level, which the file's relative paths start from "
+                          "(default: the current directory)")
 
     des = sub.add_parser("design", help="terminal ingredients, theorem conditions, regions of attraction (fleet)")
     des.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -316,19 +327,63 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_generate(args: argparse.Namespace) -> int:
     from rrmpc.orchestrator.generate import fleet_scenario
 
+    if args.what == "fleet":
+        for flag in ("scenario", "repo"):
+            if getattr(args, flag) != (Path(".") if flag == "repo" else None):
+                raise CliError(f"--{flag} is for generate compose")
+    if args.out.exists():
+        raise CliError(f"--out {args.out} exists; not overwriting it")
+    if args.what == "compose" and args.scenario is not None:
+        if args.agents is not None:
+            raise CliError("--scenario names the fleet; --agents is for a generated one")
+        return _cmd_generate_compose(args, load_scenario(str(args.scenario)), args.scenario)
+    if args.agents is None:
+        raise CliError(f"generate {args.what} needs --agents N" + (" (or --scenario FILE)" if args.what == "compose"
+                                                                   else ""))
     if (args.alpha is None) != (args.gamma is None):
         raise CliError("--alpha and --gamma go together")
     attack = None if args.alpha is None else {"kind": "frequency-duration", "alpha": args.alpha, "gamma": args.gamma}
-    if args.out.exists():
-        raise CliError(f"--out {args.out} exists; not overwriting it")
     try:
         scn = fleet_scenario(args.agents, args.topology, coupling_weight=args.coupling, steps=args.steps,
                              seed=args.seed, edge_probability=args.edge_probability, attack=attack)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    graph = [v["neighbors"] for v in scn.data["fleet"]["vehicles"]]
+    if args.what == "compose":
+        toml = args.out.with_suffix(".toml")
+        if toml.exists():
+            raise CliError(f"{toml} (the scenario beside --out) exists; not overwriting it")
+        return _cmd_generate_compose(args, scn, toml, graph)
     args.out.write_text(scn.to_toml())
-    print(f"wrote {args.out}: {args.agents} vehicles, {args.topology} graph "
-          f"{[v['neighbors'] for v in scn.data['fleet']['vehicles']]}")
+    print(f"wrote {args.out}: {args.agents} vehicles, {args.topology} graph {graph}")
+    return 0
+
+
+def _cmd_generate_compose(args: argparse.Namespace, scn: Scenario, scenario_file: Path,
+                          graph: list[Any] | None = None) -> int:
+    """Write the compose file of ``scn`` (and, with ``graph``, the generated scenario to ``scenario_file``)."""
+    from rrmpc.orchestrator.generate import compose_file
+
+    repo = args.repo.resolve()
+    if not (repo / "docker" / "Dockerfile").is_file():
+        raise CliError(f"--repo {args.repo}: no docker/Dockerfile there; run it from the repository's top level "
+                       "or give --repo")
+    if args.method not in FLEET_METHODS:
+        raise CliError(f"--method {args.method!r}: not a fleet preset ({', '.join(FLEET_METHODS)})")
+    if not args.out.parent.is_dir():
+        raise CliError(f"--out {args.out}: no directory {args.out.parent}")
+    rel = os.path.relpath(scenario_file.resolve(), repo)
+    out_rel = os.path.relpath(args.out.resolve(), repo)
+    try:
+        text = compose_file(scn, Path(rel).as_posix(), Path(out_rel).as_posix(), method=args.method)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if graph is not None:
+        scenario_file.write_text(scn.to_toml())
+    args.out.write_text(text)
+    vehicles = len(scn.data["fleet"]["vehicles"])
+    print(f"wrote {args.out}: {vehicles} vehicle controller services (veh1..veh{vehicles}) + orchestrator, plant, "
+          f"attacker; scenario {scenario_file}" + (f" ({args.topology} graph {graph})" if graph is not None else ""))
     return 0
 
 

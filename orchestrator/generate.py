@@ -1,14 +1,21 @@
-"""Scenario generators for fleets of any size: `rrmpc generate fleet ...`.
+"""Scenario generators for fleets of any size: `rrmpc generate fleet ...`, and their compose files.
 
 Writes a complete scenario file (every key resolved, the graph listed explicitly) so the
 generated file is what gets reviewed, versioned and run. Vehicles cycle through Table 3.1
 (with the torque limits of section 3.5.1); initial states and disturbance phases are drawn
 from a seeded generator inside the state constraint.
+
+`compose_file` writes the compose file of a fleet scenario, one container per role
+(``rrmpc generate compose``): the orchestrator, the plant, the attacker and one
+controller service ``veh<i>`` per vehicle, with the conventions of
+``docker-compose.fleet.yml``.
 """
 
 from __future__ import annotations
 
 import math
+import re
+from pathlib import PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -63,3 +70,161 @@ def fleet_scenario(
         "attack": {"rules": rules},
     }
     return scenario_from_dict(raw, source="generated scenario")
+
+
+# --- a compose file for a fleet: `rrmpc generate compose ...` -------------------
+
+#: The image every service runs; the orchestrator's service builds it (docker/Dockerfile).
+COMPOSE_IMAGE = "rrmpc:latest"
+#: Where the orchestrator's container finds the mounted scenario.
+COMPOSE_SCENARIO_DIR = "/scenarios"
+#: The Zenoh router's port in the orchestrator's container.
+COMPOSE_PORT = 7447
+
+_HEADER = """\
+# {what}, written by `rrmpc generate compose` (regenerate rather than edit): the
+# orchestrator, the plant (every vehicle), the attacker proxy and one controller
+# container per vehicle ({first}..{last}), on a private bridge network, all from the
+# image rrmpc:latest, which the orchestrator's service builds from the repository
+# (BASE_IMAGE, default python:3.11-slim; the wheelhouse first: make wheelhouse).
+# The same conventions as docker-compose.fleet.yml (docker/README.md): secure, a fresh
+# run id, run nonce and results directory per start, roles that fail fast.
+#
+# Relative paths (the build context, ./runs, the mounted scenario) are taken from the
+# repository's top level, as docker/compose-demo.sh does:
+#
+#   docker/compose-demo.sh {file}
+#   docker-compose --project-directory . -f {file} up --exit-code-from orchestrator
+#
+# The scenario is mounted from {scenario} (only the orchestrator reads it; the roles
+# fetch it from the orchestrator). Plain block style, no anchors.
+"""
+
+
+def compose_service_of(role: str) -> str:
+    """The compose service (and host) name of a role: ``controller/veh/3`` -> ``veh3``, ``plant`` -> ``plant``.
+
+    Parameters
+    ----------
+    role : str
+        A role of a fleet run.
+
+    Returns
+    -------
+    str
+        The service name (also the container's host name).
+    """
+    if role.startswith("controller/veh/"):
+        return "veh" + role.rsplit("/", 1)[1]
+    return role.replace("/", "-")
+
+
+def _role_service(role: str) -> list[str]:
+    service = compose_service_of(role)
+    return [
+        f"  {service}:",
+        f"    image: {COMPOSE_IMAGE}",
+        "    pull_policy: never",
+        "    init: true",
+        f"    hostname: {service}",
+        f"    command: python -m rrmpc.orchestrator.role --role {role} --mode client "
+        f"--connect tls/orchestrator:{COMPOSE_PORT} --secrets-dir /secrets",
+        "    volumes:",
+        "      - secrets:/secrets:ro",
+        "    networks:",
+        "      - rrmpc",
+        "    depends_on:",
+        "      orchestrator:",
+        "        condition: service_healthy",
+        "    stop_grace_period: 5s",
+        "",
+    ]
+
+
+def compose_file(scn: Scenario, scenario_path: str, file_name: str, method: str = "proposed") -> str:
+    """A compose file running the fleet scenario ``scn`` with one container per role.
+
+    Parameters
+    ----------
+    scn : Scenario
+        A fleet scenario (`fleet_scenario`, or any fleet scenario file).
+    scenario_path : str
+        Where the scenario file is, relative to the repository's top level (mounted
+        read-only into the orchestrator's container).
+    file_name : str
+        The compose file's own path (for the usage lines of its header).
+    method : str
+        The default method (``${METHOD:-...}``), a fleet preset.
+
+    Returns
+    -------
+    str
+        The compose file (YAML in plain block style).
+
+    Raises
+    ------
+    ValueError
+        If ``scn`` is no fleet scenario, or a path or name cannot be written as a plain
+        YAML scalar.
+    """
+    from rrmpc.orchestrator.system import system_of
+
+    if scn.system != "fleet":
+        raise ValueError(f"scenario '{scn.name}' is no fleet scenario (system {scn.system}); compose files are for fleets")
+    if not re.fullmatch(r"[A-Za-z0-9_./-]+", scenario_path) or not re.fullmatch(r"[A-Za-z0-9_-]+", method):
+        raise ValueError(f"the scenario path {scenario_path!r} and method {method!r} must be plain "
+                         "(letters, digits, _ . / -)")
+    tag = "compose-" + re.sub(r"[^A-Za-z0-9_-]+", "-", scn.name).strip("-")[:30]
+    roles = system_of(scn).layout(scn).roles
+    vehicles = [compose_service_of(r) for r in roles if r.startswith("controller/")]
+    mounted = f"{COMPOSE_SCENARIO_DIR}/{PurePosixPath(scenario_path).name}"
+    source = scenario_path if scenario_path.startswith(("./", "../", "/")) else f"./{scenario_path}"
+    lines = _HEADER.format(what=f"{scn.name}: {len(vehicles)} vehicles", first=vehicles[0], last=vehicles[-1],
+                           file=file_name, scenario=scenario_path).splitlines()
+    lines += [
+        "",
+        "services:",
+        "  orchestrator:",
+        f"    image: {COMPOSE_IMAGE}",
+        "    build:",
+        "      context: .",
+        "      dockerfile: docker/Dockerfile",
+        "      args:",
+        "        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}",
+        "        GIT_REVISION: ${GIT_REVISION:-unknown}",
+        "    init: true",
+        "    hostname: orchestrator",
+        "    command: >-",
+        f"      compose-orchestrator rrmpc run {mounted} --method ${{METHOD:-{method}}}",
+        f"      --launch external --run-id {tag}-@RUN@",
+        f"      --listen tcp/0.0.0.0:{COMPOSE_PORT} --tls-host orchestrator --secrets-dir /secrets",
+        f"      --out /runs/${{OUT:-{tag}/@RUN@}}",
+        "    volumes:",
+        "      - ./runs:/runs",
+        "      - secrets:/secrets",
+        f"      - {source}:{mounted}:ro",
+        "    networks:",
+        "      - rrmpc",
+        "    healthcheck:",
+        f"      test: [\"CMD\", \"python\", \"-c\", \"import socket; socket.create_connection(('127.0.0.1', "
+        f"{COMPOSE_PORT}), 1).close()\"]",
+        "      interval: 1s",
+        "      timeout: 2s",
+        "      retries: 120",
+        "    stop_grace_period: 10s",
+        "",
+    ]
+    for role in roles:
+        lines += _role_service(role)
+    lines += [
+        "volumes:",
+        "  # This run's credentials and run nonce; emptied and rewritten at every start.",
+        "  secrets:",
+        "",
+        "networks:",
+        "  # Private: the containers reach each other by service name and nothing else.",
+        "  rrmpc:",
+        "    driver: bridge",
+        "    internal: true",
+    ]
+    return "\n".join(lines) + "\n"

@@ -737,3 +737,106 @@ def test_ready_status_carries_host_and_container():
     for bad in ({"host": ""}, {"host": 3}, {"container": "x" * 256}, {"host": "a\nb"}):
         with pytest.raises(PacketError, match="ready's"):
             check_status("ready", {"pid": 1, "zid": "z", **bad}, lambda *_: None)
+
+
+# --- rrmpc generate compose: a compose file for any generated fleet -----------
+
+def _generate(*args: str) -> subprocess.CompletedProcess[str]:
+    rrmpc = str(Path(sys.executable).with_name("rrmpc"))
+    return subprocess.run([rrmpc, "generate", *args], capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def fleet16(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("gen") / "docker-compose.fleet16.yml"
+    res = _generate("compose", "--agents", "16", "--topology", "random", "--seed", "3", "--steps", "20",
+                    "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    assert res.stderr == ""
+    return out, read_compose(out)  # the fallback reader and PyYAML (installed with dask) must agree
+
+
+def test_generated_compose_has_one_service_per_role(fleet16):
+    out, doc = fleet16
+    services = doc["services"]
+    vehicles = {f"veh{i}": f"controller/veh/{i}" for i in range(1, 17)}
+    assert set(services) == {"orchestrator", "plant", "attacker", *vehicles}
+    orch = rrmpc_argv(services["orchestrator"])
+    scenario = orch[2]
+    mount = services["orchestrator"]["volumes"][2]
+    source, target, mode = mount.rsplit(":", 2)
+    assert target == scenario and mode == "ro" and scenario.startswith("/scenarios/")
+    # Relative paths start from the repository's top level: the mount names the scenario written beside --out.
+    scenario_file = (ROOT / source).resolve()
+    assert scenario_file == out.with_suffix(".toml").resolve()
+    roles = expected_roles(str(scenario_file))
+    assert sorted(roles) == sorted(["plant", "attacker", *vehicles.values()])
+    for service, role in {"plant": "plant", "attacker": "attacker", **vehicles}.items():
+        args = argv(services[service])
+        assert args == ["python", "-m", roles[role], "--role", role, "--mode", "client",
+                        "--connect", "tls/orchestrator:7447", "--secrets-dir", SECRETS], (service, args)
+
+
+def test_generated_compose_follows_the_fleet_files_conventions(fleet16):
+    """Service for service the shape of docker-compose.fleet.yml but for command, host name and the scenario mount."""
+    _, gen = fleet16
+    fleet = read_compose(FLEET_COMPOSE)
+    assert gen["networks"] == fleet["networks"] and gen["volumes"] == fleet["volumes"]
+    g_orch, f_orch = gen["services"]["orchestrator"], fleet["services"]["orchestrator"]
+    assert {k: v for k, v in g_orch.items() if k not in ("command", "volumes")} == \
+           {k: v for k, v in f_orch.items() if k not in ("command", "volumes")}
+    assert g_orch["volumes"][:2] == f_orch["volumes"]
+    shape = {k: v for k, v in fleet["services"]["veh1"].items() if k not in ("command", "hostname")}
+    for name, svc in gen["services"].items():
+        if name != "orchestrator":
+            assert {k: v for k, v in svc.items() if k not in ("command", "hostname")} == shape, name
+            assert svc["hostname"] == name
+    g_args, f_args = rrmpc_argv(g_orch), rrmpc_argv(f_orch)
+    for flag in ("--launch", "--listen", "--tls-host", "--secrets-dir"):
+        assert option(g_args, flag) == option(f_args, flag), flag
+    assert option(g_args, "--run-id") == "compose-fleet-random16-" + RUN_TOKEN
+    assert default(option(g_args, "--out")) == "/runs/compose-fleet-random16/" + RUN_TOKEN
+    assert default(option(g_args, "--method")) == "proposed"
+
+
+def test_generated_scenario_is_generate_fleets(fleet16, tmp_path):
+    """The scenario beside the compose file is the one `rrmpc generate fleet` writes for the same options."""
+    out, _ = fleet16
+    res = _generate("fleet", "--agents", "16", "--topology", "random", "--seed", "3", "--steps", "20",
+                    "--out", str(tmp_path / "f.toml"))
+    assert res.returncode == 0, res.stderr
+    assert out.with_suffix(".toml").read_text() == (tmp_path / "f.toml").read_text()
+
+
+def test_generate_compose_of_a_scenario_file(tmp_path):
+    res = _generate("fleet", "--agents", "5", "--topology", "line", "--out", str(tmp_path / "f5.toml"))
+    assert res.returncode == 0, res.stderr
+    res = _generate("compose", "--scenario", str(tmp_path / "f5.toml"), "--method", "standard",
+                    "--out", str(tmp_path / "c5.yml"))
+    assert res.returncode == 0, res.stderr
+    doc = read_compose(tmp_path / "c5.yml")
+    assert {s for s in doc["services"] if s.startswith("veh")} == {f"veh{i}" for i in range(1, 6)}
+    assert default(option(rrmpc_argv(doc["services"]["orchestrator"]), "--method")) == "standard"
+    assert not (tmp_path / "c5.toml").exists(), "the named scenario is mounted, none written"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--agents", "0"], "agents must be >= 1, got 0"),
+    (["--scenario", "auv-nominal"], "scenario 'auv-nominal' is no fleet scenario (system auv); compose files are for fleets"),
+    (["--agents", "4", "--method", "nope"], "--method 'nope': not a fleet preset"),
+    (["--agents", "4", "--repo", "/"], "--repo /: no docker/Dockerfile there"),
+    ([], "generate compose needs --agents N (or --scenario FILE)"),
+    (["--agents", "4", "--scenario", "fleet-thesis"], "--scenario names the fleet; --agents is for a generated one"),
+])
+def test_generate_compose_bad_input_is_one_line(tmp_path, args, message):
+    res = _generate("compose", *args, "--out", str(tmp_path / "c.yml"))
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and message in res.stderr, res.stderr
+    assert not (tmp_path / "c.yml").exists()
+
+
+def test_generate_compose_does_not_overwrite(tmp_path):
+    (tmp_path / "c.toml").write_text("")
+    res = _generate("compose", "--agents", "2", "--out", str(tmp_path / "c.yml"))
+    assert res.returncode == 2 and "exists; not overwriting it" in res.stderr
+    assert not (tmp_path / "c.yml").exists()
