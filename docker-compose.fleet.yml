@@ -39,7 +39,7 @@ services:
       compose-orchestrator rrmpc run fleet-thesis --method ${METHOD:-proposed}
       --launch external --run-id compose-fleet-@RUN@
       --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
-      --out /runs/${OUT:-compose-fleet/@RUN@}
+      --out /runs/${OUT:-compose-fleet/@RUN@} ${RUN_ARGS:-}
     volumes:
       - ./runs:/runs
       - secrets:/secrets

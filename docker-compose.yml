@@ -36,7 +36,7 @@ services:
       compose-orchestrator rrmpc run ${SCENARIO:-auv-long-dos} --method ${METHOD:-proposed}
       --launch external --run-id compose-@RUN@
       --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
-      --out /runs/${OUT:-compose/@RUN@}
+      --out /runs/${OUT:-compose/@RUN@} ${RUN_ARGS:-}
     volumes:
       - ./runs:/runs
       - secrets:/secrets

@@ -198,7 +198,7 @@ def compose_file(scn: Scenario, scenario_path: str, file_name: str, method: str 
         f"      compose-orchestrator rrmpc run {mounted} --method ${{METHOD:-{method}}}",
         f"      --launch external --run-id {tag}-@RUN@",
         f"      --listen tcp/0.0.0.0:{COMPOSE_PORT} --tls-host orchestrator --secrets-dir /secrets",
-        f"      --out /runs/${{OUT:-{tag}/@RUN@}}",
+        f"      --out /runs/${{OUT:-{tag}/@RUN@}} ${{RUN_ARGS:-}}",
         "    volumes:",
         "      - ./runs:/runs",
         "      - secrets:/secrets",

@@ -1,0 +1,231 @@
+#!/usr/bin/env bash
+# The compose demos end to end, as CI runs them (`make compose-test`; root and a
+# Docker engine):
+#
+#   1. base: docker/build-base.sh makes the local debootstrap base (installing
+#      debootstrap first if it is absent) and it is passed as BASE_IMAGE;
+#   2. image: the wheelhouse (docker/wheelhouse.sh), then `compose build`: the
+#      image is built through the compose files' build: section;
+#   3. auv: docker/compose-demo.sh docker-compose.yml (auv-long-dos; the
+#      outsider probe; trajectory bit-identical to the host's --in-process run);
+#   4. fleet: docker/compose-demo.sh docker-compose.fleet.yml (fleet-thesis,
+#      probed and compared alike); meanwhile, from the host, `compose ps` must
+#      show one running container per role, and afterwards the manifest must
+#      name each role's container (id) and host (its service), metrics complete;
+#   5. again: two plain `compose up --exit-code-from orchestrator` in a row
+#      (RUN_ARGS="--steps 20"): each exits 0 with a new run directory of its
+#      own, figures drawn (the orchestrator was not stopped early);
+#   6. generated: `rrmpc generate compose --agents 6 --topology ring`, run with
+#      compose-demo.sh: trajectory bit-identical to the host's;
+#   7. cleanup: every container, network and volume of its projects removed
+#      and the dangling images its builds left; then checked: nothing left.
+#
+#   PARTS="auv fleet again generated"  which of 3-6 to run (default all; 1, 2, 7 always)
+#   OUT=runs/compose-test/<UTC time>  where the run directories go (under runs/)
+#   REMOVE_IMAGES=1   also remove rrmpc:latest and the base at the end (default:
+#                     kept, so the next run builds in seconds)
+#
+# Exit 0 when every part passed, else 1 (2: cannot run here). One line per
+# step and its time; the demos' own output goes to OUT/<part>.log.
+set -euo pipefail
+
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+log() { printf '[compose-test] %s\n' "$*" >&2; }
+die() { log "error: $*"; exit 2; }
+
+parts="${PARTS:-auv fleet again generated}"
+for p in $parts; do
+    case "$p" in auv | fleet | again | generated) ;; *) die "PARTS: unknown part '$p' (auv fleet again generated)" ;; esac
+done
+docker info >/dev/null 2>&1 || die "no Docker engine answers (docker info)"
+if docker compose version >/dev/null 2>&1; then compose_cmd=(docker compose)
+elif command -v docker-compose >/dev/null 2>&1; then compose_cmd=(docker-compose)
+else die "neither 'docker compose' nor 'docker-compose' is available"; fi
+[[ -x .venv/bin/rrmpc ]] || die "no .venv/bin/rrmpc (make .venv/.installed-stamp; make compose-test does it)"
+
+stamp="$(date -u +%Y%m%dT%H%M%SZ)"
+out="${OUT:-runs/compose-test/$stamp}"
+[[ "$out" == runs/* ]] || die "OUT must be under runs/ (the orchestrator's bind mount), got $out"
+mkdir -p "$out"
+export BASE_IMAGE="rrmpc-base:bookworm"
+export GIT_REVISION
+GIT_REVISION="$(git rev-parse HEAD 2>/dev/null || echo unknown)"
+[[ -n "$(git status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml docker 2>/dev/null)" ]] \
+    && GIT_REVISION="$GIT_REVISION-dirty"
+unset COMPOSE_FILE COMPOSE_PROJECT_NAME SCENARIO METHOD RUN_ARGS
+prefix="rrmpc-ct"   # every compose project of this script: the cleanup's and the check's filter
+projects=()
+failures=()
+t_start=$(date +%s)
+dangling_before="$(docker images -q --filter dangling=true | sort -u)"
+image_before="$(docker image inspect -f '{{.Id}}' rrmpc:latest 2>/dev/null || true)"
+
+compose() {  # compose PROJECT FILE... -- ARGS...
+    local project="$1"; shift
+    local files=()
+    while [[ "$1" != -- ]]; do files+=(-f "$1"); shift; done
+    shift
+    "${compose_cmd[@]}" --project-directory "$root" -p "$project" "${files[@]}" "$@"
+}
+fail() { failures+=("$1"); log "FAILED: $1"; }
+step_time() { echo "$(( $(date +%s) - $1 )) s"; }
+
+cleanup() {
+    local p
+    for p in "${projects[@]}"; do
+        compose "$p" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
+    done
+    # The probe containers (docker/compose-outsider.sh) are --rm; anything labelled ours goes.
+    docker ps -aq --filter "label=rrmpc.outsider-probe" | xargs -r docker rm -f >/dev/null 2>&1 || true
+    local now
+    now="$(docker images -q --filter dangling=true | sort -u)"
+    comm -13 <(echo "$dangling_before") <(echo "$now") | xargs -r docker image rm >/dev/null 2>&1 || true
+    if [[ -n "$image_before" && "$image_before" != "$(docker image inspect -f '{{.Id}}' rrmpc:latest 2>/dev/null)" ]]; then
+        docker image rm "$image_before" >/dev/null 2>&1 || true   # the previous build, replaced
+    fi
+    if [[ "${REMOVE_IMAGES:-0}" == 1 ]]; then
+        docker image rm rrmpc:latest "$BASE_IMAGE" >/dev/null 2>&1 || true
+    fi
+}
+
+check_nothing_left() {
+    local left=() p kind
+    for p in "${projects[@]}"; do
+        for kind in "ps -aq" "network ls -q" "volume ls -q"; do
+            # shellcheck disable=SC2086
+            [[ -z "$(docker $kind --filter "label=com.docker.compose.project=$p")" ]] || left+=("${kind%% *} of $p")
+        done
+    done
+    [[ -z "$(docker ps -aq --filter label=rrmpc.outsider-probe)" ]] || left+=("outsider probe containers")
+    local new_dangling
+    new_dangling="$(comm -13 <(echo "$dangling_before") <(docker images -q --filter dangling=true | sort -u) | tr '\n' ' ')"
+    [[ -z "${new_dangling// /}" ]] || left+=("dangling images $new_dangling")
+    if (( ${#left[@]} )); then fail "left behind: ${left[*]}"; else log "cleanup checked: no container, network, volume or dangling image of this test is left"; fi
+}
+trap 'cleanup' EXIT
+trap 'exit 130' INT TERM
+
+# --- 1, 2: base and image --------------------------------------------------------
+t=$(date +%s)
+docker/build-base.sh
+log "base $BASE_IMAGE ready in $(step_time "$t")"
+t=$(date +%s)
+PYTHON=.venv/bin/python docker/wheelhouse.sh
+compose "$prefix-build" docker-compose.yml -- build --quiet orchestrator >"$out/build.log" 2>&1 \
+    || { tail -n 20 "$out/build.log" >&2; die "the image build through compose failed ($out/build.log)"; }
+log "image rrmpc:latest built through compose from $BASE_IMAGE in $(step_time "$t"): $(docker image inspect -f '{{.Size}}' rrmpc:latest | awk '{printf "%.0f MB", $1/1e6}')"
+
+demo() {  # demo PART PROJECT FILE... : compose-demo.sh into $out/PART
+    local part="$1" project="$2"; shift 2
+    projects+=("$project")
+    COMPOSE_PROJECT_NAME="$project" OUT="${out#runs/}/$part" docker/compose-demo.sh "$@" >"$out/$part.log" 2>&1
+}
+
+# --- 3: the AUV demo -------------------------------------------------------------
+if [[ " $parts " == *" auv "* ]]; then
+    t=$(date +%s)
+    if demo auv "$prefix-auv" docker-compose.yml; then
+        log "auv: auv-long-dos/proposed over 4 containers, outsider refused, trajectory identical to the host's, in $(step_time "$t") ($(grep -o 'orchestrator exit code .*' "$out/auv.log" | head -1))"
+    else
+        tail -n 15 "$out/auv.log" >&2; fail "auv demo ($out/auv.log)"
+    fi
+fi
+
+# --- 4: the fleet demo, one container per role seen from the host ------------------
+if [[ " $parts " == *" fleet "* ]]; then
+    t=$(date +%s)
+    project="$prefix-fleet"
+    projects+=("$project")   # demo runs in the background: its own += stays in its subshell
+    want="$(compose "$project" docker-compose.fleet.yml -- config --services | sort | tr '\n' ' ')"
+    demo fleet "$project" docker-compose.fleet.yml &
+    demo_pid=$!
+    seen= ids=
+    while kill -0 "$demo_pid" 2>/dev/null; do
+        running="$(compose "$project" docker-compose.fleet.yml -- ps --services --filter status=running 2>/dev/null | sort | tr '\n' ' ')"
+        if [[ "$running" == "$want" ]]; then
+            seen="$running"
+            ids="$(docker ps --no-trunc --filter "label=com.docker.compose.project=$project" \
+                   --format '{{.Label "com.docker.compose.service"}} {{.ID}}')"
+            break
+        fi
+        sleep 1
+    done
+    demo_rc=0; wait "$demo_pid" || demo_rc=$?
+    if (( demo_rc != 0 )); then
+        tail -n 15 "$out/fleet.log" >&2; fail "fleet demo ($out/fleet.log)"
+    elif [[ -z "$seen" ]]; then
+        fail "fleet: compose ps never showed every service running at once (want: $want)"
+    elif ! .venv/bin/python - "$out/fleet" "$ids" <<'PY'
+import json, sys
+from pathlib import Path
+from rrmpc.orchestrator.generate import compose_service_of
+run, ids = Path(sys.argv[1]), dict(line.split() for line in sys.argv[2].splitlines())
+manifest, metrics = (json.loads((run / f).read_text()) for f in ("manifest.json", "metrics.json"))
+bad = [f"{role}: host {e.get('host')} container {str(e.get('container'))[:12]}"
+       for role, e in manifest["roles"].items()
+       if e.get("host") != compose_service_of(role) or e.get("container") != ids.get(compose_service_of(role))]
+if bad or len(ids) != len(manifest["roles"]) or not metrics["complete"] or metrics["steps"] != manifest["steps"]:
+    print(f"[compose-test] fleet manifest/metrics: {'; '.join(bad) or 'roles or steps differ'}", file=sys.stderr)
+    sys.exit(1)
+print(f"[compose-test] fleet: compose ps showed {len(ids)} containers, one per role; the manifest names each "
+      f"role's container and host; metrics complete, {metrics['steps']} steps", file=sys.stderr)
+PY
+    then
+        fail "fleet: the manifest does not match the containers"
+    else
+        log "fleet: fleet-thesis/proposed over $(wc -w <<<"$want") containers, trajectory identical to the host's, in $(step_time "$t")"
+    fi
+fi
+
+# --- 5: plain `up`, twice ---------------------------------------------------------------
+if [[ " $parts " == *" again "* ]]; then
+    t=$(date +%s)
+    project="$prefix-again"
+    projects+=("$project")
+    dirs=()
+    for n in 1 2; do
+        before="$(ls runs/compose 2>/dev/null | sort)"
+        rc=0
+        RUN_ARGS="--steps 20" timeout 600 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
+            -f docker-compose.yml up --exit-code-from orchestrator >"$out/again-$n.log" 2>&1 || rc=$?
+        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort) | head -1)"
+        if (( rc != 0 )); then
+            tail -n 10 "$out/again-$n.log" >&2; fail "plain up #$n exited with $rc ($out/again-$n.log)"; break
+        fi
+        if [[ -z "$new" ]] || ! ls "runs/compose/$new"/*.png >/dev/null 2>&1 ||
+           ! grep -q '"complete": true' "runs/compose/$new/metrics.json"; then
+            fail "plain up #$n: no new complete run directory with figures under runs/compose"; break
+        fi
+        dirs+=("runs/compose/$new")
+    done
+    compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
+    if (( ${#dirs[@]} == 2 )); then
+        log "again: two plain 'up --exit-code-from orchestrator' in a row, exit 0 each, new run directories ${dirs[*]}, figures drawn, in $(step_time "$t")"
+    fi
+fi
+
+# --- 6: a generated fleet -----------------------------------------------------------
+if [[ " $parts " == *" generated "* ]]; then
+    t=$(date +%s)
+    gen="$out/generated"
+    mkdir -p "$gen"
+    if .venv/bin/rrmpc generate compose --agents 6 --topology ring --steps 40 --out "$gen/docker-compose.fleet6.yml" >/dev/null \
+        && demo generated-run "$prefix-fleet6" "$gen/docker-compose.fleet6.yml"; then
+        log "generated: 6 vehicles (rrmpc generate compose), 9 containers, trajectory identical to the host's, in $(step_time "$t")"
+    else
+        tail -n 15 "$out/generated-run.log" >&2 2>/dev/null || true; fail "generated 6-vehicle fleet ($out/generated-run.log)"
+    fi
+fi
+
+# --- 7: cleanup, checked ----------------------------------------------------------------
+projects+=("$prefix-build")
+cleanup
+check_nothing_left
+trap - EXIT
+total="$(step_time "$t_start")"
+if (( ${#failures[@]} )); then
+    log "FAILED after $total: ${failures[*]}"
+    exit 1
+fi
+log "ok: every part passed ($parts) in $total; results in $out"
