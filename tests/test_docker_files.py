@@ -391,8 +391,8 @@ def test_wheelhouse_reads_dependencies_from_pyproject():
         assert f"COPY {pkg} /tmp/src/{pkg}" in dockerfile, pkg
 
 
-@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "wheelhouse.sh", "compose-demo.sh", "compose-test.sh",
-                                    "compose-orchestrator.sh", "compose-outsider.sh"])
+@pytest.mark.parametrize("script", ["build-base.sh", "build-image.sh", "wheelhouse.sh", "compose-demo.sh",
+                                    "compose-test.sh", "compose-orchestrator.sh", "compose-outsider.sh"])
 def test_scripts_are_executable_bash(script):
     path = DOCKER / script
     assert os.access(path, os.X_OK), f"{script} is not executable"
