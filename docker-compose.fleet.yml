@@ -1,26 +1,20 @@
 # The fleet demo (chapter 3): the orchestrator, the plant (every vehicle), the
 # attacker proxy and one controller container per vehicle (veh1..veh4, roles
-# controller/veh/1..4), on a private bridge network, all from the locally built
-# image rrmpc:latest (`make image`; nothing is pulled). Same conventions as
-# docker-compose.yml; the orchestrator is the Zenoh router and the container
-# whose exit ends the demo.
+# controller/veh/1..4), on a private bridge network, all from the image
+# rrmpc:latest, which the orchestrator's service builds when it is missing
+# (BASE_IMAGE, default python:3.11-slim; the wheelhouse first: make
+# wheelhouse). Same conventions as docker-compose.yml; the orchestrator is the
+# Zenoh router and the container whose exit ends the demo.
 #
-#   make compose-fleet-demo                            # fleet-thesis, proposed
+#   docker compose -f docker-compose.fleet.yml up --exit-code-from orchestrator
 #   METHOD=standard make compose-fleet-demo            # any fleet preset (rrmpc methods)
 #
-# Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
-# access control, authenticated packets. The orchestrator's entry point
-# compose-orchestrator empties the shared volume `secrets`, writes a fresh run
-# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
-# certificate, key, Zenoh config and key ring into it; each role reads its own
-# with --secrets-dir /secrets (docker/README.md, "Security").
-#
-# Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
-# compose-fleet/<UTC time>; plain `docker-compose -f docker-compose.fleet.yml up`
-# uses ./runs/compose-fleet/<UTC time>). Another fleet
-# (rrmpc generate fleet) means mounting its TOML into the orchestrator and one
-# controller service per vehicle: docker/README.md. Plain block style, no
-# anchors (tests/test_docker_files.py reads it without PyYAML).
+# Secure like `rrmpc run`, a fresh run id, nonce and credentials per start in
+# the volume `secrets` (docker-compose.yml, docker/README.md "Security").
+# Results land in ./runs/compose-fleet/<run token>/ on the host (OUT=name:
+# ./runs/name). Another fleet: `rrmpc generate compose --agents N ...` writes
+# its file (docker/README.md). Plain block style, no anchors
+# (tests/test_docker_files.py reads it without PyYAML).
 
 services:
   orchestrator:

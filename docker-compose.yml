@@ -1,23 +1,29 @@
 # The network demo: each role in its own container on a private bridge
-# network, all from the locally built image rrmpc:latest (`make image`; nothing
-# is pulled, hence pull_policy: never). The orchestrator is the Zenoh router
-# the roles connect to, and the container whose exit ends the demo.
+# network, all from the image rrmpc:latest, which the orchestrator's service
+# builds from the repository when it is missing (docker/Dockerfile; BASE_IMAGE,
+# default python:3.11-slim; the wheelhouse first: make wheelhouse). The
+# orchestrator is the Zenoh router the roles connect to, and the container
+# whose exit ends the demo.
 #
-#   make compose-demo                                  # auv-long-dos, proposed
-#   SCENARIO=auv-short-dos METHOD=standard make compose-demo
+#   docker compose up --exit-code-from orchestrator    # exits with the orchestrator's code
+#   SCENARIO=auv-short-dos METHOD=standard RUN_ARGS="--steps 200" docker compose up --exit-code-from orchestrator
+#   make compose-demo                                  # + outsider probe and host comparison
 #
 # Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
 # access control, authenticated packets. The orchestrator's entry point
 # compose-orchestrator empties the shared volume `secrets`, writes a fresh run
-# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
-# certificate, key, Zenoh config and key ring into it; each role reads its own
-# with --secrets-dir /secrets (docker/README.md, "Security").
+# nonce and run id there (a fresh token for @RUN@), and `rrmpc run
+# --secrets-dir /secrets` writes every role's certificate, key, Zenoh config
+# and key ring into it; each role reads its own, and the run id, with
+# --secrets-dir /secrets (docker/README.md, "Security"). When the run is over
+# (or refused) the entry point writes /secrets/run-ended: a role still waiting
+# gives up at once, and a role that served waits for it before exiting, so the
+# orchestrator's container exits first.
 #
-# Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
-# compose/<UTC time>; plain `docker-compose up` uses ./runs/compose/<UTC time>:
-# compose-orchestrator puts the time for @UTC@). init: true puts docker-init in
-# front of each role as PID 1, so SIGTERM (compose stop/down) reaches Python. Kept to plain block style (no
-# anchors) so tests/test_docker_files.py can read it without PyYAML.
+# Results land in ./runs/compose/<run token>/ on the host, new at every start
+# (OUT=name: ./runs/name). init: true puts docker-init in front of each role
+# as PID 1, so SIGTERM (compose stop/down) reaches Python. Kept to plain block
+# style (no anchors) so tests/test_docker_files.py can read it without PyYAML.
 
 services:
   orchestrator:

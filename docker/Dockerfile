@@ -19,13 +19,11 @@ FROM ${BASE_IMAGE} AS deps
 COPY docker/wheels/ /tmp/wheels/
 COPY pyproject.toml /tmp/pyproject.toml
 COPY docker/slim-venv.py /tmp/slim-venv.py
+# Two checks first, each its own short step so that its one line is what a failed build shows.
+RUN ls /tmp/wheels/*.whl >/dev/null 2>&1 || { echo "rrmpc build: error: the wheelhouse docker/wheels/ is empty: run 'make wheelhouse' on the host first" >&2; exit 1; }
+RUN python3 -c "import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 'rrmpc build: error: BASE_IMAGE has Python ' + sys.version.split()[0] + ', the wheelhouse is for CPython 3.11')"
 # The dependency list is pyproject.toml's, read here (nothing duplicated).
-RUN if ! ls /tmp/wheels/*.whl >/dev/null 2>&1; then \
-        echo "rrmpc build: error: the wheelhouse docker/wheels/ is empty: run 'make wheelhouse' on the host first" >&2; \
-        exit 1; \
-    fi \
- && python3 -c "import sys; assert sys.version_info[:2] == (3, 11), 'the wheelhouse is for CPython 3.11, the base has ' + sys.version.split()[0]" \
- && python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies']))" \
+RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies']))" \
         > /tmp/requirements.txt \
  && python3 -m venv /opt/rrmpc \
  && /opt/rrmpc/bin/pip install --no-cache-dir --no-index --find-links /tmp/wheels --disable-pip-version-check \

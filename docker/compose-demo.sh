@@ -76,7 +76,8 @@ compose+=(--project-directory "$root" "${file_args[@]}")
 
 if ! docker image inspect rrmpc:latest >/dev/null 2>&1; then
     log "no image rrmpc:latest: building it (${compose[*]} build, base ${BASE_IMAGE:-python:3.11-slim})"
-    "${compose[@]}" build orchestrator >/dev/null || { log "the build failed (is the wheelhouse there? make wheelhouse)"; exit 2; }
+    build_args=(); [[ "${compose[0]}" == docker-compose ]] && build_args=(--force-rm)   # v1 keeps a failed step's container otherwise
+    "${compose[@]}" build "${build_args[@]}" orchestrator >/dev/null || { log "the build failed (is the wheelhouse there? make wheelhouse)"; exit 2; }
 fi
 mkdir -p runs   # bind-mounted at /runs; created here so it is not made by the daemon
 

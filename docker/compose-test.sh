@@ -39,9 +39,10 @@ for p in $parts; do
     case "$p" in auv | fleet | again | generated) ;; *) die "PARTS: unknown part '$p' (auv fleet again generated)" ;; esac
 done
 docker info >/dev/null 2>&1 || die "no Docker engine answers (docker info)"
-if docker compose version >/dev/null 2>&1; then compose_cmd=(docker compose)
-elif command -v docker-compose >/dev/null 2>&1; then compose_cmd=(docker-compose)
+if docker compose version >/dev/null 2>&1; then compose_cmd=(docker compose); build_args=()
+elif command -v docker-compose >/dev/null 2>&1; then compose_cmd=(docker-compose); build_args=(--force-rm)
 else die "neither 'docker compose' nor 'docker-compose' is available"; fi
+# --force-rm: v1's classic builder keeps the container of a failed step otherwise (v2 removes it).
 [[ -x .venv/bin/rrmpc ]] || die "no .venv/bin/rrmpc (make .venv/.installed-stamp; make compose-test does it)"
 
 stamp="$(date -u +%Y%m%dT%H%M%SZ)"
@@ -112,7 +113,7 @@ docker/build-base.sh
 log "base $BASE_IMAGE ready in $(step_time "$t")"
 t=$(date +%s)
 PYTHON=.venv/bin/python docker/wheelhouse.sh
-compose "$prefix-build" docker-compose.yml -- build --quiet orchestrator >"$out/build.log" 2>&1 \
+compose "$prefix-build" docker-compose.yml -- build --quiet "${build_args[@]}" orchestrator >"$out/build.log" 2>&1 \
     || { tail -n 20 "$out/build.log" >&2; die "the image build through compose failed ($out/build.log)"; }
 log "image rrmpc:latest built through compose from $BASE_IMAGE in $(step_time "$t"): $(docker image inspect -f '{{.Size}}' rrmpc:latest | awk '{printf "%.0f MB", $1/1e6}')"
 
