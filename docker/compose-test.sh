@@ -14,7 +14,9 @@
 #      name each role's container (id) and host (its service), metrics complete;
 #   5. again: two plain `compose up --exit-code-from orchestrator` in a row
 #      (RUN_ARGS="--steps 20"): each exits 0 with a new run directory of its
-#      own, figures drawn (the orchestrator was not stopped early);
+#      own, figures drawn (the orchestrator was not stopped early); then a
+#      third with OUT fixed to one of them, which the orchestrator refuses: up
+#      fails, and every role that was started exits 2 at once with one line;
 #   6. generated: `rrmpc generate compose --agents 6 --topology ring`, run with
 #      compose-demo.sh: trajectory bit-identical to the host's;
 #   7. cleanup: every container, network and volume of its projects removed
@@ -200,10 +202,31 @@ if [[ " $parts " == *" again "* ]]; then
         fi
         dirs+=("runs/compose/$new")
     done
-    compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
     if (( ${#dirs[@]} == 2 )); then
         log "again: two plain 'up --exit-code-from orchestrator' in a row, exit 0 each, new run directories ${dirs[*]}, figures drawn, in $(step_time "$t")"
+        # A refused run (a fixed OUT that holds a run): no role may wait for it. Fresh
+        # containers, so that a role's state is this up's (created only: never started).
+        compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
+        t=$(date +%s)
+        rc=0
+        OUT="${dirs[1]#runs/}" timeout 300 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
+            -f docker-compose.yml up --exit-code-from orchestrator >"$out/again-refused.log" 2>&1 || rc=$?
+        sleep 2
+        started=0 bad=()
+        for svc in plant controller attacker; do
+            id="$(compose "$project" docker-compose.yml -- ps -a -q "$svc" 2>/dev/null)"
+            [[ -n "$id" && "$(docker inspect -f '{{.State.StartedAt}}' "$id")" != 0001-* ]] || continue
+            started=$((started + 1))
+            [[ "$(docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$id")" == "exited 2" ]] &&
+                docker logs "$id" 2>&1 | grep -q 'is not there to join: its orchestrator exited with code 2' || bad+=("$svc")
+        done
+        if (( rc == 0 )) || (( ${#bad[@]} )) || (( $(date +%s) - t > 60 )); then
+            fail "refused run: up exit $rc, roles that did not exit 2 at once: ${bad[*]:-none} ($out/again-refused.log)"
+        else
+            log "again: a refused run (OUT exists): up exit $rc, $started started role(s) exited 2 at once with one line, in $(step_time "$t")"
+        fi
     fi
+    compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
 fi
 
 # --- 6: a generated fleet -----------------------------------------------------------
