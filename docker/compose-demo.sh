@@ -100,16 +100,8 @@ fi
 logs_pid=$!
 outsider_pid=
 if [[ "${OUTSIDER:-1}" != 0 ]]; then
-    # While the run is under way: once the manifest is written, i.e. every role
-    # is ready (a large fleet's controllers take a while to build their NLPs),
-    # else the probe's control could find no traffic yet.
-    (
-        for _ in $(seq 1 600); do
-            [[ -e "runs/$OUT/manifest.json" || -e "runs/$OUT/metrics.json" ]] && break
-            sleep 0.5
-        done
-        exec "$root/docker/compose-outsider.sh" "$COMPOSE_PROJECT_NAME"
-    ) &
+    # While the run is under way (up --detach returns once every role started).
+    "$root/docker/compose-outsider.sh" "$COMPOSE_PROJECT_NAME" &
     outsider_pid=$!
 fi
 

@@ -18,6 +18,7 @@
 #
 #   CONTROL=0    skip the positive control
 #   OBSERVE_S=s  how long an opened session listens and publishes (default 2)
+#   CONTROL_WAIT_S=s  how long the control waits for the run's first tx packet (default 60)
 set -euo pipefail
 
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -53,7 +54,7 @@ ca="$(docker exec "$orch" cat /secrets/ca.pem 2>/dev/null || true)"
 volume="$(docker inspect -f '{{range .Mounts}}{{if eq .Destination "/secrets"}}{{.Name}}{{end}}{{end}}' "$orch")"
 probe=(docker run --rm -i --network "$network" --label "rrmpc.outsider-probe=$project"
        -e "ROUTER=orchestrator:$port" -e "RUN_ID=$run_id" -e "SCENARIO=$scenario"
-       -e "OBSERVE_S=${OBSERVE_S:-2}")
+       -e "OBSERVE_S=${OBSERVE_S:-2}" -e "CONTROL_WAIT_S=${CONTROL_WAIT_S:-60}")
 log "project $project, network $network, run id $run_id, router orchestrator:$port"
 rc=0
 "${probe[@]}" -e PROBE=outsider -e "RUN_CA=$ca" rrmpc:latest python - <"$here/outsider_probe.py" || rc=$?

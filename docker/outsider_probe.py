@@ -10,6 +10,7 @@ Runs inside a throw-away rrmpc:latest container that is none of the run's roles
              outsider may well have it; the CA's key never leaves the orchestrator
   OBSERVE_S  seconds an opened session listens (default 2)
   ROLE       (control) whose credentials in /secrets the control uses (default attacker)
+  CONTROL_WAIT_S  (control) how long it waits for the run's first tx packet (default 60)
 
 ``outsider`` tries four sessions: plain TCP; TLS trusting the run's CA without a client
 certificate; TLS with a client certificate named ``plant`` from a CA of its own; the same
@@ -180,7 +181,9 @@ def control(keys: Keys, router: str, role: str, observe_s: float) -> int:
         got.set()
 
     sub = session.declare_subscriber(keys.tx_all(), on_sample)
-    got.wait(max(observe_s, 5.0))
+    # Up to CONTROL_WAIT_S for the first one: a large fleet's controllers build their NLPs
+    # for a while before the first step, on a busy machine for tens of seconds.
+    got.wait(max(observe_s, float(os.environ.get("CONTROL_WAIT_S", "60"))))
     time.sleep(0.2)
     sub.undeclare()
     session.close()
