@@ -1,38 +1,39 @@
 # The fleet demo (chapter 3): the orchestrator, the plant (every vehicle), the
 # attacker proxy and one controller container per vehicle (veh1..veh4, roles
-# controller/veh/1..4), on a private bridge network, all from the locally built
-# image rrmpc:latest (`make image`; nothing is pulled). Same conventions as
-# docker-compose.yml; the orchestrator is the Zenoh router and the container
-# whose exit ends the demo.
+# controller/veh/1..4), on a private bridge network, all from the image
+# rrmpc:latest, which the orchestrator's service builds when it is missing
+# (BASE_IMAGE, default python:3.11-slim; the wheelhouse first: make
+# wheelhouse). Same conventions as docker-compose.yml; the orchestrator is the
+# Zenoh router and the container whose exit ends the demo.
 #
-#   make compose-fleet-demo                            # fleet-thesis, proposed
+#   docker compose -f docker-compose.fleet.yml up --exit-code-from orchestrator
 #   METHOD=standard make compose-fleet-demo            # any fleet preset (rrmpc methods)
 #
-# Secure like `rrmpc run`: mutual TLS with a fresh CA per run, default-deny
-# access control, authenticated packets. The orchestrator's entry point
-# compose-orchestrator empties the shared volume `secrets`, writes a fresh run
-# nonce there, and `rrmpc run --secrets-dir /secrets` writes every role's
-# certificate, key, Zenoh config and key ring into it; each role reads its own
-# with --secrets-dir /secrets (docker/README.md, "Security").
-#
-# Results land in ./runs/$OUT on the host (compose-demo.sh sets OUT to
-# compose-fleet/<UTC time>; plain `docker-compose -f docker-compose.fleet.yml up`
-# uses ./runs/compose-fleet/<UTC time>). Another fleet
-# (rrmpc generate fleet) means mounting its TOML into the orchestrator and one
-# controller service per vehicle: docker/README.md. Plain block style, no
-# anchors (tests/test_docker_files.py reads it without PyYAML).
+# Secure like `rrmpc run`, a fresh run id, nonce and credentials per start in
+# the volume `secrets` (docker-compose.yml, docker/README.md "Security").
+# Results land in ./runs/compose-fleet/<run token>/ on the host (OUT=name:
+# ./runs/name). Another fleet: `rrmpc generate compose --agents N ...` writes
+# its file (docker/README.md). Plain block style, no anchors
+# (tests/test_docker_files.py reads it without PyYAML).
 
 services:
   orchestrator:
     image: rrmpc:latest
-    pull_policy: never
+    # Built from the repository when the image is missing (`up --build` rebuilds it); the
+    # other services run the same image. The wheelhouse must be there: `make wheelhouse`.
+    build:
+      context: .
+      dockerfile: docker/Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
+        GIT_REVISION: ${GIT_REVISION:-unknown}
     init: true
     hostname: orchestrator
     command: >-
       compose-orchestrator rrmpc run fleet-thesis --method ${METHOD:-proposed}
-      --launch external --run-id compose-fleet
+      --launch external --run-id compose-fleet-@RUN@
       --listen tcp/0.0.0.0:7447 --tls-host orchestrator --secrets-dir /secrets
-      --out /runs/${OUT:-compose-fleet/@UTC@}
+      --out /runs/${OUT:-compose-fleet/@RUN@} ${RUN_ARGS:-}
     volumes:
       - ./runs:/runs
       - secrets:/secrets
@@ -53,7 +54,7 @@ services:
     pull_policy: never
     init: true
     hostname: plant
-    command: python -m rrmpc.orchestrator.role --role plant --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role plant --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -68,7 +69,7 @@ services:
     pull_policy: never
     init: true
     hostname: attacker
-    command: python -m rrmpc.orchestrator.role --role attacker --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role attacker --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -83,7 +84,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh1
-    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/1 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -98,7 +99,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh2
-    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/2 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -113,7 +114,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh3
-    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/3 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
@@ -128,7 +129,7 @@ services:
     pull_policy: never
     init: true
     hostname: veh4
-    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --run-id compose-fleet --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
+    command: python -m rrmpc.orchestrator.role --role controller/veh/4 --mode client --connect tls/orchestrator:7447 --secrets-dir /secrets
     volumes:
       - secrets:/secrets:ro
     networks:
