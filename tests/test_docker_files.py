@@ -821,7 +821,7 @@ def test_generate_compose_of_a_scenario_file(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--agents", "0"], "agents must be >= 1, got 0"),
+    (["--agents", "0"], "agents must be in 1..128 (the largest fleet a scenario may declare), got 0"),
     (["--scenario", "auv-nominal"], "scenario 'auv-nominal' is no fleet scenario (system auv); compose files are for fleets"),
     (["--agents", "4", "--method", "nope"], "--method 'nope': not a fleet preset"),
     (["--agents", "4", "--repo", "/"], "--repo /: no docker/Dockerfile there"),
