@@ -120,8 +120,8 @@ def first_problem_feasibility(params: VehicleParams, design: VehicleDesign, kind
                               zeta: float, xi: float) -> FirstProblemFeasibility:
     """`FirstProblemFeasibility` of these inputs, built once per process (x_0 is its parameter).
 
-    The start-up check of every vehicle controller asks it (`rrmpc.agents.theory`); a process
-    that forks the controllers builds it once per distinct design for all of them.
+    The run's theory checks ask it once per agent (`rrmpc.agents.theory.run_findings`); agents
+    of the same design share it.
 
     Parameters
     ----------

@@ -126,9 +126,7 @@ class Scenario:
     @property
     def solver(self) -> SolverConfig:
         """The typed ``[solver]`` table (how every controller solves its NLPs; IPOPT by default)."""
-        return SolverConfig.from_section(self.data.get("solver", {"path": "ipopt", "qpsol": "qrqp", "scale": "auto",
-                                                                   "sqp_max_iter": 50, "rti_iterations": 0,
-                                                                   "rti_tol_pr": 1e-6}))
+        return SolverConfig.from_section(self.data["solver"])  # validation fills every default in
 
     @property
     def attack_rules(self) -> list[dict[str, Any]]:
