@@ -45,6 +45,14 @@ state and terminal constraints relaxed by nonnegative slacks under an exact L1 p
 sequence shifted by the steps elapsed, last row repeated; (3) zeros if nothing was ever
 solved. `MpcSolution.status` reports which one was used.
 
+Early recovery (`AuvMpcConfig.soft_first_after_infeasible`, on by default): after a step
+whose hard NLP failed, the soft NLP is solved first. If its optimum needs slack, no feasible
+point of the hard NLP exists (the L1 penalty exceeds the constraints' multipliers) and the
+hard solve, which would end infeasible, is skipped; otherwise the hard NLP is solved from the
+same start as always. The closed loop is therefore unchanged (bit-identical on the built-in
+scenarios and the standard baseline's failure regime) while a run of infeasible steps costs
+one soft solve each instead of a failing hard solve plus the soft one.
+
 Determinism: IPOPT with MUMPS, fixed options, no timing-based options (no max_cpu_time),
 so the same inputs give bit-identical outputs in any process.
 
@@ -106,6 +114,12 @@ class AuvMpcConfig:
     soft_penalty_terminal: float = 1.0e6  # L1 weight on the terminal-constraint slack (soft NLP)
     max_iter: int = 200  # IPOPT iterations, hard NLP
     soft_max_iter: int = 400  # IPOPT iterations, soft NLP
+    # Early recovery: after a step whose hard NLP failed, solve the soft NLP first; when its
+    # exact-penalty optimum needs a slack above the tolerance, the hard NLP is not attempted
+    # (it would fail: an L1 penalty above the constraints' multipliers leaves slack only where
+    # no feasible point exists); otherwise the hard NLP is solved from the same start as always.
+    soft_first_after_infeasible: bool = True
+    soft_first_slack_tolerance: float = 1.0e-4  # m, rad, and the terminal level's units
     tol: float = 1.0e-8  # IPOPT tol
     output_clip_tolerance_n: float = 1.0e-3  # |F| beyond a bound by at most this is numerical, clipped
     solver: SolverSettings = SolverSettings()  # solver path (agents.solvers); default IPOPT, as above
@@ -223,6 +237,7 @@ class AuvMpc:
         self._prev_lam_x: np.ndarray | None = None
         self._prev_lam_g: np.ndarray | None = None
         self._prev_sequence: np.ndarray | None = None
+        self._last_hard_infeasible = False  # the previous solve's hard NLP failed (early recovery)
 
     # ------------------------------------------------------------------ building
     def _param_symbols(self):
@@ -475,6 +490,11 @@ class AuvMpc:
     def reset(self) -> None:
         """Forget the warm start and the previous sequence."""
         self._prev_k = self._prev_w = self._prev_lam_x = self._prev_lam_g = self._prev_sequence = None
+        self._last_hard_infeasible = False
+
+    def _max_slack(self, w_soft: np.ndarray) -> float:
+        """The largest slack of a soft-NLP primal (state and terminal slacks, their own units)."""
+        return float(np.max(w_soft[self._n_w_hard :], initial=0.0))
 
     def solve(self, k: int, x_measured: np.ndarray) -> MpcSolution:
         """Solve the MPC at step k (t_k = k delta) from the measured state x(k); never raises on solver failure."""
@@ -496,17 +516,30 @@ class AuvMpc:
         if self.config.formulation == "force":
             w0[:NX] = x0
 
-        ok, status_str, iters, w, lam_x, lam_g, f = self._run(self._hard, p, w0, lam_x0, lam_g0)
-        solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
+        # (1) soft NLP, warm-started from the same shifted primal (slacks at 0), duals cold
+        ws0 = np.concatenate([w0, np.zeros(self._soft.n_slack)])
+        soft_first = None
+        if self.config.soft_first_after_infeasible and self._last_hard_infeasible:
+            soft_first = self._run(self._soft, p, ws0, None, None)
+        needs_slack = (soft_first is not None and soft_first[0]
+                       and self._max_slack(soft_first[3]) > self.config.soft_first_slack_tolerance)
+        if needs_slack:
+            # the exact-penalty optimum needs slack: the hard NLP has no feasible point here
+            # (its solve, from the same start, would end infeasible), so it is not attempted
+            hard: tuple[Any, ...] = (False, "not attempted: the soft optimum needs slack", 0, None, None, None, math.nan)
+            solver_path = str(self._soft.solver.stats().get("solver_path", self.config.solver.path))
+        else:
+            hard = self._run(self._hard, p, w0, lam_x0, lam_g0)
+            solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
+        ok, status_str, iters, w, lam_x, lam_g, f = hard
         hard_infeasible = not ok
+        self._last_hard_infeasible = hard_infeasible
         status: Status
         if ok:
             status = "optimal"
             self._prev_w, self._prev_lam_x, self._prev_lam_g = w, lam_x, lam_g
         else:
-            # (1) soft NLP, warm-started from the same shifted primal (slacks at 0), duals cold
-            ws0 = np.concatenate([w0, np.zeros(self._soft.n_slack)])
-            ok_s, _, it_s, ws, _, _, fs = self._run(self._soft, p, ws0, None, None)
+            ok_s, _, it_s, ws, _, _, fs = soft_first or self._run(self._soft, p, ws0, None, None)
             iters += it_s
             if ok_s:
                 status, w, f = "soft", ws[: self._n_w_hard], fs
