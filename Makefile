@@ -32,19 +32,20 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 
-## bench: solve-time and wall-time benchmarks (reported, never asserted)
+## bench: rrmpc bench: solver paths, do-mpc, runtime overhead, 4/16-vehicle scaling -> runs/bench.json (reported, never asserted)
+.PHONY: bench
 bench: $(STAMP)
-	$(BIN)/python -m rrmpc.orchestrator.bench
+	$(BIN)/rrmpc bench --json runs/bench.json --figures runs/bench
 
 ## bench-solvers: every solver path on the same recorded AUV and vehicle instances (reported, never asserted)
 .PHONY: bench-solvers
 bench-solvers: $(STAMP)
-	$(BIN)/python -m rrmpc.orchestrator.bench --solvers
+	$(BIN)/rrmpc bench --only solvers,dompc --json runs/bench-solvers.json
 
-## bench-fleet: start-up, wall per step and memory of process-per-agent fleets of 4..128 vehicles (reported, never asserted)
+## bench-fleet: start-up, wall per step, memory, realtime misses of 4..128 vehicle processes (reported, never asserted)
 .PHONY: bench-fleet
 bench-fleet: $(STAMP)
-	$(BIN)/python experiments/fleet_scaling.py --out runs/fleet-scaling.json
+	$(BIN)/rrmpc bench --only scaling --agents 4,16,64,128 --json runs/bench-fleet.json --figures runs/bench-fleet
 
 ## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
 .PHONY: jam-demo

@@ -1,72 +1,306 @@
-"""Benchmarks (reported, never asserted): `make bench` or `python -m rrmpc.orchestrator.bench`.
+"""``rrmpc bench``: the benchmark of solver paths, runtime overhead and process-per-agent scaling.
 
-* per-step solve time p50/p99 of each AUV formulation, in-process, same scenario and seed;
-* wall time of a 600-step distributed lockstep run against the same loop in one process,
-  reported as a ratio measured in this one invocation (the Zenoh/process overhead);
-* `--solvers`: instead, every solver path (agents.solvers) timed on the same recorded AUV
-  (N=8) and vehicle (N=10) instances, interleaved in this one process: p50/p99/max and
-  the ratio to IPOPT of this run (orchestrator.solver_bench). The first build of the
-  "ipopt-compiled" path compiles the NLPs (minutes for the AUV; cached afterwards).
+Reported, never asserted; every ratio is measured within the one invocation. Sections
+(``--only`` picks some, in this order):
+
+* ``solvers``: every solver path of `rrmpc.agents.solvers` (IPOPT, IPOPT from compiled C,
+  SQP with qrqp or OSQP, the real-time mode) on the same recorded AUV (N = 8) and vehicle
+  (N = 10) instances, interleaved in this process: p50/p99/max, the ratio to IPOPT, the
+  fallbacks and the largest deviation from IPOPT's inputs (`solver_bench`). The first use
+  of the compiled path compiles the AUV NLPs (1-2 min; cached afterwards).
+* ``dompc``: do-mpc (the optional ``bench`` extra) configured for the identical AUV problem,
+  timed on the same recorded instances beside the project's IPOPT (`dompc_peer`); skipped,
+  with its reason, when do-mpc is not installed.
+* ``overhead``: the runtime's cost per lockstep step, for the AUV (auv-nominal) and the
+  4-vehicle fleet (fleet-thesis): over processes and Zenoh, each step's wall time minus its
+  slowest solve (the controllers solve in parallel), p50/p99; in one process (the in-memory
+  bus, nodes one after the other), the steps' wall time minus every solve, per step.
+* ``scaling``: generated rings of N vehicles, one process each (`fleet_scaling`): start-up,
+  lockstep seconds per step, memory per vehicle process, CPU, then the same fleet on the
+  realtime clock (deadline misses, overruns, tick jitter, ds_mean against lockstep), and the
+  fitted growth exponent of the lockstep cost in N.
+
+``--json FILE`` writes every figure, with the machine it ran on and the targets' verdicts;
+``--figures DIR`` draws time per step against N and the solver paths' percentiles.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
+import os
+import platform
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from rrmpc.orchestrator.events import STEPS_FILE
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.runner import Orchestrator
 from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.wire.errors import ConfigError
+
+#: The sections of the benchmark, in the order they run.
+SECTIONS = ("solvers", "dompc", "overhead", "scaling")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="rrmpc-bench", description=__doc__)
-    ap.add_argument("--scenario", default="auv-long-dos")
-    ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--json", type=Path, help="also write the results here")
-    ap.add_argument("--solvers", action="store_true", help="benchmark the solver paths instead")
-    ap.add_argument("--repeats", type=int, default=3, help="--solvers: timed passes over the instances")
-    args = ap.parse_args(argv)
-    if args.solvers:
-        from rrmpc.orchestrator.solver_bench import benchmark
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpus": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "platform": platform.platform(),
+            "load_average": [round(v, 2) for v in os.getloadavg()]}
 
-        report = benchmark(auv_steps=min(args.steps, 100), fleet_steps=min(args.steps, 40), repeats=args.repeats)
-        if args.json:
-            args.json.write_text(json.dumps(report, indent=2))
-        return 0
-    base = load_scenario(args.scenario).with_overrides(steps=args.steps)
-    results: dict[str, dict[str, float]] = {}
-    for method in ("proposed", "proposed-tau", "standard"):
-        scn = base.with_overrides(method=method)
+
+def _percentiles(values: Any) -> dict[str, float] | None:
+    a = np.asarray(values, float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return None
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+            "mean": float(a.mean())}
+
+
+def step_overhead_ms(run_dir: Path) -> dict[str, Any]:
+    """Wall time per step minus the slowest solve of the step [ms], from a run directory.
+
+    The step walls are the differences of ``steps.jsonl``'s ``wall_s``; the solves are
+    ``timing.npz``'s ``solve_ms`` (per step, or per step and vehicle: the largest is taken).
+    """
+    walls = [json.loads(line)["wall_s"] for line in (run_dir / STEPS_FILE).read_text().splitlines() if line.strip()]
+    solve = np.load(run_dir / "timing.npz")["solve_ms"]
+    slowest = solve.max(axis=1) if solve.ndim == 2 else solve
+    dwall_ms = np.diff(np.asarray(walls, float)) * 1e3
+    n = min(dwall_ms.size, slowest.size - 1)
+    over = dwall_ms[:n] - slowest[1 : n + 1]  # step k+1's wall ends when step k+1 is recorded
+    return {"steps": int(n), "wall_ms": _percentiles(dwall_ms[:n]), "overhead_ms": _percentiles(over)}
+
+
+def overhead(steps_auv: int = 200, steps_fleet: int = 100) -> dict[str, Any]:
+    """The runtime overhead per lockstep step, distributed and in one process, AUV and 4-vehicle fleet."""
+    out: dict[str, Any] = {}
+    for label, name, steps in (("auv", "auv-nominal", steps_auv), ("fleet", "fleet-thesis", steps_fleet)):
+        scn = load_scenario(name).with_overrides(steps=steps, method="proposed")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        rec = run_in_process(scn, timings)
+        wall_in = time.perf_counter() - t0
+        solve = np.asarray(rec.solve_ms(), float)
+        # in one process the nodes run one after the other: every solve of a step adds up
+        total = solve.sum(axis=1) if solve.ndim == 2 else solve
+        in_proc = {"wall_s": wall_in, **timings,
+                   "overhead_ms_per_step": (timings["steps_s"] * 1e3 - float(np.nansum(total))) / steps}
+        with tempfile.TemporaryDirectory(prefix="rrmpc-bench-") as tmp:
+            run_dir = Path(tmp) / "run"
+            t0 = time.perf_counter()
+            Orchestrator(scn, run_dir, f"bench-{label}", progress=False).run()
+            wall = time.perf_counter() - t0
+            dist = {"wall_s": wall, **step_overhead_ms(run_dir)}
+        out[label] = {"scenario": name, "steps": steps, "distributed": dist, "in_process": in_proc,
+                      "distributed_over_in_process_wall": wall / wall_in}
+        o = dist["overhead_ms"] or {}
+        print(f"overhead {label:5s} ({name}, {steps} steps): distributed wall {wall:6.1f} s, in one process "
+              f"{wall_in:6.1f} s; per step beyond the slowest solve: p50 {o.get('p50', float('nan')):.2f} ms, "
+              f"p99 {o.get('p99', float('nan')):.2f} ms over processes, "
+              f"{in_proc['overhead_ms_per_step']:.2f} ms mean in one process", flush=True)
+    return out
+
+
+def scaling(agents: list[int], steps: int, realtime_steps: int) -> dict[str, Any]:
+    """Lockstep (and, with ``realtime_steps``, realtime) runs of generated rings of each size."""
+    from rrmpc.orchestrator.fleet_scaling import growth_exponent, measure, print_table
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rrmpc-bench-scaling-") as tmp:
+        for n in agents:
+            rows.append(measure(n, steps, Path(tmp)))
+            if realtime_steps:
+                rows.append(measure(n, realtime_steps, Path(tmp), clock="realtime"))
+    lock = [r for r in rows if r["clock"] == "lockstep" and r["wall_per_step_s"]]
+    exponent = growth_exponent([r["agents"] for r in lock], [r["wall_per_step_s"] for r in lock])
+    for r in rows:
+        if r["clock"] == "realtime":
+            base = next((x for x in lock if x["agents"] == r["agents"]), None)
+            if base and base.get("ds_mean_m") and r.get("ds_mean_m") is not None:
+                r["ds_mean_vs_lockstep"] = r["ds_mean_m"] / base["ds_mean_m"]
+    print_table(rows, "process-per-agent scaling (generated ring, coupling 0.1)")
+    print(f"lockstep cost per step ~ N^{'-' if exponent is None else format(exponent, '.2f')}")
+    return {"scenario": "generated ring, coupling 0.1, frequency-duration alpha 2 gamma 0.3, seed 1",
+            "rows": rows, "growth_exponent": exponent}
+
+
+def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
+    """The performance targets and what this run measured against each (None: not measured)."""
+    def get(*path: str) -> Any:
+        node: Any = report
+        for p in path:
+            if not isinstance(node, dict) or p not in node:
+                return None
+            node = node[p]
+        return node
+
+    rows: list[tuple[str, Any, float, str]] = [
+        ("AUV default path p50 [ms]", get("solvers", "auv", "ipopt", "p50_ms"), 1.5, "<="),
+        ("AUV default path p99 [ms]", get("solvers", "auv", "ipopt", "p99_ms"), 3.0, "<="),
+        ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-rti", "p99_ms"), 1.0, "<="),
+        ("vehicle default path p50 [ms]", get("solvers", "vehicle", "ipopt", "p50_ms"), 0.3, "<="),
+        ("vehicle default path p99 [ms]", get("solvers", "vehicle", "ipopt", "p99_ms"), 0.6, "<="),
+        ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50"), 5.0, ">="),
+    ]
+    for r in get("scaling", "rows") or []:
+        if r["clock"] == "realtime":
+            rows.append((f"N={r['agents']} realtime deadline misses", r.get("deadline_misses"), 0.0, "<="))
+            rows.append((f"N={r['agents']} realtime clock overruns", r.get("clock_overruns"), 0.0, "<="))
+        elif r["agents"] >= 128:
+            rows.append((f"N={r['agents']} start-up [s]", r.get("startup_s"), 20.0, "<="))
+            rows.append((f"N={r['agents']} RSS per vehicle process [MB]", r.get("vehicle_rss_mb_mean"), 60.0, "<="))
+    rows.append(("lockstep growth exponent in N", get("scaling", "growth_exponent"), 1.0, "<="))
+    out = []
+    for name, value, bound, op in rows:
+        met = None if value is None else (value <= bound if op == "<=" else value >= bound)
+        out.append({"target": f"{name} {op} {bound:g}", "measured": value, "met": met})
+    return out
+
+
+def figures(report: dict[str, Any], out_dir: Path) -> list[Path]:
+    """Time per step against N, and the solver paths' p50/p99; the PNG files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    rows = [r for r in (report.get("scaling") or {}).get("rows", []) if r["clock"] == "lockstep" and r["wall_per_step_s"]]
+    if rows:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        n = [r["agents"] for r in rows]
+        ax.loglog(n, [r["wall_per_step_s"] for r in rows], "o-", label="lockstep wall per step")
+        ax.loglog(n, [rows[0]["wall_per_step_s"] * k / n[0] for k in n], "k--", lw=0.8, label="linear in N")
+        ax.set_xlabel("vehicles N (one process each)")
+        ax.set_ylabel("s per step")
+        exp = report["scaling"].get("growth_exponent")
+        ax.set_title(f"process-per-agent fleet, lockstep (fit N^{exp:.2f})" if exp else "process-per-agent fleet")
+        ax.legend()
+        fig.tight_layout()
+        written.append(out_dir / "bench-scaling.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    solvers = report.get("solvers") or {}
+    if solvers:
+        fig, axes = plt.subplots(1, len(solvers), figsize=(5 * len(solvers), 4))
+        for ax, (problem, paths) in zip(np.atleast_1d(axes), solvers.items(), strict=True):
+            names = list(paths)
+            x = np.arange(len(names))
+            ax.bar(x - 0.2, [paths[k]["p50_ms"] for k in names], 0.4, label="p50")
+            ax.bar(x + 0.2, [paths[k]["p99_ms"] for k in names], 0.4, label="p99")
+            ax.set_xticks(x, names, rotation=30, ha="right")
+            ax.set_ylabel("ms per solve")
+            ax.set_title(f"{problem} MPC, recorded instances")
+            ax.legend()
+        fig.tight_layout()
+        written.append(out_dir / "bench-solvers.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+    return written
+
+
+def parse_sizes(text: str) -> list[int]:
+    """``--agents``: a comma-separated list of fleet sizes, each 1..128."""
+    from rrmpc.scenario.fleet import MAX_VEHICLES
+
+    try:
+        sizes = [int(a) for a in text.split(",") if a.strip()]
+    except ValueError:
+        raise ConfigError(f"--agents: not a comma-separated list of integers: {text!r:.60}") from None
+    if not sizes or min(sizes) < 1 or max(sizes) > MAX_VEHICLES:
+        raise ConfigError(f"--agents: sizes must be in 1..{MAX_VEHICLES}, got {text!r:.60}")
+    return sizes
+
+
+def run_bench(only: tuple[str, ...] = SECTIONS, *, repeats: int = 3, agents: list[int] | None = None,
+              scaling_steps: int = 20, realtime_steps: int = 200, json_path: Path | None = None,
+              figures_dir: Path | None = None) -> dict[str, Any]:
+    """Run the chosen sections; print each as it ends; write the JSON and figures if asked.
+
+    Parameters
+    ----------
+    only : tuple of str
+        The sections (`SECTIONS`) to run.
+    repeats : int
+        Timed passes over the recorded solver instances.
+    agents : list of int, optional
+        The fleet sizes of ``scaling`` (default 4 and 16).
+    scaling_steps : int
+        Lockstep steps per size.
+    realtime_steps : int
+        Realtime steps per size (0: no realtime runs).
+    json_path : Path, optional
+        Where to write the report (rewritten after every section: nothing is lost on a crash).
+    figures_dir : Path, optional
+        Where to draw the figures.
+
+    Returns
+    -------
+    dict
+        The report: ``machine``, one entry per section, ``targets``.
+    """
+    report: dict[str, Any] = {"machine": machine(), "sections": list(only)}
+
+    def save() -> None:
+        report["targets"] = targets(report)
+        if json_path is not None:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = json_path.with_name(json_path.name + ".tmp")
+            tmp.write_text(json.dumps(report, indent=2, allow_nan=False, default=float) + "\n")
+            tmp.replace(json_path)
+
+    for section in only:
         t0 = time.monotonic()
-        solve_ms = run_in_process(scn).solve_ms()
-        wall = time.monotonic() - t0
-        ms = solve_ms[np.isfinite(solve_ms)]
-        results[f"in-process/{method}"] = {"wall_s": wall, "solve_ms_p50": float(np.percentile(ms, 50)),
-                                           "solve_ms_p99": float(np.percentile(ms, 99))}
-    with tempfile.TemporaryDirectory() as tmp:
-        scn = base.with_overrides(method="proposed")
-        t0 = time.monotonic()
-        Orchestrator(scn, Path(tmp) / "run", "bench", progress=False).run()
-        wall = time.monotonic() - t0
-        solve = json.loads((Path(tmp) / "run" / "metrics.json").read_text())
-    results["distributed/proposed"] = {"wall_s": wall, "solve_ms_p50": solve["solve_ms_p50"],
-                                       "solve_ms_p99": solve["solve_ms_p99"]}
-    ratio = wall / results["in-process/proposed"]["wall_s"]
-    print(f"{'run':28s} {'wall [s]':>9s} {'solve p50 [ms]':>15s} {'solve p99 [ms]':>15s}")
-    for name, r in results.items():
-        print(f"{name:28s} {r['wall_s']:9.2f} {r['solve_ms_p50']:15.2f} {r['solve_ms_p99']:15.2f}")
-    print(f"distributed / in-process wall-time ratio (proposed, {args.steps} steps): {ratio:.2f}")
-    if args.json:
-        args.json.write_text(json.dumps({"results": results, "distributed_over_in_process": ratio}, indent=2))
-    return 0
+        print(f"bench: {section} ...", flush=True)
+        if section == "solvers":
+            from rrmpc.orchestrator.solver_bench import benchmark
+
+            report["solvers"] = benchmark(repeats=repeats)
+        elif section == "dompc":
+            report["dompc"] = _dompc(repeats)
+        elif section == "overhead":
+            report["overhead"] = overhead()
+        elif section == "scaling":
+            report["scaling"] = scaling(agents or [4, 16], scaling_steps, realtime_steps)
+        report.setdefault("seconds", {})[section] = round(time.monotonic() - t0, 1)
+        save()
+    if figures_dir is not None:
+        report["figures"] = [str(p) for p in figures(report, figures_dir)]
+        save()
+    print("targets:")
+    for t in report["targets"]:
+        verdict = {True: "met", False: "MISSED", None: "not measured"}[t["met"]]
+        value = t["measured"]
+        print(f"  {t['target']:48s} {'-' if value is None else format(value, '.3g'):>9s}  {verdict}")
+    return report
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _dompc(repeats: int) -> dict[str, Any]:
+    import importlib
+
+    try:
+        dompc_peer: Any = importlib.import_module("rrmpc.orchestrator.dompc_peer")
+    except ImportError:
+        return {"skipped": "the do-mpc peer is not part of this installation"}
+    reason = dompc_peer.dompc_available()
+    if reason is not None:
+        print(f"bench: dompc skipped: {reason}")
+        return {"skipped": reason}
+    from rrmpc.orchestrator.solver_bench import record_auv_instances
+
+    result: dict[str, Any] = dompc_peer.benchmark_dompc(record_auv_instances(100), repeats=repeats)
+    return result

@@ -44,6 +44,22 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r:.40}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0."""
+    return 0 if text.strip() == "0" else _positive_int(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
@@ -140,6 +156,21 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     swp.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    bench = sub.add_parser("bench", help="benchmark: solver paths, do-mpc, runtime overhead, process-per-agent "
+                                         "scaling (reported, never asserted)")
+    bench.add_argument("--json", type=Path, metavar="FILE", help="write every figure and the targets' verdicts here")
+    bench.add_argument("--only", metavar="SECTIONS",
+                       help="comma-separated sections to run: solvers, dompc, overhead, scaling (default all)")
+    bench.add_argument("--agents", default="4,16", metavar="N,N,...",
+                       help="scaling: fleet sizes, one process per vehicle (default 4,16; up to 128)")
+    bench.add_argument("--steps", type=_positive_int, default=20, help="scaling: lockstep steps per size (default 20)")
+    bench.add_argument("--realtime-steps", type=_non_negative_int, default=200,
+                       help="scaling: realtime steps per size at the scenario's T_c (default 200; 0: none)")
+    bench.add_argument("--repeats", type=_positive_int, default=3,
+                       help="solvers, dompc: timed passes over the recorded instances (default 3)")
+    bench.add_argument("--figures", type=Path, metavar="DIR", help="draw time per step against N and the solver "
+                                                                   "percentiles here")
+
     summ = sub.add_parser("summarise", help="rebuild trajectory.npz and metrics.json of a run cut short "
                                             "(e.g. a killed orchestrator) from its steps.jsonl")
     summ.add_argument("run_dir", type=Path, help="the run directory (scenario.toml, steps.jsonl)")
@@ -171,6 +202,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_summarise(args)
         if args.command == "sweep":
             return _cmd_sweep(args)
+        if args.command == "bench":
+            return _cmd_bench(args)
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -436,6 +469,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a directory")
     run_sweep(spec, out, executor, figures=not args.no_figures, quiet=args.quiet)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from rrmpc.orchestrator.bench import SECTIONS, parse_sizes, run_bench
+
+    only = SECTIONS
+    if args.only:
+        only = tuple(x.strip() for x in args.only.split(",") if x.strip())
+        unknown = [x for x in only if x not in SECTIONS]
+        if unknown or not only:
+            raise CliError(f"--only: unknown section {', '.join(unknown) or '(none)'}; known: {', '.join(SECTIONS)}")
+    sizes = parse_sizes(args.agents)
+    run_bench(only, repeats=args.repeats, agents=sizes, scaling_steps=args.steps, realtime_steps=args.realtime_steps,
+              json_path=args.json, figures_dir=args.figures)
+    if args.json:
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -11,6 +11,7 @@ determinism tests compare one implementation on two buses.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 from rrmpc.orchestrator.conductor import Conductor
@@ -26,13 +27,15 @@ from rrmpc.wire.runtime import RoleRuntime
 IN_PROCESS_RUN_ID = "in-process"
 
 
-def run_in_process(scn: Scenario) -> Sink:
+def run_in_process(scn: Scenario, timings: dict[str, float] | None = None) -> Sink:
     """Run ``scn`` to the end in lockstep on a memory bus; returns its recording.
 
     Parameters
     ----------
     scn : Scenario
         The resolved scenario (its clock is taken as lockstep).
+    timings : dict, optional
+        Filled with ``build_s`` (building every node) and ``steps_s`` (the steps) of wall time.
 
     Returns
     -------
@@ -53,10 +56,12 @@ def run_in_process(scn: Scenario) -> Sink:
                           ring=rings[ROLE_ORCHESTRATOR] if rings else None)
     runtimes = [RoleRuntime(role, IN_PROCESS_RUN_ID, bus, ring=rings[role] if rings else None)
                 for role in layout.roles]
+    t0 = time.perf_counter()
     for rt in runtimes:
         rt.steps = scn.steps
         system.build_node(rt.role, rt, scn)
         rt.ready()
+    t1 = time.perf_counter()
 
     def wait(done: Callable[[], bool], what: str, _timeout_s: float) -> None:
         bus.drain()
@@ -65,6 +70,8 @@ def run_in_process(scn: Scenario) -> Sink:
 
     wait(conductor.all_ready, "every role to be ready", 0.0)
     conductor.run_lockstep(wait, 0.0)
+    if timings is not None:
+        timings.update(build_s=t1 - t0, steps_s=time.perf_counter() - t1)
     conductor.stop("done")
     bus.drain()
     return sink

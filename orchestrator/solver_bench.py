@@ -46,6 +46,7 @@ PATHS: dict[str, SolverSettings] = {
     "ipopt-compiled": SolverSettings(path="ipopt-compiled"),
     "sqp-qrqp": SolverSettings(path="sqp", qpsol="qrqp"),
     "sqp-osqp": SolverSettings(path="sqp", qpsol="osqp"),
+    "sqp-rti": SolverSettings(path="sqp", rti_iterations=1),  # the real-time mode: one SQP iteration
 }
 
 

@@ -3,7 +3,7 @@ serves, the controller NLPs the zygote builds, the fleet-size limit, the start-u
 one receipt per step of the mode flags and the role start method. The 12-vehicle ring's
 processes against the in-process run are in ``tests/test_fleet_processes.py``.
 
-Behaviour only; the timings are in ``experiments/fleet_scaling.py`` (reported, never asserted).
+Behaviour only; the timings are in ``rrmpc bench --only scaling`` (reported, never asserted).
 """
 
 from __future__ import annotations

@@ -1,7 +1,6 @@
-"""Start-up, wall time per step and memory of process-per-agent fleets, lockstep, per fleet size.
+"""Start-up, wall time per step, memory and real-time misses of process-per-agent fleets, per fleet size.
 
-    .venv/bin/python experiments/fleet_scaling.py [--agents 4,8,16,32,64,128] [--steps 20] [--out FILE]
-                                                  [--baseline FILE] [--role-start fork|exec]
+Part of ``rrmpc bench`` (section ``scaling``): ``rrmpc bench --only scaling --agents 4,16,64,128``.
 
 Each N runs one generated fleet (``rrmpc generate fleet --agents N --topology ring
 --coupling 0.1 --alpha 2 --gamma 0.3``, seed 1) over separate processes with the lockstep
@@ -26,26 +25,25 @@ clock, one after the other, into a temporary directory. Reported, never asserted
 * ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
 * the 1-minute load average before and after the run (the machine is shared).
 
-``--baseline FILE`` copies an earlier result (e.g. of the code before a change) into the
-output under ``baseline``, for the comparison table printed at the end. The result goes
-to ``--out`` (default ``runs/fleet-scaling.json``).
+With ``realtime_steps``, each N also runs the same fleet on the realtime clock (T_c of the
+scenario, 0.3 s) for that many steps: its deadline misses, clock overruns and tick jitter
+from ``metrics.json``, and its ds_mean against the lockstep run's. `growth_exponent` fits
+the lockstep cost per step against N on a log-log scale.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+import math
 import os
 import statistics
-import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from rrmpc.orchestrator.generate import fleet_scenario
-from rrmpc.orchestrator.runner import ROLE_START_ENV, Orchestrator, role_start_method
+from rrmpc.orchestrator.runner import Orchestrator
 from rrmpc.wire.errors import RunError
 
 #: The generated fleet: `rrmpc generate fleet --topology ring --coupling 0.1 --alpha 2 --gamma 0.3`.
@@ -101,9 +99,9 @@ class Sampler(threading.Thread):
             if self.first_step_s is None and self.orch.sink.completed >= 1:
                 self.first_step_s = now - self.t0
                 for role, p in list(self.orch.children.items()):
-                    cpu = cpu_s(p.pid)
-                    if cpu is not None:
-                        self.startup_cpu_s[role] = cpu
+                    used = cpu_s(p.pid)
+                    if used is not None:
+                        self.startup_cpu_s[role] = used
             if self.first_step_s is not None and now - last_memory >= 0.5:
                 last_memory = now
                 procs = {role: p.pid for role, p in list(self.orch.children.items())}
@@ -124,10 +122,16 @@ class Sampler(threading.Thread):
             self.stop.wait(0.02)
 
 
-def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
-    """One lockstep run of the generated ring of ``agents`` vehicles; its figures (see the module docstring)."""
+def scaling_scenario(agents: int, steps: int, clock: str = "lockstep") -> Any:
+    """The generated ring of ``agents`` vehicles every size is measured on (seed 1)."""
     scn = fleet_scenario(agents, "ring", coupling_weight=0.1, steps=steps, seed=1, attack=dict(ATTACK))
-    out = work / f"fleet-{agents}"
+    return scn if clock == "lockstep" else scn.with_overrides(clock=clock)
+
+
+def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dict[str, Any]:
+    """One run of the generated ring of ``agents`` vehicles on ``clock``; its figures (see the module docstring)."""
+    scn = scaling_scenario(agents, steps, clock)
+    out = work / f"fleet-{agents}-{clock}"
     load_before = os.getloadavg()[0]
     t0 = time.monotonic()
     orch = Orchestrator(scn, out, f"scale{agents}", progress=True, label=f"N={agents}")
@@ -161,9 +165,13 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
         rss, pss, uss = peak[role]
         return {"rss_mb": round(rss, 1), "pss_mb": round(pss, 1), "uss_mb": round(uss, 1)}
 
+    realtime = {key: metrics.get(key) for key in REALTIME_KEYS} if clock == "realtime" else {}
     return {
         "agents": agents,
         "steps": steps,
+        "clock": clock,
+        **realtime,
+        "ds_mean_m": metrics.get("ds_mean_m"),
         "complete": metrics.get("complete"),
         "error": error,
         "startup_s": None if sampler.first_step_s is None else round(sampler.first_step_s, 2),
@@ -192,6 +200,35 @@ def measure(agents: int, steps: int, work: Path) -> dict[str, Any]:
     }
 
 
+#: The realtime figures of a run's metrics.json a scaling row copies.
+REALTIME_KEYS = ("deadline_misses", "deadline_loops", "clock_overruns", "budget_overruns", "tick_jitter_ms",
+                 "realtime_degraded")
+
+
+def growth_exponent(sizes: list[int], costs: list[float]) -> float | None:
+    """The exponent b of the least-squares fit cost = a N^b on a log-log scale (None: fewer than 2 sizes)."""
+    pairs = [(math.log(n), math.log(c)) for n, c in zip(sizes, costs, strict=True) if n > 0 and c and c > 0]
+    if len(pairs) < 2 or len({x for x, _ in pairs}) < 2:
+        return None
+    mx = statistics.mean(x for x, _ in pairs)
+    my = statistics.mean(y for _, y in pairs)
+    return sum((x - mx) * (y - my) for x, y in pairs) / sum((x - mx) ** 2 for x, _ in pairs)
+
+
+def print_table(rows: list[dict[str, Any]], title: str) -> None:
+    """The lockstep rows as a table on stdout."""
+    _table([r for r in rows if r.get("clock", "lockstep") == "lockstep"], title)
+    rt = [r for r in rows if r.get("clock") == "realtime"]
+    if rt:
+        print(f"{'N':>4s} {'steps':>6s} {'missed':>7s} {'overruns':>9s} {'jitter p99 ms':>14s} {'ds_mean m':>10s} "
+              f"{'degraded':>9s}")
+        for r in rt:
+            p99 = (r.get("tick_jitter_ms") or {}).get("p99")
+            print(f"{r['agents']:4d} {r['steps']:6d} {r.get('deadline_misses')!s:>7s} {r.get('clock_overruns')!s:>9s} "
+                  f"{'-' if p99 is None else format(p99, '.1f'):>14s} {r.get('ds_mean_m') or float('nan'):10.4f} "
+                  f"{r.get('realtime_degraded')!s:>9s}" + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
+
+
 def _table(rows: list[dict[str, Any]], title: str) -> None:
     print(title)
     print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'PSS/veh MB':>10s} "
@@ -207,50 +244,5 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
               + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--agents", default="4,8,16,32,64,128", help="fleet sizes, in order (default 4,8,16,32,64,128)")
-    ap.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
-    ap.add_argument("--out", type=Path, default=Path("runs/fleet-scaling.json"), help="the result (JSON)")
-    ap.add_argument("--baseline", type=Path, help="an earlier result of this script, kept for comparison")
-    ap.add_argument("--role-start", choices=("fork", "exec"),
-                    help=f"how the role processes start (${ROLE_START_ENV}; default: the runner's)")
-    args = ap.parse_args()
-    if args.role_start is not None:
-        os.environ[ROLE_START_ENV] = args.role_start
-    try:
-        sizes = [int(a) for a in args.agents.split(",") if a.strip()]
-    except ValueError:
-        print(f"fleet_scaling: --agents: not a list of integers: {args.agents!r}", file=sys.stderr)
-        return 2
-    if not sizes or min(sizes) < 1 or args.steps < 2:
-        print("fleet_scaling: --agents needs sizes >= 1 and --steps >= 2", file=sys.stderr)
-        return 2
-    baseline = None
-    if args.baseline is not None:
-        try:
-            baseline = json.loads(args.baseline.read_text())
-        except (OSError, ValueError) as exc:
-            print(f"fleet_scaling: --baseline {args.baseline}: {exc}", file=sys.stderr)
-            return 2
-    rows = []
-    with tempfile.TemporaryDirectory(prefix="rrmpc-fleet-scaling-") as tmp:
-        for n in sizes:
-            rows.append(measure(n, args.steps, Path(tmp)))
-            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    result: dict[str, Any] = {"scenario": "generated ring, coupling 0.1, frequency-duration alpha 2 gamma 0.3, seed 1",
-                              "clock": "lockstep", "cpus": os.cpu_count(), "role_start": role_start_method(),
-                              "rows": rows}
-    if baseline is not None:
-        result["baseline"] = baseline.get("rows", baseline)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    if baseline is not None:
-        _table(result["baseline"], "baseline")
-    _table(rows, "this code")
-    print(f"wrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+__all__ = ["REALTIME_KEYS", "Sampler", "cpu_s", "growth_exponent", "measure", "memory_mb", "print_table",
+           "scaling_scenario"]

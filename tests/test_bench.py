@@ -1,0 +1,85 @@
+"""``rrmpc bench``: its inputs, its pure figures and one small run of each cheap section.
+
+The benchmark reports, it never asserts a time: these tests check that it measures what it
+says (overhead arithmetic, growth fit, target verdicts, the JSON it writes), not how fast.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from runs import RRMPC
+
+from rrmpc.orchestrator.bench import step_overhead_ms, targets
+from rrmpc.orchestrator.events import STEPS_FILE
+from rrmpc.orchestrator.fleet_scaling import growth_exponent
+
+
+def test_growth_exponent_fits_a_power_law() -> None:
+    sizes = [4, 16, 64, 128]
+    assert growth_exponent(sizes, [0.01 * n for n in sizes]) == pytest.approx(1.0, abs=1e-12)
+    assert growth_exponent(sizes, [0.002 * n**1.5 for n in sizes]) == pytest.approx(1.5, abs=1e-12)
+    assert growth_exponent([4], [0.1]) is None
+    assert growth_exponent([4, 4], [0.1, 0.2]) is None
+
+
+def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> None:
+    walls = [0.0, 0.100, 0.250, 0.300]  # step walls of 100, 150, 50 ms
+    (tmp_path / STEPS_FILE).write_text("".join(json.dumps({"k": k, "wall_s": w}) + "\n" for k, w in enumerate(walls)))
+    solve = np.array([[5.0, 9.0], [40.0, 10.0], [20.0, 130.0], [1.0, 30.0]])  # ms, per step and vehicle
+    np.savez(tmp_path / "timing.npz", solve_ms=solve)
+    out = step_overhead_ms(tmp_path)
+    assert out["steps"] == 3
+    assert out["overhead_ms"]["max"] == pytest.approx(60.0)  # 100 - 40, 150 - 130, 50 - 30
+    assert out["overhead_ms"]["p50"] == pytest.approx(20.0)
+    assert out["wall_ms"]["mean"] == pytest.approx(100.0)
+
+
+def test_targets_say_met_missed_or_not_measured() -> None:
+    report = {"solvers": {"auv": {"ipopt": {"p50_ms": 1.2, "p99_ms": 4.0}}},
+              "scaling": {"rows": [{"agents": 64, "clock": "realtime", "deadline_misses": 3, "clock_overruns": 0}],
+                          "growth_exponent": 0.9}}
+    verdicts = {t["target"]: t["met"] for t in targets(report)}
+    assert verdicts["AUV default path p50 [ms] <= 1.5"] is True
+    assert verdicts["AUV default path p99 [ms] <= 3"] is False
+    assert verdicts["vehicle default path p50 [ms] <= 0.3"] is None
+    assert verdicts["N=64 realtime deadline misses <= 0"] is False
+    assert verdicts["N=64 realtime clock overruns <= 0"] is True
+    assert verdicts["lockstep growth exponent in N <= 1"] is True
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--only", "solvers,nope"], "--only: unknown section nope"),
+    (["--agents", "4,129"], "--agents: sizes must be in 1..128"),
+    (["--agents", "four"], "--agents: not a comma-separated list of integers"),
+    (["--steps", "0"], "--steps: must be at least 1"),
+])
+def test_bad_bench_input_is_one_line_and_exit_2(argv: list[str], message: str) -> None:
+    res = subprocess.run([*RRMPC, "bench", *argv], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 2
+    assert message in res.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in res.stderr
+
+
+def test_bench_scaling_section_writes_its_figures(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    res = subprocess.run([*RRMPC, "bench", "--only", "scaling", "--agents", "2,3", "--steps", "4",
+                          "--realtime-steps", "6", "--json", str(out), "--figures", str(tmp_path / "fig")],
+                         capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr[-2000:]
+    report = json.loads(out.read_text())
+    rows = report["scaling"]["rows"]
+    assert [(r["agents"], r["clock"]) for r in rows] == [(2, "lockstep"), (2, "realtime"), (3, "lockstep"),
+                                                        (3, "realtime")]
+    assert all(r["complete"] for r in rows)
+    assert all(r["processes"] >= r["agents"] + 2 for r in rows if r["clock"] == "lockstep")  # vehicles, plant, attacker
+    rt = [r for r in rows if r["clock"] == "realtime"]
+    assert all(r["deadline_loops"] > 0 and r["deadline_misses"] is not None for r in rt)
+    assert report["scaling"]["growth_exponent"] is not None
+    assert report["machine"]["cpus"] >= 1
+    assert (tmp_path / "fig" / "bench-scaling.png").stat().st_size > 0
+    assert any(t["target"].startswith("N=2 realtime deadline misses") for t in report["targets"])
