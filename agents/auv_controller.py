@@ -34,6 +34,7 @@ class ControlOutput:
     solve_time_s: float  # wall clock, diagnostic only (never feeds back into the control)
     tau_sequence: np.ndarray  # (N, 3) tau(k+n|k); force formulation: tau_from_torque of the F decision
     hard_return_status: str = ""  # IPOPT return_status of the hard NLP
+    solver_path: str = "none"  # what solved the hard NLP (MpcSolution.solver_path)
 
 
 class AuvController:
@@ -89,6 +90,7 @@ class AuvController:
             solve_time_s=sol.solve_time_s,
             tau_sequence=np.ascontiguousarray(sol.tau_sequence, dtype=np.float64),
             hard_return_status=sol.hard_return_status,
+            solver_path=sol.solver_path,
         )
 
 

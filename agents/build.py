@@ -113,6 +113,7 @@ def control_record(out: ControlOutput) -> AuvControlRecord:
         cost=_finite_or_none(out.cost),
         solve_ms=1e3 * float(out.solve_time_s),
         torque_sequence=np.asarray(out.torque_sequence, dtype=float),
+        solver_path=out.solver_path,
     )
 
 
@@ -374,6 +375,7 @@ def vehicle_control_record(out: VehicleOutput) -> VehicleControlRecord:
         solve_ms=1e3 * float(out.solve_time_s),
         buffer_exhausted=int(out.buffer_exhausted),
         in_terminal=bool(out.in_terminal),
+        solver_path=out.solver_path,
     )
 
 

@@ -70,6 +70,7 @@ class VehicleOutput:
     buffer_exhausted: int  # neighbours whose assumed sequence ran past the stored one this step
     neighbour_ks: dict = field(default_factory=dict)  # j -> k_s_ji used (None: never received)
     in_terminal: bool = False  # (3.12) for this agent's x(k)
+    solver_path: str = "none"  # what solved the hard NLP (MpcResult.solver_path); "none" in feedback mode
 
 
 def neighbour_slots(config: VehicleMpcConfig, neighbours: Sequence[int]) -> int:
@@ -228,6 +229,7 @@ class VehicleController:
             inputs, xs = self.mpc.feedback_extension(x, self.N)
             pred = np.vstack([x, xs])
             mode, status, hard_inf, iters, cost, t_s, exhausted = "feedback", "feedback", False, 0, float("nan"), 0.0, 0
+            solver_path = "none"
         else:
             seqs, wts, exhausted = [], [], 0
             for j in self.neighbours:
@@ -239,6 +241,7 @@ class VehicleController:
             inputs, pred = res.inputs, res.predicted_states
             mode, status, hard_inf = "mpc", res.status, res.hard_infeasible
             iters, cost, t_s = res.iterations, res.cost, res.solve_time_s
+            solver_path = res.solver_path
             self.infeasible_solves += int(hard_inf)
         self.status_counts[status] += 1
         self.buffer_exhausted_steps += int(exhausted > 0)
@@ -262,6 +265,7 @@ class VehicleController:
             buffer_exhausted=int(exhausted),
             neighbour_ks={j: self._ks.get(j) for j in self.neighbours},
             in_terminal=self.in_terminal(x),
+            solver_path=solver_path,
         )
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from rrmpc.orchestrator.detection_metrics import DetectionLog, LinkLog
 from rrmpc.scenario import Scenario
-from rrmpc.wire.messages import from_wire
+from rrmpc.wire.messages import SOLVE_PATHS, from_wire
 
 
 class RecordSink:
@@ -64,3 +64,15 @@ class RecordSink:
     def solve_ms(self) -> np.ndarray:
         """Wall-clock solve times of the steps recorded so far (a diagnostic)."""
         return np.asarray(self.rec.solve_ms[: self.rec.completed])
+
+
+def solver_path_counts(arrays: dict[str, np.ndarray]) -> dict[str, int]:
+    """How many solves each solver path produced (``solver_path`` codes; "none" left out).
+
+    ``sqp-rti`` counts the real-time mode's accepted iterates, ``sqp->ipopt`` the solves it
+    (or the full SQP) handed to IPOPT.
+    """
+    codes = np.asarray(arrays.get("solver_path", np.zeros(0, np.int8))).ravel()
+    counts = np.bincount(codes.astype(np.int64), minlength=len(SOLVE_PATHS)) if codes.size else np.zeros(0, int)
+    return {SOLVE_PATHS[i]: int(n) for i, n in enumerate(counts) if n and SOLVE_PATHS[i] != "none"}
+

@@ -16,6 +16,7 @@ from rrmpc.agents.build import auv_mpc_config_from_scenario, vehicle_controller_
 from rrmpc.agents.solvers import SolverSettings
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.orchestrator.sink import solver_path_counts
 from rrmpc.scenario import SolverConfig, scenario_from_dict
 from rrmpc.wire.errors import ConfigError
 
@@ -139,3 +140,9 @@ def test_fleet_closed_loop_in_real_time_mode() -> None:
     ref = run_in_process(_with_solver("fleet-thesis", steps=30)).arrays()
     rti = run_in_process(_with_solver("fleet-thesis", steps=30, path="sqp", rti_iterations=1)).arrays()
     assert np.max(np.abs(rti["x"] - ref["x"])) < 1e-4
+    # the recording says which solves were accepted real-time iterates and which fell back
+    exact, real_time = solver_path_counts(ref), solver_path_counts(rti)
+    solves = int((ref["mode"] == 0).sum())
+    assert exact == {"ipopt": solves}
+    assert real_time["sqp-rti"] >= 0.8 * solves
+    assert sum(real_time.values()) == int((rti["mode"] == 0).sum())

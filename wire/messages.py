@@ -288,6 +288,12 @@ def payload_arrays(message: Any) -> dict[str, np.ndarray]:
 # ----------------------------------------------------------------------------- phase records
 # What the roles report with "phase_done" and the orchestrator records.
 
+#: What produced a controller's step (the solver path of its hard NLP, `rrmpc.agents.solvers`):
+#: "none" (nothing solved: dual mode, or no measurement), IPOPT, IPOPT from compiled C, SQP,
+#: the real-time mode's accepted iterate, SQP that fell back to IPOPT. The recordings code it
+#: by its index here.
+SOLVE_PATHS = ("none", "ipopt", "ipopt-compiled", "sqp", "sqp-rti", "sqp->ipopt")
+
 #: Controller status codes of the AUV recording (ControlOutput.status, or none sent).
 AUV_CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero": 3}
 
@@ -302,6 +308,7 @@ class AuvControlRecord:
     cost: float | None
     solve_ms: float
     torque_sequence: Annotated[np.ndarray, Array(float, None, 3)]
+    solver_path: Annotated[str, Choices(*SOLVE_PATHS)] = "none"
 
 
 #: What became of a measurement x(k) in the realtime clock (`rrmpc.agents.node`): solved and sent
@@ -369,6 +376,7 @@ class VehicleControlRecord:
     solve_ms: float
     buffer_exhausted: int
     in_terminal: bool
+    solver_path: Annotated[str, Choices(*SOLVE_PATHS)] = "none"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,6 +8,7 @@ import numpy as np
 
 from rrmpc.agents.build import reference_from_config
 from rrmpc.models.reference import reference_matrix
+from rrmpc.orchestrator.sink import solver_path_counts
 from rrmpc.plant.actuator_buffer import SOURCE_EXHAUSTED
 from rrmpc.scenario import Scenario
 
@@ -48,6 +49,7 @@ def auv_metrics(scn: Scenario, arrays: dict[str, np.ndarray], solve_ms: np.ndarr
         "steps_without_fresh_packet": int((~arrays["ca_received"]).sum()),
         "infeasible_solves": int(arrays["hard_infeasible"].sum()),
         "fallback_solves": int((arrays["control_status"] > 0).sum()),
+        "solver_paths": solver_path_counts(arrays),
         "solve_ms_p50": _percentile(solve_ms, 50),
         "solve_ms_p99": _percentile(solve_ms, 99),
         "wall_s": float(wall_s),

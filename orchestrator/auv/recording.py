@@ -16,7 +16,7 @@ import numpy as np
 from rrmpc.orchestrator.sink import RecordSink
 from rrmpc.scenario import Scenario
 from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_CONTROLLER_AUV, ROLE_PLANT
-from rrmpc.wire.messages import AUV_CONTROL_STATUS, AuvActuationRecord, AuvControlRecord, from_wire
+from rrmpc.wire.messages import AUV_CONTROL_STATUS, SOLVE_PATHS, AuvActuationRecord, AuvControlRecord, from_wire
 
 #: Controller status codes in the recording (ControlOutput.status, or none sent).
 CONTROL_STATUS = AUV_CONTROL_STATUS
@@ -40,6 +40,7 @@ class AuvRecorder:
         self.control_status = np.full(steps, CONTROL_STATUS["none"], dtype=np.int8)
         self.hard_infeasible = np.zeros(steps, dtype=bool)
         self.iterations = np.zeros(steps, dtype=np.int32)
+        self.solver_path = np.zeros(steps, dtype=np.int8)  # index into SOLVE_PATHS ("none": nothing solved)
         self.cost = np.full(steps, np.nan)
         self.torque_sequence = np.full((steps, horizon, 3), np.nan)
         self.solve_ms = np.full(steps, np.nan)
@@ -52,6 +53,7 @@ class AuvRecorder:
         self.control_status[k] = CONTROL_STATUS[out.status]
         self.hard_infeasible[k] = out.hard_infeasible
         self.iterations[k] = out.iterations
+        self.solver_path[k] = SOLVE_PATHS.index(out.solver_path)
         self.cost[k] = np.nan if out.cost is None else out.cost
         seq = out.torque_sequence
         n = min(seq.shape[0], self.horizon)
@@ -87,6 +89,7 @@ class AuvRecorder:
             "control_status": self.control_status[:n],
             "hard_infeasible": self.hard_infeasible[:n],
             "iterations": self.iterations[:n],
+            "solver_path": self.solver_path[:n],
             "cost": self.cost[:n],
             "torque_sequence": self.torque_sequence[:n],
         }

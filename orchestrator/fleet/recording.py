@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from rrmpc.orchestrator.sink import RecordSink
+from rrmpc.orchestrator.sink import RecordSink, solver_path_counts
 from rrmpc.scenario import Scenario
 from rrmpc.wire.keys import ROLE_PLANT, vehicle_controller_role
-from rrmpc.wire.messages import FleetActuationRecord, VehicleControlRecord, from_wire
+from rrmpc.wire.messages import SOLVE_PATHS, FleetActuationRecord, VehicleControlRecord, from_wire
 
 FLEET_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "feedback_fallback": 3, "feedback": 4}
 MODES = {"mpc": 0, "feedback": 1}
@@ -41,6 +41,7 @@ class FleetRecorder:
         self.control_status = np.full(shape, FLEET_STATUS["none"], dtype=np.int8)
         self.hard_infeasible = np.zeros(shape, dtype=bool)
         self.iterations = np.zeros(shape, dtype=np.int32)
+        self.solver_path = np.zeros(shape, dtype=np.int8)  # index into SOLVE_PATHS ("none": nothing solved)
         self.cost = np.full(shape, np.nan)
         self.in_terminal = np.zeros(shape, dtype=bool)
         self.buffer_exhausted = np.zeros(shape, dtype=np.int32)
@@ -56,6 +57,7 @@ class FleetRecorder:
         self.control_status[k, i] = FLEET_STATUS.get(rec.status, FLEET_STATUS["optimal"])
         self.hard_infeasible[k, i] = rec.hard_infeasible
         self.iterations[k, i] = rec.iterations
+        self.solver_path[k, i] = SOLVE_PATHS.index(rec.solver_path)
         self.cost[k, i] = np.nan if rec.cost is None else rec.cost
         self.in_terminal[k, i] = rec.in_terminal
         self.buffer_exhausted[k, i] = rec.buffer_exhausted
@@ -77,7 +79,8 @@ class FleetRecorder:
         n = self.completed
         out = {"t": np.arange(n + 1) * sample_period_s, "x": self.x[: n + 1], "edges": np.array(self.edges)}
         for name in ("T_commanded", "T_applied", "saturated", "state_violation", "source", "mode", "control_status",
-                     "hard_infeasible", "iterations", "cost", "in_terminal", "buffer_exhausted", "edge_jammed"):
+                     "hard_infeasible", "iterations", "solver_path", "cost", "in_terminal", "buffer_exhausted",
+                     "edge_jammed"):
             out[name] = getattr(self, name)[:n]
         return out
 
@@ -131,6 +134,7 @@ def fleet_metrics(scn: Any, arrays: dict[str, np.ndarray], solve_ms: np.ndarray,
         "input_violations": int(arrays["saturated"].sum()),
         "infeasible_solves": int(arrays["hard_infeasible"].sum()),
         "fallback_solves": int(np.isin(arrays["control_status"], (1, 2, 3)).sum()),
+        "solver_paths": solver_path_counts(arrays),
         "buffer_exhausted": int(arrays["buffer_exhausted"].sum()),
         "solve_ms_p50": float(np.percentile(ms, 50)) if ms.size else None,
         "solve_ms_p99": float(np.percentile(ms, 99)) if ms.size else None,
