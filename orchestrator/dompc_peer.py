@@ -39,9 +39,28 @@ Differences from AuvMpc (measured by `benchmark_dompc`, see ``max_abs_dF_first_N
 * AuvMpc clips output excesses of at most 1e-3 N beyond the torque box (IPOPT's bound
   relaxation); do-mpc's first torque is taken as returned.
 
+Measured on 100 recorded instances (`record_auv_instances(100)`), project options: every
+instance solved by both, the same IPOPT iteration count on every one, first torques equal
+to 6e-11 N (rounding). With do-mpc's default IPOPT options: up to 0.014 N (IPOPT's default
+mu_init 0.1 and no warm-start point; the duals do-mpc passes are then not used by IPOPT).
+
 The warm start is the one AuvMpc would use: the recorded memory shifted by the steps
 elapsed (primal and duals), written into do-mpc's ``opt_x_num``, ``lam_x_num`` and
 ``lam_g_num``.
+
+do-mpc 5.1.2 quirks met here (worked around or avoided):
+
+* ``compile_nlp`` generates and compiles the C code, then fails with a NameError
+  (``nlpsol`` is not imported in its module); loading the library by hand works
+  (``mpc.S = casadi.nlpsol(name, "ipopt", "nlp.so", mpc.settings.nlpsol_opts)``);
+* ``create_nlp`` means to default to ``expand=False`` and MUMPS but builds the dict with
+  ``{...}.update(...)`` (None), so only the user's ``nlpsol_opts`` reach ``nlpsol``;
+* without ``set_rterm`` setup warns and sleeps 2 s; without an initial guess the first
+  ``make_step`` warns and sleeps 5 s (here both are set);
+* setup calls numpy on CasADi DMs (CasADi 3.8 prints a FutureWarning, silenced here);
+  importing do_mpc warns about its optional features (silenced here);
+* ``make_step`` appends to its history with ``np.append`` (a copy per call, growing): the
+  history is reset before each timed call so its cost stays constant.
 """
 
 from __future__ import annotations
@@ -151,7 +170,7 @@ class DompcAuvMpc:
         model = do_mpc.model.Model("discrete", "SX")
         x = model.set_variable("_x", "x", shape=(NX, 1))
         F = model.set_variable("_u", "F", shape=(NF, 1))
-        ref = model.set_variable("_tvp", "ref", shape=(NREF, 1))
+        model.set_variable("_tvp", "ref", shape=(NREF, 1))
         model.set_rhs("x", prediction_step(x, F, c, par))
         model.setup()
 
@@ -177,7 +196,6 @@ class DompcAuvMpc:
         f_lo, f_hi = par.force_bounds
         mpc.bounds["lower", "_u", "F"] = f_lo
         mpc.bounds["upper", "_u", "F"] = f_hi
-        del x, F, ref
 
         template = mpc.get_tvp_template()
         delta = c.sample_period_s

@@ -4,7 +4,9 @@ With do-mpc installed (the ``bench`` extra), on recorded closed-loop instances d
 torque must equal AuvMpc's to 1e-6 N (measured: at most ~1e-11 N, i.e. rounding, with the
 same IPOPT iteration counts): the two NLPs are the same problem, with the same warm start and
 IPOPT options. The same comparison against a do-mpc problem with one weight changed must
-show a difference of newtons, so the check can fail. Without do-mpc those tests are skipped;
+show a difference of newtons, so the check can fail. (Measured on 60 instances: dropping
+(2.18d) from the do-mpc problem moves the first torque by up to 1.6 kN on every instance;
+relaxing (2.18c) by up to 3e-5 N on 16 of them, caught by the 1e-6 N tolerance.) Without do-mpc those tests are skipped;
 the one-line reason of `dompc_available` is checked either way.
 """
 
