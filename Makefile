@@ -35,11 +35,13 @@ test-fast: $(STAMP)
 ## bench: rrmpc bench: solver paths, do-mpc, runtime overhead, 4/16-vehicle scaling -> runs/bench.json (reported, never asserted)
 .PHONY: bench
 bench: $(STAMP)
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[test,bench]'  # the do-mpc peer
 	$(BIN)/rrmpc bench --json runs/bench.json --figures runs/bench
 
 ## bench-solvers: every solver path on the same recorded AUV and vehicle instances (reported, never asserted)
 .PHONY: bench-solvers
 bench-solvers: $(STAMP)
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[test,bench]'  # the do-mpc peer
 	$(BIN)/rrmpc bench --only solvers,dompc --json runs/bench-solvers.json
 
 ## bench-fleet: start-up, wall per step, memory, realtime misses of 4..128 vehicle processes (reported, never asserted)

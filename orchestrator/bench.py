@@ -290,12 +290,8 @@ def run_bench(only: tuple[str, ...] = SECTIONS, *, repeats: int = 3, agents: lis
 
 
 def _dompc(repeats: int) -> dict[str, Any]:
-    import importlib
+    from rrmpc.orchestrator import dompc_peer
 
-    try:
-        dompc_peer: Any = importlib.import_module("rrmpc.orchestrator.dompc_peer")
-    except ImportError:
-        return {"skipped": "the do-mpc peer is not part of this installation"}
     reason = dompc_peer.dompc_available()
     if reason is not None:
         print(f"bench: dompc skipped: {reason}")
