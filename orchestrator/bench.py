@@ -15,6 +15,9 @@ Reported, never asserted; every ratio is measured within the one invocation. Sec
   4-vehicle fleet (fleet-thesis): over processes and Zenoh, each step's wall time minus its
   slowest solve (the controllers solve in parallel), p50/p99; in one process (the in-memory
   bus, nodes one after the other), the steps' wall time minus every solve, per step.
+* ``realtime``: auv-nominal on the realtime clock (600 steps, delta = 0.1 s), on the idle
+  machine and with two busy-loop processes beside it: deadline misses, clock overruns,
+  budget overruns, stale measurements skipped, tick jitter, RMSE against lockstep.
 * ``scaling``: generated rings of N vehicles, one process each (`fleet_scaling`): start-up,
   lockstep seconds per step, memory per vehicle process, CPU, then the same fleet on the
   realtime clock (deadline misses, overruns, tick jitter, ds_mean against lockstep), and the
@@ -43,7 +46,11 @@ from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.wire.errors import ConfigError
 
 #: The sections of the benchmark, in the order they run.
-SECTIONS = ("solvers", "dompc", "overhead", "scaling")
+SECTIONS = ("solvers", "dompc", "overhead", "realtime", "scaling")
+
+#: The figures of a realtime run's metrics.json the ``realtime`` section reports.
+REALTIME_FIGURES = ("deadline_misses", "deadline_loops", "clock_overruns", "budget_overruns",
+                    "stale_measurements_skipped", "tick_jitter_ms", "realtime_degraded", "pos_rmse_m")
 
 
 def machine() -> dict[str, Any]:
@@ -114,6 +121,50 @@ def overhead(steps_auv: int = 200, steps_fleet: int = 100) -> dict[str, Any]:
     return out
 
 
+def _busy_loop() -> None:  # pragma: no cover - runs in a child process until terminated
+    while True:
+        pass
+
+
+def realtime_auv(steps: int = 600, busy: tuple[int, ...] = (0, 2)) -> dict[str, Any]:
+    """auv-nominal on the realtime clock (delta = 0.1 s), with 0 and then 2 busy-loop processes beside it.
+
+    Reported per load: deadline misses, clock overruns, budget overruns, stale measurements
+    skipped, tick jitter (metrics.json), and the RMSE against the lockstep run's.
+    """
+    import multiprocessing
+
+    out: dict[str, Any] = {"scenario": "auv-nominal", "steps": steps}
+    base = load_scenario("auv-nominal").with_overrides(steps=steps, method="proposed")
+    lock = run_in_process(base)
+    from rrmpc.orchestrator.auv.metrics import auv_metrics
+
+    out["lockstep_pos_rmse_m"] = auv_metrics(base, lock.arrays(), lock.solve_ms(), 0.0)["pos_rmse_m"]
+    for n in busy:
+        ctx = multiprocessing.get_context("spawn")
+        loops = [ctx.Process(target=_busy_loop, daemon=True) for _ in range(n)]
+        for proc in loops:
+            proc.start()
+        try:
+            with tempfile.TemporaryDirectory(prefix="rrmpc-bench-rt-") as tmp:
+                run_dir = Path(tmp) / "run"
+                Orchestrator(base.with_overrides(clock="realtime"), run_dir, f"bench-rt{n}", progress=False).run()
+                metrics = json.loads((run_dir / "metrics.json").read_text())
+        finally:
+            for proc in loops:
+                proc.terminate()
+                proc.join()
+        row = {key: metrics.get(key) for key in REALTIME_FIGURES}
+        out[f"busy_{n}"] = row
+        jitter = row.get("tick_jitter_ms") or {}
+        print(f"realtime auv-nominal, {steps} steps, {n} busy loops beside it: {row['deadline_misses']} deadlines "
+              f"missed of {row['deadline_loops']}, {row['clock_overruns']} clock overruns, {row['budget_overruns']} "
+              f"budget overruns, {row['stale_measurements_skipped']} stale measurements skipped, tick jitter "
+              f"p50/p99/max {jitter.get('p50')}/{jitter.get('p99')}/{jitter.get('max')} ms, RMSE "
+              f"{row['pos_rmse_m']} m (lockstep {out['lockstep_pos_rmse_m']})", flush=True)
+    return out
+
+
 def scaling(agents: list[int], steps: int, realtime_steps: int) -> dict[str, Any]:
     """Lockstep (and, with ``realtime_steps``, realtime) runs of generated rings of each size."""
     from rrmpc.orchestrator.fleet_scaling import growth_exponent, measure, print_table
@@ -154,6 +205,9 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         ("vehicle default path p50 [ms]", get("solvers", "vehicle", "ipopt", "p50_ms"), 0.3, "<="),
         ("vehicle default path p99 [ms]", get("solvers", "vehicle", "ipopt", "p99_ms"), 0.6, "<="),
         ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50"), 5.0, ">="),
+        ("AUV realtime, idle: deadline misses", get("realtime", "busy_0", "deadline_misses"), 0.0, "<="),
+        ("AUV realtime, idle: clock overruns", get("realtime", "busy_0", "clock_overruns"), 0.0, "<="),
+        ("AUV realtime, idle: tick jitter p99 [ms]", get("realtime", "busy_0", "tick_jitter_ms", "p99"), 2.0, "<="),
     ]
     for r in get("scaling", "rows") or []:
         if r["clock"] == "realtime":
@@ -274,6 +328,8 @@ def run_bench(only: tuple[str, ...] = SECTIONS, *, repeats: int = 3, agents: lis
             report["dompc"] = _dompc(repeats)
         elif section == "overhead":
             report["overhead"] = overhead()
+        elif section == "realtime":
+            report["realtime"] = realtime_auv()
         elif section == "scaling":
             report["scaling"] = scaling(agents or [4, 16], scaling_steps, realtime_steps)
         report.setdefault("seconds", {})[section] = round(time.monotonic() - t0, 1)

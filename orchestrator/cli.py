@@ -160,7 +160,7 @@ def _parser() -> argparse.ArgumentParser:
                                          "scaling (reported, never asserted)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write every figure and the targets' verdicts here")
     bench.add_argument("--only", metavar="SECTIONS",
-                       help="comma-separated sections to run: solvers, dompc, overhead, scaling (default all)")
+                       help="comma-separated sections to run: solvers, dompc, overhead, realtime, scaling (default all)")
     bench.add_argument("--agents", default="4,16", metavar="N,N,...",
                        help="scaling: fleet sizes, one process per vehicle (default 4,16; up to 128)")
     bench.add_argument("--steps", type=_positive_int, default=20, help="scaling: lockstep steps per size (default 20)")
