@@ -1,6 +1,7 @@
 """The `rrmpc` command line (also `python -m rrmpc.orchestrator`), docs/contracts.md section 5.
 
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
+                     [--mesh N [--mesh-topology full|line]]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc generate fleet --agents N [--topology ring|line|random ...] --out FILE.toml
@@ -82,6 +83,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--tls-host", action="append", default=[], metavar="NAME",
                      help="an extra name or address the router's TLS certificate is valid for, e.g. the compose "
                           "service name the roles connect to (repeatable; localhost and the --listen host always are)")
+    run.add_argument("--mesh", metavar="N",
+                     help="across networks: N routers (the orchestrator's and N-1 router processes) linked to each "
+                          "other only, the roles spread over them, each given only its own router (1-8; "
+                          "README section Across networks)")
+    run.add_argument("--mesh-topology", metavar="full|line",
+                     help="with --mesh: every router linked to every other (full, the default) or a line 0-1-2-...")
 
     cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
     common(cmp_)
@@ -278,10 +285,12 @@ def _execute_run(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: 
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
         from rrmpc.wire.errors import ZenohConfigError
 
+        routers, topology = _mesh_of(args, scn)
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
                          insecure=args.insecure, tls=not args.no_tls, secrets_dir=secrets_dir,
-                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout).run()
+                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout,
+                         mesh_routers=routers, mesh_topology=topology).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -341,11 +350,32 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for host in args.tls_host:
         if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?|\[?[0-9A-Fa-f:.]+\]?", host):
             raise CliError(f"--tls-host: not a host name or address: {host!r}")
+    _mesh_of(args, scn)
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen,
              secrets_dir=args.secrets_dir, tls_hosts=args.tls_host)
     return 0
+
+
+def _mesh_of(args: argparse.Namespace, scn: Scenario) -> tuple[int, str]:
+    """``(routers, topology)`` of ``--mesh``/``--mesh-topology``, checked against the run (one-line errors)."""
+    from rrmpc.orchestrator.mesh import plan_mesh
+
+    text, topology = getattr(args, "mesh", None), getattr(args, "mesh_topology", None)
+    if text is None:
+        if topology is not None:
+            raise CliError("--mesh-topology goes with --mesh N")
+        return 1, "full"
+    if not re.fullmatch(r"[0-9]{1,3}", text.strip()):
+        raise CliError(f"--mesh must be a number of routers, got {text!r:.40}")
+    routers = int(text)
+    if args.in_process:
+        raise CliError("--mesh runs the roles as processes over Zenoh routers; not with --in-process")
+    if getattr(args, "launch", "local") != "local":
+        raise CliError("--mesh starts the routers and roles here: it needs --launch local")
+    plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full")
+    return routers, topology or "full"
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:

@@ -19,6 +19,13 @@ at the end of the run; with ``launch="external"`` the credentials are written to
 ``<run dir>/secrets/`` (or ``secrets_dir``) for an operator to hand out. ``insecure=True``
 (or ``[security] insecure = true``) keeps open TCP and prints a warning.
 
+Across networks (``mesh_routers`` > 1, `rrmpc.orchestrator.mesh`): the embedded router is
+network 0's; every further network gets a router process of its own
+(`rrmpc.orchestrator.router`, started before the roles, in order, and supervised like them: one
+that exits ends the run), listening on its own endpoint and linked to the other routers only. Each
+role is given only its own network's router endpoint. In a secure run every router speaks TLS with
+a certificate of the run's CA and enforces the same access control (`rrmpc.wire.security`).
+
 Packet authentication (`rrmpc.wire.auth`): `Orchestrator._secrets` generates fresh keys and
 a nonce per run and writes each role's key ring, mode 0600, into ``<run dir>/secrets/``;
 each role process gets its file as ``--keys FILE`` (``--launch external``: the operator
@@ -46,8 +53,10 @@ import numpy as np
 
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
+from rrmpc.orchestrator.mesh import HOME, latency_figures, plan_mesh, router_name
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
+from rrmpc.orchestrator.router import Tap
 from rrmpc.orchestrator.system import system_of
 from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
@@ -62,6 +71,7 @@ from rrmpc.wire.security import (
     RunSecrets,
     access_control,
     create_run_secrets,
+    endpoint_host,
     router_config,
     tls_endpoint,
     write_private_json,
@@ -78,6 +88,9 @@ NO_TLS_WARNING = ("rrmpc: warning: transport without TLS or access control (--no
 
 #: The module every role process runs.
 ROLE_MODULE = "rrmpc.orchestrator.role"
+
+#: The module every further router of a run across networks runs.
+ROUTER_MODULE = "rrmpc.orchestrator.router"
 
 #: Environment variable fixing the run nonce (roles launched elsewhere, e.g. compose, share it).
 RUN_NONCE_ENV = "RRMPC_RUN_NONCE"
@@ -159,6 +172,12 @@ class Orchestrator:
         ``<out_dir>/secrets`` for external ones.
     tls_hosts : sequence of str
         Extra names the router's certificate is valid for (e.g. a compose service name).
+    mesh_routers : int
+        Routers (networks) of the run, 1 to `rrmpc.orchestrator.mesh.MAX_ROUTERS`; beyond 1
+        the roles are spread over networks (`rrmpc.orchestrator.mesh.plan_mesh`). Local
+        launches only.
+    mesh_topology : str
+        How the routers are linked: ``full`` or ``line`` (`rrmpc.orchestrator.mesh`).
     """
 
     def __init__(
@@ -176,6 +195,8 @@ class Orchestrator:
         tls: bool = True,
         secrets_dir: Path | None = None,
         tls_hosts: Sequence[str] = (),
+        mesh_routers: int = 1,
+        mesh_topology: str = "full",
     ) -> None:
         self.scn = scn
         self.system = system_of(scn)
@@ -199,6 +220,16 @@ class Orchestrator:
         self.run_nonce = os.environ.get(RUN_NONCE_ENV) or secrets.token_hex(16)
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
+        self.mesh = plan_mesh(self.roles, mesh_routers, mesh_topology)
+        if self.mesh.routers > 1 and launch != "local":
+            raise ConfigError("--mesh starts the routers and roles here: it needs --launch local")
+        # Network n's router endpoint; 0 is the embedded router's.
+        self.endpoints = [self.endpoint, *(
+            tls_endpoint(ep) if self.secure else ep
+            for ep in (free_tcp_endpoint(endpoint_host(self.endpoint)) for _ in range(1, self.mesh.routers)))]
+        self.routers: dict[int, subprocess.Popen[str]] = {}
+        self.tap: Tap | None = None  # the embedded router's tap (a run across networks)
+        self.mesh_records: dict[int, dict[str, Any]] = {}
         self.alive: set[str] = set()
         self.children: dict[str, RoleProcess] = {}
         self.zygote: Zygote | None = None  # the role processes' zygote (role start "fork")
@@ -243,6 +274,7 @@ class Orchestrator:
             try:
                 self._wire(bus)
                 self.progress.startup(0, len(self.roles))
+                self._start_routers(bus)
                 self._launch()
                 self._await_ready()
                 self._write_manifest(bus)
@@ -271,13 +303,59 @@ class Orchestrator:
     # ------------------------------------------------------------------ wiring
     def _router_config(self) -> Any:
         """The router's zenoh.Config; in a secure run, first the run's CA, credentials and ACL."""
+        names = {n: router_name(n) for n in range(1, self.mesh.routers)}
         if not self.secure:
             print(INSECURE_WARNING if not self.authenticated else NO_TLS_WARNING, file=sys.stderr)
+            for n, name in names.items():
+                write_private_json(self._router_file(name), {
+                    "mode": "router", "listen": {"endpoints": [self.endpoints[n]]},
+                    "connect": {"endpoints": [self.endpoints[m] for m in self.mesh.connects_to(n)]},
+                    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
             return zenoh_config(mode="router", listen=[self.endpoint])
-        self.secrets = create_run_secrets(self._secret_dir(), self.roles, self.endpoint, hosts=self.tls_hosts)
-        acl = access_control(self.keys, self.roles, self.layout.senders, self.layout.receivers)
+        self.secrets = create_run_secrets(self._secret_dir(), self.roles, self.endpoint, hosts=self.tls_hosts,
+                                          connects={r: self._endpoint_of(r) for r in self.roles},
+                                          routers={name: self.endpoints[n] for n, name in names.items()})
+        acl = access_control(self.keys, self.roles, self.layout.senders, self.layout.receivers,
+                             routers=list(names.values()))
         write_private_json(self.secrets.router.config, router_config(self.secrets, self.endpoint, acl))
+        for n, name in names.items():
+            write_private_json(self._router_file(name), router_config(
+                self.secrets, self.endpoints[n], acl, name=name,
+                connect=[self.endpoints[m] for m in self.mesh.connects_to(n)]))
         return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
+
+    def _endpoint_of(self, role: str) -> str:
+        """The endpoint of ``role``'s own network's router (the only one it is given)."""
+        return self.endpoints[self.mesh.networks[role]]
+
+    def _router_file(self, name: str) -> Path:
+        """The config file of the further router ``name`` (in the run's private directory)."""
+        return self._secret_dir() / f"{name.replace('/', '_')}.json5"
+
+    def _start_routers(self, bus: ZenohBus) -> None:
+        """Start network 1.., in order, each once the ones it links to listen; tap the embedded router."""
+        if self.mesh.routers == 1:
+            return
+        assert self.events is not None
+        self.tap = Tap(bus.session, self.keys)
+        (self.out / "mesh").mkdir(exist_ok=True)
+        timeout = self.scn.realtime.startup_timeout_s
+        for n in range(1, self.mesh.routers):
+            name = router_name(n)
+            stem = name.replace("/", "_")
+            log = (self.out / "logs" / f"{stem}.log").open("wb")
+            proc = subprocess.Popen(
+                [sys.executable, "-m", ROUTER_MODULE, "--config", str(self._router_file(name)),
+                 "--run-id", self.keys.run_id, "--record", str(self.out / "mesh" / f"{stem}.json")],
+                stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+            log.close()
+            self.routers[n] = proc
+            line = _first_line(proc, timeout)
+            if not line.startswith("ready "):
+                raise RunError(f"router {name} (pid {proc.pid}) did not start within {timeout:.0f} s"
+                               f"{_last_line(self.out / 'logs' / f'{stem}.log')}")
+            self.events.write("router_ready", router=name, network=n, zid=line.split()[1], pid=proc.pid,
+                              endpoint=self.endpoints[n], connects_to=list(self.mesh.connects_to(n)))
 
     def _wire(self, bus: ZenohBus) -> None:
         reply = encode_control("scenario", {"scenario_toml": self.scn.to_toml(), "run_id": self.keys.run_id,
@@ -302,7 +380,7 @@ class Orchestrator:
             # Not under logs/, which holds one log per role: the zygote's stderr, removed if empty.
             self.zygote = Zygote(self.scn.to_toml(), env, self.out / "zygote.log", self.scn.realtime.startup_timeout_s)
         for role in self.roles:
-            args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self.endpoint,
+            args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self._endpoint_of(role),
                     "--run-nonce", self.run_nonce, *self._keys_arg(role)]
             if self.secrets is not None:
                 args += ["--zenoh-config", str(self.secrets.roles[role].config)]
@@ -358,6 +436,8 @@ class Orchestrator:
 
         self._wait(all_ready, "every role to be ready", timeout)
         self.ready_s = time.monotonic() - self._t_start
+        if self.tap is not None:
+            self.tap.poll_links()
         for role in self.roles:
             self.events.write("role_ready", role=role, **self.conductor.ready[role])
 
@@ -389,6 +469,13 @@ class Orchestrator:
             if code is not None:
                 log = self.out / "logs" / f"{role.replace('/', '_')}.log"
                 raise RunError(f"role {role} (pid {proc.pid}) exited with code {code} at step "
+                               f"{self.sink.completed}{_last_line(log)}")
+        for n, router in self.routers.items():
+            code = router.poll()
+            if code is not None:
+                name = router_name(n)
+                log = self.out / "logs" / f"{name.replace('/', '_')}.log"
+                raise RunError(f"router {name} (pid {router.pid}) exited with code {code} at step "
                                f"{self.sink.completed}{_last_line(log)}")
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -430,6 +517,9 @@ class Orchestrator:
             "launch": self.launch,
             "security": self._security_manifest(),
             "roles": roles,
+            **({"mesh": {**self.mesh.to_json(), "endpoints": self.endpoints,
+                         "router_pids": {router_name(n): p.pid for n, p in self.routers.items()}}}
+               if self.mesh.routers > 1 else {}),
             "versions": {
                 "rrmpc": _version(),
                 "python": platform.python_version(),
@@ -476,6 +566,40 @@ class Orchestrator:
                 proc.wait()
         if self.zygote is not None:
             self.zygote.close()
+        self._stop_routers()
+
+    def _stop_routers(self) -> None:
+        """End the further routers (after the roles: a role's session needs its router to the end); read their records."""
+        if self.tap is not None:
+            self.tap.close()
+            self.mesh_records[HOME] = self.tap.record()
+        for proc in self.routers.values():
+            if proc.poll() is None:
+                _signal_group(proc, signal.SIGTERM)
+        for n, proc in self.routers.items():
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+            if proc.stdout is not None:
+                proc.stdout.close()
+            record = self.out / "mesh" / f"{router_name(n).replace('/', '_')}.json"
+            try:
+                self.mesh_records[n] = json.loads(record.read_text())
+            except (OSError, ValueError):
+                continue
+
+    def _mesh_figures(self) -> dict[str, Any]:
+        """``metrics.json``'s ``mesh``: the plan, each router's linked sessions, the data packets' latencies."""
+        taps = {n: [tuple(row) for row in rec.get("packets", [])] for n, rec in self.mesh_records.items()}
+        latency = latency_figures(self.mesh, taps, self.keys.prefix, self.layout.senders, self.layout.receivers)
+        sessions = {str(n): {"zid": rec.get("zid"), "links": rec.get("links", [])}
+                    for n, rec in sorted(self.mesh_records.items())}
+        return {**self.mesh.to_json(), "hops": {f"{a}-{b}": self.mesh.hops(a, b) for a in range(self.mesh.routers)
+                                                for b in range(a + 1, self.mesh.routers)},
+                "routers_recorded": sorted(self.mesh_records), "sessions": sessions,
+                "latency_ms": {"clock": self.scn.clock, **latency}}
 
     def _finish(self, failure: RunError | None) -> None:
         assert self.conductor is not None
@@ -497,6 +621,8 @@ class Orchestrator:
         })
         if self.scn.clock == "realtime":
             metrics.update(self._realtime_figures())
+        if self.mesh.routers > 1:
+            metrics["mesh"] = self._mesh_figures()
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if metrics["realtime_degraded"]:
             print(degraded_line(metrics, self.scn.realtime.degraded_share), file=sys.stderr)
@@ -610,6 +736,15 @@ def _signal_group(proc: RoleProcess, sig: int) -> None:
         os.killpg(proc.pid, sig)
     except ProcessLookupError:
         pass
+
+
+def _first_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    """The first line ``proc`` writes on its stdout within ``timeout_s`` s ("" if none, or if it exits)."""
+    import select
+
+    assert proc.stdout is not None
+    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    return proc.stdout.readline().strip() if ready else ""
 
 
 def _last_line(log: Path) -> str:

@@ -28,6 +28,15 @@ an external router)              its replies                                 ``c
 The orchestrator normally *is* the router (its own session is not a remote face, so the
 ACL does not filter it); its rules matter only when it joins a separate router.
 
+A run across networks has more routers (``router/<n>``, certificates of the same CA, valid
+for their own listen address) linked only to each other; every router applies this same
+ACL. A role has one face, on its own network's router, where its rules above are enforced
+at ingress (what it may put or declare) and egress (what it is delivered), exactly as on a
+single router. A face between two routers carries every role's traffic, so a router's CN
+(``orchestrator`` for the embedded router, ``router/<n>`` for the others) may use every
+message type on the run's key space, and nothing outside it. No role holds a router's
+certificate: a role's session is confined by its own CN whichever Zenoh mode it opens.
+
 Keys, certificates and configs are written to a per-run secrets directory (mode 0700,
 files 0600). Nothing here implements cryptography: certificates come from the
 ``cryptography`` package, TLS and the ACL from Zenoh.
@@ -41,7 +50,7 @@ import json
 import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +72,7 @@ __all__ = [
     "role_file_stem",
     "create_run_secrets",
     "load_run_secrets",
+    "ACL_MESSAGES",
     "access_control",
     "router_config",
     "client_config",
@@ -146,6 +156,8 @@ class RunSecrets:
         The orchestrator's router credentials (server certificate; CN ``orchestrator``).
     roles : dict of str to RoleCredentials
         Each role's client credentials.
+    mesh_routers : dict of str to RoleCredentials
+        The credentials of the run's other routers (``router/<n>``; a run across networks).
     """
 
     directory: Path
@@ -153,6 +165,7 @@ class RunSecrets:
     ca_fingerprint: str
     router: RoleCredentials
     roles: dict[str, RoleCredentials]
+    mesh_routers: dict[str, RoleCredentials] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- files
@@ -264,7 +277,8 @@ def endpoint_host(endpoint: str) -> str:
 
 
 def create_run_secrets(directory: Path, roles: Sequence[str], connect: str,
-                       hosts: Sequence[str] = ()) -> RunSecrets:
+                       hosts: Sequence[str] = (), *, connects: Mapping[str, str] | None = None,
+                       routers: Mapping[str, str] | None = None) -> RunSecrets:
     """Create a fresh CA, the router's and every role's certificate, key and Zenoh config.
 
     Parameters
@@ -278,6 +292,13 @@ def create_run_secrets(directory: Path, roles: Sequence[str], connect: str,
     hosts : sequence of str
         Extra names/addresses the router certificate is valid for (besides loopback and
         ``connect``'s host), e.g. a compose service name.
+    connects : mapping of str to str or None
+        Per role, the TLS endpoint its config connects to instead of ``connect`` (a run
+        across networks: its own network's router).
+    routers : mapping of str to str or None
+        The run's other routers (``router/<n>``) and their TLS listen endpoints: each gets a
+        certificate (CN its name, valid for loopback, its endpoint's host and ``hosts``) and
+        key; their configs are the orchestrator's to write (`router_config`).
 
     Returns
     -------
@@ -285,7 +306,9 @@ def create_run_secrets(directory: Path, roles: Sequence[str], connect: str,
         Paths of everything written and the CA's fingerprint.
     """
     roles = [validate_role(r) for r in roles]
-    stems = [role_file_stem(r) for r in (*roles, ROLE_ORCHESTRATOR)]
+    connects = dict(connects or {})
+    routers = {validate_role(r): ep for r, ep in (routers or {}).items()}
+    stems = [role_file_stem(r) for r in (*roles, ROLE_ORCHESTRATOR, *routers)]
     if len(set(stems)) != len(stems):
         raise ConfigError(f"roles {', '.join(roles)} give clashing credential file names")
     directory = _private_dir(Path(directory))
@@ -311,10 +334,14 @@ def create_run_secrets(directory: Path, roles: Sequence[str], connect: str,
     for role in roles:
         cert_path, key_path = issue(role)
         cred = RoleCredentials(role, cert_path, key_path, directory / f"{role_file_stem(role)}.json5")
-        write_private_json(cred.config, client_config(ca_path, cred, connect))
+        write_private_json(cred.config, client_config(ca_path, cred, connects.get(role, connect)))
         creds[role] = cred
+    mesh_routers: dict[str, RoleCredentials] = {}
+    for name, listen in routers.items():
+        cert_path, key_path = issue(name, (*ROUTER_HOSTS, endpoint_host(listen), *hosts))
+        mesh_routers[name] = RoleCredentials(name, cert_path, key_path, directory / f"{role_file_stem(name)}.json5")
     _write_private(directory / "ca.sha256", (fingerprint + "\n").encode())
-    return RunSecrets(directory, ca_path, fingerprint, router, creds)
+    return RunSecrets(directory, ca_path, fingerprint, router, creds, mesh_routers)
 
 
 def load_run_secrets(directory: Path, roles: Sequence[str]) -> RunSecrets:
@@ -382,8 +409,9 @@ def client_config(ca: Path, cred: RoleCredentials, connect: str) -> dict[str, An
     }
 
 
-def router_config(secrets: RunSecrets, listen: str, acl: Mapping[str, Any]) -> dict[str, Any]:
-    """The orchestrator's router config: listens on TLS only, demands client certificates, enforces ``acl``.
+def router_config(secrets: RunSecrets, listen: str, acl: Mapping[str, Any], *, name: str | None = None,
+                  connect: Sequence[str] = ()) -> dict[str, Any]:
+    """A router's config: listens on TLS only, demands client certificates, enforces ``acl``.
 
     Parameters
     ----------
@@ -393,24 +421,37 @@ def router_config(secrets: RunSecrets, listen: str, acl: Mapping[str, Any]) -> d
         The ``tls/<host>:<port>`` endpoint.
     acl : mapping
         The ``access_control`` tree (`access_control`).
+    name : str or None
+        One of the run's other routers (``secrets.mesh_routers``); None: the orchestrator's.
+    connect : sequence of str
+        The TLS endpoints of the routers this one links to (a run across networks).
 
     Returns
     -------
     dict
         The config tree.
     """
-    return {
+    cred = secrets.router if name is None else secrets.mesh_routers[name]
+    conf: dict[str, Any] = {
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {"protocols": ["tls"], "tls": _tls(secrets.ca_certificate, secrets.router)}},
+        "transport": {"link": {"protocols": ["tls"], "tls": _tls(secrets.ca_certificate, cred)}},
         "access_control": dict(acl),
     }
+    if connect:
+        conf["connect"] = {"endpoints": list(connect)}
+    return conf
 
 
 # --------------------------------------------------------------------------- access control
+#: Every message type Zenoh's access control filters (a router-to-router face may use them all).
+ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
+                "declare_liveliness_subscriber", "liveliness_query")
+
+
 def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
-                   receivers: Mapping[str, Sequence[str]]) -> dict[str, Any]:
+                   receivers: Mapping[str, Sequence[str]], routers: Sequence[str] = ()) -> dict[str, Any]:
     """The router's ACL of a run (default deny), from who sends and who receives each channel.
 
     Parameters
@@ -424,6 +465,10 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
     receivers : mapping of str to sequence of str
         Channel -> the roles that receive it: attackable edges (rx keys) and ``mode:<role>``
         control-plane flags (sent by ``<role>`` itself on ``ctl/mode/<role>``).
+    routers : sequence of str
+        The run's other routers (``router/<n>``, a run across networks): with the
+        orchestrator's router, the faces between routers may use every message type on the
+        run's key space (module docstring).
 
     Returns
     -------
@@ -493,6 +538,15 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
         ids.append(rule(f"{role}:ask", ["query"], "ingress", [keys.scenario()]))
         ids.append(rule(f"{role}:answer", ["reply"], "egress", [keys.scenario()]))
         policies.append({"id": f"policy:{role}", "rules": ids, "subjects": [sid]})
+    if routers:
+        names = [ROLE_ORCHESTRATOR, *(validate_role(r) for r in routers)]
+        clash = known.intersection(names)
+        if clash:
+            raise ConfigError(f"router name {sorted(clash)[0]!r} is also a role of the run")
+        subjects.append({"id": "routers", "cert_common_names": names})
+        rules.append({"id": "routers:route", "messages": list(ACL_MESSAGES), "flows": ["ingress", "egress"],
+                      "permission": "allow", "key_exprs": [keys.all]})
+        policies.append({"id": "policy:routers", "rules": ["routers:route"], "subjects": ["routers"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
