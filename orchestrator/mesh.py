@@ -23,6 +23,10 @@ latency of h router hops is the time at a router h links away from the packet's 
 minus the time at its first router; per attackable edge, the path latency is from the sender's
 router (its ``tx`` put) to the receiver's router (the proxy's ``rx`` put of the same bytes),
 grouped by the router hops on that path (0: sender, proxy and receiver behind one router).
+A router's time is when its tap's callback ran: in a router process that follows the packet's
+arrival closely; network 0's tap runs in the orchestrator's process, whose main thread (the clock,
+the recording) it waits for (Python's GIL), so figures involving network 0 include that wait;
+``pair`` (per first router and router) tells them apart.
 """
 
 from __future__ import annotations
@@ -184,8 +188,9 @@ def latency_figures(mesh: Mesh, taps: Mapping[int, Sequence[tuple[str, str, floa
     -------
     dict
         ``hop``: {h: {p50, p99, max, mean, n} in ms} for h >= 1 router links from a packet's
-        first router; ``path``: the same from the sender's router to each receiver's router,
-        keyed by the router hops on the path through the proxy; ``packets``: packets seen.
+        first router; ``pair``: the same per (first router, router) as ``"a->b"``; ``path``: from
+        the sender's router to each receiver's router, keyed by the router hops on the path
+        through the proxy; ``packets``: packets seen.
     """
     seen: dict[tuple[str, str], dict[int, float]] = {}
     for network, rows in taps.items():
@@ -193,6 +198,7 @@ def latency_figures(mesh: Mesh, taps: Mapping[int, Sequence[tuple[str, str, floa
             seen.setdefault((key, digest), {}).setdefault(network, t)
     data = f"{prefix}/data/"
     hop: dict[int, list[float]] = {}
+    pair: dict[tuple[int, int], list[float]] = {}
     path: dict[int, list[float]] = {}
     attacker = mesh.networks.get(ROLE_ATTACKER, HOME)
     for (key, digest), at in seen.items():
@@ -211,6 +217,7 @@ def latency_figures(mesh: Mesh, taps: Mapping[int, Sequence[tuple[str, str, floa
         for network, t in at.items():
             if network != origin:
                 hop.setdefault(mesh.hops(origin, network), []).append(t - at[origin])
+                pair.setdefault((origin, network), []).append(t - at[origin])
         if direction == "tx" and sender is not None:
             forwarded = seen.get((f"{data}rx/{edge}", digest), {})
             for receiver in receivers.get(edge, ()):
@@ -219,5 +226,6 @@ def latency_figures(mesh: Mesh, taps: Mapping[int, Sequence[tuple[str, str, floa
                     hops = mesh.hops(origin, attacker) + mesh.hops(attacker, r_net)
                     path.setdefault(hops, []).append(forwarded[r_net] - at[origin])
     return {"hop": {str(h): _stats(v) for h, v in sorted(hop.items())},
+            "pair": {f"{a}->{b}": _stats(v) for (a, b), v in sorted(pair.items())},
             "path": {str(h): _stats(v) for h, v in sorted(path.items())},
             "packets": len(seen)}

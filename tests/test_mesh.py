@@ -1,0 +1,224 @@
+"""Across networks: the roles behind several Zenoh routers linked to each other only.
+
+* the plan (`rrmpc.orchestrator.mesh.plan_mesh`): who sits on which network, the router links,
+  the hops between networks, and one-line refusals;
+* the access control every router applies: the routers' faces may route the run's keys, roles
+  keep their own rules, a router name may not be a role;
+* end to end: a lockstep fleet-thesis run over a 3-router mesh (full and line, secure; full,
+  insecure) is bit-identical to the single-router run; every role's session is linked to its own
+  network's router only (the routers' own records of their links, with the certificate CN each
+  link authenticated with), and the routers to each other as the plan says;
+* a realtime run over the mesh reports the data packets' latencies, and a router that dies ends
+  the run in one line with exit code 1;
+* bad ``--mesh`` input is one line and exit code 2, with no run recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from runs import RRMPC, assert_identical, load_npz, rrmpc, wait_for_steps
+
+from rrmpc.orchestrator.mesh import MAX_ROUTERS, latency_figures, plan_mesh, router_name
+from rrmpc.wire.errors import ConfigError
+from rrmpc.wire.keys import Keys
+from rrmpc.wire.security import ACL_MESSAGES, access_control
+
+FLEET_ROLES = ("plant", "controller/veh/1", "controller/veh/2", "controller/veh/3", "controller/veh/4", "attacker")
+STEPS = "30"
+
+
+# --------------------------------------------------------------------------- the plan
+def test_plan_puts_plant_and_attacker_home_and_controllers_round_robin_from_network_1() -> None:
+    mesh = plan_mesh(FLEET_ROLES, 3)
+    assert mesh.networks == {"plant": 0, "controller/veh/1": 1, "controller/veh/2": 2, "controller/veh/3": 0,
+                             "controller/veh/4": 1, "attacker": 0}
+    assert mesh.roles_of(0) == ("plant", "controller/veh/3", "attacker")
+    assert list(mesh.networks) == list(FLEET_ROLES)  # launch order kept
+    assert plan_mesh(FLEET_ROLES, 1).networks == dict.fromkeys(FLEET_ROLES, 0)
+
+
+def test_full_and_line_links_and_hops() -> None:
+    full, line = plan_mesh(FLEET_ROLES, 3, "full"), plan_mesh(FLEET_ROLES, 3, "line")
+    assert full.links == ((1, 0), (2, 0), (2, 1))
+    assert line.links == ((1, 0), (2, 1))
+    assert [full.hops(0, n) for n in range(3)] == [0, 1, 1]
+    assert [line.hops(0, n) for n in range(3)] == [0, 1, 2]
+    assert line.connects_to(2) == (1,) and full.connects_to(2) == (2 - 2, 1) and full.connects_to(0) == ()
+    assert [router_name(n) for n in range(3)] == ["orchestrator", "router/1", "router/2"]
+    assert full.to_json()["links"] == [[1, 0], [2, 0], [2, 1]]
+
+
+@pytest.mark.parametrize(("roles", "routers", "topology", "message"), [
+    (FLEET_ROLES, 0, "full", "--mesh must be a number of routers from 1 to 8, got 0"),
+    (FLEET_ROLES, MAX_ROUTERS + 1, "full", "from 1 to 8, got 9"),
+    (FLEET_ROLES, True, "full", "got True"),
+    (FLEET_ROLES, 3, "ring", "--mesh-topology must be one of full, line, got 'ring'"),
+    (("plant", "controller/auv", "attacker"), 3, "full", "--mesh 3 leaves a network without a role"),
+    (FLEET_ROLES, 6, "line", "the scenario has 4 controller(s) for networks 1..5 (at most --mesh 5)"),
+])
+def test_plan_refuses_in_one_line(roles: tuple[str, ...], routers: int, topology: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")) as e:
+        plan_mesh(roles, routers, topology)
+    assert "\n" not in str(e.value)
+
+
+def test_latency_figures_group_by_hops_and_by_path() -> None:
+    """A packet tx'd on network 2 of a line, forwarded to a receiver on network 1."""
+    mesh = plan_mesh(("plant", "controller/veh/1", "controller/veh/2", "attacker"), 3, "line")
+    p = "rrmpc/r"
+    tx, rx = f"{p}/data/tx/veh/2->1", f"{p}/data/rx/veh/2->1"
+    taps = {2: [(tx, "d", 10.000), (rx, "d", 10.0105)],
+            1: [(tx, "d", 10.001), (rx, "d", 10.0103)],
+            0: [(tx, "d", 10.003), (rx, "d", 10.010)]}
+    got = latency_figures(mesh, taps, p, {"veh/2->1": "controller/veh/2"}, {"veh/2->1": ("controller/veh/1",)})
+    assert got["packets"] == 2
+    assert got["hop"]["1"]["n"] == 2 and got["hop"]["2"]["n"] == 2  # tx: 2->1, 2->0; rx: 0->1, 0->2
+    assert got["hop"]["2"]["max"] == pytest.approx(3.0)
+    assert set(got["pair"]) == {"2->1", "2->0", "0->1", "0->2"}
+    assert got["pair"]["2->0"]["p50"] == pytest.approx(3.0) and got["pair"]["0->1"]["p50"] == pytest.approx(0.3)
+    assert list(got["path"]) == ["3"]  # 2 -> 0 (two links) -> 1 (one link)
+    assert got["path"]["3"]["p50"] == pytest.approx(10.3)
+
+
+# --------------------------------------------------------------------------- access control
+def test_every_router_may_route_the_run_and_roles_keep_their_rules() -> None:
+    keys = Keys("r")
+    roles = ["plant", "controller/auv", "attacker"]
+    senders = {"auv/sc": "plant", "auv/ca": "controller/auv"}
+    receivers = {"auv/sc": ("controller/auv",), "auv/ca": ("plant",)}
+    single = access_control(keys, roles, senders, receivers)
+    mesh = access_control(keys, roles, senders, receivers, routers=["router/1", "router/2"])
+    extra = [s for s in mesh["subjects"] if s not in single["subjects"]]
+    assert extra == [{"id": "routers", "cert_common_names": ["orchestrator", "router/1", "router/2"]}]
+    (rule,) = [r for r in mesh["rules"] if r not in single["rules"]]
+    assert rule["key_exprs"] == [keys.all] and set(rule["messages"]) == set(ACL_MESSAGES)
+    assert rule["flows"] == ["ingress", "egress"]
+    assert [p for p in mesh["policies"] if p not in single["policies"]] == [
+        {"id": "policy:routers", "rules": ["routers:route"], "subjects": ["routers"]}]
+    with pytest.raises(ConfigError, match="router name 'plant' is also a role"):
+        access_control(keys, roles, senders, receivers, routers=["plant"])
+
+
+# --------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def single_router(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("single") / "run"
+    res = rrmpc("run", "fleet-thesis", "--steps", STEPS, "--out", str(out), "--no-figures", "--quiet")
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("flags", [("--mesh", "3"), ("--mesh", "3", "--mesh-topology", "line"),
+                                   ("--mesh", "3", "--insecure")], ids=["full", "line", "full-insecure"])
+def test_lockstep_over_the_mesh_is_bit_identical_and_each_role_uses_its_own_router(
+        single_router: Path, tmp_path: Path, flags: tuple[str, ...]) -> None:
+    out = tmp_path / "mesh"
+    res = rrmpc("run", "fleet-thesis", "--steps", STEPS, "--out", str(out), "--no-figures", "--quiet", *flags)
+    assert res.returncode == 0, res.stderr
+    assert_identical(load_npz(single_router / "trajectory.npz"), load_npz(out / "trajectory.npz"))
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    mesh = metrics["mesh"]
+    topology = "line" if "line" in flags else "full"
+    plan = plan_mesh(FLEET_ROLES, 3, topology)
+    assert mesh["networks"] == manifest["mesh"]["networks"] == plan.networks
+    assert mesh["links"] == [list(link) for link in plan.links]
+    assert len(set(manifest["mesh"]["endpoints"])) == 3
+    secure = "--insecure" not in flags
+    assert all(ep.startswith("tls/" if secure else "tcp/") for ep in manifest["mesh"]["endpoints"])
+    assert mesh["routers_recorded"] == [0, 1, 2]
+    sessions = mesh["sessions"]
+    router_zid = {int(n): s["zid"] for n, s in sessions.items()}
+    assert router_zid[0] == manifest["roles"]["orchestrator"]["zid"]
+    for role in FLEET_ROLES:
+        zid = manifest["roles"][role]["zid"]
+        behind = [int(n) for n, s in sessions.items() for link in s["links"] if link["zid"] == zid]
+        assert behind == [plan.networks[role]], f"{role} linked to routers {behind}"
+        (link,) = [x for x in sessions[str(behind[0])]["links"] if x["zid"] == zid]
+        assert link["mode"] == "client"
+        if secure:
+            assert link["cn"] == role  # authenticated with its own certificate
+    for n, s in sessions.items():
+        routers = {int(m) for m, z in router_zid.items() if any(x["zid"] == z for x in s["links"])}
+        expected = {b if a == int(n) else a for a, b in plan.links if int(n) in (a, b)}
+        assert routers == expected, f"router {n} linked to routers {routers}"
+        if secure:
+            assert {x["cn"] for x in s["links"] if x["mode"] == "router"} == {router_name(m) for m in expected}
+    # Every data packet went to every router's tap; the latencies are reported, never asserted.
+    assert mesh["latency_ms"]["packets"] > 0 and "1" in mesh["latency_ms"]["hop"]
+    assert ("2" in mesh["latency_ms"]["hop"]) == (topology == "line")
+
+
+@pytest.mark.process
+def test_realtime_over_the_mesh_reports_latency_and_a_dead_router_ends_the_run(tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    proc = subprocess.Popen([*RRMPC, "run", "fleet-thesis", "--steps", "40", "--clock", "realtime", "--out",
+                             str(out), "--no-figures", "--quiet", "--mesh", "3"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        wait_for_steps(out, 5, proc)
+        pid = json.loads((out / "manifest.json").read_text())["mesh"]["router_pids"]["router/1"]
+        os.kill(pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("rrmpc: error: run failed: ")
+    assert "router router/1" in last or "left the run" in last, last
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is False
+    assert metrics["mesh"]["latency_ms"]["clock"] == "realtime"
+    assert metrics["mesh"]["latency_ms"]["packets"] > 0
+
+
+@pytest.mark.process
+def test_a_realtime_mesh_run_leaves_no_router_behind(tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    res = rrmpc("run", "fleet-thesis", "--steps", "10", "--clock", "realtime", "--out", str(out), "--no-figures",
+                "--quiet", "--mesh", "2")
+    assert res.returncode == 0, res.stderr
+    pids = json.loads((out / "manifest.json").read_text())["mesh"]["router_pids"].values()
+    deadline = time.monotonic() + 5.0
+    while any(Path(f"/proc/{p}").exists() for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(Path(f"/proc/{p}").exists() for p in pids)
+    lat = json.loads((out / "metrics.json").read_text())["mesh"]["latency_ms"]
+    assert lat["clock"] == "realtime" and set(lat["hop"]) == {"1"}
+
+
+# --------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(("args", "message"), [
+    (("--mesh", "0"), "--mesh must be a number of routers from 1 to 8, got 0"),
+    (("--mesh", "nine"), "--mesh must be a number of routers, got 'nine'"),
+    (("--mesh", "-2"), "--mesh must be a number of routers, got '-2'"),
+    (("--mesh", "3", "--mesh-topology", "star"), "--mesh-topology must be one of full, line, got 'star'"),
+    (("--mesh-topology", "line"), "--mesh-topology goes with --mesh N"),
+    (("--mesh", "3", "--in-process"), "--mesh runs the roles as processes"),
+    (("--mesh", "3", "--launch", "external"), "--mesh starts the routers and roles here"),
+    (("--mesh", "7"), "--mesh 7 leaves a network without a role"),
+])
+def test_bad_mesh_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
+    out = tmp_path / "run"
+    res = rrmpc("run", "fleet-thesis", "--steps", "3", "--out", str(out), "--quiet", *args, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("rrmpc: error: "), res.stderr
+    assert message in res.stderr
+    assert not (out / "metrics.json").exists() and not (out / "manifest.json").exists()
+
+
+def test_a_mesh_for_a_scenario_with_one_controller_is_refused(tmp_path: Path) -> None:
+    res = rrmpc("run", "auv-nominal", "--steps", "3", "--out", str(tmp_path / "run"), "--mesh", "3", timeout=60)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "--mesh 3 leaves a network without a role: the scenario has 1 controller(s)" in res.stderr
