@@ -52,6 +52,17 @@ JAM_DEMO ?= runs/jam-demo
 jam-demo: $(STAMP)
 	bash experiments/real_link_jamming.sh $(JAM_DEMO)
 
+## bench-mesh: added latency of a router hop on the data packets of realtime runs over 3 routers (reported, never asserted)
+.PHONY: bench-mesh
+bench-mesh: $(STAMP)
+	$(BIN)/python experiments/mesh_latency.py --out runs/mesh-latency.json
+
+## mesh-netns: the 3-router run in three network namespaces linked by veth pairs, bit-identical to one router (root)
+.PHONY: mesh-netns
+MESH_NETNS ?= runs/mesh-netns
+mesh-netns: $(STAMP)
+	bash experiments/mesh_netns.sh $(MESH_NETNS)
+
 ## wheelhouse: the wheels of the dependencies for the image (CPython 3.11, manylinux x86_64) in docker/wheels/;
 ## `docker compose up` / `build` needs it, nothing is fetched during the build (docker/README.md)
 wheelhouse: $(STAMP)

@@ -1,7 +1,7 @@
 """The `rrmpc` command line (also `python -m rrmpc.orchestrator`), docs/contracts.md section 5.
 
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
-                     [--mesh N [--mesh-topology full|line]]
+                     [--mesh N [--mesh-topology full|line] [--mesh-hosts H0,H1,.. [--mesh-netns NS1,..]]]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc generate fleet --agents N [--topology ring|line|random ...] --out FILE.toml
@@ -89,6 +89,12 @@ def _parser() -> argparse.ArgumentParser:
                           "README section Across networks)")
     run.add_argument("--mesh-topology", metavar="full|line",
                      help="with --mesh: every router linked to every other (full, the default) or a line 0-1-2-...")
+    run.add_argument("--mesh-hosts", metavar="H0,H1,...",
+                     help="with --mesh: each router's IP address, network 0 (the orchestrator's) first "
+                          "(default: loopback)")
+    run.add_argument("--mesh-netns", metavar="NS1,NS2,...",
+                     help="with --mesh and --mesh-hosts: the Linux network namespaces of networks 1..N-1, whose "
+                          "routers and roles start under 'ip netns exec' (root; experiments/mesh_netns.sh)")
 
     cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
     common(cmp_)
@@ -285,12 +291,11 @@ def _execute_run(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: 
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
         from rrmpc.wire.errors import ZenohConfigError
 
-        routers, topology = _mesh_of(args, scn)
+        mesh = _mesh_of(args, scn)
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
                          insecure=args.insecure, tls=not args.no_tls, secrets_dir=secrets_dir,
-                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout,
-                         mesh_routers=routers, mesh_topology=topology).run()
+                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout, **mesh).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -358,15 +363,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mesh_of(args: argparse.Namespace, scn: Scenario) -> tuple[int, str]:
-    """``(routers, topology)`` of ``--mesh``/``--mesh-topology``, checked against the run (one-line errors)."""
+def _mesh_of(args: argparse.Namespace, scn: Scenario) -> dict[str, Any]:
+    """The `Orchestrator`'s mesh arguments from ``--mesh*``, checked against the run (one-line errors)."""
     from rrmpc.orchestrator.mesh import plan_mesh
 
     text, topology = getattr(args, "mesh", None), getattr(args, "mesh_topology", None)
+    hosts_text, netns_text = getattr(args, "mesh_hosts", None), getattr(args, "mesh_netns", None)
     if text is None:
-        if topology is not None:
-            raise CliError("--mesh-topology goes with --mesh N")
-        return 1, "full"
+        for flag, value in (("--mesh-topology", topology), ("--mesh-hosts", hosts_text), ("--mesh-netns", netns_text)):
+            if value is not None:
+                raise CliError(f"{flag} goes with --mesh N")
+        return {}
     if not re.fullmatch(r"[0-9]{1,3}", text.strip()):
         raise CliError(f"--mesh must be a number of routers, got {text!r:.40}")
     routers = int(text)
@@ -374,8 +381,26 @@ def _mesh_of(args: argparse.Namespace, scn: Scenario) -> tuple[int, str]:
         raise CliError("--mesh runs the roles as processes over Zenoh routers; not with --in-process")
     if getattr(args, "launch", "local") != "local":
         raise CliError("--mesh starts the routers and roles here: it needs --launch local")
-    plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full")
-    return routers, topology or "full"
+    hosts = [h.strip() for h in hosts_text.split(",")] if hosts_text is not None else []
+    netns = [n.strip() for n in netns_text.split(",")] if netns_text is not None else []
+    plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full", hosts=hosts, netns=netns)
+    from rrmpc.wire.session import free_tcp_endpoint
+
+    if hosts and getattr(args, "listen", None) is not None:
+        raise CliError("--mesh-hosts gives every router its address: not with --listen")
+    for n, host in enumerate(hosts):
+        if n == 0 or not netns:  # a router that runs in this network namespace
+            try:
+                free_tcp_endpoint(host)
+            except OSError as exc:
+                raise CliError(f"--mesh-hosts: cannot listen on {host} here: {exc.strerror or exc}") from None
+    if netns:
+        if os.geteuid() != 0:
+            raise CliError("--mesh-netns starts processes under 'ip netns exec': it needs root")
+        for name in netns:
+            if not Path("/run/netns", name).exists():
+                raise CliError(f"--mesh-netns: no network namespace {name} (ip netns list)")
+    return {"mesh_routers": routers, "mesh_topology": topology or "full", "mesh_hosts": hosts, "mesh_netns": netns}
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:

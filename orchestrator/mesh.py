@@ -31,6 +31,8 @@ the recording) it waits for (Python's GIL), so figures involving network 0 inclu
 
 from __future__ import annotations
 
+import ipaddress
+import re
 import statistics
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -82,11 +84,22 @@ class Mesh:
         One of `TOPOLOGIES`.
     networks : dict of str to int
         Role -> the network whose router its session connects to.
+    hosts : tuple of str
+        Per network, the address its router listens on (empty: every router on loopback).
+    netns : tuple of (str or None)
+        Per network, the Linux network namespace its router and roles run in (None: where
+        the orchestrator runs; always None for network 0). Empty: no namespaces.
     """
 
     routers: int
     topology: str
     networks: dict[str, int]
+    hosts: tuple[str, ...] = ()
+    netns: tuple[str | None, ...] = ()
+
+    def netns_of(self, network: int) -> str | None:
+        """The network namespace of ``network``'s router and roles (None: the orchestrator's)."""
+        return self.netns[network] if self.netns else None
 
     @property
     def links(self) -> tuple[tuple[int, int], ...]:
@@ -120,11 +133,23 @@ class Mesh:
 
     def to_json(self) -> dict[str, Any]:
         """The plan as JSON: routers, topology, links, each router's name and each role's network."""
-        return {"routers": self.routers, "topology": self.topology, "links": [list(link) for link in self.links],
-                "router_names": [router_name(n) for n in range(self.routers)], "networks": dict(self.networks)}
+        out: dict[str, Any] = {"routers": self.routers, "topology": self.topology,
+                               "links": [list(link) for link in self.links],
+                               "router_names": [router_name(n) for n in range(self.routers)],
+                               "networks": dict(self.networks)}
+        if self.hosts:
+            out["hosts"] = list(self.hosts)
+        if self.netns:
+            out["netns"] = list(self.netns)
+        return out
 
 
-def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full") -> Mesh:
+#: A network namespace's name, as ``ip netns`` keeps it under ``/run/netns``.
+NETNS_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full", *, hosts: Sequence[str] = (),
+              netns: Sequence[str] = ()) -> Mesh:
     """The mesh of ``routers`` networks for a run's ``roles`` (module docstring: who sits where).
 
     Parameters
@@ -135,6 +160,12 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full") -> Mes
         Number of routers, 1 to `MAX_ROUTERS`.
     topology : str
         One of `TOPOLOGIES`.
+    hosts : sequence of str
+        The address of each network's router, network 0 first (empty: loopback for all).
+    netns : sequence of str
+        The network namespaces of networks 1..N-1 (empty: none); network 0 is the
+        orchestrator's own. Needs ``hosts``: a router in another namespace is not on the
+        orchestrator's loopback.
 
     Returns
     -------
@@ -144,7 +175,8 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full") -> Mes
     Raises
     ------
     ConfigError
-        One line: a bad count or topology, or a network that would have no role.
+        One line: a bad count or topology, a network that would have no role, or hosts or
+        namespaces that do not fit the routers.
     """
     if isinstance(routers, bool) or not isinstance(routers, int) or not 1 <= routers <= MAX_ROUTERS:
         raise ConfigError(f"--mesh must be a number of routers from 1 to {MAX_ROUTERS}, got {routers!r}")
@@ -158,7 +190,29 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full") -> Mes
     networks = {r: HOME for r in roles if r in home}
     for j, role in enumerate(spread):
         networks[role] = (j + 1) % routers
-    return Mesh(routers, topology, {r: networks[r] for r in roles})
+    hosts, netns = tuple(hosts), tuple(netns)
+    if hosts:
+        if len(hosts) != routers:
+            raise ConfigError(f"--mesh-hosts names {len(hosts)} address(es) for {routers} routers (network 0 first)")
+        for host in hosts:
+            try:
+                ipaddress.ip_address(host)
+            except ValueError:
+                raise ConfigError(f"--mesh-hosts: not an IP address: {host!r:.60}") from None
+        if len(set(hosts)) != len(hosts):
+            raise ConfigError("--mesh-hosts names an address twice: each router needs its own")
+    if netns:
+        if len(netns) != routers - 1:
+            raise ConfigError(f"--mesh-netns names {len(netns)} namespace(s) for networks 1..{routers - 1} "
+                              f"(network 0 is the orchestrator's own)")
+        for name in netns:
+            if not NETNS_RE.fullmatch(name):
+                raise ConfigError(f"--mesh-netns: not a network namespace name: {name!r:.60}")
+        if len(set(netns)) != len(netns):
+            raise ConfigError("--mesh-netns names a namespace twice: each network needs its own")
+        if not hosts:
+            raise ConfigError("--mesh-netns needs --mesh-hosts: the routers' addresses in their namespaces")
+    return Mesh(routers, topology, {r: networks[r] for r in roles}, hosts, (None, *netns) if netns else ())
 
 
 def _stats(values: Sequence[float]) -> dict[str, Any]:

@@ -7,10 +7,10 @@ TLS with its certificate of the run's CA and the same access control as every ro
 prints one line ``ready <zid>`` on stdout once it listens, and routes until SIGTERM/SIGINT.
 
 While it runs, a `Tap` notes every data packet of the run that passes the router (key, digest,
-``time.monotonic()``) and which sessions are linked to it (their zid, Zenoh mode and certificate
-CN); on exit the record goes to ``--record`` as JSON, read back by the orchestrator for
-``metrics.json`` (`rrmpc.orchestrator.mesh.latency_figures`). Bad configuration exits 2 with
-one line.
+``time.monotonic()``) and which sessions are linked to it (their zid, Zenoh mode, certificate
+CN, and the link's local and remote endpoints); on exit the record goes to ``--record`` as
+JSON, read back by the orchestrator for ``metrics.json``
+(`rrmpc.orchestrator.mesh.latency_figures`). Bad configuration exits 2 with one line.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ class Tap:
         for link in self.session.info.links():
             zid = str(link.zid)
             self.links.setdefault(zid, {"zid": zid, "mode": modes.get(zid), "cn": link.auth_identifier,
-                                        "dst": str(link.dst)})
+                                        "src": str(link.src), "dst": str(link.dst)})
 
     def record(self) -> dict[str, Any]:
         """The record: the router's zid, the links it had, the packets it saw."""

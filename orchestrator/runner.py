@@ -178,6 +178,12 @@ class Orchestrator:
         launches only.
     mesh_topology : str
         How the routers are linked: ``full`` or ``line`` (`rrmpc.orchestrator.mesh`).
+    mesh_hosts : sequence of str
+        The address of each network's router, network 0 first (default: loopback).
+    mesh_netns : sequence of str
+        The Linux network namespaces of networks 1..N-1, whose routers and roles start
+        under ``ip netns exec`` (root; the orchestrator runs in network 0's). Needs
+        ``mesh_hosts``.
     """
 
     def __init__(
@@ -197,6 +203,8 @@ class Orchestrator:
         tls_hosts: Sequence[str] = (),
         mesh_routers: int = 1,
         mesh_topology: str = "full",
+        mesh_hosts: Sequence[str] = (),
+        mesh_netns: Sequence[str] = (),
     ) -> None:
         self.scn = scn
         self.system = system_of(scn)
@@ -220,13 +228,15 @@ class Orchestrator:
         self.run_nonce = os.environ.get(RUN_NONCE_ENV) or secrets.token_hex(16)
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
-        self.mesh = plan_mesh(self.roles, mesh_routers, mesh_topology)
+        self.mesh = plan_mesh(self.roles, mesh_routers, mesh_topology, hosts=mesh_hosts, netns=mesh_netns)
         if self.mesh.routers > 1 and launch != "local":
             raise ConfigError("--mesh starts the routers and roles here: it needs --launch local")
+        if self.mesh.hosts:
+            if listen is not None:
+                raise ConfigError("--mesh-hosts gives every router its address: not with --listen")
+            self.endpoint = self._mesh_endpoint(0)
         # Network n's router endpoint; 0 is the embedded router's.
-        self.endpoints = [self.endpoint, *(
-            tls_endpoint(ep) if self.secure else ep
-            for ep in (free_tcp_endpoint(endpoint_host(self.endpoint)) for _ in range(1, self.mesh.routers)))]
+        self.endpoints = [self.endpoint, *(self._mesh_endpoint(n) for n in range(1, self.mesh.routers))]
         self.routers: dict[int, subprocess.Popen[str]] = {}
         self.tap: Tap | None = None  # the embedded router's tap (a run across networks)
         self.mesh_records: dict[int, dict[str, Any]] = {}
@@ -324,6 +334,26 @@ class Orchestrator:
                 connect=[self.endpoints[m] for m in self.mesh.connects_to(n)]))
         return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
 
+    def _mesh_endpoint(self, network: int) -> str:
+        """A fresh endpoint for ``network``'s router: its host (`Mesh.hosts`, else the embedded
+        router's), on a port free here (in another namespace: free on this one's loopback,
+        each namespace having ports of its own)."""
+        host = self.mesh.hosts[network] if self.mesh.hosts else endpoint_host(self.endpoint)
+        if self.mesh.netns_of(network) is not None:
+            port = free_tcp_endpoint().rsplit(":", 1)[1]
+            ep = f"tcp/{'[' + host + ']' if ':' in host else host}:{port}"
+        else:
+            try:
+                ep = free_tcp_endpoint(host)
+            except OSError as exc:
+                raise ConfigError(f"--mesh-hosts: cannot listen on {host} here: {exc.strerror or exc}") from None
+        return tls_endpoint(ep) if self.secure else ep
+
+    def _in_netns(self, network: int) -> list[str]:
+        """The command prefix that starts a process in ``network``'s namespace (none: here)."""
+        ns = self.mesh.netns_of(network)
+        return [] if ns is None else ["ip", "netns", "exec", ns]
+
     def _endpoint_of(self, role: str) -> str:
         """The endpoint of ``role``'s own network's router (the only one it is given)."""
         return self.endpoints[self.mesh.networks[role]]
@@ -345,7 +375,7 @@ class Orchestrator:
             stem = name.replace("/", "_")
             log = (self.out / "logs" / f"{stem}.log").open("wb")
             proc = subprocess.Popen(
-                [sys.executable, "-m", ROUTER_MODULE, "--config", str(self._router_file(name)),
+                [*self._in_netns(n), sys.executable, "-m", ROUTER_MODULE, "--config", str(self._router_file(name)),
                  "--run-id", self.keys.run_id, "--record", str(self.out / "mesh" / f"{stem}.json")],
                 stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, text=True, start_new_session=True)
             log.close()
@@ -385,11 +415,12 @@ class Orchestrator:
             if self.secrets is not None:
                 args += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
-            if self.zygote is not None:
+            netns = self._in_netns(self.mesh.networks[role])
+            if self.zygote is not None and not netns:  # a fork stays in the zygote's namespace
                 self.children[role] = self.zygote.fork(args, log_path)
                 continue
             log = log_path.open("wb")
-            self.children[role] = subprocess.Popen([sys.executable, "-m", ROLE_MODULE, *args], stdout=log,
+            self.children[role] = subprocess.Popen([*netns, sys.executable, "-m", ROLE_MODULE, *args], stdout=log,
                                                    stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
                                                    start_new_session=True)
             log.close()

@@ -10,7 +10,10 @@
   link authenticated with), and the routers to each other as the plan says;
 * a realtime run over the mesh reports the data packets' latencies, and a router that dies ends
   the run in one line with exit code 1;
-* bad ``--mesh`` input is one line and exit code 2, with no run recorded.
+* bad ``--mesh*`` input is one line and exit code 2, with no run recorded.
+
+The same run in three Linux network namespaces linked by veth pairs (root) is
+``experiments/mesh_netns.sh``, not a test: it changes the machine's network configuration.
 """
 
 from __future__ import annotations
@@ -117,7 +120,9 @@ def single_router(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.process
 @pytest.mark.parametrize("flags", [("--mesh", "3"), ("--mesh", "3", "--mesh-topology", "line"),
-                                   ("--mesh", "3", "--insecure")], ids=["full", "line", "full-insecure"])
+                                   ("--mesh", "3", "--insecure"),
+                                   ("--mesh", "3", "--mesh-hosts", "127.0.0.1,127.0.0.2,127.0.0.3")],
+                         ids=["full", "line", "full-insecure", "full-own-addresses"])
 def test_lockstep_over_the_mesh_is_bit_identical_and_each_role_uses_its_own_router(
         single_router: Path, tmp_path: Path, flags: tuple[str, ...]) -> None:
     out = tmp_path / "mesh"
@@ -133,6 +138,11 @@ def test_lockstep_over_the_mesh_is_bit_identical_and_each_role_uses_its_own_rout
     assert mesh["networks"] == manifest["mesh"]["networks"] == plan.networks
     assert mesh["links"] == [list(link) for link in plan.links]
     assert len(set(manifest["mesh"]["endpoints"])) == 3
+    if "--mesh-hosts" in flags:
+        assert [ep.split("/")[1].rsplit(":", 1)[0] for ep in manifest["mesh"]["endpoints"]] == [
+            "127.0.0.1", "127.0.0.2", "127.0.0.3"]
+        assert [link["src"].split("/")[1].rsplit(":", 1)[0] for link in mesh["sessions"]["2"]["links"]
+                if link["mode"] == "client"] == ["127.0.0.3"]  # veh 2 reached its router on network 2's address
     secure = "--insecure" not in flags
     assert all(ep.startswith("tls/" if secure else "tcp/") for ep in manifest["mesh"]["endpoints"])
     assert mesh["routers_recorded"] == [0, 1, 2]
@@ -208,6 +218,20 @@ def test_a_realtime_mesh_run_leaves_no_router_behind(tmp_path: Path) -> None:
     (("--mesh", "3", "--in-process"), "--mesh runs the roles as processes"),
     (("--mesh", "3", "--launch", "external"), "--mesh starts the routers and roles here"),
     (("--mesh", "7"), "--mesh 7 leaves a network without a role"),
+    (("--mesh-hosts", "127.0.0.1"), "--mesh-hosts goes with --mesh N"),
+    (("--mesh", "3", "--mesh-hosts", "127.0.0.1,127.0.0.2"), "--mesh-hosts names 2 address(es) for 3 routers"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,router"), "--mesh-hosts: not an IP address: 'router'"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,127.0.0.1"), "--mesh-hosts names an address twice"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,192.0.2.250"), "--mesh-hosts: cannot listen on 192.0.2.250 here"),
+    (("--mesh", "3", "--mesh-netns", "a,b"), "--mesh-netns needs --mesh-hosts"),
+    (("--mesh", "3", "--mesh-hosts", "127.0.0.1,127.0.0.2,127.0.0.3", "--mesh-netns", "a"),
+     "--mesh-netns names 1 namespace(s) for networks 1..2"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,127.0.0.2", "--mesh-netns", "../x"),
+     "--mesh-netns: not a network namespace name"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,127.0.0.2", "--mesh-netns", "rrmpc-test-no-such-ns"),
+     "no network namespace rrmpc-test-no-such-ns" if os.geteuid() == 0 else "it needs root"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,127.0.0.2", "--listen", "tcp/127.0.0.1:7999"),
+     "--mesh-hosts gives every router its address: not with --listen"),
 ])
 def test_bad_mesh_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
     out = tmp_path / "run"
