@@ -24,7 +24,8 @@ network 0's; every further network gets a router process of its own
 (`rrmpc.orchestrator.router`, started before the roles, in order, and supervised like them: one
 that exits ends the run), listening on its own endpoint and linked to the other routers only. Each
 role is given only its own network's router endpoint. In a secure run every router speaks TLS with
-a certificate of the run's CA and enforces the same access control (`rrmpc.wire.security`).
+a certificate of the run's CA and enforces the run's access control, confined to the roles behind
+it (`rrmpc.wire.security.confine_acl`).
 
 Packet authentication (`rrmpc.wire.auth`): `Orchestrator._secrets` generates fresh keys and
 a nonce per run and writes each role's key ring, mode 0600, into ``<run dir>/secrets/``;
@@ -70,6 +71,7 @@ from rrmpc.wire.security import (
     SECRETS_DIRNAME,
     RunSecrets,
     access_control,
+    confine_acl,
     create_run_secrets,
     endpoint_host,
     router_config,
@@ -327,10 +329,12 @@ class Orchestrator:
                                           routers={name: self.endpoints[n] for n, name in names.items()})
         acl = access_control(self.keys, self.roles, self.layout.senders, self.layout.receivers,
                              routers=list(names.values()))
-        write_private_json(self.secrets.router.config, router_config(self.secrets, self.endpoint, acl))
+        # Each router grants only the roles behind it (one router: every role, the same ACL).
+        acls = {n: confine_acl(acl, self.mesh.roles_of(n)) for n in range(self.mesh.routers)}
+        write_private_json(self.secrets.router.config, router_config(self.secrets, self.endpoint, acls[HOME]))
         for n, name in names.items():
             write_private_json(self._router_file(name), router_config(
-                self.secrets, self.endpoints[n], acl, name=name,
+                self.secrets, self.endpoints[n], acls[n], name=name,
                 connect=[self.endpoints[m] for m in self.mesh.connects_to(n)]))
         return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
 

@@ -3,7 +3,8 @@
 * the plan (`rrmpc.orchestrator.mesh.plan_mesh`): who sits on which network, the router links,
   the hops between networks, and one-line refusals;
 * the access control every router applies: the routers' faces may route the run's keys, roles
-  keep their own rules, a router name may not be a role;
+  keep their own rules on their own router and get nothing on another, a router name may not
+  be a role; a certificate of another CA is refused by every router;
 * end to end: a lockstep fleet-thesis run over a 3-router mesh (full and line, secure; full,
   insecure) is bit-identical to the single-router run; every role's session is linked to its own
   network's router only (the routers' own records of their links, with the certificate CN each
@@ -23,15 +24,18 @@ import os
 import signal
 import subprocess
 import time
+from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import pytest
-from runs import RRMPC, assert_identical, load_npz, rrmpc, wait_for_steps
+import zenoh
+from runs import RRMPC, assert_identical, load_npz, open_zenoh, rrmpc, wait_for_steps
 
 from rrmpc.orchestrator.mesh import MAX_ROUTERS, latency_figures, plan_mesh, router_name
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import Keys
-from rrmpc.wire.security import ACL_MESSAGES, access_control
+from rrmpc.wire.security import ACL_MESSAGES, access_control, confine_acl, create_run_secrets, role_file_stem
 
 FLEET_ROLES = ("plant", "controller/veh/1", "controller/veh/2", "controller/veh/3", "controller/veh/4", "attacker")
 STEPS = "30"
@@ -107,6 +111,20 @@ def test_every_router_may_route_the_run_and_roles_keep_their_rules() -> None:
         {"id": "policy:routers", "rules": ["routers:route"], "subjects": ["routers"]}]
     with pytest.raises(ConfigError, match="router name 'plant' is also a role"):
         access_control(keys, roles, senders, receivers, routers=["plant"])
+
+
+def test_each_router_grants_only_the_roles_behind_it() -> None:
+    keys = Keys("r")
+    roles = ["plant", "controller/auv", "attacker"]
+    senders = {"auv/sc": "plant", "auv/ca": "controller/auv"}
+    receivers = {"auv/sc": ("controller/auv",), "auv/ca": ("plant",)}
+    acl = access_control(keys, roles, senders, receivers, routers=["router/1"])
+    assert confine_acl(acl, roles) == acl  # one router: the run's ACL as it was
+    one = confine_acl(acl, ["controller/auv"])
+    assert [p["id"] for p in one["policies"]] == ["policy:controller/auv", "policy:orchestrator", "policy:routers"]
+    assert {s["id"] for s in one["subjects"]} == {"role:controller/auv", "role:orchestrator", "routers"}
+    assert all(r["id"].split(":")[0] in ("controller/auv", "orchestrator", "routers") for r in one["rules"])
+    assert one["default_permission"] == "deny"
 
 
 # --------------------------------------------------------------------------- end to end
@@ -191,6 +209,55 @@ def test_realtime_over_the_mesh_reports_latency_and_a_dead_router_ends_the_run(t
     assert metrics["complete"] is False
     assert metrics["mesh"]["latency_ms"]["clock"] == "realtime"
     assert metrics["mesh"]["latency_ms"]["packets"] > 0
+
+
+@pytest.mark.process
+def test_a_router_admits_only_the_run_and_grants_only_the_roles_behind_it(tmp_path: Path) -> None:
+    """Genuine certificates of the run, on their own router and on another network's; a foreign CA's."""
+    out, secrets = tmp_path / "rt", tmp_path / "secrets"
+    proc = subprocess.Popen([*RRMPC, "run", "fleet-thesis", "--steps", "40", "--clock", "realtime", "--out", str(out),
+                             "--no-figures", "--quiet", "--mesh", "3", "--secrets-dir", str(secrets)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    heard: Counter[str] = Counter()
+    sessions: list[zenoh.Session] = []
+    refused: dict[str, str] = {}
+
+    def conf(role: str, endpoint: str, directory: Path = secrets) -> dict[str, Any]:
+        c = json.loads((directory / f"{role_file_stem(role)}.json5").read_text())
+        c["connect"]["endpoints"] = [endpoint]
+        return c
+
+    try:
+        wait_for_steps(out, 2, proc)
+        manifest = json.loads((out / "manifest.json").read_text())
+        keys, endpoints = Keys(manifest["run_id"]), manifest["mesh"]["endpoints"]
+        ears = {"veh/2 on router 2 (its own)": ("controller/veh/2", 2),
+                "veh/1 on router 1 (its own)": ("controller/veh/1", 1),
+                "veh/1 on router 2": ("controller/veh/1", 2), "plant on router 2": ("plant", 2),
+                "veh/2 on router 0": ("controller/veh/2", 0)}
+        for name, (role, n) in ears.items():
+            session = open_zenoh(conf(role, endpoints[n]))  # the run's CA: the session opens
+            sessions.append(session)
+            session.declare_subscriber(keys.clock(), lambda _s, name=name: heard.update([name]))
+        create_run_secrets(tmp_path / "foreign", ["plant"], endpoints[2])
+        try:
+            sessions.append(open_zenoh(conf("plant", endpoints[2], tmp_path / "foreign")))
+        except zenoh.ZError as exc:
+            refused["foreign CA"] = str(exc)
+        time.sleep(2.0)  # about 7 steps of clock ticks
+    finally:
+        for session in sessions:
+            session.close()
+        try:
+            _, err = proc.communicate(timeout=90)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert proc.returncode == 0, err
+    assert heard["veh/2 on router 2 (its own)"] > 0 and heard["veh/1 on router 1 (its own)"] > 0
+    assert heard["veh/1 on router 2"] == heard["plant on router 2"] == heard["veh/2 on router 0"] == 0, heard
+    assert "foreign CA" in refused
 
 
 @pytest.mark.process

@@ -29,10 +29,11 @@ The orchestrator normally *is* the router (its own session is not a remote face,
 ACL does not filter it); its rules matter only when it joins a separate router.
 
 A run across networks has more routers (``router/<n>``, certificates of the same CA, valid
-for their own listen address) linked only to each other; every router applies this same
-ACL. A role has one face, on its own network's router, where its rules above are enforced
-at ingress (what it may put or declare) and egress (what it is delivered), exactly as on a
-single router. A face between two routers carries every role's traffic, so a router's CN
+for their own listen address) linked only to each other; every router applies this ACL,
+confined to the roles behind it (`confine_acl`: another network's role certificate opens a
+session there but may do nothing). A role has one face, on its own network's router, where
+its rules above are enforced at ingress (what it may put or declare) and egress (what it is
+delivered), exactly as on a single router. A face between two routers carries every role's traffic, so a router's CN
 (``orchestrator`` for the embedded router, ``router/<n>`` for the others) may use every
 message type on the run's key space, and nothing outside it. No role holds a router's
 certificate: a role's session is confined by its own CN whichever Zenoh mode it opens.
@@ -74,6 +75,7 @@ __all__ = [
     "load_run_secrets",
     "ACL_MESSAGES",
     "access_control",
+    "confine_acl",
     "router_config",
     "client_config",
     "tls_endpoint",
@@ -549,6 +551,34 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
         policies.append({"id": "policy:routers", "rules": ["routers:route"], "subjects": ["routers"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+def confine_acl(acl: Mapping[str, Any], roles: Sequence[str]) -> dict[str, Any]:
+    """``acl`` for one router of a run across networks: only ``roles`` (those behind it) keep their grants.
+
+    The policies of every other role are removed, so their certificates may open a session on
+    this router (they are of the run's CA) but neither put, declare nor be delivered anything
+    there (default deny): a role acts only through its own network's router. The
+    orchestrator's and the routers' policies stay.
+
+    Parameters
+    ----------
+    acl : mapping
+        The run's ``access_control`` tree (`access_control`).
+    roles : sequence of str
+        The roles whose sessions connect to this router.
+
+    Returns
+    -------
+    dict
+        The router's ``access_control`` tree.
+    """
+    keep = {f"policy:{r}" for r in (*roles, ROLE_ORCHESTRATOR)} | {"policy:routers"}
+    policies = [p for p in acl["policies"] if p["id"] in keep]
+    used_rules = {r for p in policies for r in p["rules"]}
+    used_subjects = {sub for p in policies for sub in p["subjects"]}
+    return {**acl, "policies": policies, "rules": [r for r in acl["rules"] if r["id"] in used_rules],
+            "subjects": [sub for sub in acl["subjects"] if sub["id"] in used_subjects]}
 
 
 def _grants(keys: Keys, role: str, senders: Mapping[str, str], receivers: Mapping[str, Sequence[str]],
