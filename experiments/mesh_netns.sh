@@ -113,8 +113,9 @@ setup() {
     ip -n "${NS[$na]}" link set "$ia" up
     ip -n "${NS[$nb]}" link set "$ib" up
     if [ -n "$LINK_DELAY" ]; then
-      ip netns exec "${NS[$na]}" tc qdisc add dev "$ia" root netem delay "$LINK_DELAY"
-      ip netns exec "${NS[$nb]}" tc qdisc add dev "$ib" root netem delay "$LINK_DELAY"
+      ip netns exec "${NS[$na]}" tc qdisc add dev "$ia" root netem delay "$LINK_DELAY" 2>/dev/null \
+        && ip netns exec "${NS[$nb]}" tc qdisc add dev "$ib" root netem delay "$LINK_DELAY" 2>/dev/null \
+        || die "LINK_DELAY=$LINK_DELAY: no netem qdisc on this machine (kernel module sch_netem) or a bad delay"
     fi
   done
   ip -n rrmesh1 route add 192.0.2.206/32 via 192.0.2.210

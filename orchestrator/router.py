@@ -4,7 +4,10 @@ The orchestrator starts one such process per network beyond its own (`rrmpc.orch
 and supervises it like a role process. It opens a Zenoh session in router mode from its config
 (written by the orchestrator: its listen endpoint, the routers it connects to, and in a secure run
 TLS with its certificate of the run's CA and the same access control as every router of the run),
-prints one line ``ready <zid>`` on stdout once it listens, and routes until SIGTERM/SIGINT.
+prints one line ``ready <zid>`` on stdout once it listens, and routes until SIGTERM/SIGINT, or
+until the process that started it (the orchestrator) is gone, so that no router outlives its
+run (a SIGKILLed orchestrator included; its roles end by themselves when its liveliness
+token goes).
 
 While it runs, a `Tap` notes every data packet of the run that passes the router (key, digest,
 ``time.monotonic()``) and which sessions are linked to it (their zid, Zenoh mode, certificate
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -108,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    parent = os.getppid()
     try:
         keys = Keys(args.run_id)
         conf = zenoh_config(mode="router", config_file=args.config)
@@ -115,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             tap = Tap(session, keys)
             try:
                 print(f"ready {session.zid()}", flush=True)
-                while True:
+                while os.getppid() == parent:  # reparented: the orchestrator is gone
                     tap.poll_links()
                     time.sleep(LINK_POLL_S)
             except Stop:

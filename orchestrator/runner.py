@@ -587,21 +587,23 @@ class Orchestrator:
             conductor.stop(str(failure) if failure else "done")
         except Exception:  # the session may already be unusable; the signals below still work
             pass
-        deadline = time.monotonic() + 5.0
-        for proc in self.children.values():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                _signal_group(proc, signal.SIGTERM)
-        for proc in self.children.values():
-            try:
-                proc.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                _signal_group(proc, signal.SIGKILL)
-                proc.wait()
-        if self.zygote is not None:
-            self.zygote.close()
-        self._stop_routers()
+        try:
+            deadline = time.monotonic() + 5.0
+            for proc in self.children.values():
+                try:
+                    proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    _signal_group(proc, signal.SIGTERM)
+            for proc in self.children.values():
+                try:
+                    proc.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    _signal_group(proc, signal.SIGKILL)
+                    proc.wait()
+            if self.zygote is not None:
+                self.zygote.close()
+        finally:
+            self._stop_routers()
 
     def _stop_routers(self) -> None:
         """End the further routers (after the roles: a role's session needs its router to the end); read their records."""

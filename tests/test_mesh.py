@@ -30,7 +30,7 @@ from typing import Any
 
 import pytest
 import zenoh
-from runs import RRMPC, assert_identical, load_npz, open_zenoh, rrmpc, wait_for_steps
+from runs import RRMPC, alive, assert_identical, load_npz, open_zenoh, rrmpc, wait_for_steps
 
 from rrmpc.orchestrator.mesh import MAX_ROUTERS, latency_figures, plan_mesh, router_name
 from rrmpc.wire.errors import ConfigError
@@ -260,17 +260,43 @@ def test_a_router_admits_only_the_run_and_grants_only_the_roles_behind_it(tmp_pa
     assert "foreign CA" in refused
 
 
+def _gone(pids: list[int], timeout_s: float) -> bool:
+    """Whether every process of ``pids`` ended within ``timeout_s`` s (a zombie counts as ended)."""
+    deadline = time.monotonic() + timeout_s
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not any(alive(p) for p in pids)
+
+
+@pytest.mark.process
+def test_no_router_outlives_a_sigkilled_orchestrator(tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    proc = subprocess.Popen([*RRMPC, "run", "fleet-thesis", "--steps", "40", "--clock", "realtime", "--out",
+                             str(out), "--no-figures", "--quiet", "--mesh", "3"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True, stdin=subprocess.DEVNULL)
+    try:
+        wait_for_steps(out, 3, proc)
+        manifest = json.loads((out / "manifest.json").read_text())
+        routers = list(manifest["mesh"]["router_pids"].values())
+        roles = [e["pid"] for r, e in manifest["roles"].items() if r != "orchestrator"]
+        proc.kill()
+        proc.wait()
+        assert _gone(routers, 5.0), "a router outlived its orchestrator"
+        assert _gone(roles, 10.0), "a role outlived its orchestrator"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 @pytest.mark.process
 def test_a_realtime_mesh_run_leaves_no_router_behind(tmp_path: Path) -> None:
     out = tmp_path / "rt"
     res = rrmpc("run", "fleet-thesis", "--steps", "10", "--clock", "realtime", "--out", str(out), "--no-figures",
                 "--quiet", "--mesh", "2")
     assert res.returncode == 0, res.stderr
-    pids = json.loads((out / "manifest.json").read_text())["mesh"]["router_pids"].values()
-    deadline = time.monotonic() + 5.0
-    while any(Path(f"/proc/{p}").exists() for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not any(Path(f"/proc/{p}").exists() for p in pids)
+    pids = list(json.loads((out / "manifest.json").read_text())["mesh"]["router_pids"].values())
+    assert _gone(pids, 5.0)
     lat = json.loads((out / "metrics.json").read_text())["mesh"]["latency_ms"]
     assert lat["clock"] == "realtime" and set(lat["hop"]) == {"1"}
 
