@@ -90,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--mesh-topology", metavar="full|line",
                      help="with --mesh: every router linked to every other (full, the default) or a line 0-1-2-...")
     run.add_argument("--mesh-hosts", metavar="H0,H1,...",
-                     help="with --mesh: each router's IP address, network 0 (the orchestrator's) first "
+                     help="with --mesh: each router's IPv4 address, network 0 (the orchestrator's) first "
                           "(default: loopback)")
     run.add_argument("--mesh-netns", metavar="NS1,NS2,...",
                      help="with --mesh and --mesh-hosts: the Linux network namespaces of networks 1..N-1, whose "

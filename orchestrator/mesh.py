@@ -85,7 +85,7 @@ class Mesh:
     networks : dict of str to int
         Role -> the network whose router its session connects to.
     hosts : tuple of str
-        Per network, the address its router listens on (empty: every router on loopback).
+        Per network, the IPv4 address its router listens on (empty: every router on loopback).
     netns : tuple of (str or None)
         Per network, the Linux network namespace its router and roles run in (None: where
         the orchestrator runs; always None for network 0). Empty: no namespaces.
@@ -161,7 +161,7 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full", *, hos
     topology : str
         One of `TOPOLOGIES`.
     hosts : sequence of str
-        The address of each network's router, network 0 first (empty: loopback for all).
+        The IPv4 address of each network's router, network 0 first (empty: loopback for all).
     netns : sequence of str
         The network namespaces of networks 1..N-1 (empty: none); network 0 is the
         orchestrator's own. Needs ``hosts``: a router in another namespace is not on the
@@ -196,9 +196,9 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full", *, hos
             raise ConfigError(f"--mesh-hosts names {len(hosts)} address(es) for {routers} routers (network 0 first)")
         for host in hosts:
             try:
-                ipaddress.ip_address(host)
+                ipaddress.IPv4Address(host)
             except ValueError:
-                raise ConfigError(f"--mesh-hosts: not an IP address: {host!r:.60}") from None
+                raise ConfigError(f"--mesh-hosts: not an IPv4 address: {host!r:.60}") from None
         if len(set(hosts)) != len(hosts):
             raise ConfigError("--mesh-hosts names an address twice: each router needs its own")
     if netns:

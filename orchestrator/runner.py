@@ -345,7 +345,7 @@ class Orchestrator:
         host = self.mesh.hosts[network] if self.mesh.hosts else endpoint_host(self.endpoint)
         if self.mesh.netns_of(network) is not None:
             port = free_tcp_endpoint().rsplit(":", 1)[1]
-            ep = f"tcp/{'[' + host + ']' if ':' in host else host}:{port}"
+            ep = f"tcp/{host}:{port}"
         else:
             try:
                 ep = free_tcp_endpoint(host)

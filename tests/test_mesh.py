@@ -57,7 +57,7 @@ def test_full_and_line_links_and_hops() -> None:
     assert line.links == ((1, 0), (2, 1))
     assert [full.hops(0, n) for n in range(3)] == [0, 1, 1]
     assert [line.hops(0, n) for n in range(3)] == [0, 1, 2]
-    assert line.connects_to(2) == (1,) and full.connects_to(2) == (2 - 2, 1) and full.connects_to(0) == ()
+    assert line.connects_to(2) == (1,) and full.connects_to(2) == (0, 1) and full.connects_to(0) == ()
     assert [router_name(n) for n in range(3)] == ["orchestrator", "router/1", "router/2"]
     assert full.to_json()["links"] == [[1, 0], [2, 0], [2, 1]]
 
@@ -313,7 +313,7 @@ def test_a_realtime_mesh_run_leaves_no_router_behind(tmp_path: Path) -> None:
     (("--mesh", "7"), "--mesh 7 leaves a network without a role"),
     (("--mesh-hosts", "127.0.0.1"), "--mesh-hosts goes with --mesh N"),
     (("--mesh", "3", "--mesh-hosts", "127.0.0.1,127.0.0.2"), "--mesh-hosts names 2 address(es) for 3 routers"),
-    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,router"), "--mesh-hosts: not an IP address: 'router'"),
+    (("--mesh", "2", "--mesh-hosts", "127.0.0.1,router"), "--mesh-hosts: not an IPv4 address: 'router'"),
     (("--mesh", "2", "--mesh-hosts", "127.0.0.1,127.0.0.1"), "--mesh-hosts names an address twice"),
     (("--mesh", "2", "--mesh-hosts", "127.0.0.1,192.0.2.250"), "--mesh-hosts: cannot listen on 192.0.2.250 here"),
     (("--mesh", "3", "--mesh-netns", "a,b"), "--mesh-netns needs --mesh-hosts"),
