@@ -1,6 +1,7 @@
 """The `rrmpc` command line (also `python -m rrmpc.orchestrator`), docs/contracts.md section 5.
 
   rrmpc run SCENARIO [--method M] [--out DIR] [--seed N] [--steps N] [--clock lockstep|realtime] [--insecure]
+                     [--mesh N [--mesh-topology full|line] [--mesh-hosts H0,H1,.. [--mesh-netns NS1,..]]]
   rrmpc compare SCENARIO --methods a,b,... --out DIR
   rrmpc scenarios
   rrmpc generate fleet --agents N [--topology ring|line|random ...] --out FILE.toml
@@ -98,6 +99,18 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--tls-host", action="append", default=[], metavar="NAME",
                      help="an extra name or address the router's TLS certificate is valid for, e.g. the compose "
                           "service name the roles connect to (repeatable; localhost and the --listen host always are)")
+    run.add_argument("--mesh", metavar="N",
+                     help="across networks: N routers (the orchestrator's and N-1 router processes) linked to each "
+                          "other only, the roles spread over them, each given only its own router (1-8; "
+                          "README section Across networks)")
+    run.add_argument("--mesh-topology", metavar="full|line",
+                     help="with --mesh: every router linked to every other (full, the default) or a line 0-1-2-...")
+    run.add_argument("--mesh-hosts", metavar="H0,H1,...",
+                     help="with --mesh: each router's IPv4 address, network 0 (the orchestrator's) first "
+                          "(default: loopback)")
+    run.add_argument("--mesh-netns", metavar="NS1,NS2,...",
+                     help="with --mesh and --mesh-hosts: the Linux network namespaces of networks 1..N-1, whose "
+                          "routers and roles start under 'ip netns exec' (root; experiments/mesh_netns.sh)")
 
     cmp_ = sub.add_parser("compare", help="run several methods on one scenario and overlay them")
     common(cmp_)
@@ -311,10 +324,11 @@ def _execute_run(scn: Scenario, out: Path, args: argparse.Namespace, *, run_id: 
         rid = run_id or f"{scn.name[:40]}-{secrets.token_hex(4)}".replace(".", "-")
         from rrmpc.wire.errors import ZenohConfigError
 
+        mesh = _mesh_of(args, scn)
         try:
             Orchestrator(scn, out, rid, listen=listen, launch=launch, progress=not args.quiet,
                          insecure=args.insecure, tls=not args.no_tls, secrets_dir=secrets_dir,
-                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout).run()
+                         tls_hosts=tls_hosts, phase_timeout_s=args.phase_timeout, **mesh).run()
         except ZenohConfigError as exc:  # e.g. the --listen port is taken: bad input, not a failed run
             raise CliError(str(exc)) from None
         except RunError as exc:
@@ -374,11 +388,52 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for host in args.tls_host:
         if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?|\[?[0-9A-Fa-f:.]+\]?", host):
             raise CliError(f"--tls-host: not a host name or address: {host!r}")
+    _mesh_of(args, scn)
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen,
              secrets_dir=args.secrets_dir, tls_hosts=args.tls_host)
     return 0
+
+
+def _mesh_of(args: argparse.Namespace, scn: Scenario) -> dict[str, Any]:
+    """The `Orchestrator`'s mesh arguments from ``--mesh*``, checked against the run (one-line errors)."""
+    from rrmpc.orchestrator.mesh import plan_mesh
+
+    text, topology = getattr(args, "mesh", None), getattr(args, "mesh_topology", None)
+    hosts_text, netns_text = getattr(args, "mesh_hosts", None), getattr(args, "mesh_netns", None)
+    if text is None:
+        for flag, value in (("--mesh-topology", topology), ("--mesh-hosts", hosts_text), ("--mesh-netns", netns_text)):
+            if value is not None:
+                raise CliError(f"{flag} goes with --mesh N")
+        return {}
+    if not re.fullmatch(r"[0-9]{1,3}", text.strip()):
+        raise CliError(f"--mesh must be a number of routers, got {text!r:.40}")
+    routers = int(text)
+    if args.in_process:
+        raise CliError("--mesh runs the roles as processes over Zenoh routers; not with --in-process")
+    if getattr(args, "launch", "local") != "local":
+        raise CliError("--mesh starts the routers and roles here: it needs --launch local")
+    hosts = [h.strip() for h in hosts_text.split(",")] if hosts_text is not None else []
+    netns = [n.strip() for n in netns_text.split(",")] if netns_text is not None else []
+    plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full", hosts=hosts, netns=netns)
+    from rrmpc.wire.session import free_tcp_endpoint
+
+    if hosts and getattr(args, "listen", None) is not None:
+        raise CliError("--mesh-hosts gives every router its address: not with --listen")
+    for n, host in enumerate(hosts):
+        if n == 0 or not netns:  # a router that runs in this network namespace
+            try:
+                free_tcp_endpoint(host)
+            except OSError as exc:
+                raise CliError(f"--mesh-hosts: cannot listen on {host} here: {exc.strerror or exc}") from None
+    if netns:
+        if os.geteuid() != 0:
+            raise CliError("--mesh-netns starts processes under 'ip netns exec': it needs root")
+        for name in netns:
+            if not Path("/run/netns", name).exists():
+                raise CliError(f"--mesh-netns: no network namespace {name} (ip netns list)")
+    return {"mesh_routers": routers, "mesh_topology": topology or "full", "mesh_hosts": hosts, "mesh_netns": netns}
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
