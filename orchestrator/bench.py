@@ -321,9 +321,10 @@ def run_bench(only: tuple[str, ...] = SECTIONS, *, repeats: int = 3, agents: lis
         t0 = time.monotonic()
         print(f"bench: {section} ...", flush=True)
         if section == "solvers":
-            from rrmpc.orchestrator.solver_bench import benchmark
+            from rrmpc.orchestrator.solver_bench import benchmark, ipopt_profile, record_auv_instances
 
             report["solvers"] = benchmark(repeats=repeats)
+            report["auv_ipopt_profile"] = ipopt_profile(record_auv_instances(100))
         elif section == "dompc":
             report["dompc"] = _dompc(repeats)
         elif section == "overhead":

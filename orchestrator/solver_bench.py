@@ -228,6 +228,41 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     return report
 
 
+def ipopt_profile(instances: Sequence[Instance], paths: Sequence[str] = ("ipopt", "ipopt-compiled")) -> dict[str, Any]:
+    """Where an AUV IPOPT solve's time goes, per path, over the recorded instances.
+
+    Per solve: the wall time, IPOPT's iterations, the time in the NLP's function
+    evaluations (CasADi's ``t_wall_nlp_*`` statistics: Hessian of the Lagrangian, constraint
+    Jacobian, ...) and the rest (IPOPT's own linear algebra with MUMPS, and the call's overhead).
+    """
+    out: dict[str, Any] = {}
+    for name in paths:
+        mpc = auv_mpc(PATHS[name])
+        evals: dict[str, float] = {}
+        wall, iters = 0.0, 0
+        for inst in instances:
+            t0 = time.perf_counter()
+            solve_auv_instance(mpc, inst)
+            wall += time.perf_counter() - t0
+            st = mpc._hard.solver.stats()
+            iters += int(st.get("iter_count", 0))
+            for key, value in st.items():
+                if key.startswith("t_wall_nlp_") and isinstance(value, (int, float)):
+                    evals[key[len("t_wall_"):]] = evals.get(key[len("t_wall_"):], 0.0) + float(value)
+        n = max(len(instances), 1)
+        spent = sum(evals.values())
+        out[name] = {"solve_ms": 1e3 * wall / n, "iterations": iters / n,
+                     "ms_per_iteration": 1e3 * wall / max(iters, 1),
+                     "function_evaluations_ms": 1e3 * spent / n, "ipopt_and_call_ms": 1e3 * (wall - spent) / n,
+                     "evaluations_ms": {k: 1e3 * v / n for k, v in sorted(evals.items(), key=lambda kv: -kv[1])}}
+        p = out[name]
+        print(f"profile {name:15s}: {p['solve_ms']:.2f} ms per solve = {p['iterations']:.1f} IPOPT iterations x "
+              f"{p['ms_per_iteration']:.2f} ms; function evaluations {p['function_evaluations_ms']:.2f} ms "
+              f"(Hessian {p['evaluations_ms'].get('nlp_hess_l', 0.0):.2f}), IPOPT itself and the call "
+              f"{p['ipopt_and_call_ms']:.2f} ms", flush=True)
+    return out
+
+
 def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: float) -> dict[str, float]:
     a = np.asarray(ms)
     p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
@@ -240,6 +275,7 @@ __all__ = [
     "PATHS",
     "auv_mpc",
     "benchmark",
+    "ipopt_profile",
     "record_auv_instances",
     "record_vehicle_instances",
     "solve_auv_instance",
