@@ -10,8 +10,9 @@ A role never outlives nor mistakes its run:
 
 * it needs the orchestrator's liveliness token ``Keys.alive("orchestrator")`` on the
   router (none within ``--orchestrator-timeout`` s: exit 2, one line), and ends by itself
-  as soon as that token goes (the orchestrator killed or its router gone): one line,
-  exit 3;
+  as soon as that token goes (the orchestrator killed or its router gone): one line
+  ("the orchestrator of run RUN is gone ..."), exit 3 (`EXIT_ORCHESTRATOR_GONE`), at once:
+  without closing its Zenoh session, whose close would wait 10 s for a router that is gone;
 * it joins only the run it was started for: the scenario reply's ``run_id`` and
   ``run_nonce`` must be the ``--run-id`` and ``--run-nonce`` it was given (else exit 2).
 
@@ -118,8 +119,13 @@ class OrchestratorWatch:
         if self.rt.finished:
             return
         print(f"rrmpc.orchestrator.role: {self.rt.role}: the orchestrator of run {self.rt.keys.run_id} is gone "
-              f"(liveliness token lost); exiting", file=sys.stderr, flush=True)
-        sys.exit(EXIT_ORCHESTRATOR_GONE)
+              f"(its liveliness token went: orchestrator or router dead or unreachable); exiting with code "
+              f"{EXIT_ORCHESTRATOR_GONE}", file=sys.stderr, flush=True)
+        # At once, without closing the session: the router that would take the goodbye is most
+        # likely gone too, and Zenoh's close then waits out its own timeout (10 s) and fails.
+        logging.shutdown()
+        sys.stdout.flush()
+        os._exit(EXIT_ORCHESTRATOR_GONE)
 
     def await_orchestrator(self, timeout_s: float) -> None:
         """Return once the token is there; `ConfigError` (one line) if it is not within ``timeout_s``."""
