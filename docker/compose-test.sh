@@ -19,10 +19,21 @@
 #      fails, and every role that was started exits 2 at once with one line;
 #   6. generated: `rrmpc generate compose --agents 6 --topology ring`, run with
 #      compose-demo.sh: trajectory bit-identical to the host's;
-#   7. cleanup: every container, network and volume of its projects removed
+#   7. kill: the router dies mid-run, as in a crash: the AUV demo started
+#      detached (RUN_ARGS="--steps 400"), and once its steps.jsonl holds 20
+#      steps the orchestrator's container, which holds the embedded router, is
+#      `docker kill`ed; every role container must exit by itself within 15 s,
+#      code 3, with one line saying the orchestrator of the run is gone, and
+#      nothing of the project may be left running; on the host, `rrmpc
+#      summarise` rebuilds trajectory.npz and metrics.json (complete: false,
+#      the steps of steps.jsonl), bit-identical to the host's --in-process run
+#      over as many steps; then a plain `compose up --exit-code-from
+#      orchestrator` of the same project (--steps 20), no cleanup in between,
+#      exits 0 with a new run directory;
+#   8. cleanup: every container, network and volume of its projects removed
 #      and the dangling images its builds left; then checked: nothing left.
 #
-#   PARTS="auv fleet again generated"  which of 3-6 to run (default all; 1, 2, 7 always)
+#   PARTS="auv fleet again generated kill"  which of 3-7 to run (default all; 1, 2, 8 always)
 #   OUT=runs/compose-test/<UTC time>  where the run directories go (under runs/)
 #   REMOVE_IMAGES=1   also remove rrmpc:latest and the base at the end (default:
 #                     kept, so the next run builds in seconds)
@@ -36,9 +47,9 @@ cd "$root"
 log() { printf '[compose-test] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 2; }
 
-parts="${PARTS:-auv fleet again generated}"
+parts="${PARTS:-auv fleet again generated kill}"
 for p in $parts; do
-    case "$p" in auv | fleet | again | generated) ;; *) die "PARTS: unknown part '$p' (auv fleet again generated)" ;; esac
+    case "$p" in auv | fleet | again | generated | kill) ;; *) die "PARTS: unknown part '$p' (auv fleet again generated kill)" ;; esac
 done
 docker info >/dev/null 2>&1 || die "no Docker engine answers (docker info)"
 if docker compose version >/dev/null 2>&1; then compose_cmd=(docker compose); build_args=()
@@ -242,7 +253,109 @@ if [[ " $parts " == *" generated "* ]]; then
     fi
 fi
 
-# --- 7: cleanup, checked ----------------------------------------------------------------
+# --- 7: the router killed mid-run ---------------------------------------------------------
+if [[ " $parts " == *" kill "* ]]; then
+    t=$(date +%s)
+    project="$prefix-kill"
+    projects+=("$project")
+    kill_out="${out#runs/}/kill"   # OUT of the killed run, under runs/
+    run="runs/$kill_out"
+    kc() { compose "$project" docker-compose.yml -- "$@"; }
+    kill_part() {  # one failure line and return 1 at the first check that fails
+        kc down --remove-orphans --volumes >/dev/null 2>&1 || true
+        OUT="$kill_out" RUN_ARGS="--steps $KILL_STEPS" kc up --detach >"$out/kill.log" 2>&1 \
+            || { tail -n 10 "$out/kill.log" >&2; fail "kill: up --detach failed ($out/kill.log)"; return 1; }
+        local orch n=0 deadline=$(( $(date +%s) + 300 )) svc ids=() svcs=()
+        orch="$(kc ps -a -q orchestrator)"
+        for svc in $(kc config --services); do   # looked up first: each compose call costs ~0.5 s
+            [[ "$svc" == orchestrator ]] && continue
+            svcs+=("$svc"); ids+=("$(kc ps -a -q "$svc")")
+        done
+        while (( n < KILL_AFTER )); do
+            [[ "$(docker inspect -f '{{.State.Status}}' "$orch")" == running ]] \
+                || { fail "kill: the orchestrator stopped before $KILL_AFTER steps ($n recorded)"; return 1; }
+            (( $(date +%s) < deadline )) || { fail "kill: no $KILL_AFTER steps in $run/steps.jsonl within 300 s"; return 1; }
+            sleep 0.2
+            n=$(cat "$run/steps.jsonl" 2>/dev/null | wc -l)
+        done
+        docker kill "$orch" >/dev/null
+        local killed_at
+        killed_at=$(date +%s)
+        # Every role must exit by itself: no stop, no timeout of ours but this one.
+        while (( $(date +%s) - killed_at <= KILL_GRACE )) && [[ -n "$(docker ps -q --filter "label=com.docker.compose.project=$project")" ]]; do
+            sleep 0.2
+        done
+        local running
+        running="$(docker ps --filter "label=com.docker.compose.project=$project" --format '{{.Label "com.docker.compose.service"}}' | tr '\n' ' ')"
+        docker logs "$orch" >"$out/kill-orchestrator.log" 2>&1 || true
+        local bad=() lats=() i lat line status code
+        for i in "${!svcs[@]}"; do
+            docker logs "${ids[$i]}" >"$out/kill-${svcs[$i]}.log" 2>&1 || true
+            read -r status code < <(docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "${ids[$i]}")
+            # Latency from the engine's own clock: the role's exit after the orchestrator's.
+            lat="$(awk -v a="$(date -d "$(docker inspect -f '{{.State.FinishedAt}}' "$orch")" +%s.%N)" \
+                -v b="$(date -d "$(docker inspect -f '{{.State.FinishedAt}}' "${ids[$i]}")" +%s.%N)" 'BEGIN { printf "%.1f", b - a }')"
+            line="$(grep -c "the orchestrator of run compose-.* is gone" "$out/kill-${svcs[$i]}.log" || true)"
+            if [[ "$status" != exited || "$code" != 3 || "$line" != 1 ]]; then
+                bad+=("${svcs[$i]} ($status, code $code, $line 'is gone' line(s))")
+            fi
+            lats+=("${svcs[$i]} ${lat} s")
+        done
+        [[ -z "$running" ]] || { fail "kill: still running $KILL_GRACE s after the orchestrator was killed: $running"; return 1; }
+        (( ${#bad[@]} == 0 )) || { fail "kill: roles that did not exit 3 with one 'is gone' line: ${bad[*]} ($out/kill-*.log)"; return 1; }
+        local recorded
+        recorded=$(wc -l <"$run/steps.jsonl")
+        log "kill: orchestrator (the router) killed at step $recorded of $KILL_STEPS; every role exited 3 by itself with one line, after it: ${lats[*]}"
+        # The recording: rebuilt on the host, and the host's in-process run over as many steps.
+        .venv/bin/rrmpc summarise "$run" >"$out/kill-summarise.log" 2>&1 \
+            || { tail -n 5 "$out/kill-summarise.log" >&2; fail "kill: rrmpc summarise $run failed"; return 1; }
+        local k
+        k="$(.venv/bin/python - "$run/metrics.json" "$recorded" <<'PY'
+import json, sys
+m, recorded = json.loads(open(sys.argv[1]).read()), int(sys.argv[2])
+ok = m["complete"] is False and m.get("summarised") is True and m["steps"] == m["completed_steps"] \
+    and abs(m["steps"] - recorded) <= 1
+print(m["completed_steps"] if ok else f"bad: complete {m['complete']}, steps {m['steps']}, {recorded} lines")
+PY
+)"
+        [[ "$k" =~ ^[0-9]+$ ]] || { fail "kill: metrics.json of the summarised run: $k"; return 1; }
+        local host_out
+        host_out="$(mktemp -d)"
+        if ! .venv/bin/rrmpc run "$run/scenario.toml" --in-process --no-figures --quiet --steps "$k" \
+                --out "$host_out/run" >/dev/null 2>"$out/kill-host.log" ||
+           ! .venv/bin/python - "$run/trajectory.npz" "$host_out/run/trajectory.npz" <<'PY'
+import sys
+import numpy as np
+a, b = (np.load(p) for p in sys.argv[1:3])
+diff = sorted(set(a.files) ^ set(b.files)) + [k for k in sorted(set(a.files) & set(b.files))
+                                              if not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc")]
+print(f"[compose-test] kill: the summarised trajectory.npz vs the host's --in-process run over as many steps: "
+      f"{'identical, ' + str(len(a.files)) + ' arrays' if not diff else 'DIFFERENT: ' + ', '.join(diff)}", file=sys.stderr)
+sys.exit(1 if diff else 0)
+PY
+        then rm -rf "$host_out"; fail "kill: the summarised trajectory is not the host's over $k steps"; return 1; fi
+        rm -rf "$host_out"
+        log "kill: rrmpc summarise rebuilt $k steps of $KILL_STEPS ($recorded in steps.jsonl), complete: false; identical to the host's $k-step run"
+        # Then a plain up of the same project, no cleanup in between: a new run, exit 0.
+        local before new rc=0
+        before="$(ls runs/compose 2>/dev/null | sort)"
+        RUN_ARGS="--steps 20" timeout 600 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
+            -f docker-compose.yml up --exit-code-from orchestrator >"$out/kill-again.log" 2>&1 || rc=$?
+        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort) | head -1)"
+        (( rc == 0 )) || { tail -n 10 "$out/kill-again.log" >&2; fail "kill: the plain up after the kill exited with $rc ($out/kill-again.log)"; return 1; }
+        [[ -n "$new" ]] && grep -q '"complete": true' "runs/compose/$new/metrics.json" \
+            || { fail "kill: the plain up after the kill left no new complete run directory under runs/compose"; return 1; }
+        log "kill: then a plain 'up --exit-code-from orchestrator' of the same project: exit 0, new run runs/compose/$new"
+        kc down --remove-orphans --volumes >/dev/null 2>&1 || true
+        [[ -z "$(docker ps -aq --filter "label=com.docker.compose.project=$project")" ]] \
+            || { fail "kill: containers of $project left after down"; return 1; }
+    }
+    KILL_STEPS=400 KILL_AFTER=20 KILL_GRACE=15
+    if kill_part; then log "kill: passed in $(step_time "$t")"; fi
+    kc down --remove-orphans --volumes >/dev/null 2>&1 || true
+fi
+
+# --- 8: cleanup, checked ----------------------------------------------------------------
 projects+=("$prefix-build")
 cleanup
 check_nothing_left
