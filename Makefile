@@ -85,7 +85,8 @@ compose-fleet-demo: image
 	docker/compose-demo.sh docker-compose.fleet.yml
 
 ## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, a
-## second plain `up`, a generated 6-vehicle fleet; then everything it made removed, and checked (docker/README.md)
+## second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then everything it made removed,
+## and checked (docker/README.md)
 compose-test: $(STAMP)
 	docker/compose-test.sh
 
