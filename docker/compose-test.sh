@@ -245,7 +245,7 @@ if [[ " $parts " == *" generated "* ]]; then
     t=$(date +%s)
     gen="$out/generated"
     mkdir -p "$gen"
-    if .venv/bin/rrmpc generate compose --agents 6 --topology ring --steps 40 --out "$gen/docker-compose.fleet6.yml" >/dev/null \
+    if .venv/bin/rrmpc generate compose --agents 6 --topology ring --steps 200 --out "$gen/docker-compose.fleet6.yml" >/dev/null \
         && demo generated-run "$prefix-fleet6" "$gen/docker-compose.fleet6.yml"; then
         log "generated: 6 vehicles (rrmpc generate compose), 9 containers, trajectory identical to the host's, in $(step_time "$t")"
     else
