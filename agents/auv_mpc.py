@@ -162,7 +162,7 @@ class MpcSolution:
     predicted_states: np.ndarray  # (N+1, 6) nominal model (2.5)
     predicted_errors: np.ndarray  # (N+1, 6)
     status: Status
-    hard_infeasible: bool  # the hard NLP did not solve (any IPOPT failure)
+    hard_infeasible: bool  # the hard NLP did not solve (any IPOPT failure), or was skipped: the soft optimum needed slack
     hard_return_status: str
     iterations: int  # IPOPT iterations, hard + soft
     cost: float  # objective of the NLP whose solution is used; nan for shifted/zero
