@@ -20,7 +20,8 @@ Reported, never asserted; every ratio is measured within the one invocation. Sec
   budget overruns, stale measurements skipped, tick jitter, RMSE against lockstep.
 * ``scaling``: generated rings of N vehicles, one process each (`fleet_scaling`): start-up,
   lockstep seconds per step, memory per vehicle process, CPU, then the same fleet on the
-  realtime clock (deadline misses, overruns, tick jitter, ds_mean against lockstep), and the
+  realtime clock (deadline misses, overruns, tick jitter, ds_mean; against lockstep's when both
+  ran as many steps), and the
   fitted growth exponent of the lockstep cost in N.
 
 ``--json FILE`` writes every figure, with the machine it ran on and the targets' verdicts;
@@ -179,8 +180,8 @@ def scaling(agents: list[int], steps: int, realtime_steps: int) -> dict[str, Any
     exponent = growth_exponent([r["agents"] for r in lock], [r["wall_per_step_s"] for r in lock])
     for r in rows:
         if r["clock"] == "realtime":
-            base = next((x for x in lock if x["agents"] == r["agents"]), None)
-            if base and base.get("ds_mean_m") and r.get("ds_mean_m") is not None:
+            base = next((x for x in lock if x["agents"] == r["agents"] and x["steps"] == r["steps"]), None)
+            if base and base.get("ds_mean_m") and r.get("ds_mean_m") is not None:  # only over as many steps
                 r["ds_mean_vs_lockstep"] = r["ds_mean_m"] / base["ds_mean_m"]
     print_table(rows, "process-per-agent scaling (generated ring, coupling 0.1)")
     print(f"lockstep cost per step ~ N^{'-' if exponent is None else format(exponent, '.2f')}")

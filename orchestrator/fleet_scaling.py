@@ -27,7 +27,7 @@ clock, one after the other, into a temporary directory. Reported, never asserted
 
 With ``realtime_steps``, each N also runs the same fleet on the realtime clock (T_c of the
 scenario, 0.3 s) for that many steps: its deadline misses, clock overruns and tick jitter
-from ``metrics.json``, and its ds_mean against the lockstep run's. `growth_exponent` fits
+from ``metrics.json`` and its ds_mean (`rrmpc bench` compares it with lockstep's when both ran as many steps). `growth_exponent` fits
 the lockstep cost per step against N on a log-log scale.
 """
 
