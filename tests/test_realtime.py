@@ -182,6 +182,9 @@ def test_qos_blocks_in_lockstep_and_drops_data_in_realtime() -> None:
     for key in (keys.tx(AUV_CA), keys.rx(AUV_SC)):
         assert lock.for_key(key).congestion_control == zenoh.CongestionControl.BLOCK
         assert real.for_key(key).congestion_control == zenoh.CongestionControl.DROP
+        assert lock.for_key(key).reliability == zenoh.Reliability.RELIABLE
+        assert real.for_key(key).reliability == zenoh.Reliability.BEST_EFFORT
+    assert real.for_key(keys.status(ROLE_PLANT)).reliability == zenoh.Reliability.RELIABLE
     assert real.for_key(keys.mode(ROLE_CONTROLLER_AUV)).congestion_control == zenoh.CongestionControl.BLOCK
 
 

@@ -59,11 +59,16 @@ class Qos:
         The transmission lane (``REAL_TIME`` goes first).
     express : bool
         Send at once instead of waiting to batch it with the next messages.
+    reliability : zenoh.Reliability
+        ``RELIABLE``: the message may ride a reliable link (TCP, TLS) and is never dropped
+        on the way; ``BEST_EFFORT``: it may take a best-effort link (UDP) too, where a lost
+        datagram is a lost message.
     """
 
     congestion_control: zenoh.CongestionControl
     priority: zenoh.Priority
     express: bool
+    reliability: zenoh.Reliability = field(default_factory=lambda: zenoh.Reliability.RELIABLE)
 
 
 #: Nothing lost, default lane, batched: the control plane, and every key in lockstep.
@@ -121,7 +126,9 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
       for room, and an express message takes a batch of its own, so a plant publishing a
       measurement per vehicle at once while its transmit thread waits for a CPU would lose
       some; batched, a burst shares one batch (batching only holds a message while the
-      link is busy). In ``lockstep`` data keys block: the run is a pure function of
+      link is busy). Best effort: over a UDP link (``udp/`` endpoint) a packet lost on the
+      way is lost, as a late one would be useless (over TCP or TLS the link itself is
+      reliable, so this changes nothing there). In ``lockstep`` data keys block: the run is a pure function of
       scenario and seed only if no packet is lost except by the attack schedule, and
       every phase waits for each packet's receipt, so a dropped one would stall the
       barrier until its timeout.
@@ -144,7 +151,8 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
     clock_qos = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, express=True)
     if clock != "realtime":
         return QosPolicy(exact={keys.clock(): clock_qos})
-    data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=False)
+    data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=False,
+               reliability=zenoh.Reliability.BEST_EFFORT)
     mode = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, express=False)
     return QosPolicy(exact={keys.clock(): clock_qos},
                      prefixes=((f"{keys.prefix}/data/", data), (f"{keys.prefix}/ctl/mode/", mode)))
@@ -203,7 +211,8 @@ class ZenohBus:
         if pub is None:
             qos = self.qos.for_key(key)
             pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=qos.congestion_control, priority=qos.priority, express=qos.express)
+                key, congestion_control=qos.congestion_control, priority=qos.priority, express=qos.express,
+                reliability=qos.reliability)
         pub.put(payload)
 
     def use_qos(self, qos: QosPolicy) -> None:
