@@ -260,11 +260,11 @@ jammer() {  # jammer RUN_DIR ORCH_PID on|off WARMUP_S: toggles the jam on rrj1 i
 }
 
 role_args() {  # role_args DIR ROLE: how a role joins over this transport
-  local dir=$1 role=$2
-  if [ "$TRANSPORT" = tcp ]; then  # mutual TLS: the role's config, certificate and key ring
-    echo "--secrets-dir $dir/secrets"
+  local dir=$1 stem=${2//\//_}
+  if [ "$TRANSPORT" = tcp ]; then  # mutual TLS: the role's Zenoh config (tls/ endpoint, certificate) and key ring
+    echo "--run-id $RID --zenoh-config $dir/secrets/$stem.json5 --keys $dir/secrets/$stem.keys.json"
   else                             # plain UDP: the endpoint and the key ring (MACs)
-    echo "--run-id $RID --mode client --connect $ENDPOINT --keys $dir/secrets/${role//\//_}.keys.json"
+    echo "--run-id $RID --mode client --connect $ENDPOINT --keys $dir/secrets/$stem.keys.json"
   fi
 }
 
