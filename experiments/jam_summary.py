@@ -1,6 +1,8 @@
 """Summary of a real-link jamming experiment (experiments/real_link_jamming.sh).
 
-usage: python experiments/jam_summary.py OUT_DIR
+usage: python experiments/jam_summary.py OUT_DIR [--results FILE]
+
+--results FILE also writes the compact per-run table and the aggregates (`aggregate`) there.
 
 Reads every run directory of OUT_DIR (metrics.json, trajectory.npz, jamming.log), prints a
 table and writes OUT_DIR/summary.json and OUT_DIR/summary.md.
@@ -12,6 +14,23 @@ logs, every 0.5 s, how many steps the orchestrator has recorded; that dates t0 (
 `outside` any burst (before the first one, or after the last cycle). A burst's outage is
 the run of consecutive missed steps that has a deadline inside it (outage med/max, in
 steps), and its tail how long that run outlasted the burst (tail med, in s).
+
+Per-edge precision and recall (`edge_scores`), for every edge the jammer's link carries
+(the log's ``edges=`` header; logs without it: the controller->actuator edges ``*/ca``, the
+jammer's uplink) and every other edge of the attack plan (nothing intended there):
+
+* intended: step k is intended on a jammed edge if its deadline t0 + (k + deadline_fraction)
+  delta falls in an ON window [on, off] (wall times logged by the jammer);
+* detected: the steps the edge's receiver recorded without a fresh packet (``<edge>_received``
+  false) that the attack plan does not explain (``<edge>_jammed`` false); with no attack
+  rule active, every missed step;
+* matched with a tolerance of one step: an intended step k and a detected step j match if
+  |j - k| <= 1, each step in at most one pair (greedy over the sorted steps, a maximum
+  matching for this interval rule). The tolerance absorbs the step at each window edge
+  whose packet left before the jam started (deadline inside, sent 0.9 delta earlier) or
+  after it ended (lost, deadline just after ``off``). precision = matched / detected,
+  recall = matched / intended; ``*_strict`` are the same without tolerance, |D & I| / |D|
+  and |D & I| / |I|. None where the denominator is 0.
 """
 
 from __future__ import annotations
@@ -49,6 +68,62 @@ def read_jam_log(path: Path) -> dict:
             counters = dict(kv.split("=", 1) for kv in rest[1:] if "=" in kv)
             tbf.append({k: int(v) for k, v in counters.items() if v.isdigit()})
     return {"first_step": first, "windows": windows, "header": header, "tbf": tbf, "samples": samples}
+
+
+def edge_keys(edge: str) -> tuple[str, str]:
+    """The trajectory arrays of ``edge`` (``auv/ca`` -> ``ca_received``, ``ca_jammed``)."""
+    short = edge.rsplit("/", 1)[-1]
+    return f"{short}_received", f"{short}_jammed"
+
+
+def match_with_tolerance(intended: list[int], detected: list[int], tol: int = 1) -> int:
+    """Pairs (k, j), k intended and j detected, |j - k| <= tol, each step in one pair at most.
+
+    Greedy over both sorted lists: the earliest unmatched detected step within reach of each
+    intended step in turn (a maximum matching when the pairs are intervals of one width)."""
+    det = sorted(detected)
+    i = pairs = 0
+    for k in sorted(intended):
+        while i < len(det) and det[i] < k - tol:
+            i += 1
+        if i < len(det) and det[i] <= k + tol:
+            pairs += 1
+            i += 1
+    return pairs
+
+
+def _ratio(a: int, b: int) -> float | None:
+    return round(a / b, 4) if b else None
+
+
+def edge_scores(tr, plan_edges: list[str], jammed_edges: list[str], windows: list[tuple[float, float]],
+                t0: float, delta: float, frac: float) -> dict[str, dict]:
+    """Per edge: the intended and detected steps, precision and recall (module docstring)."""
+    out: dict[str, dict] = {}
+    for edge in plan_edges:
+        rec_key, jam_key = edge_keys(edge)
+        if rec_key not in tr.files:
+            continue  # this receiver records no per-step arrival
+        received = tr[rec_key].astype(bool)
+        explained = tr[jam_key].astype(bool) if jam_key in tr.files else np.zeros_like(received)
+        n = len(received)
+        deadline = t0 + (np.arange(n) + frac) * delta
+        in_window = np.zeros(n, dtype=bool)
+        if edge in jammed_edges:
+            for on, off in windows:
+                in_window |= (deadline >= on) & (deadline <= off)
+        intended = [int(k) for k in np.flatnonzero(in_window)]
+        detected = [int(k) for k in np.flatnonzero(~received & ~explained)]
+        matched = match_with_tolerance(intended, detected)
+        strict = len(set(intended) & set(detected))
+        out[edge] = {
+            "jammed": edge in jammed_edges,
+            "intended": len(intended), "detected": len(detected), "matched": matched,
+            "precision": _ratio(matched, len(detected)), "recall": _ratio(matched, len(intended)),
+            "precision_strict": _ratio(strict, len(detected)), "recall_strict": _ratio(strict, len(intended)),
+            "intended_steps": intended, "detected_steps": detected,
+        }
+    return out
 
 
 def clock_origin(samples: list[tuple[float, int]], delta: float, frac: float) -> float | None:
@@ -90,12 +165,15 @@ def summarise(run: Path) -> dict | None:
     jam = read_jam_log(run / "jamming.log") if (run / "jamming.log").exists() else {"first_step": None,
                                                                                         "windows": [], "header": {}}
     delta = float(jam["header"].get("delta_s", 0.1))
-    frac = 0.9
+    frac = 0.9  # [realtime] deadline_fraction of auv-nominal
     attacks = json.loads((run / "attacks.json").read_text()) if (run / "attacks.json").exists() else {}
     applied = attacks.get("applied", [])
+    method = m.get("method")
     row = {
         "run": run.name,
-        "method": m.get("method"),
+        "method": method.get("preset") if isinstance(method, dict) else method,
+        "transport": jam["header"].get("transport", "tcp"),
+        "jam_mode": jam["header"].get("jam_mode", "tbf"),
         "complete": m.get("complete"),
         "error": m.get("error"),
         "steps": n,
@@ -170,6 +248,15 @@ def summarise(run: Path) -> dict | None:
             "missed_step_ids": [int(k) for k in missed],
         })
         row["bursts"] = per_burst
+        plan_edges = list(attacks.get("plan", {}).get("edges", {}))
+        jammed = jam["header"].get("edges")
+        jammed_edges = jammed.split(",") if jammed else [e for e in plan_edges if e.endswith("/ca")]
+        row["edges"] = edge_scores(tr, plan_edges, jammed_edges, wins, t0, delta, frac)
+        for sc in row["edges"].values():
+            if sc["jammed"]:  # the table's columns: the (first) jammed edge
+                row.setdefault("precision", sc["precision"])
+                row.setdefault("recall", sc["recall"])
+                row.setdefault("intended_steps", sc["intended"])
     return row
 
 
@@ -182,17 +269,56 @@ def fmt(v) -> str:
 
 
 COLUMNS = [
-    ("run", "run"), ("method", "method"), ("jam_bursts", "bursts"), ("jammed_s", "jammed s"),
+    ("run", "run"), ("method", "method"), ("transport", "transport"), ("jam_mode", "jam"),
+    ("jam_bursts", "bursts"), ("jammed_s", "jammed s"),
     ("late_packets", "late pkts"), ("missed_steps", "no fresh pkt"), ("buffered_steps", "buffered"),
     ("exhausted_steps", "exhausted"), ("zero_steps", "zero torque"), ("missed_outside_bursts", "miss outside"),
     ("outage_steps_median", "outage med"), ("outage_steps_max", "outage max"), ("recovery_tail_median_s", "tail med s"),
-    ("late_ms_max", "late max ms"), ("tbf_dropped_pkts", "tbf drops"),
+    ("intended_steps", "intended"), ("precision", "precision"), ("recall", "recall"),
+    ("late_ms_max", "late max ms"), ("tbf_dropped_pkts", "qdisc drops"),
     ("proxy_dropped", "proxy drops"), ("pos_rmse_m", "pos RMSE m"), ("pos_max_err_m", "pos max m"),
     ("clock_overruns", "overruns"), ("realtime_degraded", "degraded"), ("complete", "complete"),
 ]
 
 
+RESULT_KEYS = ("run", "method", "transport", "jam_mode", "complete", "jam_bursts", "intended_steps", "missed_steps",
+               "precision", "recall", "pos_rmse_m", "pos_max_err_m", "late_packets", "tbf_dropped_pkts")
+
+
+def aggregate(rows: list[dict], good_rmse_m: float = 0.1) -> dict:
+    """Over the jammed runs: precision/recall medians and ranges per method, how many runs
+    of each method stay under ``good_rmse_m``, and the median standard/proposed RMSE ratio
+    over the runs paired by repetition (the same jam phase, ``jam-<method>-NN``)."""
+    jammed = [r for r in rows if r["run"].startswith("jam-") and r.get("complete")]
+    out: dict = {"good_rmse_m": good_rmse_m, "methods": {}}
+    for method in sorted({r["method"] for r in jammed}):
+        rs = [r for r in jammed if r["method"] == method]
+        rmse = [r["pos_rmse_m"] for r in rs if r.get("pos_rmse_m") is not None]
+        entry = {"runs": len(rs), "rmse_below_good": sum(1 for v in rmse if v < good_rmse_m),
+                 "rmse_median_m": round(float(np.median(rmse)), 4) if rmse else None,
+                 "rmse_min_m": round(min(rmse), 4) if rmse else None, "rmse_max_m": round(max(rmse), 4) if rmse else None}
+        for key in ("precision", "recall"):
+            vals = [r[key] for r in rs if r.get(key) is not None]
+            entry[f"{key}_median"] = round(float(np.median(vals)), 4) if vals else None
+            entry[f"{key}_min"] = min(vals) if vals else None
+        out["methods"][method] = entry
+    by = {(r["method"], r["run"].rsplit("-", 1)[-1]): r for r in jammed}
+    ratios = [by[("standard", rep)]["pos_rmse_m"] / r["pos_rmse_m"] for (m, rep), r in by.items()
+              if m == "proposed" and ("standard", rep) in by and r.get("pos_rmse_m")]
+    out["paired_runs"] = len(ratios)
+    out["rmse_ratio_standard_over_proposed_median"] = round(float(np.median(ratios)), 2) if ratios else None
+    return out
+
+
 def main(argv: list[str]) -> int:
+    results = None
+    if "--results" in argv:
+        i = argv.index("--results")
+        if i + 1 >= len(argv):
+            print("jam_summary: error: --results needs a file name", file=sys.stderr)
+            return 2
+        results = Path(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
     out = Path(argv[1]) if len(argv) > 1 else Path("runs/jam-demo")
     rows = [r for r in (summarise(d) for d in sorted(out.iterdir()) if d.is_dir()) if r is not None]
     order = {"nojam": 0, "jam": 1}
@@ -209,6 +335,22 @@ def main(argv: list[str]) -> int:
         print("  ".join(fmt(r.get(k)).rjust(w) for (k, _), w in zip(COLUMNS, widths)))
     print(f"\n(no fresh pkt = steps whose torque packet missed its deadline; buffered/exhausted/zero = what the "
           f"actuator applied instead)\nsummary: {out / 'summary.md'}, {out / 'summary.json'}")
+    agg = aggregate(rows)
+    for method, e in agg["methods"].items():
+        print(f"{method}: {e['runs']} jammed runs, RMSE < {agg['good_rmse_m']} m in {e['rmse_below_good']}, RMSE median "
+              f"{fmt(e['rmse_median_m'])} m ({fmt(e['rmse_min_m'])}-{fmt(e['rmse_max_m'])}), precision median "
+              f"{fmt(e['precision_median'])} (min {fmt(e['precision_min'])}), recall median {fmt(e['recall_median'])} "
+              f"(min {fmt(e['recall_min'])})")
+    if agg["paired_runs"]:
+        print(f"median standard/proposed RMSE ratio over {agg['paired_runs']} paired runs: "
+              f"{agg['rmse_ratio_standard_over_proposed_median']}")
+    if results is not None:
+        compact = [{k: r.get(k) for k in RESULT_KEYS} | {"edges": {e: {k: v for k, v in sc.items() if not k.endswith("_steps")}
+                                                                   for e, sc in r.get("edges", {}).items()}}
+                   for r in rows]
+        results.write_text(json.dumps({"source": "experiments/real_link_jamming.sh + experiments/jam_summary.py",
+                                       "runs": compact, "aggregate": agg}, indent=1) + "\n")
+        print(f"results: {results}")
     bad = [r["run"] for r in rows if not r["complete"]]
     if bad:
         print(f"incomplete runs: {', '.join(bad)}", file=sys.stderr)

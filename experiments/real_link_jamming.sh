@@ -216,7 +216,7 @@ jammer() {  # jammer RUN_DIR ORCH_PID on|off WARMUP_S: toggles the jam on rrj1 i
       echo "# on:  tc qdisc replace dev $NS_IF root tbf rate $JAM_RATE burst $JAM_BURST latency $JAM_LATENCY"
       echo "# off: tc qdisc del dev $NS_IF root"
     fi
-    echo "# mode=$mode jam_mode=$JAM_MODE transport=$TRANSPORT on_s=$JAM_ON_S off_s=$JAM_OFF_S warmup_s=$warmup delta_s=$DELTA_S steps=$STEPS"
+    echo "# mode=$mode jam_mode=$JAM_MODE transport=$TRANSPORT edges=auv/ca on_s=$JAM_ON_S off_s=$JAM_OFF_S warmup_s=$warmup delta_s=$DELTA_S steps=$STEPS"
     echo "# columns: wall_time_s (epoch; on/off: after tc returned) event steps_recorded_so_far [counters of the burst]"
     echo "# (sample lines, every 0.5 s: the steps recorded by then; they date the run's clock t0)"
   } >"$logf"
