@@ -80,7 +80,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--insecure", action="store_true",
                         help="open TCP without TLS, certificates or access control (debugging; prints a warning)")
         sp.add_argument("--no-tls", action="store_true",
-                        help="plain TCP without TLS or access control, packets still authenticated (prints a warning)")
+                        help="plain TCP (or UDP: --listen udp/HOST:PORT) without TLS or access control, packets still "
+                             "authenticated (prints a warning)")
         sp.add_argument("--phase-timeout", type=float, metavar="S",
                         help="override [realtime].phase_timeout_s: seconds a lockstep phase may stay open "
                              "before the run ends naming the roles it waits on (default 10)")

@@ -215,6 +215,9 @@ class Orchestrator:
         self.authenticated = not (insecure or scn.security.insecure)  # packets carry MACs
         self.secure = self.authenticated and tls and scn.security.tls  # mutual TLS and access control
         self.endpoint = listen or free_tcp_endpoint()
+        if self.secure and self.endpoint.startswith("udp/"):
+            raise ConfigError(f"--listen {self.endpoint}: TLS needs a stream (TCP); over UDP give --no-tls "
+                              "([security] tls = false), packets stay authenticated")
         if self.secure:
             self.endpoint = tls_endpoint(self.endpoint)
         self.launch = launch

@@ -188,6 +188,15 @@ def test_qos_blocks_in_lockstep_and_drops_data_in_realtime() -> None:
     assert real.for_key(keys.mode(ROLE_CONTROLLER_AUV)).congestion_control == zenoh.CongestionControl.BLOCK
 
 
+def test_tls_over_a_udp_endpoint_is_refused_in_one_line(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = subprocess.run([*RRMPC, "run", "auv-nominal", "--clock", "realtime", "--steps", "3", "--quiet",
+                          "--listen", "udp/127.0.0.1:7999", "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "TLS needs a stream (TCP); over UDP give --no-tls" in res.stderr
+    assert not (out / "metrics.json").exists()
+
+
 # ----------------------------------------------------------------------------- late reports
 def test_reports_of_a_recorded_step_are_counted_and_decisions_kept() -> None:
     scn = load_scenario("auv-nominal")
