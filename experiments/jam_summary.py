@@ -136,7 +136,8 @@ def clock_origin(samples: list[tuple[float, int]], delta: float, frac: float) ->
     return min(t - (n - 1 + frac) * delta for t, n in samples)
 
 
-_LATE = re.compile(r"^(\S+ \S+),(\d+) \S+ WARNING dropped packet on auv/ca: step (\d+) is in the past")
+_LATE = re.compile(r"^(\S+ \S+),(\d+) \S+ WARNING dropped packet on auv/ca: (?:late packet: )?step (\d+) "
+                   r"(?:is in the past|missed its deadline)")
 
 
 def late_arrivals(log: Path, t0: float, delta: float, frac: float) -> dict[int, float]:
@@ -282,7 +283,8 @@ COLUMNS = [
 
 
 RESULT_KEYS = ("run", "method", "transport", "jam_mode", "complete", "jam_bursts", "intended_steps", "missed_steps",
-               "precision", "recall", "pos_rmse_m", "pos_max_err_m", "late_packets", "tbf_dropped_pkts")
+               "precision", "recall", "pos_rmse_m", "pos_max_err_m", "late_packets", "late_ms_median", "late_ms_max",
+               "tbf_dropped_pkts")
 
 
 def aggregate(rows: list[dict], good_rmse_m: float = 0.1) -> dict:
