@@ -57,6 +57,7 @@ from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.mesh import HOME, latency_figures, plan_mesh, router_name
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
+from rrmpc.orchestrator.role import RUN_ID_FILE, RUN_NONCE_FILE
 from rrmpc.orchestrator.router import Tap
 from rrmpc.orchestrator.system import system_of
 from rrmpc.orchestrator.zygote import Zygote
@@ -138,6 +139,15 @@ def role_start_method() -> str:
     if method not in ("fork", "exec"):
         raise ConfigError(f"${ROLE_START_ENV} must be fork or exec, got {method!r:.40}")
     return method
+
+
+def _write_private_text(path: Path, text: str) -> None:
+    """Write ``text`` and a newline to ``path``, mode 0600, replacing it whole (a reader never sees half)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text + "\n")
+    os.replace(tmp, path)
 
 
 class Orchestrator:
@@ -455,8 +465,12 @@ class Orchestrator:
         self.ring = rings[ROLE_ORCHESTRATOR]
         self.key_files = write_keyrings(rings, self._secret_dir())
         if self.launch != "local":
-            print(f"rrmpc: key rings of this run in {self._secret_dir()}: start each role with --keys FILE",
-                  file=sys.stderr)
+            # what a role started with only --secrets-dir DIR needs besides its credentials:
+            # the run it joins and the nonce that proves it is this run (`rrmpc.orchestrator.role`)
+            _write_private_text(self._secret_dir() / RUN_ID_FILE, self.keys.run_id)
+            _write_private_text(self._secret_dir() / RUN_NONCE_FILE, self.run_nonce)
+            print(f"rrmpc: key rings, run id and nonce of this run in {self._secret_dir()}: start each role with "
+                  f"--secrets-dir {self._secret_dir()} (or --keys FILE)", file=sys.stderr)
 
     def _keys_arg(self, role: str) -> list[str]:
         return ["--keys", str(self.key_files[role])] if role in self.key_files else []
