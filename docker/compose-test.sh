@@ -199,11 +199,11 @@ if [[ " $parts " == *" again "* ]]; then
     projects+=("$project")
     dirs=()
     for n in 1 2; do
-        before="$(ls runs/compose 2>/dev/null | sort)"
+        before="$(ls runs/compose 2>/dev/null | sort || true)"  # none yet on a fresh clone
         rc=0
         RUN_ARGS="--steps 20" timeout 600 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
             -f docker-compose.yml up --exit-code-from orchestrator >"$out/again-$n.log" 2>&1 || rc=$?
-        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort) | head -1)"
+        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort || true) | head -1)"
         if (( rc != 0 )); then
             tail -n 10 "$out/again-$n.log" >&2; fail "plain up #$n exited with $rc ($out/again-$n.log)"; break
         fi
@@ -338,10 +338,10 @@ PY
         log "kill: rrmpc summarise rebuilt $k steps of $KILL_STEPS ($recorded in steps.jsonl), complete: false; identical to the host's $k-step run"
         # Then a plain up of the same project, no cleanup in between: a new run, exit 0.
         local before new rc=0
-        before="$(ls runs/compose 2>/dev/null | sort)"
+        before="$(ls runs/compose 2>/dev/null | sort || true)"  # none yet on a fresh clone
         RUN_ARGS="--steps 20" timeout 600 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
             -f docker-compose.yml up --exit-code-from orchestrator >"$out/kill-again.log" 2>&1 || rc=$?
-        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort) | head -1)"
+        new="$(comm -13 <(echo "$before") <(ls runs/compose 2>/dev/null | sort || true) | head -1)"
         (( rc == 0 )) || { tail -n 10 "$out/kill-again.log" >&2; fail "kill: the plain up after the kill exited with $rc ($out/kill-again.log)"; return 1; }
         [[ -n "$new" ]] && grep -q '"complete": true' "runs/compose/$new/metrics.json" \
             || { fail "kill: the plain up after the kill left no new complete run directory under runs/compose"; return 1; }
