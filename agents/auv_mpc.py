@@ -496,15 +496,15 @@ class AuvMpc:
         """The largest slack of a soft-NLP primal (state and terminal slacks, their own units)."""
         return float(np.max(w_soft[self._n_w_hard :], initial=0.0))
 
-    def solve(self, k: int, x_measured: np.ndarray) -> MpcSolution:
-        """Solve the MPC at step k (t_k = k delta) from the measured state x(k); never raises on solver failure."""
-        x_measured = np.asarray(x_measured, dtype=float)
-        if x_measured.shape != (NX,):
-            raise ValueError(f"x_measured must have shape ({NX},), got {x_measured.shape}")
-        t0 = time.perf_counter()
+    def warm_start(self, k: int, x_measured: np.ndarray):
+        """The hard NLP's inputs at step k: ``(p, x0, d, w0, lam_x0, lam_g0)``.
+
+        The parameter vector and the aligned state (`parameters`), the steps elapsed since the
+        previous solve, and the initial guess: the previous primal and duals shifted by ``d``
+        (cold: `_initial_guess`, no duals), with the pinned initial node (force) at x0.
+        """
         p, x0 = self.parameters(k, x_measured)
         d = 0 if self._prev_k is None else max(int(k) - self._prev_k, 0)
-
         if self._prev_w is None:
             w0 = self._initial_guess(p, x0)
             lam_x0 = lam_g0 = None
@@ -515,6 +515,15 @@ class AuvMpc:
         # the init node is pinned by an equality; start it exactly there
         if self.config.formulation == "force":
             w0[:NX] = x0
+        return p, x0, d, w0, lam_x0, lam_g0
+
+    def solve(self, k: int, x_measured: np.ndarray) -> MpcSolution:
+        """Solve the MPC at step k (t_k = k delta) from the measured state x(k); never raises on solver failure."""
+        x_measured = np.asarray(x_measured, dtype=float)
+        if x_measured.shape != (NX,):
+            raise ValueError(f"x_measured must have shape ({NX},), got {x_measured.shape}")
+        t0 = time.perf_counter()
+        p, x0, d, w0, lam_x0, lam_g0 = self.warm_start(k, x_measured)
 
         # (1) soft NLP, warm-started from the same shifted primal (slacks at 0), duals cold
         ws0 = np.concatenate([w0, np.zeros(self._soft.n_slack)])

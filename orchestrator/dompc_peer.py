@@ -249,17 +249,8 @@ class DompcAuvMpc:
         k, x_measured = inst.args
         h = self.helper
         _restore(h, inst)
-        p, x0 = h.parameters(int(k), np.asarray(x_measured, float))
-        d = 0 if h._prev_k is None else max(int(k) - h._prev_k, 0)
+        _, x0, _, w0, lam_x0, lam_g0 = h.warm_start(int(k), np.asarray(x_measured, float))
         mpc = self.mpc
-        if h._prev_w is None:
-            w0 = h._initial_guess(p, x0)
-            lam_x0 = lam_g0 = None
-        else:
-            w0 = h._shift_w(h._prev_w, d)
-            lam_x0 = h._shift_w(h._prev_lam_x, d) if h._prev_lam_x is not None else None
-            lam_g0 = h._shift_lam_g(h._prev_lam_g, h._hard, d) if h._prev_lam_g is not None else None
-        w0[:NX] = x0
         mpc.opt_x_num.master = ca.DM(w0)
         if lam_x0 is not None and lam_g0 is not None:
             mpc.lam_x_num = ca.DM(lam_x0)

@@ -612,11 +612,7 @@ class Orchestrator:
                 except subprocess.TimeoutExpired:
                     _signal_group(proc, signal.SIGTERM)
             for proc in self.children.values():
-                try:
-                    proc.wait(timeout=3.0)
-                except subprocess.TimeoutExpired:
-                    _signal_group(proc, signal.SIGKILL)
-                    proc.wait()
+                _reap(proc, 3.0)
             if self.zygote is not None:
                 self.zygote.close()
         finally:
@@ -631,11 +627,7 @@ class Orchestrator:
             if proc.poll() is None:
                 _signal_group(proc, signal.SIGTERM)
         for n, proc in self.routers.items():
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                _signal_group(proc, signal.SIGKILL)
-                proc.wait()
+            _reap(proc, 5.0)
             if proc.stdout is not None:
                 proc.stdout.close()
             record = self.out / "mesh" / f"{router_name(n).replace('/', '_')}.json"
@@ -790,6 +782,15 @@ def _signal_group(proc: RoleProcess, sig: int) -> None:
         os.killpg(proc.pid, sig)
     except ProcessLookupError:
         pass
+
+
+def _reap(proc: RoleProcess, timeout_s: float) -> None:
+    """Wait up to ``timeout_s`` s for ``proc`` to exit; then SIGKILL its process group and wait."""
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _signal_group(proc, signal.SIGKILL)
+        proc.wait()
 
 
 def _first_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
