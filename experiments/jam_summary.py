@@ -15,22 +15,12 @@ logs, every 0.5 s, how many steps the orchestrator has recorded; that dates t0 (
 the run of consecutive missed steps that has a deadline inside it (outage med/max, in
 steps), and its tail how long that run outlasted the burst (tail med, in s).
 
-Per-edge precision and recall (`edge_scores`), for every edge the jammer's link carries
-(the log's ``edges=`` header; logs without it: the controller->actuator edges ``*/ca``, the
-jammer's uplink) and every other edge of the attack plan (nothing intended there):
-
-* intended: step k is intended on a jammed edge if its deadline t0 + (k + deadline_fraction)
-  delta falls in an ON window [on, off] (wall times logged by the jammer);
-* detected: the steps the edge's receiver recorded without a fresh packet (``<edge>_received``
-  false) that the attack plan does not explain (``<edge>_jammed`` false); with no attack
-  rule active, every missed step;
-* matched with a tolerance of one step: an intended step k and a detected step j match if
-  |j - k| <= 1, each step in at most one pair (greedy over the sorted steps, a maximum
-  matching for this interval rule). The tolerance absorbs the step at each window edge
-  whose packet left before the jam started (deadline inside, sent 0.9 delta earlier) or
-  after it ended (lost, deadline just after ``off``). precision = matched / detected,
-  recall = matched / intended; ``*_strict`` are the same without tolerance, |D & I| / |D|
-  and |D & I| / |I|. None where the denominator is 0.
+Per-edge precision and recall (`edge_scores`; `clock_origin` dates t0 from the log's
+samples): defined in rrmpc.orchestrator.jam_scores, the same code that writes
+``metrics.json``'s ``network`` in a run with a ``[network]`` section. Scored are every edge
+the jammer's link carries (the log's ``edges=`` header; logs without it: the
+controller->actuator edges ``*/ca``, the jammer's uplink) and every other edge of the attack
+plan (nothing intended there).
 """
 
 from __future__ import annotations
@@ -42,6 +32,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from rrmpc.orchestrator.jam_scores import clock_origin, edge_scores
 
 SOURCE = {0: "fresh", 1: "buffered", 2: "exhausted", 3: "zero"}
 
@@ -68,72 +60,6 @@ def read_jam_log(path: Path) -> dict:
             counters = dict(kv.split("=", 1) for kv in rest[1:] if "=" in kv)
             tbf.append({k: int(v) for k, v in counters.items() if v.isdigit()})
     return {"first_step": first, "windows": windows, "header": header, "tbf": tbf, "samples": samples}
-
-
-def edge_keys(edge: str) -> tuple[str, str]:
-    """The trajectory arrays of ``edge`` (``auv/ca`` -> ``ca_received``, ``ca_jammed``)."""
-    short = edge.rsplit("/", 1)[-1]
-    return f"{short}_received", f"{short}_jammed"
-
-
-def match_with_tolerance(intended: list[int], detected: list[int], tol: int = 1) -> int:
-    """Pairs (k, j), k intended and j detected, |j - k| <= tol, each step in one pair at most.
-
-    Greedy over both sorted lists: the earliest unmatched detected step within reach of each
-    intended step in turn (a maximum matching when the pairs are intervals of one width)."""
-    det = sorted(detected)
-    i = pairs = 0
-    for k in sorted(intended):
-        while i < len(det) and det[i] < k - tol:
-            i += 1
-        if i < len(det) and det[i] <= k + tol:
-            pairs += 1
-            i += 1
-    return pairs
-
-
-def _ratio(a: int, b: int) -> float | None:
-    return round(a / b, 4) if b else None
-
-
-def edge_scores(tr, plan_edges: list[str], jammed_edges: list[str], windows: list[tuple[float, float]],
-                t0: float, delta: float, frac: float) -> dict[str, dict]:
-    """Per edge: the intended and detected steps, precision and recall (module docstring)."""
-    out: dict[str, dict] = {}
-    for edge in plan_edges:
-        rec_key, jam_key = edge_keys(edge)
-        if rec_key not in tr.files:
-            continue  # this receiver records no per-step arrival
-        received = tr[rec_key].astype(bool)
-        explained = tr[jam_key].astype(bool) if jam_key in tr.files else np.zeros_like(received)
-        n = len(received)
-        deadline = t0 + (np.arange(n) + frac) * delta
-        in_window = np.zeros(n, dtype=bool)
-        if edge in jammed_edges:
-            for on, off in windows:
-                in_window |= (deadline >= on) & (deadline <= off)
-        intended = [int(k) for k in np.flatnonzero(in_window)]
-        detected = [int(k) for k in np.flatnonzero(~received & ~explained)]
-        matched = match_with_tolerance(intended, detected)
-        strict = len(set(intended) & set(detected))
-        out[edge] = {
-            "jammed": edge in jammed_edges,
-            "intended": len(intended), "detected": len(detected), "matched": matched,
-            "precision": _ratio(matched, len(detected)), "recall": _ratio(matched, len(intended)),
-            "precision_strict": _ratio(strict, len(detected)), "recall_strict": _ratio(strict, len(intended)),
-            "intended_steps": intended, "detected_steps": detected,
-        }
-    return out
-
-
-def clock_origin(samples: list[tuple[float, int]], delta: float, frac: float) -> float | None:
-    """Wall time t0 of the run's clock. At a sample (t, n) steps 0..n-1 were recorded, and
-    step n-1 cannot be recorded before its actuation tick t0 + (n - 1 + frac) delta: so
-    t0 <= t - (n - 1 + frac) delta, and the smallest bound is the estimate (late by the
-    shortest record latency seen: a few ms with ~60 samples a run)."""
-    if not samples:
-        return None
-    return min(t - (n - 1 + frac) * delta for t, n in samples)
 
 
 _LATE = re.compile(r"^(\S+ \S+),(\d+) \S+ WARNING dropped packet on auv/ca: (?:late packet: )?step (\d+) "

@@ -10,6 +10,7 @@
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S] [--workers N] [--scheduler ADDR]]
   rrmpc sweep SPEC.toml [--out DIR] [--workers N] [--scheduler ADDR] [--no-figures] [--quiet]
   rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
+  rrmpc cleanup-network               (remove the jammed links of runs whose orchestrator is gone; root)
 
 Exit codes: 0 success, 1 the run failed (the recording up to the failure is kept),
 2 bad input (scenario, flags). Errors are one line on stderr, never a traceback.
@@ -65,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True,
-                           metavar="{run,compare,scenarios,methods,generate,design,sweep,summarise}")
+                           metavar="{run,compare,scenarios,methods,generate,design,sweep,summarise,cleanup-network}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -189,6 +190,10 @@ def _parser() -> argparse.ArgumentParser:
                                             "(e.g. a killed orchestrator) from its steps.jsonl")
     summ.add_argument("run_dir", type=Path, help="the run directory (scenario.toml, steps.jsonl)")
     summ.add_argument("--force", action="store_true", help="overwrite an existing metrics.json")
+
+    sub.add_parser("cleanup-network", help="remove the network namespaces, veth pairs and qdiscs a run with a "
+                                           "[network] jam left when its orchestrator was killed (root; one line per "
+                                           "thing removed; README section Real-link jamming)")
     return p
 
 
@@ -218,6 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_sweep(args)
         if args.command == "bench":
             return _cmd_bench(args)
+        if args.command == "cleanup-network":
+            return _cmd_cleanup_network()
         return _cmd_compare(args)
     except (ConfigError, CliError) as exc:
         print(f"rrmpc: error: {exc}", file=sys.stderr)
@@ -390,10 +397,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?|\[?[0-9A-Fa-f:.]+\]?", host):
             raise CliError(f"--tls-host: not a host name or address: {host!r}")
     _mesh_of(args, scn)
+    if scn.network is not None and scn.network.jam and not args.in_process:
+        _network_leftovers(args)
     out = args.out or _default_out(scn)
     _check_out(out)
     _execute(scn, out, args, run_id=args.run_id, launch=args.launch, listen=args.listen,
              secrets_dir=args.secrets_dir, tls_hosts=args.tls_host)
+    return 0
+
+
+def _network_leftovers(args: argparse.Namespace) -> None:
+    """A run with a [network] jam: root and iproute2 checked, the leftovers of dead runs removed (one line)."""
+    from rrmpc.orchestrator.netjam import check_tools, cleanup_network
+
+    if args.launch != "local":
+        raise CliError("[network] jam starts the jammed roles in network namespaces of their own: it needs "
+                       "--launch local")
+    check_tools()
+    removed = cleanup_network()
+    if removed:
+        print(f"rrmpc: removed what dead runs left: {'; '.join(removed)}", file=sys.stderr)
+
+
+def _cmd_cleanup_network() -> int:
+    """``rrmpc cleanup-network``: one line per thing removed; nothing left: one line saying so."""
+    from rrmpc.orchestrator.netjam import check_tools, cleanup_network
+
+    check_tools()
+    removed = cleanup_network()
+    for line in removed:
+        print(line)
+    if not removed:
+        print("nothing to remove: no leftovers of a dead run with a [network] jam")
     return 0
 
 

@@ -329,7 +329,8 @@ class Conductor:
                     raise RunError(f"{exc}; still waiting on {'; '.join(waiting)}") from None
             self.record_step(k)
 
-    def run_realtime(self, pump: Callable[[float], None], deadline_fraction: float, report_timeout_s: float) -> None:
+    def run_realtime(self, pump: Callable[[float], None], deadline_fraction: float, report_timeout_s: float,
+                     on_start: Callable[[float], None] | None = None) -> None:
         """Wall-clock ticks from the `Metronome`; ``pump(timeout_s)`` handles what arrives meanwhile.
 
         Parameters
@@ -341,10 +342,15 @@ class Conductor:
         report_timeout_s : float
             How long after step k+1's sense tick the plant's actuation report of step k may
             still be missing before the run ends with a `RunError`.
+        on_start : callable or None
+            ``on_start(t0)``: told the first step's sense tick (``time.monotonic()``) before the
+            clock starts (the real-link jammer counts its bursts from it).
         """
         dt = self.sink.dt
         metronome = self.metronome = Metronome(time.monotonic() + 0.2, dt, (("sense", 0.0), ("actuate", deadline_fraction)),
                                                self.steps, self._tick_message, self._send_clock)
+        if on_start is not None:
+            on_start(metronome.t0)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # a due tick never waits 5 ms for the GIL
         metronome.start()

@@ -27,6 +27,15 @@ role is given only its own network's router endpoint. In a secure run every rout
 a certificate of the run's CA and enforces the run's access control, confined to the roles behind
 it (`rrmpc.wire.security.confine_acl`).
 
+Real-link jamming (a scenario's ``[network]`` with ``[[network.jam]]``, `rrmpc.orchestrator.netjam`):
+before anything else the run builds a network namespace and veth pair per jammed role (root), the
+embedded router listens on each link's host-side address with the section's transport, the jammed
+role starts under ``ip netns exec``, and a jammer thread applies and removes the impairment at its
+wall times from the first step's tick. Every change goes into ``attacks.json`` (``network``), the
+per-edge precision and recall of the receivers' detected loss into ``metrics.json``
+(``network``, `rrmpc.orchestrator.jam_scores`); the links are removed on every way out of `run`
+(and, after a SIGKILL, by ``rrmpc cleanup-network``).
+
 Packet authentication (`rrmpc.wire.auth`): `Orchestrator._secrets` generates fresh keys and
 a nonce per run and writes each role's key ring, mode 0600, into ``<run dir>/secrets/``;
 each role process gets its file as ``--keys FILE`` (``--launch external``: the operator
@@ -42,6 +51,7 @@ import platform
 import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -54,7 +64,9 @@ import numpy as np
 
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
+from rrmpc.orchestrator.jam_scores import edge_scores
 from rrmpc.orchestrator.mesh import HOME, latency_figures, plan_mesh, router_name
+from rrmpc.orchestrator.netjam import Jammer, NetJam, applied_windows, check_tools, free_port
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
 from rrmpc.orchestrator.role import RUN_ID_FILE, RUN_NONCE_FILE
@@ -272,10 +284,71 @@ class Orchestrator:
         self.ready_s: float | None = None  # from the start of the run to every role ready
         self.ring: KeyRing | None = None  # the orchestrator's keys (None: insecure run)
         self.key_files: dict[str, Path] = {}
+        self.netjam: NetJam | None = None  # the jammed links ([network] with [[network.jam]])
+        self.jammer: Jammer | None = None
+        self.listen_more: list[str] = []  # the router's further endpoints (one per further jammed link)
+        self.role_endpoints: dict[str, str] = {}  # roles connecting elsewhere than `endpoint`
+        self.clock_t0: tuple[float, float] | None = None  # the first step's tick: (monotonic, epoch)
+        if scn.network is not None:
+            self._plan_network(listen, launch, mesh_routers)
+
+    def _plan_network(self, listen: str | None, launch: str, mesh_routers: int) -> None:
+        """The router's endpoints of a scenario with ``[network]``, and its jammed links (planned, not built)."""
+        net = self.scn.network
+        assert net is not None
+        proto = net.transport
+        kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
+        if listen is not None and not listen.startswith(f"{proto}/"):
+            raise ConfigError(f"--listen {listen}: [network] transport is \"{proto}\" ({proto}/HOST:PORT)")
+        if not net.jam:
+            if listen is None:
+                self.endpoint = f"{proto}/127.0.0.1:{free_port(kind)}"
+                self.endpoint = tls_endpoint(self.endpoint) if self.secure else self.endpoint
+                self.endpoints[0] = self.endpoint
+            return
+        if launch != "local":
+            raise ConfigError("[network] jam starts the jammed roles in network namespaces of their own: it needs "
+                              "--launch local")
+        if mesh_routers > 1:
+            raise ConfigError("[network] jam puts roles behind links of their own: not with --mesh")
+        if listen is not None:
+            raise ConfigError("[network] jam: the router listens on the links' addresses; not with --listen")
+        for i, role in enumerate(net.roles, start=1):
+            if role not in self.roles:
+                raise ConfigError(f"network.jam[{i}].role: no role {role!r:.60} in this run ({', '.join(self.roles)})")
+        check_tools()
+        self.netjam = NetJam(net, self.keys.run_id, self.scn.steps * self.sink.dt, self.layout.senders,
+                             self.layout.receivers)
+        port = free_port(kind)
+        endpoints = [f"{proto}/{link.host_ip}:{port}" for link in self.netjam.links]
+        if self.secure:
+            endpoints = [tls_endpoint(ep) for ep in endpoints]
+            self.tls_hosts = (*self.tls_hosts, *(link.host_ip for link in self.netjam.links[1:]))
+        self.endpoint = self.endpoints[0] = endpoints[0]
+        self.listen_more = endpoints[1:]
+        self.role_endpoints = {link.role: ep for link, ep in zip(self.netjam.links, endpoints)}
 
     # ------------------------------------------------------------------ public
     def run(self) -> dict[str, Any]:
-        """Run to the end; returns the outcome. Raises RunError (recording kept) on failure."""
+        """Run to the end; returns the outcome. Raises RunError (recording kept) on failure.
+
+        The links of a ``[network]`` jam are built first and removed on every way out (an
+        error, SIGINT or SIGTERM included).
+        """
+        try:
+            if self.netjam is not None:
+                try:
+                    self.netjam.setup()
+                except (OSError, subprocess.SubprocessError) as exc:
+                    raise RunError(f"[network]: building the jammed links failed: {exc}") from None
+            return self._run()
+        finally:
+            if self.netjam is not None:
+                if self.jammer is not None:
+                    self.jammer.halt()
+                self.netjam.teardown()
+
+    def _run(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "logs").mkdir(exist_ok=True)
         (self.out / "scenario.toml").write_text(self.scn.to_toml())
@@ -306,7 +379,8 @@ class Orchestrator:
                 if self.scn.clock == "lockstep":
                     conductor.run_lockstep(self._wait, self.phase_timeout_s)
                 else:
-                    conductor.run_realtime(self._pump, self.scn.realtime.deadline_fraction, self.phase_timeout_s)
+                    conductor.run_realtime(self._pump, self.scn.realtime.deadline_fraction, self.phase_timeout_s,
+                                           on_start=self._clock_started)
             except RunError as exc:
                 failure = exc
             except KeyboardInterrupt:
@@ -319,6 +393,8 @@ class Orchestrator:
             finally:
                 self.wall_s = time.monotonic() - t_start
                 self.progress.close()
+                if self.jammer is not None:  # every burst ended (and recorded) before the recording closes
+                    self.jammer.halt()
                 self._stop_roles(conductor, failure)
         self._finish(failure)
         if failure is not None:
@@ -336,7 +412,7 @@ class Orchestrator:
                     "mode": "router", "listen": {"endpoints": [self.endpoints[n]]},
                     "connect": {"endpoints": [self.endpoints[m] for m in self.mesh.connects_to(n)]},
                     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
-            return zenoh_config(mode="router", listen=[self.endpoint])
+            return zenoh_config(mode="router", listen=[self.endpoint, *self.listen_more])
         self.secrets = create_run_secrets(self._secret_dir(), self.roles, self.endpoint, hosts=self.tls_hosts,
                                           connects={r: self._endpoint_of(r) for r in self.roles},
                                           routers={name: self.endpoints[n] for n, name in names.items()})
@@ -349,7 +425,8 @@ class Orchestrator:
             write_private_json(self._router_file(name), router_config(
                 self.secrets, self.endpoints[n], acls[n], name=name,
                 connect=[self.endpoints[m] for m in self.mesh.connects_to(n)]))
-        return zenoh_config(mode="router", listen=[self.endpoint], config_file=self.secrets.router.config)
+        return zenoh_config(mode="router", listen=[self.endpoint, *self.listen_more],
+                            config_file=self.secrets.router.config)
 
     def _mesh_endpoint(self, network: int) -> str:
         """A fresh endpoint for ``network``'s router: its host (`Mesh.hosts`, else the embedded
@@ -372,8 +449,20 @@ class Orchestrator:
         return [] if ns is None else ["ip", "netns", "exec", ns]
 
     def _endpoint_of(self, role: str) -> str:
-        """The endpoint of ``role``'s own network's router (the only one it is given)."""
-        return self.endpoints[self.mesh.networks[role]]
+        """The endpoint of ``role``'s own network's router (the only one it is given); a jammed role: its link's."""
+        return self.role_endpoints.get(role) or self.endpoints[self.mesh.networks[role]]
+
+    def _netns_of_role(self, role: str) -> list[str]:
+        """The command prefix that starts ``role`` in its namespace: its jammed link's, else its network's."""
+        link = self.netjam.link_of(role) if self.netjam is not None else None
+        return ["ip", "netns", "exec", link.netns] if link is not None else self._in_netns(self.mesh.networks[role])
+
+    def _clock_started(self, t0: float) -> None:
+        """The realtime clock's origin is known: date it in epoch seconds and start the jammer."""
+        self.clock_t0 = (t0, time.time() + (t0 - time.monotonic()))
+        if self.netjam is not None:
+            self.jammer = Jammer(self.netjam.links, t0, self.clock_t0[1])
+            self.jammer.start()
 
     def _router_file(self, name: str) -> Path:
         """The config file of the further router ``name`` (in the run's private directory)."""
@@ -432,7 +521,7 @@ class Orchestrator:
             if self.secrets is not None:
                 args += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
-            netns = self._in_netns(self.mesh.networks[role])
+            netns = self._netns_of_role(role)
             if self.zygote is not None and not netns:  # a fork stays in the zygote's namespace
                 self.children[role] = self.zygote.fork(args, log_path)
                 continue
@@ -649,7 +738,9 @@ class Orchestrator:
 
     def _finish(self, failure: RunError | None) -> None:
         assert self.conductor is not None
-        attacks = {"plan": self.plan.to_json(), "applied": self.conductor.applied}
+        attacks: dict[str, Any] = {"plan": self.plan.to_json(), "applied": self.conductor.applied}
+        if self.netjam is not None:
+            attacks["network"] = self._network_record()
         (self.out / "attacks.json").write_text(json.dumps(attacks, indent=1) + "\n")
         metrics = self.sink.finish(self.out, self.wall_s)
         metrics.update({
@@ -669,6 +760,8 @@ class Orchestrator:
             metrics.update(self._realtime_figures())
         if self.mesh.routers > 1:
             metrics["mesh"] = self._mesh_figures()
+        if self.scn.network is not None:
+            metrics["network"] = self._network_figures(attacks.get("network"))
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if metrics["realtime_degraded"]:
             print(degraded_line(metrics, self.scn.realtime.degraded_share), file=sys.stderr)
@@ -677,6 +770,49 @@ class Orchestrator:
             self.events.close()
         if self.step_log is not None:
             self.step_log.close()
+
+    def _network_record(self) -> dict[str, Any]:
+        """``attacks.json``'s ``network``: the links, the first tick, every on/off change (the ground truth)."""
+        assert self.netjam is not None and self.scn.network is not None
+        t0 = self.clock_t0
+        return {"transport": self.scn.network.transport, "router_endpoints": [self.endpoint, *self.listen_more],
+                "t0_epoch_s": None if t0 is None else round(t0[1], 6),
+                "links": [link.to_json() for link in self.netjam.links],
+                "events": [] if self.jammer is None else list(self.jammer.events),
+                "errors": [] if self.jammer is None else list(self.jammer.errors)}
+
+    def _network_figures(self, record: dict[str, Any] | None) -> dict[str, Any]:
+        """``metrics.json``'s ``network``: per edge, precision and recall of the receivers' detected loss
+        against the bursts as applied (`rrmpc.orchestrator.jam_scores`), from the recording."""
+        assert self.scn.network is not None
+        out: dict[str, Any] = {"transport": self.scn.network.transport}
+        if record is None:
+            return out
+        out.update(t0_epoch_s=record["t0_epoch_s"], t0_source="orchestrator", jammer_errors=len(record["errors"]))
+        trajectory = self.out / "trajectory.npz"
+        if record["t0_epoch_s"] is None or not trajectory.exists():
+            return out
+        with np.load(trajectory) as z:
+            tr = {k: z[k] for k in z.files}
+        delta, frac = self.sink.dt, self.scn.realtime.deadline_fraction
+        scores: dict[str, dict[str, Any]] = {}
+        jammed: set[str] = set()
+        bursts = []
+        for link in record["links"]:
+            windows = applied_windows(record["events"], link["netns"])
+            bursts.append({"role": link["role"], "bursts": len(windows),
+                           "jammed_s": round(sum(b - a for a, b in windows), 3)})
+            scores.update(edge_scores(tr, link["edges"], link["edges"], windows, record["t0_epoch_s"], delta, frac))
+            jammed.update(link["edges"])
+        scores.update(edge_scores(tr, [e for e in self.scn.edges if e not in jammed], [], [], record["t0_epoch_s"],
+                                  delta, frac))
+        out["links"] = bursts
+        out["edges"] = {e: {k: v for k, v in sc.items() if not k.endswith("_steps")} for e, sc in scores.items()}
+        for e, sc in scores.items():
+            if sc["jammed"]:
+                print(f"rrmpc: network jam on {e}: precision {sc['precision']}, recall {sc['recall']} "
+                      f"({sc['intended']} intended, {sc['detected']} detected steps)", file=sys.stderr)
+        return out
 
     def _realtime_figures(self) -> dict[str, Any]:
         """The realtime clock's figures of ``metrics.json`` and its verdict (`rrmpc.orchestrator.realtime`)."""

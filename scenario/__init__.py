@@ -41,6 +41,7 @@ from rrmpc.scenario.common import (
 from rrmpc.scenario.document import Scenario, as_scenario, scenario_from_dict, scenario_from_path, scenario_from_text
 from rrmpc.scenario.fleet import FLEET_METHODS, FLEET_SPACE, FleetConfig, VehicleConfig, VehicleDisturbance
 from rrmpc.scenario.methods import PRESET, Axis, Composition, MethodSpace
+from rrmpc.scenario.network import JAM_MODES, TRANSPORTS, JamConfig, NetworkConfig, jam_windows
 from rrmpc.scenario.registry import BUILTIN_SYSTEMS, SYSTEMS, register_system
 from rrmpc.scenario.schedules import (
     KINDS,
@@ -71,6 +72,11 @@ __all__ = [
     "DetectionConfig",
     "SolverConfig",
     "SOLVER_PATHS",
+    "NetworkConfig",
+    "JamConfig",
+    "TRANSPORTS",
+    "JAM_MODES",
+    "jam_windows",
     "AuvConfig",
     "AuvMpcSettings",
     "AuvDisturbance",

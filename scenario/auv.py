@@ -14,7 +14,7 @@ from rrmpc.scenario.common import SINE_DISTURBANCE
 from rrmpc.scenario.methods import Axis, MethodSpace
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import AUV_CA, AUV_SC
+from rrmpc.wire.keys import AUV_CA, AUV_SC, ROLE_ATTACKER, ROLE_CONTROLLER_AUV, ROLE_PLANT
 
 __all__ = [
     "AUV_SPACE",
@@ -299,6 +299,11 @@ def _auv_edges(_config: AuvConfig) -> list[str]:
     return list(AUV_EDGES)
 
 
+def _auv_roles(_config: AuvConfig) -> list[str]:
+    return [ROLE_PLANT, ROLE_CONTROLLER_AUV, ROLE_ATTACKER]
+
+
 #: The AUV of chapter 2 as a scenario system.
 AUV_SYSTEM = SystemSchema(name="auv", section="auv", methods=AUV_METHODS, spec=AUV_SPEC,
-                          to_config=AuvConfig.from_section, edges=_auv_edges, space=AUV_SPACE)
+                          to_config=AuvConfig.from_section, edges=_auv_edges, space=AUV_SPACE,
+                          roles=_auv_roles)

@@ -37,6 +37,7 @@ from rrmpc.scenario.common import (
 )
 from rrmpc.scenario.fleet import FleetConfig
 from rrmpc.scenario.methods import Composition
+from rrmpc.scenario.network import NETWORK_SPEC, NetworkConfig, network_config
 from rrmpc.scenario.registry import SYSTEMS
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.toml import dump_toml
@@ -124,6 +125,12 @@ class Scenario:
                                                                          "margin": 2.0}))
 
     @property
+    def network(self) -> NetworkConfig | None:
+        """The typed ``[network]`` section (the transport and the jammed links), None without one."""
+        section = self.data.get("network")
+        return None if section is None else NetworkConfig.from_section(section)
+
+    @property
     def solver(self) -> SolverConfig:
         """The typed ``[solver]`` table (how every controller solves its NLPs; IPOPT by default)."""
         return SolverConfig.from_section(self.data["solver"])  # validation fills every default in
@@ -185,6 +192,7 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         "security": (table(SECURITY_SPEC), {}),
         "detection": (table(DETECTION_SPEC), {}),
         "solver": (table(SOLVER_SPEC), {}),
+        "network": (table(NETWORK_SPEC), None),  # optional: absent stays absent (no default tree)
     }
 
 
@@ -215,6 +223,8 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>",
         if other.name != system and other.section in raw:
             raise ConfigError(f"[{other.section}] given but scenario.system is '{system}'")
     data = validate_table("", raw, _top_spec(schema, systems))
+    if data["network"] is None:
+        del data["network"]
     if data["solver"]["rti_iterations"] and data["solver"]["path"] != "sqp":
         raise ConfigError(f"solver.rti_iterations: the real-time mode needs path = \"sqp\", "
                           f"got path = \"{data['solver']['path']}\"")
@@ -235,6 +245,10 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>",
         raise ConfigError(str(exc)) from None
     if schema.check_plan is not None:
         schema.check_plan(config, plan)
+    if "network" in data:
+        network_config(data["network"], clock=data["scenario"]["clock"], tls=data["security"]["tls"],
+                       insecure=data["security"]["insecure"],
+                       roles=None if schema.roles is None else schema.roles(config))
     return Scenario(data, RunConfig.from_section(data["scenario"]), RealtimeConfig.from_section(data["realtime"]),
                     config, attacks, schema, plan)
 

@@ -27,7 +27,14 @@ from rrmpc.scenario.schedules import run_lengths
 from rrmpc.scenario.systems import SystemSchema
 from rrmpc.scenario.topology import TOPOLOGIES, resolve_topology
 from rrmpc.wire.errors import ConfigError, ScheduleError
-from rrmpc.wire.keys import neighbour_edge, parse_neighbour_edge, vehicle_edge
+from rrmpc.wire.keys import (
+    ROLE_ATTACKER,
+    ROLE_PLANT,
+    neighbour_edge,
+    parse_neighbour_edge,
+    vehicle_controller_role,
+    vehicle_edge,
+)
 
 __all__ = [
     "FLEET_SPACE",
@@ -39,6 +46,7 @@ __all__ = [
     "VehicleConfig",
     "FleetConfig",
     "fleet_edges",
+    "fleet_roles",
     "n_a_edges",
     "fleet_n_a",
     "check_fleet_plan",
@@ -313,6 +321,11 @@ def fleet_edges(config: FleetConfig) -> list[str]:
     return edges
 
 
+def fleet_roles(config: FleetConfig) -> list[str]:
+    """The role processes of a fleet run: the plant, one controller per vehicle, the attacker proxy."""
+    return [ROLE_PLANT, *(vehicle_controller_role(i) for i in range(1, config.size + 1)), ROLE_ATTACKER]
+
+
 def n_a_edges(config: FleetConfig) -> list[str]:
     """The edges whose losses the lengthened sequences must cover: every neighbour link j->i,
     and every sensor link veh/j/sc (a controller without its measurement sends nothing)."""
@@ -393,4 +406,4 @@ def check_fleet_plan(config: FleetConfig, plan: Any) -> None:
 #: The vehicle fleet of chapter 3 as a scenario system.
 FLEET_SYSTEM = SystemSchema(name="fleet", section="fleet", methods=FLEET_METHODS, spec=FLEET_SPEC,
                             to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology,
-                            space=FLEET_SPACE, check_plan=check_fleet_plan)
+                            space=FLEET_SPACE, check_plan=check_fleet_plan, roles=fleet_roles)

@@ -9,7 +9,7 @@ from rrmpc.scenario.systems import SystemSchema
 __all__ = ["BUILTIN_SYSTEMS", "SYSTEMS", "RESERVED_SECTIONS", "register_system"]
 
 #: The tables every scenario has; no system may use them as its section.
-RESERVED_SECTIONS = ("scenario", "attack", "realtime", "security", "detection", "solver")
+RESERVED_SECTIONS = ("scenario", "attack", "realtime", "security", "detection", "solver", "network")
 
 #: The systems of the thesis (chapter 2: the AUV, chapter 3: the vehicle fleet).
 BUILTIN_SYSTEMS: dict[str, SystemSchema] = {s.name: s for s in (AUV_SYSTEM, FLEET_SYSTEM)}

@@ -47,6 +47,9 @@ class SystemSchema:
     check_plan : callable or None
         ``check_plan(config, plan)``: what the system requires of the seeded attack plan
         (e.g. the fleet's N_a sized from the declared attack model); raises ConfigError.
+    roles : callable or None
+        ``roles(config) -> list[str]``: the run's role processes (the orchestrator's layout
+        has the same), so ``[[network.jam]]`` names only real roles. None: not checked here.
     """
 
     name: str
@@ -58,6 +61,7 @@ class SystemSchema:
     resolve: Callable[[dict[str, Any]], None] | None = None
     space: MethodSpace | None = None
     check_plan: Callable[[Any, Any], None] | None = None
+    roles: Callable[[Any], list[str]] | None = None
 
     def __post_init__(self) -> None:
         if self.space is not None and tuple(self.methods) != self.space.names:
