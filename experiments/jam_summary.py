@@ -5,7 +5,9 @@ usage: python experiments/jam_summary.py OUT_DIR [--results FILE]
 --results FILE also writes the compact per-run table and the aggregates (`aggregate`) there.
 
 Reads every run directory of OUT_DIR (metrics.json, trajectory.npz, jamming.log), prints a
-table and writes OUT_DIR/summary.json and OUT_DIR/summary.md.
+table and writes OUT_DIR/summary.json and OUT_DIR/summary.md. A run of a scenario with a
+``[network]`` jam (``rrmpc run``, no jamming.log) is read from its attacks.json instead: the
+applied windows and the first step's tick as the orchestrator recorded them.
 
 Step k's actuation deadline is t0 + (k + deadline_fraction) delta in wall time. The jammer
 logs, every 0.5 s, how many steps the orchestrator has recorded; that dates t0 (see
@@ -34,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from rrmpc.orchestrator.jam_scores import clock_origin, edge_scores
+from rrmpc.orchestrator.netjam import applied_windows
 
 SOURCE = {0: "fresh", 1: "buffered", 2: "exhausted", 3: "zero"}
 
@@ -60,6 +63,16 @@ def read_jam_log(path: Path) -> dict:
             counters = dict(kv.split("=", 1) for kv in rest[1:] if "=" in kv)
             tbf.append({k: int(v) for k, v in counters.items() if v.isdigit()})
     return {"first_step": first, "windows": windows, "header": header, "tbf": tbf, "samples": samples}
+
+
+def network_jam(net: dict) -> dict:
+    """What `read_jam_log` gives, from attacks.json's ``network`` (a run with a [network] jam): the
+    first link's applied windows and edges, and the first step's tick as the orchestrator knew it."""
+    link = net["links"][0]
+    return {"first_step": net.get("t0_epoch_s"), "t0_known": net.get("t0_epoch_s") is not None,
+            "windows": applied_windows(net.get("events", []), link["netns"]), "tbf": [], "samples": [],
+            "header": {"transport": net.get("transport", "tcp"), "jam_mode": link["schedule"]["mode"],
+                       "edges": ",".join(link["edges"])}}
 
 
 _LATE = re.compile(r"^(\S+ \S+),(\d+) \S+ WARNING dropped packet on auv/ca: (?:late packet: )?step (\d+) "
@@ -89,11 +102,15 @@ def summarise(run: Path) -> dict | None:
     fresh = tr["ca_received"].astype(bool)
     source = tr["source"]
     n = len(fresh)
-    jam = read_jam_log(run / "jamming.log") if (run / "jamming.log").exists() else {"first_step": None,
-                                                                                        "windows": [], "header": {}}
+    attacks = json.loads((run / "attacks.json").read_text()) if (run / "attacks.json").exists() else {}
+    if (run / "jamming.log").exists():
+        jam = read_jam_log(run / "jamming.log")
+    elif attacks.get("network"):  # a run with a [network] jam: the orchestrator's own record
+        jam = network_jam(attacks["network"])
+    else:
+        jam = {"first_step": None, "windows": [], "header": {}}
     delta = float(jam["header"].get("delta_s", 0.1))
     frac = 0.9  # [realtime] deadline_fraction of auv-nominal
-    attacks = json.loads((run / "attacks.json").read_text()) if (run / "attacks.json").exists() else {}
     applied = attacks.get("applied", [])
     method = m.get("method")
     row = {
@@ -128,7 +145,8 @@ def summarise(run: Path) -> dict | None:
         "solve_ms_p50": m.get("solve_ms_p50"),
         "wall_s": m.get("wall_s"),
     }
-    t0 = clock_origin(jam.get("samples", []), delta, frac)
+    # The first step's tick: the orchestrator's own (a [network] run), else dated from the log's samples.
+    t0 = jam["first_step"] if jam.get("t0_known") else clock_origin(jam.get("samples", []), delta, frac)
     if t0 is not None:
         deadline = t0 + (np.arange(n) + frac) * delta
         missed = np.flatnonzero(~fresh)

@@ -350,3 +350,32 @@ def test_sigkill_leftovers_are_removed_by_cleanup_network(tmp_path: Path) -> Non
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)
         subprocess.run([*RRMPC, "cleanup-network"], capture_output=True, timeout=60)
+
+
+@root
+@pytest.mark.process
+def test_run_removes_dead_runs_leftovers_and_nothing_else(tmp_path: Path) -> None:
+    """``rrmpc run`` with a [network] jam first removes what a dead run recorded (one line), never a
+    namespace of the prefix that no state file names."""
+    dead, foreign = f"rrjam-{run_tag(f'dead-{os.getpid()}')}-0", f"rrjam-{run_tag(f'foreign-{os.getpid()}')}-0"
+    gone = subprocess.Popen(["true"])
+    gone.wait()  # a pid that no longer runs
+    state = netjam.STATE_DIR / f"{run_tag(f'dead-{os.getpid()}')}.json"
+    (tmp_path / "jam.toml").write_text(RUN.replace("steps = 110", "steps = 30"))
+    try:
+        for ns in (dead, foreign):
+            subprocess.run(["ip", "netns", "add", ns], check=True, capture_output=True)
+        state.parent.mkdir(parents=True, exist_ok=True)
+        state.write_text(json.dumps({"tag": "x", "run_id": "dead", "pid": gone.pid, "pid_start": "1", "netns": [dead],
+                                     "links": [], "blocks": []}))
+        res = rrmpc("run", str(tmp_path / "jam.toml"), "--out", str(tmp_path / "run"), "--no-figures", "--quiet",
+                    timeout=120)
+        assert res.returncode == 0, res.stderr
+        said = [line for line in res.stderr.splitlines() if "dead runs left" in line]
+        assert len(said) == 1 and f"removed network namespace {dead}" in said[0], res.stderr
+        names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.split()
+        assert dead not in names and foreign in names and not state.exists()
+    finally:
+        for ns in (dead, foreign):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        state.unlink(missing_ok=True)
