@@ -231,8 +231,19 @@ def setup_commands(link: Link) -> list[list[str]]:
 
 
 def jam_commands(link: Link) -> list[list[str]]:
-    """The calls that start a burst on ``link`` (drop: a match-all u32 filter to class 1:2; tbf: the
-    token bucket as root qdisc; down: the namespace's veth end down)."""
+    """The calls that start a burst on ``link``.
+
+    Parameters
+    ----------
+    link : Link
+        The link.
+
+    Returns
+    -------
+    list of list of str
+        drop: a match-all u32 filter to class 1:2; tbf: the token bucket as root qdisc; down: the
+        namespace's veth end down.
+    """
     tc = ["tc", "-n", link.netns]
     if link.jam.mode == "drop":
         return [[*tc, "filter", "add", "dev", link.ns_if, "parent", "1:", "protocol", "all", "pref", "1", "u32",
@@ -244,8 +255,19 @@ def jam_commands(link: Link) -> list[list[str]]:
 
 
 def unjam_commands(link: Link) -> list[list[str]]:
-    """The calls that end a burst on ``link`` (the filter removed; the tbf removed, which purges what it
-    still queued; the veth end up again)."""
+    """The calls that end a burst on ``link``.
+
+    Parameters
+    ----------
+    link : Link
+        The link.
+
+    Returns
+    -------
+    list of list of str
+        drop: the filter removed; tbf: the qdisc removed (which purges what it still queued);
+        down: the veth end up again.
+    """
     tc = ["tc", "-n", link.netns]
     if link.jam.mode == "drop":
         return [[*tc, "filter", "del", "dev", link.ns_if, "parent", "1:", "pref", "1"]]
@@ -346,7 +368,18 @@ def _used_blocks() -> list[ipaddress.IPv4Network]:
 
 
 def free_port(kind: int) -> int:
-    """A port free a moment ago for ``kind`` (``socket.SOCK_STREAM`` or ``SOCK_DGRAM``) on every address."""
+    """A port that was free a moment ago on every address (released before returning).
+
+    Parameters
+    ----------
+    kind : int
+        ``socket.SOCK_STREAM`` (TCP) or ``socket.SOCK_DGRAM`` (UDP).
+
+    Returns
+    -------
+    int
+        The port.
+    """
     with socket.socket(socket.AF_INET, kind) as sock:
         sock.bind(("0.0.0.0", 0))
         return int(sock.getsockname()[1])

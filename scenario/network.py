@@ -105,7 +105,7 @@ _PERIODIC = ("start_s", "on_s", "off_s", "count")
 def _jams(key: str, v: Any) -> list[dict[str, Any]]:
     if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
         raise ConfigError(f"{key}: expected an array of tables ([[network.jam]]), got {type(v).__name__}")
-    out = []
+    out: list[dict[str, Any]] = []
     for i, given in enumerate(v, start=1):
         name = f"{key}[{i}]"
         jam = validate_table(name, given, JAM_SPEC)

@@ -45,6 +45,9 @@ PUBLIC_MODULES = (
     "rrmpc.orchestrator.sweep_spec",
     "rrmpc.orchestrator.sweep",
     "rrmpc.orchestrator.sweep_figures",
+    "rrmpc.scenario.network",
+    "rrmpc.orchestrator.netjam",
+    "rrmpc.orchestrator.jam_scores",
 )
 
 
