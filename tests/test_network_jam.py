@@ -144,6 +144,27 @@ def test_builtin_example_is_a_short_udp_drop_jam() -> None:
     assert scn.steps <= 300 and not scn.attack_rules
 
 
+CLI_BAD = [
+    ("lockstep-file", ["run", "{lockstep}"], "clock = \"realtime\""),
+    ("clock-override", ["run", "auv-real-link-jam", "--clock", "lockstep"], "[network]"),
+    ("external", ["run", "auv-real-link-jam", "--launch", "external"], "--launch local"),
+    ("listen", ["run", "auv-real-link-jam", "--listen", "udp/127.0.0.1:7447"], "--listen"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", [c[1:] for c in CLI_BAD], ids=[c[0] for c in CLI_BAD])
+def test_cli_refuses_in_one_line(tmp_path: Path, argv: list[str], needle: str) -> None:
+    (tmp_path / "lockstep.toml").write_text(BASE.replace("realtime", "lockstep") + JAM)
+    out = tmp_path / "out"
+    states = set(netjam.STATE_DIR.glob("*.json"))
+    res = rrmpc(*[a.format(lockstep=tmp_path / "lockstep.toml") for a in argv], "--out", str(out), "--quiet",
+                "--no-figures", timeout=60)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rrmpc: error: ") and needle in lines[0], res.stderr
+    assert not (out / "metrics.json").exists() and set(netjam.STATE_DIR.glob("*.json")) <= states
+
+
 # ----------------------------------------------------------------------------- the plan
 SENDERS = {"auv/sc": "plant", "auv/ca": "controller/auv"}
 RECEIVERS = {"auv/sc": ("controller/auv",), "auv/ca": ("plant",)}
