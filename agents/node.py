@@ -462,9 +462,10 @@ class VehicleControllerNode(Node):
             return
         flags = self.flags.setdefault(k, {})
         flags[sender] = flag
-        if self.realtime:
-            rt.status("received", edge=MODE_PREFIX + sender, k=k)
-        elif len(flags) - (rt.role in flags) == len(self.others):
+        # Realtime: no receipt. A flag is never in a realtime report's ``sent`` (it is not an
+        # attackable edge and no phase waits on it), so a receipt per flag would be m(m-1)
+        # status messages a step that nothing records: at 64 vehicles most of the roles' CPU.
+        if not self.realtime and len(flags) - (rt.role in flags) == len(self.others):
             # Lockstep: every flag of step k comes, so one receipt for all of them, not one per
             # flag (m(m-1) status messages a step for m vehicles).
             rt.status("received", edges=sorted(MODE_PREFIX + s for s in flags if s != rt.role), k=k)

@@ -49,6 +49,11 @@ REPORT_GRACE_S = 1.0
 #: ``wait(done, what, timeout_s)``: return once ``done()`` holds, or raise `RunError` naming ``what``.
 Wait = Callable[[Callable[[], bool], str, float], None]
 
+#: Drops written to ``events.jsonl`` one by one per (role, channel, code); beyond, every
+#: `DROP_LOG_EVERY`-th with its running count (`Conductor._log_drop`).
+DROP_LOG_FIRST = 10
+DROP_LOG_EVERY = 1000
+
 
 @dataclass
 class StepBook:
@@ -210,7 +215,7 @@ class Conductor:
         self.book = StepBook(layout)
         self.ready: dict[str, dict[str, Any]] = {}
         self.applied: list[dict[str, Any]] = []
-        self.drops: list[dict[str, Any]] = []
+        self.drop_counts: dict[tuple[str, str, str], int] = {}  # (role, channel, code) -> drops
         self.next_step = 0  # steps before it are recorded
         self.late_reports = 0  # step reports and decisions that came after their step was recorded
         self.actuated_at: dict[int, float] = {}  # step -> when the plant's actuation report arrived
@@ -276,25 +281,46 @@ class Conductor:
                 self.book.received.add((edge, body["k"], role))
         elif kind == "drop":
             code = body.get("code") or "invalid"
-            self.drops.append({"role": role, "edge": body["edge"], "reason": body["reason"], "code": code})
             if "k" in body:  # the receiver's verdict on a packet it could read the stamp of
                 self.book.rejected.add((body["edge"], body["k"], role))
-            if self.events is not None:
-                self.events.write("drop", role=role, edge=body["edge"], reason=body["reason"], code=code)
+            self._log_drop((role, body["edge"], code), role=role, edge=body["edge"], reason=body["reason"], code=code)
         elif kind == "error":
             raise RunError(f"role {role} failed: {body['message']}")
 
     def drop(self, key: str, reason: str, code: str = "invalid") -> None:
         """A control-plane message the orchestrator itself could not use: count and log it."""
-        self.drops.append({"role": ROLE_ORCHESTRATOR, "key": key, "reason": reason, "code": code})
-        if self.events is not None:
-            self.events.write("drop", role=ROLE_ORCHESTRATOR, key=key, reason=reason, code=code)
+        # Counted by code alone: the key is the sender's choice (a flood may use a new one each time).
+        self._log_drop((ROLE_ORCHESTRATOR, "", code), role=ROLE_ORCHESTRATOR, key=key, reason=reason, code=code)
+
+    def _log_drop(self, where: tuple[str, str, str], **event: Any) -> None:
+        """Count one drop; into ``events.jsonl`` the first `DROP_LOG_FIRST` of each (role, channel,
+        code), then every `DROP_LOG_EVERY`-th with its running ``count``: a flood of garbage is
+        counted exactly (``metrics.json``) but cannot fill the disk or starve the clock."""
+        n = self.drop_counts[where] = self.drop_counts.get(where, 0) + 1
+        if self.events is None:
+            return
+        if n <= DROP_LOG_FIRST:
+            self.events.write("drop", **event)
+        elif n % DROP_LOG_EVERY == 0:
+            self.events.write("drop", **event, count=n)
+
+    @property
+    def dropped(self) -> int:
+        """How many drops were reported or made so far."""
+        return sum(self.drop_counts.values())
+
+    def drops_by_role(self) -> dict[str, dict[str, int]]:
+        """Every drop reported or made so far, by the role that dropped it and its code."""
+        out: dict[str, dict[str, int]] = {}
+        for (role, _channel, code), n in sorted(self.drop_counts.items()):
+            out.setdefault(role, {})[code] = out.get(role, {}).get(code, 0) + n
+        return out
 
     def drops_by_code(self) -> dict[str, int]:
         """Every drop reported or made so far, counted by its code (``forged``, ``stale``, ...)."""
         out: dict[str, int] = {}
-        for d in self.drops:
-            out[d.get("code", "invalid")] = out.get(d.get("code", "invalid"), 0) + 1
+        for (_role, _channel, code), n in self.drop_counts.items():
+            out[code] = out.get(code, 0) + n
         return dict(sorted(out.items()))
 
     # ------------------------------------------------------------------ clock

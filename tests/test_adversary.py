@@ -887,7 +887,7 @@ def test_a_stolen_certificate_on_its_own_key_is_stopped_by_the_mac(tls_run: dict
     adversary = tls_run["adversary"]
     m = _metrics(tls_run)
     assert m["drops_by_code"] == {"forged": _own_key_forgeries(adversary)}  # all the access control let through
-    assert _forged_drops(tls_run)[(ROLE_ORCHESTRATOR, None)] == adversary.sent[STATUS_FORGERY]
+    assert m["drops_by_role"][ROLE_ORCHESTRATOR] == {"forged": adversary.sent[STATUS_FORGERY]}
     jammed = int(clean_dos["ca_jammed"].sum())
     assert adversary.forged_seen[("rx/auv/ca", TX_FORGERY)] <= DOS_STEPS - jammed  # jammed like the rest
 
