@@ -357,7 +357,8 @@ def _dask_client(executor: Executor) -> Iterator[Any]:
         cluster = None
         try:
             if executor.scheduler:
-                client = Client(executor.scheduler, timeout="15s")
+                # Dask's own connect timeout (30 s; DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT sets it).
+                client = Client(executor.scheduler, timeout=dask.config.get("distributed.comm.timeouts.connect"))
             else:
                 cluster = LocalCluster(n_workers=executor.workers or default_workers(), threads_per_worker=1,
                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)

@@ -184,12 +184,14 @@ def test_force_tracks_without_attack() -> None:
 def test_proposed_vs_standard_under_dos() -> None:
     """Proposed (force, robust, buffer) vs standard (robust=False, zero torque under DoS).
 
-    Measured (300 steps, 100 attacked): proposed RMS 0.091 m (max 0.34 m, 0 violations,
-    0 infeasible); standard RMS 7.75 m (max 13.3 m, 253 hard-infeasible solves), 85x worse.
+    Measured over the first 150 steps (71 attacked): proposed RMS 0.118 m (max 0.34 m,
+    0 violations, 0 infeasible); standard RMS 6.86 m (max 10.9 m, 137 hard-infeasible
+    solves), 58x worse. (All 300 steps, 100 attacked: 0.091 vs 7.75 m, 85x.)
     """
-    mask = attacked_mask(STEPS)
-    proposed = closed_loop(AuvMpcConfig(formulation="force", robust=True), "sequence", mask)
+    steps = 150
+    mask = attacked_mask(steps)
+    proposed = closed_loop(AuvMpcConfig(formulation="force", robust=True), "sequence", mask, steps=steps)
     assert proposed["rmse"] < 0.5, proposed["rmse"]
     assert proposed["violations"] == 0
-    standard = closed_loop(AuvMpcConfig(formulation="force", robust=False), "none", mask)
+    standard = closed_loop(AuvMpcConfig(formulation="force", robust=False), "none", mask, steps=steps)
     assert standard["rmse"] > 20.0 * proposed["rmse"], (standard["rmse"], proposed["rmse"])

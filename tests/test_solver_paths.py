@@ -187,8 +187,13 @@ def test_auv_tau_formulation_sqp() -> None:
 
 @pytest.mark.slow
 def test_auv_compiled_path(cache, auv_instances, auv_reference) -> None:
-    """Compiling the AUV NLPs (hard + soft, N=8) takes 1-2 minutes once; then cached."""
-    mpc = sb.auv_mpc(SolverSettings(path="ipopt-compiled"))
+    """The AUV NLPs (hard + soft, N=8) as compiled C reach IPOPT's iterates exactly.
+
+    Compiled at -O0 (about 30 s here against 90 s at the default -O1): what is checked, the
+    generated C against CasADi's virtual machine, does not depend on gcc's optimisation level
+    (no -ffast-math at either), and the default flags are compiled by the vehicle test below.
+    """
+    mpc = sb.auv_mpc(SolverSettings(path="ipopt-compiled", compiler_flags=("-O0",)))
     results = [sb.solve_auv_instance(mpc, inst) for inst in auv_instances]
     for r, ref in zip(results, auv_reference):
         assert r.status == ref.status and r.iterations == ref.iterations and r.solver_path == "ipopt-compiled"

@@ -356,8 +356,10 @@ def test_identical_table_on_an_existing_cluster(reference: tuple[Path, Path], tm
 @pytest.mark.slow
 def test_unreachable_scheduler_is_one_line(tmp_path: Path) -> None:
     spec = _write(tmp_path, SPEC_2X2X2)
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}  # Dask's own setting, honoured
     res = subprocess.run([*RRMPC, "sweep", str(spec), "--out", str(tmp_path / "o"), "--scheduler",
-                          "tcp://127.0.0.1:9"], capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+                          "tcp://127.0.0.1:9"], capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+                         env=env)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in res.stderr
     assert not (tmp_path / "o").exists()
