@@ -18,7 +18,11 @@ ROLE `controller/veh/<i>`, vehicle i's controller per step k (Algorithm 2):
                       publish the input sequence (torques) on veh/i/ca and the lengthened
                       state sequence (3.9) on veh/i->j for every j that listens to i
 In the realtime clock a controller acts as soon as it has caught up with its messages, on
-the newest measurement only, with the newest flags it has (`NewestFirst`): a measurement
+the newest measurement only, with the newest flags it has (`NewestFirst`). A realtime flag
+is published when it changes and otherwise every `MODE_HEARTBEAT_STEPS` steps (the control
+plane is reliable, so a receiver's newest flag of each vehicle is its current one; a vehicle
+unheard for longer counts as outside its region): m flags a step instead of m each step
+once the fleet settles, where every one costs each of the m-1 receivers a MAC check. A measurement
 overtaken by a newer one while the controller was busy is skipped (``stale``), never
 solved for. The solve of step k gets what is left before step k's send-by time (the
 actuation tick minus ``[realtime].send_margin_s``, `rrmpc.wire.runtime.StepDeadlines`): a
@@ -34,7 +38,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -57,6 +61,53 @@ from rrmpc.wire.messages import (
     to_wire,
 )
 from rrmpc.wire.runtime import Node, RoleRuntime, StepDeadlines
+
+#: Realtime: a vehicle re-publishes an unchanged dual-mode flag (3.12) every this many steps.
+MODE_HEARTBEAT_STEPS = 10
+
+
+@dataclass
+class RealtimeFlags:
+    """The realtime clock's dual-mode flags (3.12): each vehicle's newest, published on change.
+
+    A vehicle publishes its flag when it differs from the one it last published, or when
+    that one is `MODE_HEARTBEAT_STEPS` steps old; the control plane is reliable, so the
+    newest flag heard of a vehicle is its current one. (3.12) holds at step k when every
+    one of the m vehicles' newest flags is set and no older than a heartbeat and a step:
+    a vehicle unheard for longer (stopped, or skipping its steps) counts as outside its
+    region, which keeps every agent on P_i.
+
+    Parameters
+    ----------
+    m : int
+        The number of vehicles, this one included.
+    heartbeat : int
+        Steps after which an unchanged flag is published again.
+    """
+
+    m: int
+    heartbeat: int = MODE_HEARTBEAT_STEPS
+    newest: dict[str, tuple[int, bool]] = field(default_factory=dict)
+    published: tuple[int, bool] | None = None
+
+    def heard(self, role: str, k: int, flag: bool) -> None:
+        """Another vehicle's flag of step k (an older one than its newest is ignored)."""
+        if k >= self.newest.get(role, (-1, False))[0]:
+            self.newest[role] = (k, flag)
+
+    def own(self, role: str, k: int, flag: bool) -> bool:
+        """This vehicle's flag of step k; whether to publish it."""
+        self.heard(role, k, flag)
+        last = self.published
+        if last is not None and last[1] == flag and k - last[0] < self.heartbeat:
+            return False
+        self.published = (k, flag)
+        return True
+
+    def all_in(self, k: int) -> bool:
+        """Whether (3.12) holds at step k on the newest flags."""
+        fresh = [flag for kf, flag in self.newest.values() if kf >= k - self.heartbeat - 1]
+        return len(fresh) == self.m and all(fresh)
 
 #: Test hook, never set in a real run: ``EVERY:SECONDS`` makes a realtime controller sleep
 #: SECONDS after each solve of a step k > 0 divisible by EVERY, so a test can force budget
@@ -402,6 +453,7 @@ class VehicleControllerNode(Node):
         self.length = controller.config.horizon_steps + controller.n_a + 1
         self.pending: list[tuple[int, int, np.ndarray]] = []  # (k_generated, j, sequence) not yet usable
         self.flags: dict[int, dict[str, bool]] = {}  # step -> role -> in terminal region (3.12)
+        self.rt_flags = RealtimeFlags(self.m)  # realtime: each vehicle's newest flag
         self.x_now: dict[int, np.ndarray] = {}
         self.sensor = Measurements(rt, vehicle_edge(agent, "sc"), VehicleMeasurement, self.on_measurement)
         for j in neighbours:
@@ -460,12 +512,14 @@ class VehicleControllerNode(Node):
         if isinstance(k, bool) or not max(0, self.sensor.step_now - 1) <= k <= self.sensor.step_now + 1:
             rt.drops.drop(key, f"mode flag for step {k!r:.30} outside [now - 1, now + 1]", code="bad_step")
             return
+        if self.realtime:
+            # No receipt: a flag is never in a realtime report's ``sent`` (not an attackable edge,
+            # no phase waits on it); a receipt per flag was m(m-1) status messages a step.
+            self.rt_flags.heard(sender, k, flag)
+            return
         flags = self.flags.setdefault(k, {})
         flags[sender] = flag
-        # Realtime: no receipt. A flag is never in a realtime report's ``sent`` (it is not an
-        # attackable edge and no phase waits on it), so a receipt per flag would be m(m-1)
-        # status messages a step that nothing records: at 64 vehicles most of the roles' CPU.
-        if not self.realtime and len(flags) - (rt.role in flags) == len(self.others):
+        if len(flags) - (rt.role in flags) == len(self.others):
             # Lockstep: every flag of step k comes, so one receipt for all of them, not one per
             # flag (m(m-1) status messages a step for m vehicles).
             rt.status("received", edges=sorted(MODE_PREFIX + s for s in flags if s != rt.role), k=k)
@@ -476,12 +530,17 @@ class VehicleControllerNode(Node):
         if x is not None:
             self.x_now[k] = x
         flag = x is not None and self.controller.in_terminal(x)
-        self.flags.setdefault(k, {})[rt.role] = flag
+        if self.realtime:
+            if not self.rt_flags.own(rt.role, k, flag):
+                return  # unchanged and recently published: the receivers' newest flag is this one
+        else:
+            self.flags.setdefault(k, {})[rt.role] = flag
         rt.publish(rt.keys.mode(rt.role), rt.control_message("mode", k=k, in_terminal=flag))
 
     def all_in_terminal(self, k: int) -> bool:
-        # Realtime: a flag of step k not yet heard falls back to the newest one of k-1.
-        have = {**self.flags.get(k - 1, {}), **self.flags.get(k, {})} if self.realtime else self.flags.get(k, {})
+        if self.realtime:
+            return self.rt_flags.all_in(k)
+        have = self.flags.get(k, {})
         return len(have) == self.m and all(have.values())
 
     def control(self, k: int, budget: Budget | None = None) -> None:
