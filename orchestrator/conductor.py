@@ -283,25 +283,28 @@ class Conductor:
             code = body.get("code") or "invalid"
             if "k" in body:  # the receiver's verdict on a packet it could read the stamp of
                 self.book.rejected.add((body["edge"], body["k"], role))
-            self._log_drop((role, body["edge"], code), role=role, edge=body["edge"], reason=body["reason"], code=code)
+            self._log_drop((role, body["edge"], code), body.get("count", 1), role=role, edge=body["edge"],
+                           reason=body["reason"], code=code)
         elif kind == "error":
             raise RunError(f"role {role} failed: {body['message']}")
 
     def drop(self, key: str, reason: str, code: str = "invalid") -> None:
         """A control-plane message the orchestrator itself could not use: count and log it."""
         # Counted by code alone: the key is the sender's choice (a flood may use a new one each time).
-        self._log_drop((ROLE_ORCHESTRATOR, "", code), role=ROLE_ORCHESTRATOR, key=key, reason=reason, code=code)
+        self._log_drop((ROLE_ORCHESTRATOR, "", code), 1, role=ROLE_ORCHESTRATOR, key=key, reason=reason, code=code)
 
-    def _log_drop(self, where: tuple[str, str, str], **event: Any) -> None:
+    def _log_drop(self, where: tuple[str, str, str], count: int, **event: Any) -> None:
         """Count one drop; into ``events.jsonl`` the first `DROP_LOG_FIRST` of each (role, channel,
-        code), then every `DROP_LOG_EVERY`-th with its running ``count``: a flood of garbage is
-        counted exactly (``metrics.json``) but cannot fill the disk or starve the clock."""
-        n = self.drop_counts[where] = self.drop_counts.get(where, 0) + 1
+        code), then one each time the running ``count`` passes a multiple of `DROP_LOG_EVERY`:
+        a flood of garbage is counted (``metrics.json``) but cannot fill the disk or starve the
+        clock. ``count``: how many drops the report stands for (a role's batch)."""
+        before = self.drop_counts.get(where, 0)
+        n = self.drop_counts[where] = before + count
         if self.events is None:
             return
         if n <= DROP_LOG_FIRST:
             self.events.write("drop", **event)
-        elif n % DROP_LOG_EVERY == 0:
+        elif n // DROP_LOG_EVERY > before // DROP_LOG_EVERY:
             self.events.write("drop", **event, count=n)
 
     @property

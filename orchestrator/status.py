@@ -19,6 +19,8 @@ from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
 from rrmpc.wire.messages import RealtimeRecord, from_wire
 from rrmpc.wire.runtime import TICK_PHASES
 
+#: Most drops one "drop" status may stand for (its ``count``).
+MAX_DROP_BATCH = 1_000_000
 #: Most channels one "received" status may acknowledge at once (its ``edges``).
 MAX_RECEIPT_EDGES = 1024
 
@@ -105,6 +107,8 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
         _typed(body, "code", lambda v: v is None or isinstance(v, str), "a string")
         if "k" in body:
             _step(body)
+        if "count" in body:  # a batch of drops of one channel and code (rrmpc.wire.runtime.DropReports)
+            _typed(body, "count", lambda v: is_int(v) and 1 <= v <= MAX_DROP_BATCH, f"an int in 1..{MAX_DROP_BATCH}")
     elif kind == "error":
         _typed(body, "message", lambda v: isinstance(v, str), "a string")
     else:

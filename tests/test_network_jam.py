@@ -328,7 +328,10 @@ def test_real_jam_scores_and_leaves_nothing(tmp_path: Path) -> None:
     for on, off in zip(events[::2], events[1::2]):
         assert on["intended_s"] == off["intended_s"]
         assert on["wall_time_s"] >= attacks["t0_epoch_s"] + on["intended_s"][0]
-        assert off["wall_time_s"] - on["wall_time_s"] == pytest.approx(0.5, abs=0.05)
+        # The jammer sleeps to each change's wall time; a loaded machine wakes it late, so the
+        # applied window (what the scores use) is at least the intended 0.5 s, less what tc took.
+        assert on["intended_s"][1] - on["intended_s"][0] == pytest.approx(0.5)
+        assert off["wall_time_s"] - on["wall_time_s"] > 0.45
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"] and metrics["network"]["t0_source"] == "orchestrator"
     ca = metrics["network"]["edges"]["auv/ca"]

@@ -32,6 +32,7 @@ import re
 import signal
 import socket
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -66,6 +67,69 @@ LATE = "late"
 HANDLER_ERROR = "handler_error"
 
 
+#: A role reports its drops to the orchestrator one by one up to this many per (channel, code);
+#: beyond, in batches of `DROP_REPORT_BATCH` (one "drop" status with ``count``), so a flood of
+#: garbage on a key is not multiplied into as many status messages (`DropReports`).
+DROP_REPORT_FIRST = 100
+DROP_REPORT_BATCH = 100
+#: A drop naming a step within this many steps of the receiver's own is a
+#: verdict the lockstep barrier may wait on: reported at once, once per (channel, step).
+VERDICT_WINDOW_STEPS = 256
+
+
+class DropReports:
+    """Which drops a role reports to the orchestrator at once, and which in batches.
+
+    The role's `DropCounter` counts every drop; the orchestrator's count (``metrics.json``)
+    is the sum of the reports, so it lags the role's by fewer than `DROP_REPORT_BATCH` per
+    (channel, code) still unreported when the run ends. A drop that names a step k (a
+    verdict on (channel, k), which the lockstep barrier may wait on) is reported at once the
+    first time its (channel, k) comes, if k lies within `VERDICT_WINDOW_STEPS` of the
+    receiver's own step (a step far off, which an injected packet may name, is batched).
+
+    Parameters
+    ----------
+    first : int
+        Drops of each (channel, code) reported one by one.
+    batch : int
+        Drops one batch report stands for, beyond ``first``.
+    window : int
+        How far (in steps) from the receiver's step a named step is still a verdict.
+    """
+
+    def __init__(self, first: int = DROP_REPORT_FIRST, batch: int = DROP_REPORT_BATCH,
+                 window: int = VERDICT_WINDOW_STEPS) -> None:
+        self.first, self.batch, self.window = first, batch, window
+        self._lock = threading.Lock()
+        self._counts: dict[tuple[str, str], int] = {}  # (channel, code) -> drops seen
+        self._pending: dict[tuple[str, str], int] = {}  # (channel, code) -> drops not yet reported
+        self._verdicts: dict[str, set[int]] = {}  # channel -> steps whose verdict was reported
+
+    def decide(self, channel: str, code: str, k: int | None, k_now: int | None = None) -> tuple[int, int | None] | None:
+        """Count one drop; the report to send now as (count, step or None), or None (batched).
+
+        ``k`` is the step the dropped packet names (None: unreadable), ``k_now`` the
+        receiver's step (None: unknown, any k is a verdict).
+        """
+        with self._lock:
+            key = (channel, code)
+            n = self._counts[key] = self._counts.get(key, 0) + 1
+            if k is not None and (k_now is None or abs(k - k_now) <= self.window):
+                seen = self._verdicts.setdefault(channel, set())
+                if k not in seen:
+                    seen.add(k)
+                    if k_now is not None and len(seen) > 4 * self.window:  # forget verdicts out of the window
+                        seen.intersection_update(range(k_now - self.window, k_now + self.window + 1))
+                    return 1, k
+            if n <= self.first:
+                return 1, None
+            pending = self._pending[key] = self._pending.get(key, 0) + 1
+            if pending < self.batch:
+                return None
+            self._pending[key] = 0
+            return pending, None
+
+
 class RoleRuntime:
     """One role's view of the bus: its keys, its status channel, its data sends, its drop counter.
 
@@ -93,6 +157,7 @@ class RoleRuntime:
             raise ConfigError(f"the key ring is for {ring.role} of run {ring.run_id}, not {self.role} of run {run_id}")
         self.ring = ring
         self.drops = DropCounter(logger=logging.getLogger(f"rrmpc.{role}"))
+        self.reports = DropReports()
         self.finished = False  # set by the node on the clock's "stop"
         self.newest: dict[str, int] = {}  # per data edge: the newest step accepted (freshness)
         self.steps: int | None = None  # the run's length once known: a tick beyond it is dropped
@@ -261,7 +326,7 @@ class RoleRuntime:
         section = str(key)[len(head):].split("/", 1)[0] if str(key).startswith(head) else ""
         return f"ctl:{section}" if section.isidentifier() else "ctl:unknown"
 
-    def reject(self, channel: str, exc: PacketError, k: int | None = None) -> None:
+    def reject(self, channel: str, exc: PacketError, k: int | None = None, k_now: int | None = None) -> None:
         """Drop a packet: count it, log it (rate-limited) and report it to the orchestrator.
 
         Parameters
@@ -273,10 +338,17 @@ class RoleRuntime:
         k : int or None
             The step its header claims, if readable: the lockstep barrier's verdict on
             (edge, k) for a packet the proxy forwarded but the receiver refused.
+        k_now : int or None
+            The receiver's step, if known: a ``k`` far from it is not a verdict (`DropReports`).
         """
         self.drops.drop(channel, exc)
+        report = self.reports.decide(channel, exc.code, k, k_now)
+        if report is None:
+            return
+        count, step = report
         try:
-            self.status("drop", edge=channel, reason=exc.reason, code=exc.code, **({} if k is None else {"k": k}))
+            self.status("drop", edge=channel, reason=exc.reason, code=exc.code, **({} if step is None else {"k": step}),
+                        **({} if count == 1 else {"count": count}))
         except Exception:  # reporting must never turn a drop into a failure (e.g. a closing session)
             log.debug("could not report a drop on %s", channel, exc_info=True)
 
@@ -317,7 +389,7 @@ class RoleRuntime:
                 self.newest[edge] = pkt.k
                 raise PacketError(f"late packet: step {pkt.k} missed its deadline (now {k_now})", LATE)
         except PacketError as exc:
-            self.reject(edge, exc, peek_step(payload, tagged=self.ring is not None))
+            self.reject(edge, exc, peek_step(payload, tagged=self.ring is not None), k_now)
             return None
         self.newest[edge] = pkt.k
         return pkt
