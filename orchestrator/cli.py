@@ -109,7 +109,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="with --mesh: every router linked to every other (full, the default) or a line 0-1-2-...")
     run.add_argument("--mesh-hosts", metavar="H0,H1,...",
                      help="with --mesh: each router's IPv4 address, network 0 (the orchestrator's) first "
-                          "(default: loopback)")
+                          "(default: loopback); with --launch external (required) where each router is reached, "
+                          "HOST[:PORT], its roles and the other routers connecting there (docker/README.md)")
     run.add_argument("--mesh-netns", metavar="NS1,NS2,...",
                      help="with --mesh and --mesh-hosts: the Linux network namespaces of networks 1..N-1, whose "
                           "routers and roles start under 'ip netns exec' (root; experiments/mesh_netns.sh)")
@@ -448,11 +449,16 @@ def _mesh_of(args: argparse.Namespace, scn: Scenario) -> dict[str, Any]:
     routers = int(text)
     if args.in_process:
         raise CliError("--mesh runs the roles as processes over Zenoh routers; not with --in-process")
-    if getattr(args, "launch", "local") != "local":
-        raise CliError("--mesh starts the routers and roles here: it needs --launch local")
+    external = getattr(args, "launch", "local") != "local"
     hosts = [h.strip() for h in hosts_text.split(",")] if hosts_text is not None else []
     netns = [n.strip() for n in netns_text.split(",")] if netns_text is not None else []
-    plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full", hosts=hosts, netns=netns)
+    mesh = plan_mesh(system_of(scn).layout(scn).roles, routers, topology or "full", hosts=hosts, netns=netns,
+                     external=external)
+    if external:  # the routers are started elsewhere: nothing to check here but the endpoints
+        from rrmpc.orchestrator.mesh import external_endpoints
+
+        external_endpoints(mesh, getattr(args, "listen", None))
+        return {"mesh_routers": routers, "mesh_topology": topology or "full", "mesh_hosts": hosts}
     from rrmpc.wire.session import free_tcp_endpoint
 
     if hosts and getattr(args, "listen", None) is not None:

@@ -17,6 +17,14 @@ only; every data packet still goes through the attacker proxy (senders put ``tx/
 proxy, on network 0, republishes ``rx/<edge>``), so a packet between networks a and b crosses the
 router links a -> 0 -> b.
 
+Routers started elsewhere (``rrmpc run --launch external --mesh N --mesh-hosts H0,H1,..``, the
+compose profile ``docker-compose.mesh.yml``): the orchestrator writes every further router's
+config into the secrets directory and starts none; each is started by whoever runs network n
+(``python -m rrmpc.orchestrator.router --secrets-dir DIR --network n``). Then ``hosts`` are the
+names (or addresses) a network's roles and the other routers reach its router at, each
+optionally with ``:PORT``; every further router listens on all its addresses
+(`external_endpoints`).
+
 Figures (`latency_figures`): every router taps the run's data keys and notes when each packet
 passed it (``time.monotonic()``, one clock for every process of the host). Per packet, the added
 latency of h router hops is the time at a router h links away from the packet's first router
@@ -44,7 +52,8 @@ import numpy as np
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_PLANT
 
-__all__ = ["TOPOLOGIES", "MAX_ROUTERS", "Mesh", "plan_mesh", "router_name", "latency_figures"]
+__all__ = ["TOPOLOGIES", "MAX_ROUTERS", "DEFAULT_PORT", "Mesh", "plan_mesh", "router_name", "split_host",
+           "external_endpoints", "latency_figures"]
 
 #: How the routers are linked.
 TOPOLOGIES = ("full", "line")
@@ -54,6 +63,12 @@ MAX_ROUTERS = 8
 
 #: The network of the orchestrator's router, the plant and the attacker proxy.
 HOME = 0
+
+#: The port a router started elsewhere listens on when neither its host entry nor ``--listen`` names one.
+DEFAULT_PORT = 7447
+
+#: A host name (RFC 1123 labels) or an IPv4 address.
+HOST_RE = re.compile(r"(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*")
 
 
 def router_name(network: int) -> str:
@@ -85,7 +100,8 @@ class Mesh:
     networks : dict of str to int
         Role -> the network whose router its session connects to.
     hosts : tuple of str
-        Per network, the IPv4 address its router listens on (empty: every router on loopback).
+        Per network, the IPv4 address its router listens on (empty: every router on loopback);
+        routers started elsewhere: the ``HOST[:PORT]`` its router is reached at.
     netns : tuple of (str or None)
         Per network, the Linux network namespace its router and roles run in (None: where
         the orchestrator runs; always None for network 0). Empty: no namespaces.
@@ -148,8 +164,75 @@ class Mesh:
 NETNS_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 
+def split_host(entry: str) -> tuple[str, int | None]:
+    """``HOST[:PORT]`` as (host, port or None).
+
+    Parameters
+    ----------
+    entry : str
+        A host name or IPv4 address, optionally followed by ``:PORT``.
+
+    Returns
+    -------
+    tuple of (str, int or None)
+        The host and the port (None: none given).
+
+    Raises
+    ------
+    ConfigError
+        One line: not a host name or IPv4 address, or a port outside 1..65535.
+    """
+    host, sep, port = entry.partition(":")
+    if not HOST_RE.fullmatch(host) or (sep and not re.fullmatch(r"[0-9]{1,5}", port)):
+        raise ConfigError(f"--mesh-hosts: not a host name or address with an optional :PORT: {entry!r:.60}")
+    if sep and not 1 <= int(port) <= 65535:
+        raise ConfigError(f"--mesh-hosts: port out of range in {entry!r:.60}")
+    return host, int(port) if sep else None
+
+
+def external_endpoints(mesh: Mesh, listen: str | None) -> tuple[list[str], list[str]]:
+    """Where each router of a mesh started elsewhere is reached, and where it listens.
+
+    Router n is reached at ``tcp/<host n>:<port n>`` and, n >= 1, listens on
+    ``tcp/0.0.0.0:<port n>`` (all its addresses: a router on two networks is reached at a
+    different address from each). Port n is its host entry's, else the port of ``listen``,
+    else `DEFAULT_PORT`. Network 0 listens on ``listen`` (default ``tcp/0.0.0.0:<port 0>``).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The plan; ``hosts`` holds one ``HOST[:PORT]`` per network.
+    listen : str or None
+        The embedded router's ``--listen`` (``<proto>/<host>:<port>``), or None.
+
+    Returns
+    -------
+    tuple of (list of str, list of str)
+        Per network, the endpoint to connect to and the endpoint its router listens on.
+
+    Raises
+    ------
+    ConfigError
+        One line: network 0's port is not the one of ``listen``, or two routers would listen
+        on one port of one host.
+    """
+    base = DEFAULT_PORT if listen is None else int(listen.rsplit(":", 1)[1].split("?")[0].split("#")[0])
+    dial, bind = [], []
+    for n, entry in enumerate(mesh.hosts):
+        host, port = split_host(entry)
+        if n == HOME and port is not None and port != base:
+            raise ConfigError(f"--mesh-hosts: network 0 is the embedded router, listening on port {base} "
+                              f"(--listen), not {port}")
+        port = base if port is None else port
+        dial.append(f"tcp/{host}:{port}")
+        bind.append(listen if n == HOME and listen is not None else f"tcp/0.0.0.0:{port}")
+    if len(set(dial)) != len(dial):
+        raise ConfigError("--mesh-hosts names a router twice: each network needs its own HOST[:PORT]")
+    return dial, bind
+
+
 def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full", *, hosts: Sequence[str] = (),
-              netns: Sequence[str] = ()) -> Mesh:
+              netns: Sequence[str] = (), external: bool = False) -> Mesh:
     """The mesh of ``routers`` networks for a run's ``roles`` (module docstring: who sits where).
 
     Parameters
@@ -191,7 +274,19 @@ def plan_mesh(roles: Sequence[str], routers: int, topology: str = "full", *, hos
     for j, role in enumerate(spread):
         networks[role] = (j + 1) % routers
     hosts, netns = tuple(hosts), tuple(netns)
-    if hosts:
+    if external and routers > 1:
+        if not hosts:
+            raise ConfigError("--mesh with --launch external needs --mesh-hosts H0,H1,..: where each network's "
+                              "router is reached (its roles and the other routers connect there)")
+        if netns:
+            raise ConfigError("--mesh-netns starts the routers and roles here: it needs --launch local")
+        if len(hosts) != routers:
+            raise ConfigError(f"--mesh-hosts names {len(hosts)} router(s) for {routers} routers (network 0 first)")
+        for host in hosts:
+            split_host(host)
+        if len(set(hosts)) != len(hosts):
+            raise ConfigError("--mesh-hosts names a router twice: each network needs its own HOST[:PORT]")
+    elif hosts:
         if len(hosts) != routers:
             raise ConfigError(f"--mesh-hosts names {len(hosts)} address(es) for {routers} routers (network 0 first)")
         for host in hosts:

@@ -1,5 +1,9 @@
 """One router of a run across networks: ``python -m rrmpc.orchestrator.router --config FILE --run-id RUN --record FILE``.
 
+Or, started by whoever runs network n of a run whose orchestrator starts no router
+(``rrmpc run --launch external --mesh N``, the compose profile ``docker-compose.mesh.yml``):
+``python -m rrmpc.orchestrator.router --secrets-dir DIR --network n [--record FILE]``.
+
 The orchestrator starts one such process per network beyond its own (`rrmpc.orchestrator.mesh`)
 and supervises it like a role process. It opens a Zenoh session in router mode from its config
 (written by the orchestrator: its listen endpoint, the routers it connects to, and in a secure run
@@ -14,6 +18,14 @@ While it runs, a `Tap` notes every data packet of the run that passes the router
 CN, and the link's local and remote endpoints); on exit the record goes to ``--record`` as
 JSON, read back by the orchestrator for ``metrics.json``
 (`rrmpc.orchestrator.mesh.latency_figures`). Bad configuration exits 2 with one line.
+
+With ``--secrets-dir DIR --network n`` the router waits (up to ``--wait-timeout`` s) for its
+config ``DIR/router_<n>.json5`` and the run id ``DIR/run-id``, both written by the orchestrator
+(and ``docker/compose-orchestrator.sh``) before the embedded router listens; it routes until the
+orchestrator's liveliness token, once seen, is gone, or ``DIR/run-ended`` names the run (the
+run is over either way: exit 0), or SIGTERM/SIGINT. Its record, if ``--record`` is given, is
+written then: after the orchestrator wrote ``metrics.json``, whose ``mesh`` therefore has
+network 0's tap only.
 """
 
 from __future__ import annotations
@@ -32,13 +44,107 @@ from typing import Any
 import zenoh
 
 from rrmpc.wire.errors import ConfigError, Stop
-from rrmpc.wire.keys import Keys
+from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.session import open_session, zenoh_config
 
-__all__ = ["Tap", "main"]
+__all__ = ["Tap", "RunWatch", "router_file", "main"]
 
 #: How often the router notes its links (s).
 LINK_POLL_S = 0.2
+
+#: Files of a secrets directory the router reads (the same names `rrmpc.orchestrator.role` reads).
+RUN_ID_FILE = "run-id"
+RUN_ENDED_FILE = "run-ended"
+
+
+def router_file(secrets_dir: Path, network: int) -> Path:
+    """The config file of network ``network``'s router in a run's secrets directory (``router_<n>.json5``).
+
+    Parameters
+    ----------
+    secrets_dir : Path
+        The run's secrets directory.
+    network : int
+        The network's number (1 or more).
+
+    Returns
+    -------
+    Path
+        The file the orchestrator writes it to.
+    """
+    return Path(secrets_dir) / f"router_{network}.json5"
+
+
+def _await_files(secrets_dir: Path, network: int, timeout_s: float) -> tuple[Path, str]:
+    """The router's config file and the run id, once the orchestrator wrote both (complete JSON)."""
+    config, id_file = router_file(secrets_dir, network), Path(secrets_dir) / RUN_ID_FILE
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = []
+        try:
+            json.loads(config.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            missing.append(config.name)
+        try:
+            run_id = id_file.read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError):
+            run_id = ""
+        if not run_id:
+            missing.append(id_file.name)
+        if not missing:
+            return config, run_id
+        if time.monotonic() >= deadline:
+            raise ConfigError(f"--secrets-dir {secrets_dir}: no complete {' or '.join(missing)} within "
+                              f"{timeout_s:g} s (is the orchestrator of a run with --mesh writing there?)")
+        time.sleep(0.1)
+
+
+class RunWatch:
+    """Whether the run a router started elsewhere serves is over.
+
+    Over once the orchestrator's liveliness token, seen once, is gone, or once the secrets
+    directory's ``run-ended`` names the run.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The router's own session.
+    keys : Keys
+        The run's keys.
+    secrets_dir : Path
+        The run's secrets directory.
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys, secrets_dir: Path) -> None:
+        self.keys = keys
+        self.marker = Path(secrets_dir) / RUN_ENDED_FILE
+        self.seen = False
+        self.gone = False
+        self._subscriber = session.liveliness().declare_subscriber(keys.alive(ROLE_ORCHESTRATOR), self._on_token,
+                                                                   history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.seen = True
+        elif self.seen:
+            self.gone = True
+
+    def over(self) -> bool:
+        """Whether the run is over (the orchestrator gone, or ``run-ended`` names the run)."""
+        if self.gone:
+            return True
+        try:
+            marker = json.loads(self.marker.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return False
+        return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+
+    def close(self) -> None:
+        """Undeclare the token subscriber."""
+        try:
+            self._subscriber.undeclare()
+        except Exception:  # the session may already be closing; nothing left to free
+            pass
 
 
 class Tap:
@@ -102,10 +208,26 @@ def main(argv: list[str] | None = None) -> int:
         0 on a clean stop, 2 on bad configuration (one line on stderr).
     """
     p = argparse.ArgumentParser(prog="rrmpc-router", description="One Zenoh router of a run across networks.")
-    p.add_argument("--config", required=True, type=Path, help="the router's Zenoh config (json5)")
-    p.add_argument("--run-id", required=True, help="the run whose data keys the tap notes")
-    p.add_argument("--record", required=True, type=Path, help="where the record goes on exit (JSON)")
+    p.add_argument("--config", type=Path, help="the router's Zenoh config (json5)")
+    p.add_argument("--run-id", help="the run whose data keys the tap notes")
+    p.add_argument("--record", type=Path, help="where the record goes on exit (JSON)")
+    p.add_argument("--secrets-dir", type=Path,
+                   help="instead of --config and --run-id: the run's secrets directory (router_<n>.json5, run-id)")
+    p.add_argument("--network", type=int, help="with --secrets-dir: the network whose router this is (1..N-1)")
+    p.add_argument("--wait-timeout", type=float, default=300.0, metavar="S",
+                   help="with --secrets-dir: how long to wait for the files (default 300)")
     args = p.parse_args(argv)
+    if args.secrets_dir is None:
+        given = args.config is not None and args.run_id is not None and args.record is not None
+        bad = None if given and args.network is None else ("give --config FILE --run-id RUN --record FILE, "
+                                                           "or --secrets-dir DIR --network n")
+    elif args.config is not None or args.run_id is not None or args.network is None or args.network < 1:
+        bad = "--secrets-dir DIR needs --network n (1 or more) and stands for --config and --run-id"
+    else:
+        bad = None
+    if bad is not None:
+        print(f"rrmpc-router: error: {bad}", file=sys.stderr)
+        return 2
 
     def on_signal(signum: int, _frame: Any) -> None:
         raise Stop(signal.Signals(signum).name)
@@ -114,20 +236,27 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     parent = os.getppid()
     try:
-        keys = Keys(args.run_id)
-        conf = zenoh_config(mode="router", config_file=args.config)
+        config, run_id = ((args.config, args.run_id) if args.secrets_dir is None
+                          else _await_files(args.secrets_dir, args.network, args.wait_timeout))
+        keys = Keys(run_id)
+        conf = zenoh_config(mode="router", config_file=config)
         with open_session(conf) as session:
             tap = Tap(session, keys)
+            watch = None if args.secrets_dir is None else RunWatch(session, keys, args.secrets_dir)
             try:
                 print(f"ready {session.zid()}", flush=True)
-                while os.getppid() == parent:  # reparented: the orchestrator is gone
+                # Started by the orchestrator: until it is gone (reparented); else until the run is over.
+                while os.getppid() == parent if watch is None else not watch.over():
                     tap.poll_links()
                     time.sleep(LINK_POLL_S)
             except Stop:
                 pass
             finally:
+                if watch is not None:
+                    watch.close()
                 tap.close()
-                args.record.write_text(json.dumps(tap.record()) + "\n")
+                if args.record is not None:
+                    args.record.write_text(json.dumps(tap.record()) + "\n")
     except (ConfigError, ValueError) as exc:
         print(f"rrmpc-router: error: {exc}", file=sys.stderr)
         return 2

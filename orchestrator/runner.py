@@ -25,7 +25,10 @@ network 0's; every further network gets a router process of its own
 that exits ends the run), listening on its own endpoint and linked to the other routers only. Each
 role is given only its own network's router endpoint. In a secure run every router speaks TLS with
 a certificate of the run's CA and enforces the run's access control, confined to the roles behind
-it (`rrmpc.wire.security.confine_acl`).
+it (`rrmpc.wire.security.confine_acl`). With ``launch="external"`` the further routers are not
+started here: their configs go into the secrets directory (``router_<n>.json5``, beside their
+certificates), for ``python -m rrmpc.orchestrator.router --secrets-dir DIR --network n`` wherever
+network n is; ``mesh_hosts`` says where each router is reached (`rrmpc.orchestrator.mesh.external_endpoints`).
 
 Real-link jamming (a scenario's ``[network]`` with ``[[network.jam]]``, `rrmpc.orchestrator.netjam`):
 before anything else the run builds a network namespace and veth pair per jammed role (root), the
@@ -65,7 +68,7 @@ import numpy as np
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.jam_scores import edge_scores
-from rrmpc.orchestrator.mesh import HOME, latency_figures, plan_mesh, router_name
+from rrmpc.orchestrator.mesh import HOME, external_endpoints, latency_figures, plan_mesh, router_name
 from rrmpc.orchestrator.netjam import Jammer, NetJam, applied_windows, check_tools, free_port
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
@@ -198,12 +201,13 @@ class Orchestrator:
         Extra names the router's certificate is valid for (e.g. a compose service name).
     mesh_routers : int
         Routers (networks) of the run, 1 to `rrmpc.orchestrator.mesh.MAX_ROUTERS`; beyond 1
-        the roles are spread over networks (`rrmpc.orchestrator.mesh.plan_mesh`). Local
-        launches only.
+        the roles are spread over networks (`rrmpc.orchestrator.mesh.plan_mesh`). With
+        ``launch="external"`` the further routers are started elsewhere too (module docstring).
     mesh_topology : str
         How the routers are linked: ``full`` or ``line`` (`rrmpc.orchestrator.mesh`).
     mesh_hosts : sequence of str
-        The address of each network's router, network 0 first (default: loopback).
+        The address of each network's router, network 0 first (default: loopback); with
+        ``launch="external"`` (required there) the ``HOST[:PORT]`` each is reached at.
     mesh_netns : sequence of str
         The Linux network namespaces of networks 1..N-1, whose routers and roles start
         under ``ip netns exec`` (root; the orchestrator runs in network 0's). Needs
@@ -255,15 +259,25 @@ class Orchestrator:
         self.run_nonce = os.environ.get(RUN_NONCE_ENV) or secrets.token_hex(16)
         self.layout = self.system.layout(scn)
         self.roles = self.layout.roles
-        self.mesh = plan_mesh(self.roles, mesh_routers, mesh_topology, hosts=mesh_hosts, netns=mesh_netns)
-        if self.mesh.routers > 1 and launch != "local":
-            raise ConfigError("--mesh starts the routers and roles here: it needs --launch local")
-        if self.mesh.hosts:
-            if listen is not None:
-                raise ConfigError("--mesh-hosts gives every router its address: not with --listen")
-            self.endpoint = self._mesh_endpoint(0)
-        # Network n's router endpoint; 0 is the embedded router's.
-        self.endpoints = [self.endpoint, *(self._mesh_endpoint(n) for n in range(1, self.mesh.routers))]
+        self.mesh = plan_mesh(self.roles, mesh_routers, mesh_topology, hosts=mesh_hosts, netns=mesh_netns,
+                              external=launch != "local")
+        self.external_routers = self.mesh.routers > 1 and launch != "local"  # started elsewhere, not here
+        if self.external_routers:
+            dial, bind = external_endpoints(self.mesh, listen)
+            if self.secure:
+                dial, bind = [tls_endpoint(ep) for ep in dial], [tls_endpoint(ep) for ep in bind]
+            self.endpoint = bind[HOME]
+            self.tls_hosts = (*self.tls_hosts, endpoint_host(dial[HOME]))
+            # Network n's router: where it is reached (endpoints) and where it listens (listens).
+            self.endpoints, self.listens = dial, bind
+        else:
+            if self.mesh.hosts:
+                if listen is not None:
+                    raise ConfigError("--mesh-hosts gives every router its address: not with --listen")
+                self.endpoint = self._mesh_endpoint(0)
+            # Network n's router endpoint; 0 is the embedded router's.
+            self.endpoints = [self.endpoint, *(self._mesh_endpoint(n) for n in range(1, self.mesh.routers))]
+            self.listens = self.endpoints
         self.routers: dict[int, subprocess.Popen[str]] = {}
         self.tap: Tap | None = None  # the embedded router's tap (a run across networks)
         self.mesh_records: dict[int, dict[str, Any]] = {}
@@ -301,7 +315,7 @@ class Orchestrator:
         if listen is not None and not listen.startswith(f"{proto}/"):
             raise ConfigError(f"--listen {listen}: [network] transport is \"{proto}\" ({proto}/HOST:PORT)")
         if not net.jam:
-            if listen is None:
+            if listen is None and not self.external_routers:
                 self.endpoint = f"{proto}/127.0.0.1:{free_port(kind)}"
                 self.endpoint = tls_endpoint(self.endpoint) if self.secure else self.endpoint
                 self.endpoints[0] = self.endpoint
@@ -409,7 +423,7 @@ class Orchestrator:
             print(INSECURE_WARNING if not self.authenticated else NO_TLS_WARNING, file=sys.stderr)
             for n, name in names.items():
                 write_private_json(self._router_file(name), {
-                    "mode": "router", "listen": {"endpoints": [self.endpoints[n]]},
+                    "mode": "router", "listen": {"endpoints": [self.listens[n]]},
                     "connect": {"endpoints": [self.endpoints[m] for m in self.mesh.connects_to(n)]},
                     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
             return zenoh_config(mode="router", listen=[self.endpoint, *self.listen_more])
@@ -423,7 +437,7 @@ class Orchestrator:
         write_private_json(self.secrets.router.config, router_config(self.secrets, self.endpoint, acls[HOME]))
         for n, name in names.items():
             write_private_json(self._router_file(name), router_config(
-                self.secrets, self.endpoints[n], acls[n], name=name,
+                self.secrets, self.listens[n], acls[n], name=name,
                 connect=[self.endpoints[m] for m in self.mesh.connects_to(n)]))
         return zenoh_config(mode="router", listen=[self.endpoint, *self.listen_more],
                             config_file=self.secrets.router.config)
@@ -465,7 +479,7 @@ class Orchestrator:
             self.jammer.start()
 
     def _router_file(self, name: str) -> Path:
-        """The config file of the further router ``name`` (in the run's private directory)."""
+        """The config file of the further router ``name`` (in the run's secrets directory)."""
         return self._secret_dir() / f"{name.replace('/', '_')}.json5"
 
     def _start_routers(self, bus: ZenohBus) -> None:
@@ -474,6 +488,15 @@ class Orchestrator:
             return
         assert self.events is not None
         self.tap = Tap(bus.session, self.keys)
+        if self.external_routers:
+            for n in range(1, self.mesh.routers):
+                print(f"rrmpc: network {n}'s router is started elsewhere: python -m {ROUTER_MODULE} --secrets-dir "
+                      f"{self._secret_dir()} --network {n} (listens on {self.listens[n]}, reached at "
+                      f"{self.endpoints[n]}; roles {', '.join(self.mesh.roles_of(n))})", file=sys.stderr)
+                self.events.write("router_external", router=router_name(n), network=n, endpoint=self.endpoints[n],
+                                  listen=self.listens[n], connects_to=list(self.mesh.connects_to(n)),
+                                  config=str(self._router_file(router_name(n))))
+            return
         (self.out / "mesh").mkdir(exist_ok=True)
         timeout = self.scn.realtime.startup_timeout_s
         for n in range(1, self.mesh.routers):
@@ -501,8 +524,13 @@ class Orchestrator:
 
     def _launch(self) -> None:
         if self.launch != "local":
-            print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} (run id {self.keys.run_id})",
-                  file=sys.stderr)
+            if self.external_routers:
+                where = "; ".join(f"{', '.join(self.mesh.roles_of(n))} on {self.endpoints[n]}"
+                                  for n in range(self.mesh.routers))
+                print(f"rrmpc: waiting for roles {where} (run id {self.keys.run_id})", file=sys.stderr)
+            else:
+                print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} "
+                      f"(run id {self.keys.run_id})", file=sys.stderr)
             if self.secrets is not None:
                 print(f"rrmpc: role credentials in {self.secrets.directory}: give each role its <role>.json5 "
                       f"('/' written '_') with ca.pem, <role>.pem and <role>.key; CA sha256 "
@@ -575,7 +603,14 @@ class Orchestrator:
             self.progress.startup(len(conductor.ready), roles)
             return conductor.all_ready()
 
-        self._wait(all_ready, "every role to be ready", timeout)
+        def not_ready() -> str:
+            missing = [r for r in self.roles if r not in conductor.ready]
+            if self.mesh.routers > 1:
+                missing = [f"{r} (network {self.mesh.networks[r]}, router {self.endpoints[self.mesh.networks[r]]})"
+                           for r in missing]
+            return f" (not ready: {', '.join(missing)})" if missing else ""
+
+        self._wait(all_ready, "every role to be ready", timeout, not_ready)
         self.ready_s = time.monotonic() - self._t_start
         if self.tap is not None:
             self.tap.poll_links()
@@ -583,11 +618,13 @@ class Orchestrator:
             self.events.write("role_ready", role=role, **self.conductor.ready[role])
 
     # ------------------------------------------------------------------ inbox
-    def _wait(self, done: Callable[[], bool], what: str, timeout_s: float) -> None:
+    def _wait(self, done: Callable[[], bool], what: str, timeout_s: float,
+              missing: Callable[[], str] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
         while not done():
             if time.monotonic() > deadline:
-                raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}{self._who_is_missing()}")
+                raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}{self._who_is_missing()}"
+                               f"{missing() if missing is not None else ''}")
             self._pump(0.05)
 
     def _who_is_missing(self) -> str:
@@ -658,9 +695,7 @@ class Orchestrator:
             "launch": self.launch,
             "security": self._security_manifest(),
             "roles": roles,
-            **({"mesh": {**self.mesh.to_json(), "endpoints": self.endpoints,
-                         "router_pids": {router_name(n): p.pid for n, p in self.routers.items()}}}
-               if self.mesh.routers > 1 else {}),
+            **({"mesh": self._mesh_manifest()} if self.mesh.routers > 1 else {}),
             "versions": {
                 "rrmpc": _version(),
                 "python": platform.python_version(),
@@ -674,6 +709,16 @@ class Orchestrator:
             "command": sys.argv,
         }
         (self.out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+
+    def _mesh_manifest(self) -> dict[str, Any]:
+        """``manifest.json``'s ``mesh``: the plan, each router's endpoint, who started the routers."""
+        out = {**self.mesh.to_json(), "endpoints": self.endpoints,
+               "router_pids": {router_name(n): p.pid for n, p in self.routers.items()}}
+        if self.external_routers:
+            linked = self.tap.links.values() if self.tap is not None else ()
+            out.update(routers_started="external", listens=self.listens,
+                       routers_linked=sorted({str(x["cn"]) for x in linked if str(x["cn"]).startswith("router/")}))
+        return out
 
     def _security_manifest(self) -> dict[str, Any]:
         """Whether the run was secure and the CA's fingerprint (never a key)."""

@@ -11,6 +11,9 @@
   link authenticated with), and the routers to each other as the plan says;
 * a realtime run over the mesh reports the data packets' latencies, and a router that dies ends
   the run in one line with exit code 1;
+* routers started elsewhere (``--launch external``, the compose profile): the orchestrator writes
+  their configs into the secrets directory and starts none; routers and roles started by hand from
+  that directory alone give the same bit-identical run;
 * bad ``--mesh*`` input is one line and exit code 2, with no run recorded.
 
 The same run in three Linux network namespaces linked by veth pairs (root) is
@@ -23,6 +26,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -32,7 +36,7 @@ import pytest
 import zenoh
 from runs import RRMPC, alive, assert_identical, load_npz, open_zenoh, rrmpc, wait_for_steps
 
-from rrmpc.orchestrator.mesh import MAX_ROUTERS, latency_figures, plan_mesh, router_name
+from rrmpc.orchestrator.mesh import MAX_ROUTERS, external_endpoints, latency_figures, plan_mesh, router_name
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.security import ACL_MESSAGES, access_control, confine_acl, create_run_secrets, role_file_stem
@@ -74,6 +78,35 @@ def test_plan_refuses_in_one_line(roles: tuple[str, ...], routers: int, topology
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")) as e:
         plan_mesh(roles, routers, topology)
     assert "\n" not in str(e.value)
+
+
+def test_routers_started_elsewhere_are_reached_by_name_and_listen_on_every_address() -> None:
+    mesh = plan_mesh(FLEET_ROLES, 3, hosts=["orchestrator", "r1", "r2:7450"], external=True)
+    assert mesh.networks == plan_mesh(FLEET_ROLES, 3).networks  # the same seats as a local mesh
+    dial, bind = external_endpoints(mesh, "tcp/0.0.0.0:7447")
+    assert dial == ["tcp/orchestrator:7447", "tcp/r1:7447", "tcp/r2:7450"]
+    assert bind == ["tcp/0.0.0.0:7447", "tcp/0.0.0.0:7447", "tcp/0.0.0.0:7450"]
+    dial, bind = external_endpoints(plan_mesh(FLEET_ROLES, 2, hosts=["10.1.0.2", "10.1.0.3"], external=True), None)
+    assert dial == ["tcp/10.1.0.2:7447", "tcp/10.1.0.3:7447"] and bind[0] == "tcp/0.0.0.0:7447"
+    with pytest.raises(ConfigError, match="network 0 is the embedded router, listening on port 7447"):
+        external_endpoints(plan_mesh(FLEET_ROLES, 2, hosts=["o:7000", "r1"], external=True), "tcp/0.0.0.0:7447")
+    with pytest.raises(ConfigError, match="names a router twice"):
+        external_endpoints(plan_mesh(FLEET_ROLES, 2, hosts=["o", "o:7447"], external=True), None)
+
+
+@pytest.mark.parametrize(("hosts", "netns", "message"), [
+    ((), (), "--mesh with --launch external needs --mesh-hosts H0,H1,.."),
+    (("o", "r1"), (), "--mesh-hosts names 2 router(s) for 3 routers"),
+    (("o", "r_1", "r2"), (), "not a host name or address with an optional :PORT: 'r_1'"),
+    (("o", "r1:0", "r2"), (), "port out of range in 'r1:0'"),
+    (("o", "r1", "r1"), (), "--mesh-hosts names a router twice"),
+    (("o", "r1", "r2"), ("a", "b"), "--mesh-netns starts the routers and roles here"),
+])
+def test_bad_plan_of_routers_started_elsewhere_is_one_line(hosts: tuple[str, ...], netns: tuple[str, ...],
+                                                          message: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        plan_mesh(FLEET_ROLES, 3, hosts=hosts, netns=netns, external=True)
+    assert message in str(e.value) and "\n" not in str(e.value)
 
 
 def test_latency_figures_group_by_hops_and_by_path() -> None:
@@ -309,7 +342,8 @@ def test_a_realtime_mesh_run_leaves_no_router_behind(tmp_path: Path) -> None:
     (("--mesh", "3", "--mesh-topology", "star"), "--mesh-topology must be one of full, line, got 'star'"),
     (("--mesh-topology", "line"), "--mesh-topology goes with --mesh N"),
     (("--mesh", "3", "--in-process"), "--mesh runs the roles as processes"),
-    (("--mesh", "3", "--launch", "external"), "--mesh starts the routers and roles here"),
+    (("--mesh", "3", "--launch", "external"), "--mesh with --launch external needs --mesh-hosts"),
+    (("--mesh", "3", "--launch", "external", "--mesh-hosts", "o,r1,r1"), "--mesh-hosts names a router twice"),
     (("--mesh", "7"), "--mesh 7 leaves a network without a role"),
     (("--mesh-hosts", "127.0.0.1"), "--mesh-hosts goes with --mesh N"),
     (("--mesh", "3", "--mesh-hosts", "127.0.0.1,127.0.0.2"), "--mesh-hosts names 2 address(es) for 3 routers"),
@@ -339,3 +373,81 @@ def test_a_mesh_for_a_scenario_with_one_controller_is_refused(tmp_path: Path) ->
     res = rrmpc("run", "auv-nominal", "--steps", "3", "--out", str(tmp_path / "run"), "--mesh", "3", timeout=60)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "--mesh 3 leaves a network without a role: the scenario has 1 controller(s)" in res.stderr
+
+
+# --------------------------------------------------------------------------- routers started elsewhere
+ROUTER = [sys.executable, "-m", "rrmpc.orchestrator.router"]
+ROLE = [sys.executable, "-m", "rrmpc.orchestrator.role"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    ((), "give --config FILE --run-id RUN --record FILE, or --secrets-dir DIR --network n"),
+    (("--secrets-dir", "x"), "--secrets-dir DIR needs --network n (1 or more)"),
+    (("--secrets-dir", "x", "--network", "0"), "--secrets-dir DIR needs --network n (1 or more)"),
+    (("--secrets-dir", "x", "--network", "1", "--run-id", "r"), "stands for --config and --run-id"),
+])
+def test_bad_router_command_line_is_one_line_and_exit_2(args: tuple[str, ...], message: str) -> None:
+    res = subprocess.run([*ROUTER, *args], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert res.stderr.startswith("rrmpc-router: error: ") and message in res.stderr, res.stderr
+
+
+def test_a_router_waits_for_its_files_then_gives_up_in_one_line(tmp_path: Path) -> None:
+    from rrmpc.orchestrator import role, router
+
+    assert (router.RUN_ID_FILE, router.RUN_ENDED_FILE) == (role.RUN_ID_FILE, role.RUN_ENDED_FILE)
+    (tmp_path / "run-id").write_text("r\n")
+    res = subprocess.run([*ROUTER, "--secrets-dir", str(tmp_path), "--network", "2", "--wait-timeout", "0.3"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr == (f"rrmpc-router: error: --secrets-dir {tmp_path}: no complete router_2.json5 within 0.3 s "
+                          "(is the orchestrator of a run with --mesh writing there?)\n"), res.stderr
+
+
+@pytest.mark.process
+def test_routers_and_roles_started_by_hand_from_the_secrets_directory(tmp_path: Path, single_router: Path) -> None:
+    """``--launch external --mesh 3``: the orchestrator starts nothing; two routers and six roles started
+    from the secrets directory alone (each role given its own network's router) run it bit-identically."""
+    from rrmpc.wire.session import free_tcp_endpoint
+
+    out, secrets = tmp_path / "run", tmp_path / "secrets"
+    ports = [free_tcp_endpoint().rsplit(":", 1)[1] for _ in range(3)]
+    hosts = ",".join(f"127.0.0.1:{p}" for p in ports)
+    orch = subprocess.Popen([*RRMPC, "run", "fleet-thesis", "--steps", STEPS, "--launch", "external", "--mesh", "3",
+                             "--mesh-hosts", hosts, "--listen", f"tcp/127.0.0.1:{ports[0]}", "--secrets-dir",
+                             str(secrets), "--out", str(out), "--no-figures", "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+    plan = plan_mesh(FLEET_ROLES, 3)
+    procs = [subprocess.Popen([*ROUTER, "--secrets-dir", str(secrets), "--network", str(n)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True) for n in (1, 2)]
+    procs += [subprocess.Popen([*ROLE, "--role", role, "--mode", "client", "--connect",
+                                f"tls/127.0.0.1:{ports[plan.networks[role]]}", "--secrets-dir", str(secrets),
+                                "--linger-timeout", "1", "--connect-timeout", "120"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+              for role in FLEET_ROLES]
+    try:
+        _, orch_err = orch.communicate(timeout=300)
+        outs = [p.communicate(timeout=60) for p in procs]
+    finally:
+        for p in (orch, *procs):
+            if p.poll() is None:
+                p.kill()
+    assert orch.returncode == 0, orch_err[-3000:]
+    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    assert all(o[0].startswith("ready ") for o in outs[:2]), "each router said it listens"
+    for n in (1, 2):
+        assert f"--secrets-dir {secrets} --network {n}" in orch_err, "the orchestrator says how to start it"
+        conf = json.loads((secrets / f"router_{n}.json5").read_text())
+        assert conf["listen"]["endpoints"] == [f"tls/0.0.0.0:{ports[n]}"]
+        assert {r["id"] for r in conf["access_control"]["policies"]} == {
+            *(f"policy:{r}" for r in plan.roles_of(n)), "policy:orchestrator", "policy:routers"}
+    for role in FLEET_ROLES:  # every role's own config names its own network's router
+        conf = json.loads((secrets / f"{role_file_stem(role)}.json5").read_text())
+        assert conf["connect"]["endpoints"] == [f"tls/127.0.0.1:{ports[plan.networks[role]]}"], role
+    manifest = json.loads((out / "manifest.json").read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert manifest["mesh"]["routers_started"] == "external" and manifest["mesh"]["router_pids"] == {}
+    assert manifest["mesh"]["routers_linked"] == ["router/1", "router/2"]
+    assert manifest["mesh"]["networks"] == plan.networks
+    assert metrics["complete"] is True and metrics["mesh"]["routers_recorded"] == [0]
+    assert_identical(load_npz(out / "trajectory.npz"), load_npz(single_router / "trajectory.npz"))
