@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-test clean
+.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-mesh-demo compose-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -83,6 +83,11 @@ compose-demo: image
 ## compose-fleet-demo: the fleet demo, one container per vehicle controller (docker-compose.fleet.yml), probed and compared alike
 compose-fleet-demo: image
 	docker/compose-demo.sh docker-compose.fleet.yml
+
+## compose-mesh-demo: the fleet across three networks, a Zenoh router on each, each role container on its own
+## network only (docker-compose.mesh.yml), probed and compared alike
+compose-mesh-demo: image
+	docker/compose-demo.sh docker-compose.mesh.yml
 
 ## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, a
 ## second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then everything it made removed,

@@ -1,9 +1,9 @@
 """Static checks of the container build and the compose demos (no docker here).
 
 The compose files (docker-compose.yml, the AUV; docker-compose.fleet.yml, the
-fleet) are read with PyYAML when it is installed, else with the small
-reader below, which handles the plain block style both files keep to;
-when PyYAML is there the two must agree.
+fleet; docker-compose.mesh.yml, the fleet across three networks) are read with
+PyYAML when it is installed, else with the small reader below, which handles
+the plain block style the files keep to; when PyYAML is there the two must agree.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from rrmpc.wire.errors import ConfigError
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
 FLEET_COMPOSE = ROOT / "docker-compose.fleet.yml"
+MESH_COMPOSE = ROOT / "docker-compose.mesh.yml"
 COMPOSE_FILES = {"auv": COMPOSE, "fleet": FLEET_COMPOSE}
 DOCKER = ROOT / "docker"
 
@@ -320,6 +321,123 @@ def test_demos_keep_apart():
     # default, where the entry point puts a fresh run token for @RUN@ (a second `up` needs no cleanup).
     assert default(option(orch["auv"], "--out")) == "/runs/compose/" + RUN_TOKEN
     assert default(option(orch["fleet"], "--out")) == "/runs/compose-fleet/" + RUN_TOKEN
+    mesh = rrmpc_argv(read_compose(MESH_COMPOSE)["services"]["orchestrator"])
+    assert option(mesh, "--run-id") not in {option(orch[d], "--run-id") for d in orch}
+    assert default(option(mesh, "--out")) == "/runs/compose-mesh/" + RUN_TOKEN
+
+
+# --- the fleet across three networks (docker-compose.mesh.yml) ---------------
+
+MESH_ROUTERS = {"r1": 1, "r2": 2}  # router service -> its network (network 0's is the orchestrator's)
+BACKBONE = "backbone"
+
+
+@pytest.fixture(scope="module")
+def mesh_compose() -> dict:
+    return read_compose(MESH_COMPOSE)
+
+
+@pytest.fixture(scope="module")
+def mesh_plan(mesh_compose):
+    """The orchestrator's plan, from its own command (what it computes when it starts)."""
+    from rrmpc.orchestrator.mesh import plan_mesh
+
+    orch = rrmpc_argv(mesh_compose["services"]["orchestrator"])
+    scenario = default(orch[2])
+    hosts = option(orch, "--mesh-hosts").split(",")
+    return plan_mesh(_layout_roles(scenario), int(option(orch, "--mesh")),
+                     default(option(orch, "--mesh-topology")), hosts=hosts, external=True)
+
+
+def _layout_roles(scenario: str) -> tuple[str, ...]:
+    from rrmpc.orchestrator.scenarios import load_scenario
+    from rrmpc.orchestrator.system import system_of
+
+    scn = load_scenario(scenario)
+    return system_of(scn).layout(scn).roles
+
+
+def test_mesh_services_are_the_fleets_roles_and_two_routers(mesh_compose, mesh_plan):
+    services = mesh_compose["services"]
+    assert set(services) == {"orchestrator", *SERVICE_ROLES["fleet"], *MESH_ROUTERS}
+    orch = rrmpc_argv(services["orchestrator"])
+    assert default(orch[2]) == DEFAULT_SCENARIO["fleet"]
+    assert option(orch, "--launch") == "external" and option(orch, "--secrets-dir") == SECRETS
+    assert mesh_plan.routers == 3 and mesh_plan.topology == "full", "the default: every pair of routers linked"
+    # Network n's router is reached by its service name: the orchestrator's for network 0.
+    assert list(mesh_plan.hosts) == ["orchestrator", *sorted(MESH_ROUTERS, key=MESH_ROUTERS.get)]
+    assert sorted(mesh_plan.networks) == sorted(SERVICE_ROLES["fleet"].values())
+    for service, role in SERVICE_ROLES["fleet"].items():
+        args = argv(services[service])
+        assert args[:3] == ["python", "-m", "rrmpc.orchestrator.role"] and option(args, "--role") == role, service
+
+
+def test_mesh_each_role_is_on_its_own_network_only(mesh_compose, mesh_plan):
+    """Where the orchestrator seats a role, its container is: on that network's bridge and no other,
+    connecting to that network's router, started once that router is healthy."""
+    services = mesh_compose["services"]
+    for service, role in SERVICE_ROLES["fleet"].items():
+        n = mesh_plan.networks[role]
+        router = mesh_plan.hosts[n]
+        svc = services[service]
+        assert svc["networks"] == [f"net{n}"], (service, svc["networks"])
+        args = argv(svc)
+        assert option(args, "--connect") == f"tls/{router}:7447", service
+        assert option(args, "--mode") == "client" and option(args, "--secrets-dir") == SECRETS, service
+        assert "--run-id" not in args, service
+        assert svc["depends_on"] == {router: {"condition": "service_healthy"}}, service
+    assert {mesh_plan.networks[r] for r in ("plant", "attacker")} == {0}, "the proxy sits with the orchestrator"
+    assert all(mesh_plan.roles_of(n) for n in range(mesh_plan.routers)), "no network without a role"
+
+
+def test_mesh_routers_are_on_their_network_and_the_backbone(mesh_compose, mesh_plan):
+    services, networks = mesh_compose["services"], mesh_compose["networks"]
+    assert services["orchestrator"]["networks"] == ["net0", BACKBONE]
+    for service, n in MESH_ROUTERS.items():
+        svc = services[service]
+        assert mesh_plan.hosts[n] == service
+        assert svc["networks"] == [f"net{n}", BACKBONE], service
+        assert argv(svc) == ["python", "-m", "rrmpc.orchestrator.router", "--secrets-dir", SECRETS,
+                             "--network", str(n)], service
+        assert svc["volumes"] == [f"secrets:{SECRETS}:ro"], service
+        assert "7447" in " ".join(svc["healthcheck"]["test"]), service
+        # Started once the routers it links to listen, in either topology.
+        linked = {0, *mesh_plan.connects_to(n)}
+        for topology in ("full", "line"):
+            from rrmpc.orchestrator.mesh import plan_mesh
+
+            linked |= set(plan_mesh(list(mesh_plan.networks), 3, topology).connects_to(n))
+        assert svc["depends_on"] == {mesh_plan.hosts[m]: {"condition": "service_healthy"} for m in sorted(linked)}
+    on = {net: sorted(name for name, svc in services.items() if net in svc["networks"]) for net in networks}
+    assert on[BACKBONE] == sorted(["orchestrator", *MESH_ROUTERS]), "no role on the backbone"
+    for n in range(mesh_plan.routers):
+        assert on[f"net{n}"] == sorted([mesh_plan.hosts[n], *(s for s, r in SERVICE_ROLES["fleet"].items()
+                                                               if mesh_plan.networks[r] == n)]), n
+    assert set(networks) == {BACKBONE, *(f"net{n}" for n in range(mesh_plan.routers))}
+    for net in networks.values():
+        assert net == {"driver": "bridge", "internal": True}
+
+
+def test_mesh_file_follows_the_fleet_files_conventions(mesh_compose):
+    """The orchestrator and the roles as in docker-compose.fleet.yml but for command, networks and whom they wait for."""
+    fleet = read_compose(FLEET_COMPOSE)
+    services = mesh_compose["services"]
+    skip = ("command", "networks")
+    assert {k: v for k, v in services["orchestrator"].items() if k not in skip} == \
+           {k: v for k, v in fleet["services"]["orchestrator"].items() if k not in skip}
+    shape = {k: v for k, v in fleet["services"]["veh1"].items() if k not in (*skip, "hostname", "depends_on")}
+    for name, svc in services.items():
+        assert svc["hostname"] == name and "ports" not in svc, name
+        if name == "orchestrator":
+            continue
+        assert svc["image"] == IMAGE and svc["pull_policy"] == "never" and svc["init"] is True, name
+        if name not in MESH_ROUTERS:
+            assert {k: v for k, v in svc.items() if k not in (*skip, "hostname", "depends_on")} == shape, name
+    assert mesh_compose["volumes"] == fleet["volumes"]
+    f_orch, m_orch = rrmpc_argv(fleet["services"]["orchestrator"]), rrmpc_argv(services["orchestrator"])
+    for flag in ("--method", "--launch", "--listen", "--tls-host", "--secrets-dir"):
+        assert option(m_orch, flag) == option(f_orch, flag), flag
+    assert option(m_orch, "--run-id") == "compose-mesh-" + RUN_TOKEN
 
 
 # --- Dockerfile and scripts ------------------------------------------------
@@ -427,7 +545,7 @@ def test_slim_venv_links_duplicate_libraries(tmp_path):
 
 def test_no_hosts_named_in_docker_files():
     domain = re.compile(r"://|\b(?:[a-z0-9-]+\.)+(?:org|io|com|net|dev)\b", re.IGNORECASE)
-    for path in [*COMPOSE_FILES.values(), *sorted(p for p in DOCKER.iterdir() if p.is_file())]:
+    for path in [*COMPOSE_FILES.values(), MESH_COMPOSE, *sorted(p for p in DOCKER.iterdir() if p.is_file())]:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             assert not domain.search(line), f"{path.name}:{n}: {line.strip()}"
 
@@ -440,8 +558,10 @@ def test_make_targets_and_gitignore():
     assert re.search(r"^compose-demo: image\n\tdocker/compose-demo\.sh$", makefile, re.MULTILINE)
     assert re.search(r"^compose-fleet-demo: image\n\tdocker/compose-demo\.sh docker-compose\.fleet\.yml$",
                      makefile, re.MULTILINE)
+    assert re.search(r"^compose-mesh-demo: image\n\tdocker/compose-demo\.sh docker-compose\.mesh\.yml$",
+                     makefile, re.MULTILINE)
     phony = re.search(r"^\.PHONY:(.*)$", makefile, re.MULTILINE).group(1).split()
-    assert {"wheelhouse", "image", "compose-demo", "compose-fleet-demo", "compose-test"} <= set(phony)
+    assert {"wheelhouse", "image", "compose-demo", "compose-fleet-demo", "compose-mesh-demo", "compose-test"} <= set(phony)
     assert "docker/context/" in (ROOT / ".gitignore").read_text().split()
 
 
