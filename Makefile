@@ -89,9 +89,9 @@ compose-fleet-demo: image
 compose-mesh-demo: image
 	docker/compose-demo.sh docker-compose.mesh.yml
 
-## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, a
-## second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then everything it made removed,
-## and checked (docker/README.md)
+## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, the
+## fleet across three networks, a second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then
+## everything it made removed, and checked (PARTS=mesh: that part alone; docker/README.md)
 compose-test: $(STAMP)
 	docker/compose-test.sh
 

@@ -12,14 +12,23 @@
 #      probed and compared alike); meanwhile, from the host, `compose ps` must
 #      show one running container per role, and afterwards the manifest must
 #      name each role's container (id) and host (its service), metrics complete;
-#   5. again: two plain `compose up --exit-code-from orchestrator` in a row
+#   5. mesh: docker/compose-demo.sh docker-compose.mesh.yml (fleet-thesis over
+#      three networks, a router on each; probed and compared alike: the
+#      trajectory bit-identical to the host's --in-process run); meanwhile,
+#      from the host, every service must be running at once and each
+#      container attached to the networks the file gives it; afterwards the
+#      manifest must name each role's container and host, seat each role on
+#      the network the plan says (its container on that network's bridge
+#      alone), show both routers linked to the orchestrator's and the
+#      routers started outside it; metrics complete;
+#   6. again: two plain `compose up --exit-code-from orchestrator` in a row
 #      (RUN_ARGS="--steps 20"): each exits 0 with a new run directory of its
 #      own, figures drawn (the orchestrator was not stopped early); then a
 #      third with OUT fixed to one of them, which the orchestrator refuses: up
 #      fails, and every role that was started exits 2 at once with one line;
-#   6. generated: `rrmpc generate compose --agents 6 --topology ring`, run with
+#   7. generated: `rrmpc generate compose --agents 6 --topology ring`, run with
 #      compose-demo.sh: trajectory bit-identical to the host's;
-#   7. kill: the router dies mid-run, as in a crash: the AUV demo started
+#   8. kill: the router dies mid-run, as in a crash: the AUV demo started
 #      detached (RUN_ARGS="--steps 400"), and once its steps.jsonl holds 20
 #      steps the orchestrator's container, which holds the embedded router, is
 #      `docker kill`ed; every role container must exit by itself within 15 s,
@@ -30,10 +39,10 @@
 #      over as many steps; then a plain `compose up --exit-code-from
 #      orchestrator` of the same project (--steps 20), no cleanup in between,
 #      exits 0 with a new run directory;
-#   8. cleanup: every container, network and volume of its projects removed
+#   9. cleanup: every container, network and volume of its projects removed
 #      and the dangling images its builds left; then checked: nothing left.
 #
-#   PARTS="auv fleet again generated kill"  which of 3-7 to run (default all; 1, 2, 8 always)
+#   PARTS="auv fleet mesh again generated kill"  which of 3-8 to run (default all; 1, 2, 9 always)
 #   OUT=runs/compose-test/<UTC time>  where the run directories go (under runs/)
 #   REMOVE_IMAGES=1   also remove rrmpc:latest and the base at the end (default:
 #                     kept, so the next run builds in seconds)
@@ -47,9 +56,12 @@ cd "$root"
 log() { printf '[compose-test] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 2; }
 
-parts="${PARTS:-auv fleet again generated kill}"
+parts="${PARTS:-auv fleet mesh again generated kill}"
 for p in $parts; do
-    case "$p" in auv | fleet | again | generated | kill) ;; *) die "PARTS: unknown part '$p' (auv fleet again generated kill)" ;; esac
+    case "$p" in
+        auv | fleet | mesh | again | generated | kill) ;;
+        *) die "PARTS: unknown part '$p' (auv fleet mesh again generated kill)" ;;
+    esac
 done
 docker info >/dev/null 2>&1 || die "no Docker engine answers (docker info)"
 if docker compose version >/dev/null 2>&1; then compose_cmd=(docker compose); build_args=()
@@ -88,7 +100,10 @@ step_time() { echo "$(( $(date +%s) - $1 )) s"; }
 cleanup() {
     local p
     for p in "${projects[@]}"; do
-        compose "$p" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
+        # The mesh project's networks are its file's own (the others' share docker-compose.yml's).
+        local f=docker-compose.yml
+        [[ "$p" == "$prefix-mesh" ]] && f=docker-compose.mesh.yml
+        compose "$p" "$f" -- down --remove-orphans --volumes >/dev/null 2>&1 || true
     done
     # The probe containers (docker/compose-outsider.sh) are --rm; anything labelled ours goes.
     docker ps -aq --filter "label=rrmpc.outsider-probe" | xargs -r docker rm -f >/dev/null 2>&1 || true
@@ -192,7 +207,71 @@ PY
     fi
 fi
 
-# --- 5: plain `up`, twice ---------------------------------------------------------------
+# --- 5: the fleet across three networks ---------------------------------------------------
+if [[ " $parts " == *" mesh "* ]]; then
+    t=$(date +%s)
+    project="$prefix-mesh"
+    projects+=("$project")
+    want="$(compose "$project" docker-compose.mesh.yml -- config --services | sort | tr '\n' ' ')"
+    demo mesh "$project" docker-compose.mesh.yml &
+    demo_pid=$!
+    seen= attached=
+    while kill -0 "$demo_pid" 2>/dev/null; do
+        running="$(compose "$project" docker-compose.mesh.yml -- ps --services --filter status=running 2>/dev/null | sort | tr '\n' ' ')"
+        if [[ "$running" == "$want" ]]; then
+            seen="$running"
+            # service, container id, and the networks the engine attached it to
+            attached="$(docker ps --no-trunc --filter "label=com.docker.compose.project=$project" --format '{{.ID}}' |
+                xargs docker inspect -f '{{index .Config.Labels "com.docker.compose.service"}} {{.Id}}{{range $k, $v := .NetworkSettings.Networks}} {{$k}}{{end}}')"
+            break
+        fi
+        sleep 1
+    done
+    demo_rc=0; wait "$demo_pid" || demo_rc=$?
+    if (( demo_rc != 0 )); then
+        tail -n 15 "$out/mesh.log" >&2; fail "mesh demo ($out/mesh.log)"
+    elif [[ -z "$seen" ]]; then
+        fail "mesh: compose ps never showed every service running at once (want: $want)"
+    elif ! .venv/bin/python - "$out/mesh" "$project" "$attached" <<'PY'
+import json, sys
+from pathlib import Path
+from rrmpc.orchestrator.generate import compose_service_of
+from rrmpc.orchestrator.mesh import plan_mesh
+run, project = Path(sys.argv[1]), sys.argv[2]
+rows = [line.split() for line in sys.argv[3].splitlines()]
+ids = {r[0]: r[1] for r in rows}
+nets = {r[0]: sorted(n.removeprefix(f"{project}_") for n in r[2:]) for r in rows}
+manifest, metrics = (json.loads((run / f).read_text()) for f in ("manifest.json", "metrics.json"))
+mesh = manifest["mesh"]
+roles = [r for r in manifest["roles"] if r != "orchestrator"]
+plan = plan_mesh(roles, mesh["routers"], mesh["topology"])
+bad = [f"{role}: host {e.get('host')} container {str(e.get('container'))[:12]}"
+       for role, e in manifest["roles"].items()
+       if e.get("host") != compose_service_of(role) or e.get("container") != ids.get(compose_service_of(role))]
+bad += [f"{role}: seated on network {mesh['networks'].get(role)}, planned {n}"
+        for role, n in plan.networks.items() if mesh["networks"].get(role) != n]
+bad += [f"{role}: container on {nets.get(compose_service_of(role))}, not net{n} alone"
+        for role, n in plan.networks.items() if nets.get(compose_service_of(role)) != [f"net{n}"]]
+bad += [f"router {s}: on {nets.get(s)}" for s, n in (("orchestrator", 0), ("r1", 1), ("r2", 2))
+        if nets.get(s) != sorted([f"net{n}", "backbone"])]
+if mesh.get("routers_started") != "external" or mesh.get("routers_linked") != ["router/1", "router/2"]:
+    bad.append(f"routers: started {mesh.get('routers_started')}, linked {mesh.get('routers_linked')}")
+if bad or len(ids) != len(manifest["roles"]) + 2 or not metrics["complete"] or metrics["steps"] != manifest["steps"]:
+    print(f"[compose-test] mesh manifest/metrics: {'; '.join(bad) or 'containers or steps differ'}", file=sys.stderr)
+    sys.exit(1)
+per_net = "; ".join(f"net{n}: {', '.join(compose_service_of(r) for r in plan.roles_of(n))}" for n in range(plan.routers))
+print(f"[compose-test] mesh: {len(ids)} containers ({len(roles)} roles, 3 routers), each role on its own network "
+      f"only ({per_net}), as planned; routers 1 and 2 linked to the orchestrator's; metrics complete, "
+      f"{metrics['steps']} steps", file=sys.stderr)
+PY
+    then
+        fail "mesh: the manifest or the containers' networks do not match the plan"
+    else
+        log "mesh: fleet-thesis/proposed across 3 networks over $(wc -w <<<"$want") containers, trajectory identical to the host's, in $(step_time "$t")"
+    fi
+fi
+
+# --- 6: plain `up`, twice -------------------------------------------------------------
 if [[ " $parts " == *" again "* ]]; then
     t=$(date +%s)
     project="$prefix-again"
@@ -240,7 +319,7 @@ if [[ " $parts " == *" again "* ]]; then
     compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
 fi
 
-# --- 6: a generated fleet -----------------------------------------------------------
+# --- 7: a generated fleet -----------------------------------------------------------
 if [[ " $parts " == *" generated "* ]]; then
     t=$(date +%s)
     gen="$out/generated"
@@ -253,7 +332,7 @@ if [[ " $parts " == *" generated "* ]]; then
     fi
 fi
 
-# --- 7: the router killed mid-run ---------------------------------------------------------
+# --- 8: the router killed mid-run ---------------------------------------------------------
 if [[ " $parts " == *" kill "* ]]; then
     t=$(date +%s)
     project="$prefix-kill"
@@ -355,7 +434,7 @@ PY
     kc down --remove-orphans --volumes >/dev/null 2>&1 || true
 fi
 
-# --- 8: cleanup, checked ----------------------------------------------------------------
+# --- 9: cleanup, checked ----------------------------------------------------------------
 projects+=("$prefix-build")
 cleanup
 check_nothing_left
