@@ -23,9 +23,12 @@ With ``--secrets-dir DIR --network n`` the router waits (up to ``--wait-timeout`
 config ``DIR/router_<n>.json5`` and the run id ``DIR/run-id``, both written by the orchestrator
 (and ``docker/compose-orchestrator.sh``) before the embedded router listens; it routes until the
 orchestrator's liveliness token, once seen, is gone, or ``DIR/run-ended`` names the run (the
-run is over either way: exit 0), or SIGTERM/SIGINT. Its record, if ``--record`` is given, is
-written then: after the orchestrator wrote ``metrics.json``, whose ``mesh`` therefore has
-network 0's tap only.
+run is over either way), or SIGTERM/SIGINT. Like a role of a secrets directory it then stays
+until ``DIR/run-ended`` says the orchestrator exited (at most ``--linger-timeout`` s) and one
+second more, so that ``compose up --exit-code-from orchestrator`` (which stops every container
+once any one exits) gets the orchestrator's own exit code; then exit 0. Its record, if
+``--record`` is given, is written then: after the orchestrator wrote ``metrics.json``, whose
+``mesh`` therefore has network 0's tap only.
 """
 
 from __future__ import annotations
@@ -129,15 +132,26 @@ class RunWatch:
         elif self.seen:
             self.gone = True
 
-    def over(self) -> bool:
-        """Whether the run is over (the orchestrator gone, or ``run-ended`` names the run)."""
-        if self.gone:
-            return True
+    def ended(self) -> bool:
+        """Whether ``run-ended`` names the run (its orchestrator exited)."""
         try:
             marker = json.loads(self.marker.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             return False
         return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+
+    def over(self) -> bool:
+        """Whether the run is over (the orchestrator gone, or ``run-ended`` names the run)."""
+        return self.gone or self.ended()
+
+    def linger(self, timeout_s: float) -> None:
+        """Wait until `ended` (at most ``timeout_s`` s), then one second more if it did."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.ended():
+                time.sleep(1.0)
+                return
+            time.sleep(0.1)
 
     def close(self) -> None:
         """Undeclare the token subscriber."""
@@ -216,6 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--network", type=int, help="with --secrets-dir: the network whose router this is (1..N-1)")
     p.add_argument("--wait-timeout", type=float, default=300.0, metavar="S",
                    help="with --secrets-dir: how long to wait for the files (default 300)")
+    p.add_argument("--linger-timeout", type=float, default=120.0, metavar="S",
+                   help="with --secrets-dir: how long to stay after the run for its run-ended (default 120)")
     args = p.parse_args(argv)
     if args.secrets_dir is None:
         given = args.config is not None and args.run_id is not None and args.record is not None
@@ -249,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
                 while os.getppid() == parent if watch is None else not watch.over():
                     tap.poll_links()
                     time.sleep(LINK_POLL_S)
+                if watch is not None:
+                    watch.linger(args.linger_timeout)
             except Stop:
                 pass
             finally:

@@ -418,7 +418,8 @@ def test_routers_and_roles_started_by_hand_from_the_secrets_directory(tmp_path: 
                              str(secrets), "--out", str(out), "--no-figures", "--quiet"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
     plan = plan_mesh(FLEET_ROLES, 3)
-    procs = [subprocess.Popen([*ROUTER, "--secrets-dir", str(secrets), "--network", str(n)], stdout=subprocess.PIPE,
+    procs = [subprocess.Popen([*ROUTER, "--secrets-dir", str(secrets), "--network", str(n), "--linger-timeout", "1"],
+                              stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True) for n in (1, 2)]
     procs += [subprocess.Popen([*ROLE, "--role", role, "--mode", "client", "--connect",
                                 f"tls/127.0.0.1:{ports[plan.networks[role]]}", "--secrets-dir", str(secrets),
