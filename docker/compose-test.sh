@@ -79,7 +79,7 @@ export GIT_REVISION
 GIT_REVISION="$(git rev-parse HEAD 2>/dev/null || echo unknown)"
 [[ -n "$(git status --porcelain -- agents models plant attacker orchestrator scenario wire pyproject.toml docker 2>/dev/null)" ]] \
     && GIT_REVISION="$GIT_REVISION-dirty"
-unset COMPOSE_FILE COMPOSE_PROJECT_NAME SCENARIO METHOD RUN_ARGS
+unset COMPOSE_FILE COMPOSE_PROJECT_NAME SCENARIO METHOD RUN_ARGS OUT   # OUT was read above; the plain ups must not see it
 prefix="rrmpc-ct"   # every compose project of this script: the cleanup's and the check's filter
 projects=()
 failures=()
