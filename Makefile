@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-test clean
+.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-mesh-demo compose-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -84,9 +84,14 @@ compose-demo: image
 compose-fleet-demo: image
 	docker/compose-demo.sh docker-compose.fleet.yml
 
-## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, a
-## second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then everything it made removed,
-## and checked (docker/README.md)
+## compose-mesh-demo: the fleet across three networks, a Zenoh router on each, each role container on its own
+## network only (docker-compose.mesh.yml), probed and compared alike
+compose-mesh-demo: image
+	docker/compose-demo.sh docker-compose.mesh.yml
+
+## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, the
+## fleet across three networks, a second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then
+## everything it made removed, and checked (PARTS=mesh: that part alone; docker/README.md)
 compose-test: $(STAMP)
 	docker/compose-test.sh
 
