@@ -12,7 +12,7 @@
 #      probed and compared alike); meanwhile, from the host, `compose ps` must
 #      show one running container per role, and afterwards the manifest must
 #      name each role's container (id) and host (its service), metrics complete;
-#   5. mesh: docker/compose-demo.sh docker-compose.mesh.yml (fleet-thesis over
+#   5. mesh: docker/compose-demo.sh docker-compose.mesh.yml (fleet-thesis, 300 steps, over
 #      three networks, a router on each; probed and compared alike: the
 #      trajectory bit-identical to the host's --in-process run); meanwhile,
 #      from the host, every service must be running at once and each
@@ -213,7 +213,9 @@ if [[ " $parts " == *" mesh "* ]]; then
     project="$prefix-mesh"
     projects+=("$project")
     want="$(compose "$project" docker-compose.mesh.yml -- config --services | sort | tr '\n' ' ')"
-    demo mesh "$project" docker-compose.mesh.yml &
+    # 300 steps: the run must outlast the outsider probe, whose control (the run's own
+    # credentials) has to see tx packets (100 steps end in about 10 s, before it can).
+    RUN_ARGS="--steps 300" demo mesh "$project" docker-compose.mesh.yml &
     demo_pid=$!
     seen= attached=
     while kill -0 "$demo_pid" 2>/dev/null; do
