@@ -8,26 +8,26 @@ from rrmpc.wire.runtime import DROP_REPORT_BATCH, DROP_REPORT_FIRST, VERDICT_WIN
 
 def test_a_flood_without_steps_is_reported_one_by_one_then_in_batches() -> None:
     r = DropReports()
-    reports = [r.decide("auv/ca", "not_msgpack", None) for _ in range(DROP_REPORT_FIRST + 3 * DROP_REPORT_BATCH + 7)]
+    reports = [r.decide("auv/ca", "not_msgpack", n, None) for n in range(1, DROP_REPORT_FIRST + 3 * DROP_REPORT_BATCH + 8)]
     sent = [x for x in reports if x is not None]
     assert sent[:DROP_REPORT_FIRST] == [(1, None)] * DROP_REPORT_FIRST
     assert sent[DROP_REPORT_FIRST:] == [(DROP_REPORT_BATCH, None)] * 3
     # What the orchestrator counts lags the role's count by fewer than one batch.
     assert len(reports) - sum(n for n, _ in sent) == 7
     # Another code on the same channel has its own allowance.
-    assert r.decide("auv/ca", "forged", None) == (1, None)
+    assert r.decide("auv/ca", "forged", 1, None) == (1, None)
 
 
 def test_a_verdict_is_reported_at_once_once_per_step_near_the_receivers_step() -> None:
     r = DropReports(first=0)
-    assert r.decide("auv/ca", "forged", 12, k_now=12) == (1, 12)
-    assert r.decide("auv/ca", "forged", 12, k_now=12) is None  # the verdict on (auv/ca, 12) is known
-    assert r.decide("auv/sc", "forged", 12, k_now=12) == (1, 12)  # another channel
-    assert r.decide("auv/ca", "stale", 9, k_now=12) == (1, 9)  # a replayed older step
+    assert r.decide("auv/ca", "forged", 1, 12, k_now=12) == (1, 12)
+    assert r.decide("auv/ca", "forged", 2, 12, k_now=12) is None  # the verdict on (auv/ca, 12) is known
+    assert r.decide("auv/sc", "forged", 1, 12, k_now=12) == (1, 12)  # another channel
+    assert r.decide("auv/ca", "stale", 1, 9, k_now=12) == (1, 9)  # a replayed older step
     # A step far from the receiver's (an injected packet may name any) is no verdict: batched.
-    assert r.decide("auv/ca", "forged", 10**9, k_now=12) is None
-    assert r.decide("auv/ca", "forged", 12 - VERDICT_WINDOW_STEPS - 1, k_now=12) is None
-    assert r.decide("plant", "bad_array", 5) == (1, 5)  # no receiver step known: any step is a verdict
+    assert r.decide("auv/ca", "forged", 3, 10**9, k_now=12) is None
+    assert r.decide("auv/ca", "forged", 4, 12 - VERDICT_WINDOW_STEPS - 1, k_now=12) is None
+    assert r.decide("plant", "bad_array", 1, 5) == (1, 5)  # no receiver step known: any step is a verdict
 
 
 class _Events:

@@ -101,19 +101,19 @@ class DropReports:
                  window: int = VERDICT_WINDOW_STEPS) -> None:
         self.first, self.batch, self.window = first, batch, window
         self._lock = threading.Lock()
-        self._counts: dict[tuple[str, str], int] = {}  # (channel, code) -> drops seen
         self._pending: dict[tuple[str, str], int] = {}  # (channel, code) -> drops not yet reported
         self._verdicts: dict[str, set[int]] = {}  # channel -> steps whose verdict was reported
 
-    def decide(self, channel: str, code: str, k: int | None, k_now: int | None = None) -> tuple[int, int | None] | None:
-        """Count one drop; the report to send now as (count, step or None), or None (batched).
+    def decide(self, channel: str, code: str, n: int, k: int | None,
+               k_now: int | None = None) -> tuple[int, int | None] | None:
+        """One more drop; the report to send now as (count, step or None), or None (batched).
 
-        ``k`` is the step the dropped packet names (None: unreadable), ``k_now`` the
-        receiver's step (None: unknown, any k is a verdict).
+        ``n`` is the drops of (channel, code) so far, this one included (the role's
+        `DropCounter`), ``k`` the step the dropped packet names (None: unreadable), ``k_now``
+        the receiver's step (None: unknown, any k is a verdict).
         """
         with self._lock:
             key = (channel, code)
-            n = self._counts[key] = self._counts.get(key, 0) + 1
             if k is not None and (k_now is None or abs(k - k_now) <= self.window):
                 seen = self._verdicts.setdefault(channel, set())
                 if k not in seen:
@@ -342,7 +342,7 @@ class RoleRuntime:
             The receiver's step, if known: a ``k`` far from it is not a verdict (`DropReports`).
         """
         self.drops.drop(channel, exc)
-        report = self.reports.decide(channel, exc.code, k, k_now)
+        report = self.reports.decide(channel, exc.code, self.drops.count(edge=channel, reason=exc.code), k, k_now)
         if report is None:
             return
         count, step = report
