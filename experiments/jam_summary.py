@@ -70,7 +70,7 @@ def network_jam(net: dict) -> dict:
     first link's applied windows and edges, and the first step's tick as the orchestrator knew it."""
     link = net["links"][0]
     return {"first_step": net.get("t0_epoch_s"), "t0_known": net.get("t0_epoch_s") is not None,
-            "windows": applied_windows(net.get("events", []), link["netns"]), "tbf": [], "samples": [],
+            "windows": applied_windows(net.get("events", []), link["role"]), "tbf": [], "samples": [],
             "header": {"transport": net.get("transport", "tcp"), "jam_mode": link["schedule"]["mode"],
                        "edges": ",".join(link["edges"])}}
 

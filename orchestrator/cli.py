@@ -408,12 +408,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _network_leftovers(args: argparse.Namespace) -> None:
-    """A run with a [network] jam: root and iproute2 checked, the leftovers of dead runs removed (one line)."""
+    """A run with a [network] jam whose links are built here: root and iproute2 checked, the leftovers
+    of dead runs removed (one line)."""
     from rrmpc.orchestrator.netjam import check_tools, cleanup_network
 
     if args.launch != "local":
-        raise CliError("[network] jam starts the jammed roles in network namespaces of their own: it needs "
-                       "--launch local")
+        return  # the roles' own links, jammed by a jammer beside each (rrmpc.orchestrator.jammer)
     check_tools()
     removed = cleanup_network()
     if removed:

@@ -45,9 +45,10 @@ from typing import Any
 from rrmpc.scenario import JamConfig, NetworkConfig, jam_windows
 from rrmpc.wire.errors import ConfigError
 
-__all__ = ["NETNS_PREFIX", "STATE_DIR", "Link", "run_tag", "plan_links", "link_edges", "setup_commands",
+__all__ = ["NETNS_PREFIX", "STATE_DIR", "Link", "run_tag", "plan_links", "link_edges", "plan_external_links", "external_link",
+           "standing_commands", "setup_commands",
            "jam_commands", "unjam_commands", "jam_events", "applied_windows", "check_tools", "NetJam", "Jammer",
-           "cleanup_network", "free_port"]
+           "cleanup_network", "free_port", "run_command"]
 
 #: Every namespace this module creates starts with this.
 NETNS_PREFIX = "rrjam-"
@@ -71,15 +72,17 @@ class Link:
     role : str
         The role that runs in the namespace.
     netns : str
-        The namespace (``rrjam-<tag>-<i>``).
+        The namespace (``rrjam-<tag>-<i>``); "" for a link the run did not build, jammed from
+        inside the role's own namespace (`external_link`, `rrmpc.orchestrator.jammer`).
     host_if : str
-        The veth end in the orchestrator's namespace.
+        The veth end in the orchestrator's namespace ("" on an external link).
     ns_if : str
-        The veth end in ``netns`` (the jam is on its egress: the role's uplink).
+        The veth end in ``netns`` (the jam is on its egress: the role's uplink); on an
+        external link the role's interface (a container's ``eth0``).
     host_ip : str
-        The router's address on this link.
+        The router's address on this link ("" on an external link).
     ns_ip : str
-        The role's address.
+        The role's address ("" on an external link).
     jam : JamConfig
         The schedule and mode.
     windows : tuple of (float, float)
@@ -106,7 +109,8 @@ class Link:
         """The link as recorded in attacks.json's ``network``."""
         return {"role": self.role, "netns": self.netns, "host_if": self.host_if, "ns_if": self.ns_if,
                 "host_ip": self.host_ip, "ns_ip": self.ns_ip, "prefix_len": self.prefix_len,
-                "jammed_dev": f"{self.netns}/{self.ns_if}", "direction": "both" if self.jam.mode == "down" else "egress",
+                "jammed_dev": f"{self.netns}/{self.ns_if}" if self.netns else self.ns_if,
+                "direction": "both" if self.jam.mode == "down" else "egress",
                 "schedule": self.jam.to_json(), "edges": list(self.edges),
                 "intended_windows_s": [list(w) for w in self.windows]}
 
@@ -194,6 +198,95 @@ def plan_links(network: NetworkConfig, run_id: str, duration_s: float, senders: 
     return links
 
 
+def plan_external_links(network: NetworkConfig, duration_s: float, senders: Mapping[str, str],
+                        receivers: Mapping[str, Sequence[str]]) -> list[Link]:
+    """The links of a run whose jammed roles start elsewhere: schedule and edges, no namespace or address.
+
+    Each is applied by a jammer beside its role (`rrmpc.orchestrator.jammer`), on the role's own
+    interface, which only that jammer knows.
+
+    Parameters
+    ----------
+    network : NetworkConfig
+        The scenario's section.
+    duration_s : float
+        The run's length, steps x delta.
+    senders, receivers : mapping
+        The layout's (`link_edges`).
+
+    Returns
+    -------
+    list of Link
+        In the section's order.
+
+    Raises
+    ------
+    ConfigError
+        A jam with no burst inside the run.
+    """
+    links = []
+    for i, jam in enumerate(network.jam):
+        windows = tuple(jam_windows(jam, duration_s))
+        if not windows:
+            raise ConfigError(f"network.jam[{i + 1}]: no burst starts before the run ends ({duration_s:g} s)")
+        links.append(Link(jam.role, "", "", "", "", "", jam, windows, link_edges(jam, senders, receivers)))
+    return links
+
+
+def external_link(record: Mapping[str, Any], dev: str) -> Link:
+    """A link of the run's plan that an external jammer applies in its own namespace on ``dev``.
+
+    Parameters
+    ----------
+    record : mapping
+        The link as the orchestrator planned and recorded it (`Link.to_json`).
+    dev : str
+        The role's interface in the jammer's namespace (a container's ``eth0``).
+
+    Returns
+    -------
+    Link
+        The link, with no namespace, veth pair or addresses of the run's own.
+    """
+    sched = record["schedule"]
+    windows = tuple((float(a), float(b)) for a, b in record["intended_windows_s"])
+    jam = JamConfig(role=str(record["role"]), mode=str(sched["mode"]), windows=windows, rate=sched.get("rate"),
+                    burst=sched.get("burst"), latency=sched.get("latency"))
+    return Link(jam.role, "", "", dev, "", "", jam, windows, tuple(record["edges"]))
+
+
+def _tc(link: Link) -> list[str]:
+    return ["tc", "-n", link.netns] if link.netns else ["tc"]
+
+
+def _ip(link: Link) -> list[str]:
+    return ["ip", "-n", link.netns] if link.netns else ["ip"]
+
+
+def standing_commands(link: Link) -> list[list[str]]:
+    """The qdiscs a burst of ``link`` builds on (drop: an htb, class 1:1 passes, 1:2 holds 0 packets).
+
+    Parameters
+    ----------
+    link : Link
+        The link.
+
+    Returns
+    -------
+    list of list of str
+        Empty for tbf and down.
+    """
+    if link.jam.mode != "drop":
+        return []
+    tc, dev = _tc(link), link.ns_if
+    return [
+        [*tc, "qdisc", "replace", "dev", dev, "root", "handle", "1:", "htb", "default", "1", "r2q", "1000"],
+        [*tc, "class", "add", "dev", dev, "parent", "1:", "classid", "1:1", "htb", "rate", "1gbit"],
+        [*tc, "class", "add", "dev", dev, "parent", "1:", "classid", "1:2", "htb", "rate", "1gbit"],
+        [*tc, "qdisc", "add", "dev", dev, "parent", "1:2", "handle", "20:", "pfifo", "limit", "0"],
+    ]
+
+
 def setup_commands(link: Link) -> list[list[str]]:
     """The ``ip``/``tc`` calls that build ``link`` (namespace, veth pair, addresses, standing qdisc).
 
@@ -219,15 +312,7 @@ def setup_commands(link: Link) -> list[list[str]]:
         ["ip", "-n", ns, "addr", "add", link.ns_ip + cidr, "dev", link.ns_if],
         ["ip", "-n", ns, "link", "set", link.ns_if, "up"],
     ]
-    if link.jam.mode == "drop":
-        tc = ["tc", "-n", ns]
-        cmds += [
-            [*tc, "qdisc", "replace", "dev", link.ns_if, "root", "handle", "1:", "htb", "default", "1", "r2q", "1000"],
-            [*tc, "class", "add", "dev", link.ns_if, "parent", "1:", "classid", "1:1", "htb", "rate", "1gbit"],
-            [*tc, "class", "add", "dev", link.ns_if, "parent", "1:", "classid", "1:2", "htb", "rate", "1gbit"],
-            [*tc, "qdisc", "add", "dev", link.ns_if, "parent", "1:2", "handle", "20:", "pfifo", "limit", "0"],
-        ]
-    return cmds
+    return cmds + standing_commands(link)
 
 
 def jam_commands(link: Link) -> list[list[str]]:
@@ -244,14 +329,14 @@ def jam_commands(link: Link) -> list[list[str]]:
         drop: a match-all u32 filter to class 1:2; tbf: the token bucket as root qdisc; down: the
         namespace's veth end down.
     """
-    tc = ["tc", "-n", link.netns]
+    tc = _tc(link)
     if link.jam.mode == "drop":
         return [[*tc, "filter", "add", "dev", link.ns_if, "parent", "1:", "protocol", "all", "pref", "1", "u32",
                  "match", "u32", "0", "0", "classid", "1:2"]]
     if link.jam.mode == "tbf":
         return [[*tc, "qdisc", "replace", "dev", link.ns_if, "root", "tbf", "rate", str(link.jam.rate), "burst",
                  str(link.jam.burst), "latency", str(link.jam.latency)]]
-    return [["ip", "-n", link.netns, "link", "set", link.ns_if, "down"]]
+    return [[*_ip(link), "link", "set", link.ns_if, "down"]]
 
 
 def unjam_commands(link: Link) -> list[list[str]]:
@@ -268,12 +353,12 @@ def unjam_commands(link: Link) -> list[list[str]]:
         drop: the filter removed; tbf: the qdisc removed (which purges what it still queued);
         down: the veth end up again.
     """
-    tc = ["tc", "-n", link.netns]
+    tc = _tc(link)
     if link.jam.mode == "drop":
         return [[*tc, "filter", "del", "dev", link.ns_if, "parent", "1:", "pref", "1"]]
     if link.jam.mode == "tbf":
         return [[*tc, "qdisc", "del", "dev", link.ns_if, "root"]]
-    return [["ip", "-n", link.netns, "link", "set", link.ns_if, "up"]]
+    return [[*_ip(link), "link", "set", link.ns_if, "up"]]
 
 
 def jam_events(links: Sequence[Link]) -> list[tuple[float, int, str, tuple[float, float]]]:
@@ -296,15 +381,15 @@ def jam_events(links: Sequence[Link]) -> list[tuple[float, int, str, tuple[float
     return sorted(out, key=lambda e: (e[0], e[2] != "off", e[1]))
 
 
-def applied_windows(events: Sequence[Mapping[str, Any]], netns: str) -> list[tuple[float, float]]:
+def applied_windows(events: Sequence[Mapping[str, Any]], role: str) -> list[tuple[float, float]]:
     """The bursts as applied on one link: each "on" change paired with the next "off" (wall times).
 
     Parameters
     ----------
     events : sequence of mapping
         The jammer's recorded changes (attacks.json's ``network.events``).
-    netns : str
-        The link's namespace.
+    role : str
+        The link's role (one link per role).
 
     Returns
     -------
@@ -313,7 +398,7 @@ def applied_windows(events: Sequence[Mapping[str, Any]], netns: str) -> list[tup
     """
     out, on = [], None
     for e in events:
-        if e.get("netns") != netns or not e.get("ok", False):
+        if e.get("role") != role or not e.get("ok", False):
             continue
         if e["event"] == "on":
             on = e["wall_time_s"]
@@ -334,7 +419,21 @@ def check_tools() -> None:
         raise ConfigError(f"[network] jam needs iproute2: no {' or '.join(missing)} on PATH")
 
 
-def _run(cmd: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
+def run_command(cmd: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
+    """One ``ip``/``tc`` call (an argument list, no shell).
+
+    Parameters
+    ----------
+    cmd : sequence of str
+        The command.
+    check : bool
+        Raise `OSError` (with the command's last line of output) when it fails.
+
+    Returns
+    -------
+    subprocess.CompletedProcess
+        Its exit code and output.
+    """
     out = subprocess.run(list(cmd), capture_output=True, text=True, timeout=COMMAND_TIMEOUT_S, stdin=subprocess.DEVNULL)
     if check and out.returncode != 0:
         raise OSError(f"{' '.join(cmd)}: {(out.stderr or out.stdout).strip().splitlines()[-1:] or ['failed']}")
@@ -345,11 +444,11 @@ def _used_blocks() -> list[ipaddress.IPv4Network]:
     """What on this machine rules a /30 out: every local address and gateway (as /32), every route more
     specific than a /24, and the blocks of the live runs' state files."""
     out: list[ipaddress.IPv4Network] = []
-    for line in _run(["ip", "-4", "-o", "addr", "show"]).stdout.splitlines():
+    for line in run_command(["ip", "-4", "-o", "addr", "show"]).stdout.splitlines():
         words = line.split()
         if "inet" in words:
             out.append(ipaddress.IPv4Network(words[words.index("inet") + 1].split("/")[0] + "/32"))
-    for line in _run(["ip", "-4", "route", "show", "table", "all"]).stdout.splitlines():
+    for line in run_command(["ip", "-4", "route", "show", "table", "all"]).stdout.splitlines():
         words = line.split()
         if "via" in words:
             out.append(ipaddress.IPv4Network(words[words.index("via") + 1] + "/32"))
@@ -434,7 +533,7 @@ def _remove(state: Mapping[str, Any], why: str) -> list[str]:
     for ns in state.get("netns", []):
         if not (isinstance(ns, str) and ns.startswith(NETNS_PREFIX) and _netns_exists(ns)):
             continue
-        pids = [int(p) for p in _run(["ip", "netns", "pids", ns], check=False).stdout.split() if p.isdigit()]
+        pids = [int(p) for p in run_command(["ip", "netns", "pids", ns], check=False).stdout.split() if p.isdigit()]
         for sig in (signal.SIGTERM, signal.SIGKILL):
             for pid in pids:
                 try:
@@ -449,11 +548,11 @@ def _remove(state: Mapping[str, Any], why: str) -> list[str]:
             pids = [p for p in pids if _proc_start(p) is not None]
             if not pids:
                 break
-        if _run(["ip", "netns", "del", ns], check=False).returncode == 0:
+        if run_command(["ip", "netns", "del", ns], check=False).returncode == 0:
             lines.append(f"removed network namespace {ns} (run {run}, {why})")
     for dev in state.get("links", []):
         if isinstance(dev, str) and dev.startswith("rrj") and _link_exists(dev):
-            if _run(["ip", "link", "del", dev], check=False).returncode == 0:
+            if run_command(["ip", "link", "del", dev], check=False).returncode == 0:
                 lines.append(f"removed link {dev} (run {run}, {why})")
     return lines
 
@@ -537,8 +636,8 @@ class NetJam:
             self._state["blocks"].append(str(ipaddress.IPv4Interface(f"{link.host_ip}/{link.prefix_len}").network))
             _write_state(self.state_path, self._state)
             for cmd in setup_commands(link):
-                _run(cmd)
-            route = _run(["ip", "-4", "route", "get", link.ns_ip]).stdout.split()
+                run_command(cmd)
+            route = run_command(["ip", "-4", "route", "get", link.ns_ip]).stdout.split()
             if "dev" not in route or route[route.index("dev") + 1] != link.host_if:
                 raise OSError(f"{link.ns_ip} is not routed over {link.host_if}: {' '.join(route)}")
 
@@ -562,12 +661,17 @@ class Jammer(threading.Thread):
         The same instant in epoch seconds (``time.time()``).
     run : callable
         ``run(cmd)``: one ``ip``/``tc`` call; raises `OSError` on failure.
+    on_change : callable or None
+        ``on_change(entry)``: called with each change's record as soon as it is made (the
+        external jammer writes it to its events file).
     """
 
     def __init__(self, links: Sequence[Link], t0_monotonic: float, t0_epoch: float,
-                 run: Callable[[Sequence[str]], Any] = _run) -> None:
+                 run: Callable[[Sequence[str]], Any] = run_command,
+                 on_change: Callable[[dict[str, Any]], None] | None = None) -> None:
         super().__init__(name="rrmpc-jammer", daemon=True)
         self.links, self.t0, self.t0_epoch, self._call = list(links), t0_monotonic, t0_epoch, run
+        self._on_change = on_change
         self.events: list[dict[str, Any]] = []
         self.errors: list[str] = []
         self._on: set[int] = set()
@@ -599,6 +703,13 @@ class Jammer(threading.Thread):
         if error is not None:
             entry["error"] = error
         self.events.append(entry)
+        if self._on_change is not None:
+            self._on_change(entry)
+
+    @property
+    def finished(self) -> bool:
+        """Whether the schedule has run out (every burst applied and ended) or was halted."""
+        return not self.is_alive() and not self._on
 
     def run(self) -> None:
         for t, i, event, window in jam_events(self.links):

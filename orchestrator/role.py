@@ -74,6 +74,10 @@ RUN_NONCE_FILE = "run-nonce"
 #: File of a ``--secrets-dir`` holding the run id (optional with ``--run-id``; see the module docstring).
 RUN_ID_FILE = "run-id"
 
+#: File of a ``--secrets-dir`` the orchestrator writes once its router listens (its endpoint; a
+#: readiness check that needs no connection, e.g. of a compose healthcheck over UDP).
+ROUTER_READY_FILE = "router-ready"
+
 #: File of a ``--secrets-dir`` saying the run's orchestrator exited: ``{"run_id": ..., "code": N}``.
 RUN_ENDED_FILE = "run-ended"
 

@@ -37,7 +37,11 @@ role starts under ``ip netns exec``, and a jammer thread applies and removes the
 wall times from the first step's tick. Every change goes into ``attacks.json`` (``network``), the
 per-edge precision and recall of the receivers' detected loss into ``metrics.json``
 (``network``, `rrmpc.orchestrator.jam_scores`); the links are removed on every way out of `run`
-(and, after a SIGKILL, by ``rrmpc cleanup-network``).
+(and, after a SIGKILL, by ``rrmpc cleanup-network``). With ``launch="external"`` the links are
+the roles' own (a container's interface): the plan goes into the secrets directory, one
+``python -m rrmpc.orchestrator.jammer`` per jammed role applies it from inside the role's
+namespace, the clock starts once every jammer is ready, and its changes are read back from
+the same directory (`rrmpc.orchestrator.jammer`).
 
 Packet authentication (`rrmpc.wire.auth`): `Orchestrator._secrets` generates fresh keys and
 a nonce per run and writes each role's key ring, mode 0600, into ``<run dir>/secrets/``;
@@ -68,11 +72,12 @@ import numpy as np
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.jam_scores import edge_scores
+from rrmpc.orchestrator.jammer import PLAN_FILE, T0_FILE, events_file, read_events, read_json, ready_file, write_whole
 from rrmpc.orchestrator.mesh import HOME, external_endpoints, latency_figures, plan_mesh, router_name
-from rrmpc.orchestrator.netjam import Jammer, NetJam, applied_windows, check_tools, free_port
+from rrmpc.orchestrator.netjam import Jammer, Link, NetJam, applied_windows, check_tools, free_port, plan_external_links
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line
-from rrmpc.orchestrator.role import RUN_ID_FILE, RUN_NONCE_FILE
+from rrmpc.orchestrator.role import ROUTER_READY_FILE, RUN_ID_FILE, RUN_NONCE_FILE
 from rrmpc.orchestrator.router import Tap
 from rrmpc.orchestrator.system import system_of
 from rrmpc.orchestrator.zygote import Zygote
@@ -90,6 +95,7 @@ from rrmpc.wire.security import (
     confine_acl,
     create_run_secrets,
     endpoint_host,
+    role_file_stem,
     router_config,
     tls_endpoint,
     write_private_json,
@@ -300,6 +306,10 @@ class Orchestrator:
         self.key_files: dict[str, Path] = {}
         self.netjam: NetJam | None = None  # the jammed links ([network] with [[network.jam]])
         self.jammer: Jammer | None = None
+        self.external_jam: list[Link] = []  # the jammed links of roles started elsewhere (their own jammers)
+        self.external_jammers: dict[int, dict[str, Any]] = {}  # link index -> its jammer's ready record
+        self.external_events: list[dict[str, Any]] = []
+        self.external_errors: list[str] = []
         self.listen_more: list[str] = []  # the router's further endpoints (one per further jammed link)
         self.role_endpoints: dict[str, str] = {}  # roles connecting elsewhere than `endpoint`
         self.clock_t0: tuple[float, float] | None = None  # the first step's tick: (monotonic, epoch)
@@ -314,22 +324,22 @@ class Orchestrator:
         kind = socket.SOCK_DGRAM if proto == "udp" else socket.SOCK_STREAM
         if listen is not None and not listen.startswith(f"{proto}/"):
             raise ConfigError(f"--listen {listen}: [network] transport is \"{proto}\" ({proto}/HOST:PORT)")
-        if not net.jam:
+        if net.jam and mesh_routers > 1:
+            raise ConfigError("[network] jam puts roles behind links of their own: not with --mesh")
+        for i, role in enumerate(net.roles, start=1):
+            if role not in self.roles:
+                raise ConfigError(f"network.jam[{i}].role: no role {role!r:.60} in this run ({', '.join(self.roles)})")
+        if not net.jam or launch != "local":
             if listen is None and not self.external_routers:
                 self.endpoint = f"{proto}/127.0.0.1:{free_port(kind)}"
                 self.endpoint = tls_endpoint(self.endpoint) if self.secure else self.endpoint
                 self.endpoints[0] = self.endpoint
+            if net.jam:  # the roles' own links, jammed by a jammer beside each (rrmpc.orchestrator.jammer)
+                self.external_jam = plan_external_links(net, self.scn.steps * self.sink.dt, self.layout.senders,
+                                                        self.layout.receivers)
             return
-        if launch != "local":
-            raise ConfigError("[network] jam starts the jammed roles in network namespaces of their own: it needs "
-                              "--launch local")
-        if mesh_routers > 1:
-            raise ConfigError("[network] jam puts roles behind links of their own: not with --mesh")
         if listen is not None:
             raise ConfigError("[network] jam: the router listens on the links' addresses; not with --listen")
-        for i, role in enumerate(net.roles, start=1):
-            if role not in self.roles:
-                raise ConfigError(f"network.jam[{i}].role: no role {role!r:.60} in this run ({', '.join(self.roles)})")
         check_tools()
         self.netjam = NetJam(net, self.keys.run_id, self.scn.steps * self.sink.dt, self.layout.senders,
                              self.layout.receivers)
@@ -379,6 +389,9 @@ class Orchestrator:
             # The orchestrator's own liveliness token: every role ends when it disappears
             # (this process killed, its router gone), so no role outlives its run.
             bus.declare_token(self.keys.alive(ROLE_ORCHESTRATOR))
+            if self.launch != "local":
+                self._secret_dir().mkdir(parents=True, exist_ok=True)
+                _write_private_text(self._secret_dir() / ROUTER_READY_FILE, self.endpoint)
             self.step_log = StepLog(self.out / STEPS_FILE)
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
                                                    events=self.events, progress=self.progress, ring=self.ring,
@@ -389,6 +402,7 @@ class Orchestrator:
                 self._start_routers(bus)
                 self._launch()
                 self._await_ready()
+                self._await_jammers()
                 self._write_manifest(bus)
                 if self.scn.clock == "lockstep":
                     conductor.run_lockstep(self._wait, self.phase_timeout_s)
@@ -409,6 +423,8 @@ class Orchestrator:
                 self.progress.close()
                 if self.jammer is not None:  # every burst ended (and recorded) before the recording closes
                     self.jammer.halt()
+                if self.external_jam:
+                    self._collect_jammers(wait=failure is None)
                 self._stop_roles(conductor, failure)
         self._finish(failure)
         if failure is not None:
@@ -421,6 +437,11 @@ class Orchestrator:
         names = {n: router_name(n) for n in range(1, self.mesh.routers)}
         if not self.secure:
             print(INSECURE_WARNING if not self.authenticated else NO_TLS_WARNING, file=sys.stderr)
+            if self.launch != "local":  # a role started with --secrets-dir reads its config there
+                self._secret_dir().mkdir(parents=True, exist_ok=True)
+                for role in self.roles:
+                    write_private_json(self._secret_dir() / f"{role_file_stem(role)}.json5", {
+                        "mode": "client", "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
             for n, name in names.items():
                 write_private_json(self._router_file(name), {
                     "mode": "router", "listen": {"endpoints": [self.listens[n]]},
@@ -472,11 +493,65 @@ class Orchestrator:
         return ["ip", "netns", "exec", link.netns] if link is not None else self._in_netns(self.mesh.networks[role])
 
     def _clock_started(self, t0: float) -> None:
-        """The realtime clock's origin is known: date it in epoch seconds and start the jammer."""
+        """The realtime clock's origin is known: date it in epoch seconds and start the jammer (or
+        tell the external jammers)."""
         self.clock_t0 = (t0, time.time() + (t0 - time.monotonic()))
         if self.netjam is not None:
             self.jammer = Jammer(self.netjam.links, t0, self.clock_t0[1])
             self.jammer.start()
+        if self.external_jam:
+            write_whole(self._secret_dir() / T0_FILE, {"run_id": self.keys.run_id,
+                                                       "t0_epoch_s": round(self.clock_t0[1], 6)})
+
+    def _await_jammers(self) -> None:
+        """Wait until every external jammer has its qdiscs in place (``jam-<i>.ready`` of this run)."""
+        if not self.external_jam:
+            return
+        directory = self._secret_dir()
+
+        def ready() -> bool:
+            for i in range(len(self.external_jam)):
+                if i not in self.external_jammers:
+                    rec = read_json(ready_file(directory, i))
+                    if isinstance(rec, dict) and rec.get("run_id") == self.keys.run_id:
+                        self.external_jammers[i] = rec
+            return len(self.external_jammers) == len(self.external_jam)
+
+        def missing() -> str:
+            return " (no jammer yet for: " + ", ".join(
+                lk.role for i, lk in enumerate(self.external_jam) if i not in self.external_jammers) + ")"
+
+        self._wait(ready, "the jammers of the [network] jam to be ready", max(self.scn.realtime.startup_timeout_s,
+                                                                              300.0), missing)
+        assert self.events is not None
+        for i, rec in sorted(self.external_jammers.items()):
+            self.events.write("jammer_ready", link=i, **{k: v for k, v in rec.items() if k != "run_id"})
+
+    def _collect_jammers(self, wait: bool) -> None:
+        """Read every external jammer's changes; after a complete run wait for each one's "done" first
+        (at most until its last burst's end and a few seconds more)."""
+        directory = self._secret_dir()
+        deadline = time.monotonic()
+        if wait and self.clock_t0 is not None:
+            last_off = max(w[1] for link in self.external_jam for w in link.windows)
+            deadline = self.clock_t0[0] + last_off + 5.0
+        events: list[dict[str, Any]] = []
+        errors: list[str] = []
+        for i, link in enumerate(self.external_jam):
+            if i not in self.external_jammers:
+                continue
+            changes, done = read_events(events_file(directory, i))
+            while done is None and self.clock_t0 is not None and time.monotonic() < deadline:
+                time.sleep(0.05)
+                changes, done = read_events(events_file(directory, i))
+            events += changes
+            if done is None and self.clock_t0 is not None:
+                errors.append(f"the jammer of {link.role} did not say its schedule was done (its changes may be "
+                              "incomplete)")
+            elif done is not None:
+                errors += [str(e) for e in done.get("errors", [])]
+        self.external_events = sorted(events, key=lambda e: float(e.get("wall_time_s", 0.0)))
+        self.external_errors = errors
 
     def _router_file(self, name: str) -> Path:
         """The config file of the further router ``name`` (in the run's secrets directory)."""
@@ -531,6 +606,14 @@ class Orchestrator:
             else:
                 print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} "
                       f"(run id {self.keys.run_id})", file=sys.stderr)
+            if self.external_jam:
+                self._secret_dir().mkdir(parents=True, exist_ok=True)
+                write_whole(self._secret_dir() / PLAN_FILE, {
+                    "run_id": self.keys.run_id, "links": [link.to_json() for link in self.external_jam]})
+                for link in self.external_jam:
+                    print(f"rrmpc: waiting for the jammer of {link.role}: python -m rrmpc.orchestrator.jammer "
+                          f"--secrets-dir {self._secret_dir()} --role {link.role} [--dev IF] in its network "
+                          "namespace (root or CAP_NET_ADMIN there)", file=sys.stderr)
             if self.secrets is not None:
                 print(f"rrmpc: role credentials in {self.secrets.directory}: give each role its <role>.json5 "
                       f"('/' written '_') with ca.pem, <role>.pem and <role>.key; CA sha256 "
@@ -784,7 +867,7 @@ class Orchestrator:
     def _finish(self, failure: RunError | None) -> None:
         assert self.conductor is not None
         attacks: dict[str, Any] = {"plan": self.plan.to_json(), "applied": self.conductor.applied}
-        if self.netjam is not None:
+        if self.netjam is not None or self.external_jam:
             attacks["network"] = self._network_record()
         (self.out / "attacks.json").write_text(json.dumps(attacks, indent=1) + "\n")
         metrics = self.sink.finish(self.out, self.wall_s)
@@ -819,13 +902,20 @@ class Orchestrator:
 
     def _network_record(self) -> dict[str, Any]:
         """``attacks.json``'s ``network``: the links, the first tick, every on/off change (the ground truth)."""
-        assert self.netjam is not None and self.scn.network is not None
+        assert self.scn.network is not None
         t0 = self.clock_t0
-        return {"transport": self.scn.network.transport, "router_endpoints": [self.endpoint, *self.listen_more],
-                "t0_epoch_s": None if t0 is None else round(t0[1], 6),
-                "links": [link.to_json() for link in self.netjam.links],
-                "events": [] if self.jammer is None else list(self.jammer.events),
-                "errors": [] if self.jammer is None else list(self.jammer.errors)}
+        out = {"transport": self.scn.network.transport, "router_endpoints": [self.endpoint, *self.listen_more],
+               "t0_epoch_s": None if t0 is None else round(t0[1], 6)}
+        if self.netjam is not None:
+            return {**out, "jammer": "orchestrator", "links": [link.to_json() for link in self.netjam.links],
+                    "events": [] if self.jammer is None else list(self.jammer.events),
+                    "errors": [] if self.jammer is None else list(self.jammer.errors)}
+        links = []
+        for i, link in enumerate(self.external_jam):
+            rec = {k: v for k, v in self.external_jammers.get(i, {}).items() if k != "run_id"}
+            links.append({**link.to_json(), "jammed_dev": rec.get("dev"), "jammer": rec or None})
+        return {**out, "jammer": "external", "links": links, "events": list(self.external_events),
+                "errors": list(self.external_errors)}
 
     def _network_figures(self, record: dict[str, Any] | None) -> dict[str, Any]:
         """``metrics.json``'s ``network``: per edge, precision and recall of the receivers' detected loss
@@ -845,7 +935,7 @@ class Orchestrator:
         jammed: set[str] = set()
         bursts = []
         for link in record["links"]:
-            windows = applied_windows(record["events"], link["netns"])
+            windows = applied_windows(record["events"], link["role"])
             bursts.append({"role": link["role"], "bursts": len(windows),
                            "jammed_s": round(sum(b - a for a, b in windows), 3)})
             scores.update(edge_scores(tr, link["edges"], link["edges"], windows, record["t0_epoch_s"], delta, frac))

@@ -47,6 +47,7 @@ PUBLIC_MODULES = (
     "rrmpc.orchestrator.sweep_figures",
     "rrmpc.scenario.network",
     "rrmpc.orchestrator.netjam",
+    "rrmpc.orchestrator.jammer",
     "rrmpc.orchestrator.jam_scores",
 )
 

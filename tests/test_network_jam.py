@@ -19,7 +19,9 @@ import ipaddress
 import json
 import os
 import signal
+import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -147,7 +149,6 @@ def test_builtin_example_is_a_short_udp_drop_jam() -> None:
 CLI_BAD = [
     ("lockstep-file", ["run", "{lockstep}"], "clock = \"realtime\""),
     ("clock-override", ["run", "auv-real-link-jam", "--clock", "lockstep"], "[network]"),
-    ("external", ["run", "auv-real-link-jam", "--launch", "external"], "--launch local"),
     ("listen", ["run", "auv-real-link-jam", "--listen", "udp/127.0.0.1:7447"], "--listen"),
 ]
 
@@ -219,13 +220,13 @@ def test_change_order_and_applied_windows() -> None:
     b = Link(**{**b.__dict__, "netns": "rrjam-0123abcd-1", "windows": ((1.5, 2.0),)})
     events = jam_events([a, b])
     assert [(t, i, e) for t, i, e, _ in events] == [(1.0, 0, "on"), (1.5, 0, "off"), (1.5, 1, "on"), (2.0, 1, "off")]
-    rec = [{"netns": "n", "event": "on", "wall_time_s": 10.0, "ok": True},
-           {"netns": "m", "event": "on", "wall_time_s": 10.5, "ok": True},
-           {"netns": "n", "event": "off", "wall_time_s": 11.0, "ok": True},
-           {"netns": "n", "event": "on", "wall_time_s": 12.0, "ok": False},
-           {"netns": "n", "event": "on", "wall_time_s": 13.0, "ok": True},
-           {"netns": "n", "event": "off", "wall_time_s": 13.5, "ok": True}]
-    assert applied_windows(rec, "n") == [(10.0, 11.0), (13.0, 13.5)]
+    rec = [{"role": "controller/auv", "event": "on", "wall_time_s": 10.0, "ok": True},
+           {"role": "plant", "event": "on", "wall_time_s": 10.5, "ok": True},
+           {"role": "controller/auv", "event": "off", "wall_time_s": 11.0, "ok": True},
+           {"role": "controller/auv", "event": "on", "wall_time_s": 12.0, "ok": False},
+           {"role": "controller/auv", "event": "on", "wall_time_s": 13.0, "ok": True},
+           {"role": "controller/auv", "event": "off", "wall_time_s": 13.5, "ok": True}]
+    assert applied_windows(rec, "controller/auv") == [(10.0, 11.0), (13.0, 13.5)]
 
 
 def test_scores_of_a_recording() -> None:
@@ -403,3 +404,74 @@ def test_run_removes_dead_runs_leftovers_and_nothing_else(tmp_path: Path) -> Non
         for ns in (dead, foreign):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         state.unlink(missing_ok=True)
+
+
+def _sh(*cmd: str) -> None:
+    subprocess.run(list(cmd), check=True, capture_output=True, text=True, timeout=20)
+
+
+@root
+@pytest.mark.process
+def test_external_jammer_beside_a_role_started_elsewhere(tmp_path: Path) -> None:
+    """``--launch external``: the orchestrator only plans the jam; the jammed role and its jammer
+    (``python -m rrmpc.orchestrator.jammer``) run in a namespace the test builds, as a compose
+    container and its ``network_mode: service:`` jammer would. Same ground truth and scores as
+    a run whose links the orchestrator built; the jammer leaves no qdisc behind."""
+    tag = f"{os.getpid() % 100000}"
+    ns, host_if, ns_if = f"rrxt-{tag}", f"rrxh{tag}", f"rrxn{tag}"
+    host_ip, ns_ip = "192.0.2.253", "192.0.2.254"
+    secrets, out, run_id = tmp_path / "secrets", tmp_path / "run", f"jamext-{tag}"
+    (tmp_path / "jam.toml").write_text(RUN.replace("steps = 110", "steps = 90"))
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        _sh("ip", "netns", "add", ns)
+        _sh("ip", "link", "add", host_if, "type", "veth", "peer", "name", ns_if)
+        _sh("ip", "link", "set", ns_if, "netns", ns)
+        _sh("ip", "addr", "add", f"{host_ip}/30", "dev", host_if)
+        _sh("ip", "link", "set", host_if, "up")
+        _sh("ip", "-n", ns, "link", "set", "lo", "up")
+        _sh("ip", "-n", ns, "addr", "add", f"{ns_ip}/30", "dev", ns_if)
+        _sh("ip", "-n", ns, "link", "set", ns_if, "up")
+        port = netjam.free_port(socket.SOCK_DGRAM)
+        endpoint = f"udp/{host_ip}:{port}"
+        orch = subprocess.Popen([*RRMPC, "run", str(tmp_path / "jam.toml"), "--launch", "external", "--listen",
+                                 endpoint, "--secrets-dir", str(secrets), "--out", str(out), "--run-id", run_id,
+                                 "--no-figures", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, stdin=subprocess.DEVNULL)
+        procs.append(orch)
+        role = [sys.executable, "-m", "rrmpc.orchestrator.role", "--mode", "client", "--connect", endpoint,
+                "--secrets-dir", str(secrets), "--linger-timeout", "10"]
+        in_ns = ["ip", "netns", "exec", ns]
+        for cmd in ([*role, "--role", "plant"], [*role, "--role", "attacker"],
+                    [*in_ns, *role, "--role", "controller/auv"],
+                    [*in_ns, sys.executable, "-m", "rrmpc.orchestrator.jammer", "--secrets-dir", str(secrets),
+                     "--role", "controller/auv", "--dev", ns_if, "--linger-timeout", "10"]):
+            procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                          stdin=subprocess.DEVNULL))
+        _, err = orch.communicate(timeout=150)
+        assert orch.returncode == 0, err
+        (secrets / "run-ended").write_text(json.dumps({"run_id": run_id, "code": 0}))  # as compose's entry point
+        jammer = procs[-1]
+        _, jam_err = jammer.communicate(timeout=30)
+        assert jammer.returncode == 0, jam_err
+        qdiscs = subprocess.run(["tc", "-n", ns, "qdisc", "show", "dev", ns_if], capture_output=True, text=True)
+        assert "htb" not in qdiscs.stdout and "pfifo" not in qdiscs.stdout, qdiscs.stdout
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.communicate(timeout=10)
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        subprocess.run(["ip", "link", "del", host_if], capture_output=True)
+    attacks = json.loads((out / "attacks.json").read_text())["network"]
+    [link] = attacks["links"]
+    assert attacks["jammer"] == "external" and attacks["errors"] == []
+    assert link["jammer"]["dev"] == ns_if == link["jammed_dev"] and link["edges"] == ["auv/ca"]
+    events = attacks["events"]
+    assert [e["event"] for e in events] == ["on", "off"] * 4 and all(e["ok"] for e in events)
+    assert all(e["wall_time_s"] >= attacks["t0_epoch_s"] + e["intended_s"][0] for e in events[::2])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"]
+    ca = metrics["network"]["edges"]["auv/ca"]
+    assert ca["jammed"] and ca["intended"] >= 16
+    assert ca["precision"] >= 0.9 and ca["recall"] >= 0.9, ca
