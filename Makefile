@@ -89,6 +89,12 @@ compose-fleet-demo: image
 compose-mesh-demo: image
 	docker/compose-demo.sh docker-compose.mesh.yml
 
+## compose-jam-demo: the AUV over UDP with the controller's container link jammed for real by a jammer in its
+## network namespace (docker-compose.jam.yml; the image needs iproute2: make image builds from the local base)
+.PHONY: compose-jam-demo
+compose-jam-demo: image
+	OUTSIDER=0 HOST_CHECK=0 docker/compose-demo.sh docker-compose.jam.yml
+
 ## compose-test: from the local debootstrap base, the image built through compose, the AUV and fleet demos, the
 ## fleet across three networks, a second plain `up`, a generated 6-vehicle fleet, the router killed mid-run; then
 ## everything it made removed, and checked (PARTS=mesh: that part alone; docker/README.md)

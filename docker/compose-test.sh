@@ -21,6 +21,13 @@
 #      the network the plan says (its container on that network's bridge
 #      alone), show both routers linked to the orchestrator's and the
 #      routers started outside it; metrics complete;
+#   5b. jam: docker/compose-demo.sh docker-compose.jam.yml (auv-real-link-jam, 110 steps,
+#      realtime over UDP; no outsider probe, as UDP carries no TLS or access control, and no
+#      host comparison, as a realtime run is not a function of its scenario): the jammer
+#      service, in the controller's network namespace, drops what the controller sends in
+#      bursts; afterwards, from the host, metrics.json must score the jammed edge auv/ca with
+#      precision and recall >= 0.95, attacks.json must hold every change the jammer made
+#      (all applied, none failed) and the jammer's own container must have exited 0;
 #   6. again: two plain `compose up --exit-code-from orchestrator` in a row
 #      (RUN_ARGS="--steps 20"): each exits 0 with a new run directory of its
 #      own, figures drawn (the orchestrator was not stopped early); then a
@@ -42,7 +49,7 @@
 #   9. cleanup: every container, network and volume of its projects removed
 #      and the dangling images its builds left; then checked: nothing left.
 #
-#   PARTS="auv fleet mesh again generated kill"  which of 3-8 to run (default all; 1, 2, 9 always)
+#   PARTS="auv fleet mesh jam again generated kill"  which of 3-8 to run (default all; 1, 2, 9 always)
 #   OUT=runs/compose-test/<UTC time>  where the run directories go (under runs/)
 #   REMOVE_IMAGES=1   also remove rrmpc:latest and the base at the end (default:
 #                     kept, so the next run builds in seconds)
@@ -56,11 +63,11 @@ cd "$root"
 log() { printf '[compose-test] %s\n' "$*" >&2; }
 die() { log "error: $*"; exit 2; }
 
-parts="${PARTS:-auv fleet mesh again generated kill}"
+parts="${PARTS:-auv fleet mesh jam again generated kill}"
 for p in $parts; do
     case "$p" in
-        auv | fleet | mesh | again | generated | kill) ;;
-        *) die "PARTS: unknown part '$p' (auv fleet mesh again generated kill)" ;;
+        auv | fleet | mesh | jam | again | generated | kill) ;;
+        *) die "PARTS: unknown part '$p' (auv fleet mesh jam again generated kill)" ;;
     esac
 done
 docker info >/dev/null 2>&1 || die "no Docker engine answers (docker info)"
@@ -103,6 +110,7 @@ cleanup() {
         # The mesh project's networks are its file's own (the others' share docker-compose.yml's).
         local f=docker-compose.yml
         [[ "$p" == "$prefix-mesh" ]] && f=docker-compose.mesh.yml
+        [[ "$p" == "$prefix-jam" ]] && f=docker-compose.jam.yml
         compose "$p" "$f" -- down --remove-orphans --volumes >/dev/null 2>&1 || true
     done
     # The probe containers (docker/compose-outsider.sh) are --rm; anything labelled ours goes.
@@ -270,6 +278,48 @@ PY
         fail "mesh: the manifest or the containers' networks do not match the plan"
     else
         log "mesh: fleet-thesis/proposed across 3 networks over $(wc -w <<<"$want") containers, trajectory identical to the host's, in $(step_time "$t")"
+    fi
+fi
+
+# --- 5b: real-link jamming, the jammer in the controller's network namespace ---------------
+if [[ " $parts " == *" jam "* ]]; then
+    t=$(date +%s)
+    project="$prefix-jam"
+    if OUTSIDER=0 HOST_CHECK=0 RUN_ARGS="--steps 110" demo jam "$project" docker-compose.jam.yml; then
+        if .venv/bin/python - "$out/jam" <<'PY'
+import json, sys
+from pathlib import Path
+run = Path(sys.argv[1])
+metrics, attacks = (json.loads((run / f).read_text()) for f in ("metrics.json", "attacks.json"))
+net, rec = metrics.get("network", {}), attacks.get("network", {})
+ca = net.get("edges", {}).get("auv/ca", {})
+events = rec.get("events", [])
+links = rec.get("links", [])
+bad = []
+if not metrics["complete"]:
+    bad.append("run not complete")
+if rec.get("jammer") != "external" or len(links) != 1 or (links[0].get("jammer") or {}).get("dev") != "eth0":
+    bad.append(f"jammer {rec.get('jammer')}, links {[lk.get('jammer') for lk in links]}")
+if not events or not all(e["ok"] for e in events) or [e["event"] for e in events] != ["on", "off"] * (len(events) // 2):
+    bad.append(f"changes: {[(e['event'], e['ok']) for e in events]}")
+if rec.get("errors"):
+    bad.append(f"jammer errors: {rec['errors']}")
+if not ca.get("jammed") or ca.get("precision", 0) < 0.95 or ca.get("recall", 0) < 0.95:
+    bad.append(f"auv/ca scores {ca}")
+if bad:
+    print(f"[compose-test] jam: {'; '.join(bad)}", file=sys.stderr)
+    sys.exit(1)
+print(f"[compose-test] jam: {len(events) // 2} bursts applied by the jammer container on the controller's eth0; "
+      f"auv/ca precision {ca['precision']}, recall {ca['recall']} ({ca['intended']} intended, {ca['detected']} "
+      f"detected steps); metrics complete, {metrics['steps']} steps", file=sys.stderr)
+PY
+        then
+            log "jam: auv-real-link-jam over UDP in 5 containers, the controller's link jammed from its own namespace, in $(step_time "$t")"
+        else
+            fail "jam: the recording does not show the jam ($out/jam.log)"
+        fi
+    else
+        tail -n 15 "$out/jam.log" >&2; fail "jam demo ($out/jam.log)"
     fi
 fi
 

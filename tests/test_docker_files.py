@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker-compose.yml"
 FLEET_COMPOSE = ROOT / "docker-compose.fleet.yml"
 MESH_COMPOSE = ROOT / "docker-compose.mesh.yml"
+JAM_COMPOSE = ROOT / "docker-compose.jam.yml"
 COMPOSE_FILES = {"auv": COMPOSE, "fleet": FLEET_COMPOSE}
 DOCKER = ROOT / "docker"
 
@@ -324,6 +325,40 @@ def test_demos_keep_apart():
     mesh = rrmpc_argv(read_compose(MESH_COMPOSE)["services"]["orchestrator"])
     assert option(mesh, "--run-id") not in {option(orch[d], "--run-id") for d in orch}
     assert default(option(mesh, "--out")) == "/runs/compose-mesh/" + RUN_TOKEN
+    jam = rrmpc_argv(read_compose(JAM_COMPOSE)["services"]["orchestrator"])
+    assert option(jam, "--run-id") not in {option(orch[d], "--run-id") for d in orch}
+    assert default(option(jam, "--out")) == "/runs/compose-jam/" + RUN_TOKEN
+
+
+# --- real-link jamming (docker-compose.jam.yml) -----------------------------------
+
+def test_jam_file_runs_the_scenarios_jam_from_the_roles_namespace():
+    """The jammer shares the jammed role's network namespace with NET_ADMIN and runs the jammer
+    module for the role the default scenario jams; every role connects over the scenario's UDP."""
+    from rrmpc.orchestrator.scenarios import load_scenario
+
+    jam = read_compose(JAM_COMPOSE)
+    services = jam["services"]
+    orch = rrmpc_argv(services["orchestrator"])
+    scn = load_scenario(default(orch[2]))
+    assert scn.network is not None and scn.network.transport == "udp" and scn.clock == "realtime"
+    [planned] = scn.network.jam
+    assert set(services) == {"orchestrator", "plant", "controller", "attacker", "jammer"}
+    assert option(orch, "--launch") == "external" and option(orch, "--listen").startswith("udp/")
+    port = option(orch, "--listen").rsplit(":", 1)[1]
+    for name in ("plant", "controller", "attacker"):
+        args = argv(services[name])
+        assert option(args, "--connect") == f"udp/orchestrator:{port}", name
+        assert option(args, "--role") == SERVICE_ROLES["auv"][name]
+    jammer = services["jammer"]
+    jargs = argv(jammer)
+    assert jargs[:3] == ["python", "-m", "rrmpc.orchestrator.jammer"]
+    assert option(jargs, "--role") == planned.role == SERVICE_ROLES["auv"]["controller"]
+    assert option(jargs, "--secrets-dir") == SECRETS and option(jargs, "--dev") == "eth0"
+    assert jammer["network_mode"] == "service:controller" and jammer["cap_add"] == ["NET_ADMIN"]
+    assert "networks" not in jammer and f"secrets:{SECRETS}" in jammer["volumes"]  # read-write: its records
+    assert services["orchestrator"]["healthcheck"]["test"] == ["CMD", "test", "-f", f"{SECRETS}/router-ready"]
+    assert jam["networks"] == read_compose(COMPOSE)["networks"]  # private, internal
 
 
 # --- the fleet across three networks (docker-compose.mesh.yml) ---------------
