@@ -78,6 +78,38 @@ def degraded(summary: dict[str, Any], threshold: float) -> bool:
     return bool(summary["deadline_miss_share"] > threshold or summary["clock_overrun_share"] > threshold)
 
 
+def without_jammed(summary: dict[str, Any], edge_scores: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The summary with the deadlines a real-link jam explains taken out of the verdict's counts.
+
+    A ``[network]`` jam is not in the attack plan, so every step it jams would count as a missed
+    deadline; the loops whose deadline fell in a burst (``intended``) and the misses matched to
+    them (``matched``, `rrmpc.orchestrator.jam_scores`) are the jam's, not the runtime's.
+
+    Parameters
+    ----------
+    summary : dict
+        `RealtimeLedger.summary`.
+    edge_scores : dict
+        ``metrics.json``'s ``network.edges``: per scored edge, ``jammed``, ``intended``, ``matched``
+        (the controller-to-actuator edges: one loop per step each).
+
+    Returns
+    -------
+    dict
+        A copy with ``deadline_loops`` and ``deadline_misses`` less the jammed ones, the share
+        recomputed, and ``deadline_loops_jammed`` / ``deadline_misses_jammed`` saying how many.
+    """
+    jammed = [sc for sc in edge_scores.values() if sc.get("jammed")]
+    loops = min(sum(int(sc.get("intended", 0)) for sc in jammed), int(summary["deadline_loops"]))
+    misses = min(sum(int(sc.get("matched", 0)) for sc in jammed), int(summary["deadline_misses"]))
+    out = dict(summary)
+    out["deadline_loops"] = summary["deadline_loops"] - loops
+    out["deadline_misses"] = summary["deadline_misses"] - misses
+    out["deadline_miss_share"] = out["deadline_misses"] / out["deadline_loops"] if out["deadline_loops"] else 0.0
+    out.update(deadline_loops_jammed=loops, deadline_misses_jammed=misses)
+    return out
+
+
 def degraded_line(summary: dict[str, Any], threshold: float) -> str:
     """The one stderr line of a degraded run, with its figures.
 

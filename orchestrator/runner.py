@@ -76,7 +76,7 @@ from rrmpc.orchestrator.jammer import PLAN_FILE, T0_FILE, events_file, read_even
 from rrmpc.orchestrator.mesh import HOME, external_endpoints, latency_figures, plan_mesh, router_name
 from rrmpc.orchestrator.netjam import Jammer, Link, NetJam, applied_windows, check_tools, free_port, plan_external_links
 from rrmpc.orchestrator.progress import Progress
-from rrmpc.orchestrator.realtime import degraded, degraded_line
+from rrmpc.orchestrator.realtime import degraded, degraded_line, without_jammed
 from rrmpc.orchestrator.role import ROUTER_READY_FILE, RUN_ID_FILE, RUN_NONCE_FILE
 from rrmpc.orchestrator.router import Tap
 from rrmpc.orchestrator.system import system_of
@@ -885,12 +885,12 @@ class Orchestrator:
             "startup": {"roles": len(self.roles), "ready_s": None if self.ready_s is None else round(self.ready_s, 3)},
             **plan_figures(self.plan, self.sink.completed, self.conductor.applied),
         })
-        if self.scn.clock == "realtime":
-            metrics.update(self._realtime_figures())
-        if self.mesh.routers > 1:
-            metrics["mesh"] = self._mesh_figures()
         if self.scn.network is not None:
             metrics["network"] = self._network_figures(attacks.get("network"))
+        if self.scn.clock == "realtime":
+            metrics.update(self._realtime_figures(metrics.get("network", {}).get("edges", {})))
+        if self.mesh.routers > 1:
+            metrics["mesh"] = self._mesh_figures()
         (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if metrics["realtime_degraded"]:
             print(degraded_line(metrics, self.scn.realtime.degraded_share), file=sys.stderr)
@@ -950,11 +950,14 @@ class Orchestrator:
                       f"({sc['intended']} intended, {sc['detected']} detected steps)", file=sys.stderr)
         return out
 
-    def _realtime_figures(self) -> dict[str, Any]:
-        """The realtime clock's figures of ``metrics.json`` and its verdict (`rrmpc.orchestrator.realtime`)."""
+    def _realtime_figures(self, jam_scores: dict[str, dict[str, Any]]) -> dict[str, Any]:
+        """The realtime clock's figures of ``metrics.json`` and its verdict (`rrmpc.orchestrator.realtime`);
+        the deadlines a real-link jam explains (``jam_scores``, ``network.edges``) are the jam's, not misses."""
         assert self.conductor is not None
         metronome = self.conductor.metronome
         summary = self.conductor.ledger.summary(metronome.lateness_ms if metronome is not None else ())
+        if jam_scores:
+            summary = without_jammed(summary, jam_scores)
         threshold = self.scn.realtime.degraded_share
         summary.update({"late_reports": self.conductor.late_reports, "realtime_degraded_threshold": threshold,
                         "realtime_degraded": degraded(summary, threshold),

@@ -246,6 +246,20 @@ def test_scores_of_a_recording() -> None:
     assert clock_origin([(t0 + 1.0, 2), (t0 + 2.0, 11)], 0.1, 0.9) == pytest.approx(t0 + 0.81)
 
 
+def test_jammed_deadlines_are_the_jams_not_the_runtimes() -> None:
+    from rrmpc.orchestrator.realtime import degraded, without_jammed
+
+    summary = {"deadline_loops": 100, "deadline_misses": 27, "deadline_miss_share": 0.27, "clock_overrun_share": 0.0}
+    scores = {"auv/ca": {"jammed": True, "intended": 25, "matched": 25, "detected": 27},
+              "auv/sc": {"jammed": False, "intended": 0, "matched": 0}}
+    out = without_jammed(summary, scores)
+    assert (out["deadline_loops"], out["deadline_misses"]) == (75, 2)
+    assert (out["deadline_loops_jammed"], out["deadline_misses_jammed"]) == (25, 25)
+    assert out["deadline_miss_share"] == pytest.approx(2 / 75) and summary["deadline_misses"] == 27
+    assert degraded(summary, 0.05) and not degraded(out, 0.05)
+    assert without_jammed(summary, {})["deadline_misses"] == 27
+
+
 def test_cleanup_keeps_live_runs_and_drops_dead_records(tmp_path: Path) -> None:
     live = {"tag": "aaaaaaaa", "run_id": "live", "pid": os.getpid(), "pid_start": netjam._proc_start(os.getpid()),
             "netns": ["rrjam-aaaaaaaa-0"], "links": ["rrjaaaaaaaah0"], "blocks": []}
@@ -474,4 +488,5 @@ def test_external_jammer_beside_a_role_started_elsewhere(tmp_path: Path) -> None
     assert metrics["complete"]
     ca = metrics["network"]["edges"]["auv/ca"]
     assert ca["jammed"] and ca["intended"] >= 16
+    assert (metrics["deadline_loops_jammed"], metrics["deadline_misses_jammed"]) == (ca["intended"], ca["matched"])
     assert ca["precision"] >= 0.9 and ca["recall"] >= 0.9, ca
