@@ -69,8 +69,9 @@ services:
     init: true
     hostname: r1
     command: python -m rrmpc.orchestrator.router --secrets-dir /secrets --network 1
+    # read-write: the router leaves its record of the packets it routed there (per-hop latency)
     volumes:
-      - secrets:/secrets:ro
+      - secrets:/secrets
     networks:
       - net1
       - backbone
@@ -90,8 +91,9 @@ services:
     init: true
     hostname: r2
     command: python -m rrmpc.orchestrator.router --secrets-dir /secrets --network 2
+    # read-write: the router leaves its record of the packets it routed there (per-hop latency)
     volumes:
-      - secrets:/secrets:ro
+      - secrets:/secrets
     networks:
       - net2
       - backbone

@@ -20,7 +20,9 @@
 #      manifest must name each role's container and host, seat each role on
 #      the network the plan says (its container on that network's bridge
 #      alone), show both routers linked to the orchestrator's and the
-#      routers started outside it; metrics complete;
+#      routers started outside it; metrics complete, every router's record handed over and
+#      the latency per hop reported; then 100 realtime steps of the same file (no host
+#      comparison, no probe), whose metrics must give the latency per hop from all 3 routers;
 #   5b. jam: docker/compose-demo.sh docker-compose.jam.yml (auv-real-link-jam, 110 steps,
 #      realtime over UDP; no outsider probe, as UDP carries no TLS or access control, and no
 #      host comparison, as a realtime run is not a function of its scenario): the jammer
@@ -266,18 +268,40 @@ bad += [f"router {s}: on {nets.get(s)}" for s, n in (("orchestrator", 0), ("r1",
         if nets.get(s) != sorted([f"net{n}", "backbone"])]
 if mesh.get("routers_started") != "external" or mesh.get("routers_linked") != ["router/1", "router/2"]:
     bad.append(f"routers: started {mesh.get('routers_started')}, linked {mesh.get('routers_linked')}")
+lat = metrics["mesh"].get("latency_ms", {})
+if metrics["mesh"].get("routers_recorded") != [0, 1, 2] or not lat.get("hop"):
+    bad.append(f"routers recorded {metrics['mesh'].get('routers_recorded')}, hops {sorted(lat.get('hop', {}))}")
 if bad or len(ids) != len(manifest["roles"]) + 2 or not metrics["complete"] or metrics["steps"] != manifest["steps"]:
     print(f"[compose-test] mesh manifest/metrics: {'; '.join(bad) or 'containers or steps differ'}", file=sys.stderr)
     sys.exit(1)
 per_net = "; ".join(f"net{n}: {', '.join(compose_service_of(r) for r in plan.roles_of(n))}" for n in range(plan.routers))
+hops = "; ".join(f"{h} hop(s) p50 {v['p50']:.2f} / p99 {v['p99']:.2f} ms (n {v['n']})" for h, v in lat["hop"].items())
 print(f"[compose-test] mesh: {len(ids)} containers ({len(roles)} roles, 3 routers), each role on its own network "
       f"only ({per_net}), as planned; routers 1 and 2 linked to the orchestrator's; metrics complete, "
-      f"{metrics['steps']} steps", file=sys.stderr)
+      f"{metrics['steps']} steps; every router's record in, latency per hop ({lat.get('clock')}): {hops}",
+      file=sys.stderr)
 PY
     then
         fail "mesh: the manifest or the containers' networks do not match the plan"
     else
         log "mesh: fleet-thesis/proposed across 3 networks over $(wc -w <<<"$want") containers, trajectory identical to the host's, in $(step_time "$t")"
+        # The added latency per hop on the realtime clock (lockstep waits for every packet,
+        # so its figures include the phases' waiting): 100 steps, not compared with the host.
+        t=$(date +%s)
+        if OUTSIDER=0 HOST_CHECK=0 RUN_ARGS="--steps 100 --clock realtime" demo mesh-realtime "$project" docker-compose.mesh.yml \
+            && hops="$(.venv/bin/python - "$out/mesh-realtime/metrics.json" <<'PY'
+import json, sys
+m = json.loads(open(sys.argv[1]).read())
+lat = m["mesh"].get("latency_ms", {})
+if m["mesh"].get("routers_recorded") != [0, 1, 2] or not lat.get("hop") or lat.get("clock") != "realtime":
+    sys.exit(1)
+print("; ".join(f"{h} hop(s) p50 {v['p50']:.2f} / p99 {v['p99']:.2f} ms (n {v['n']})" for h, v in lat["hop"].items()))
+PY
+)"; then
+            log "mesh: realtime, 100 steps, latency per hop across the containers' routers: $hops, in $(step_time "$t")"
+        else
+            fail "mesh realtime: no per-hop latency from every router ($out/mesh-realtime.log)"
+        fi
     fi
 fi
 

@@ -26,9 +26,12 @@ orchestrator's liveliness token, once seen, is gone, or ``DIR/run-ended`` names 
 run is over either way), or SIGTERM/SIGINT. Like a role of a secrets directory it then stays
 until ``DIR/run-ended`` says the orchestrator exited (at most ``--linger-timeout`` s) and one
 second more, so that ``compose up --exit-code-from orchestrator`` (which stops every container
-once any one exits) gets the orchestrator's own exit code; then exit 0. Its record, if
-``--record`` is given, is written then: after the orchestrator wrote ``metrics.json``, whose
-``mesh`` therefore has network 0's tap only.
+once any one exits) gets the orchestrator's own exit code; then exit 0. Its record goes to the
+orchestrator through the same directory: once ``DIR/records-wanted`` names the run (the
+orchestrator writes it after the last step, before ``metrics.json``), the router writes its tap
+record to ``DIR/router_<n>.record.json`` (so it needs the directory writable), and the
+orchestrator's ``mesh`` figures count its hops; with ``--record FILE`` it is also written
+there on exit.
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ from rrmpc.wire.errors import ConfigError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.session import open_session, zenoh_config
 
-__all__ = ["Tap", "RunWatch", "router_file", "main"]
+__all__ = ["Tap", "RunWatch", "router_file", "record_file", "main"]
 
 #: How often the router notes its links (s).
 LINK_POLL_S = 0.2
@@ -58,6 +61,27 @@ LINK_POLL_S = 0.2
 #: Files of a secrets directory the router reads (the same names `rrmpc.orchestrator.role` reads).
 RUN_ID_FILE = "run-id"
 RUN_ENDED_FILE = "run-ended"
+#: Written by the orchestrator once its run is over and before its metrics: ``{"run_id": ...}``;
+#: a router of the secrets directory then writes its record beside it (`record_file`).
+RECORDS_WANTED_FILE = "records-wanted"
+
+
+def record_file(secrets_dir: Path, network: int) -> Path:
+    """Where network ``network``'s router started elsewhere leaves its record for the orchestrator.
+
+    Parameters
+    ----------
+    secrets_dir : Path
+        The run's secrets directory.
+    network : int
+        The network's number (1 or more).
+
+    Returns
+    -------
+    Path
+        ``router_<n>.record.json``: the `Tap` record and the run id, written whole.
+    """
+    return Path(secrets_dir) / f"router_{network}.record.json"
 
 
 def router_file(secrets_dir: Path, network: int) -> Path:
@@ -76,6 +100,12 @@ def router_file(secrets_dir: Path, network: int) -> Path:
         The file the orchestrator writes it to.
     """
     return Path(secrets_dir) / f"router_{network}.json5"
+
+
+def _write_whole(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj) + "\n")
+    os.replace(tmp, path)
 
 
 def _await_files(secrets_dir: Path, network: int, timeout_s: float) -> tuple[Path, str]:
@@ -136,6 +166,14 @@ class RunWatch:
         """Whether ``run-ended`` names the run (its orchestrator exited)."""
         try:
             marker = json.loads(self.marker.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return False
+        return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+
+    def records_wanted(self) -> bool:
+        """Whether the orchestrator asks for the routers' records (``records-wanted`` names the run)."""
+        try:
+            marker = json.loads((self.marker.parent / RECORDS_WANTED_FILE).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             return False
         return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
@@ -262,8 +300,12 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 print(f"ready {session.zid()}", flush=True)
                 # Started by the orchestrator: until it is gone (reparented); else until the run is over.
+                handed = False  # the record handed to the orchestrator (a router of a secrets directory)
                 while os.getppid() == parent if watch is None else not watch.over():
                     tap.poll_links()
+                    if watch is not None and not handed and watch.records_wanted():
+                        _write_whole(record_file(args.secrets_dir, args.network), {"run_id": run_id, **tap.record()})
+                        handed = True
                     time.sleep(LINK_POLL_S)
                 if watch is not None:
                     watch.linger(args.linger_timeout)

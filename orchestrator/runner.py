@@ -78,7 +78,7 @@ from rrmpc.orchestrator.netjam import Jammer, Link, NetJam, applied_windows, che
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line, without_jammed
 from rrmpc.orchestrator.role import ROUTER_READY_FILE, RUN_ID_FILE, RUN_NONCE_FILE
-from rrmpc.orchestrator.router import Tap
+from rrmpc.orchestrator.router import RECORDS_WANTED_FILE, Tap, record_file
 from rrmpc.orchestrator.system import system_of
 from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
@@ -843,6 +843,8 @@ class Orchestrator:
         for proc in self.routers.values():
             if proc.poll() is None:
                 _signal_group(proc, signal.SIGTERM)
+        if self.external_routers:
+            self._collect_router_records()
         for n, proc in self.routers.items():
             _reap(proc, 5.0)
             if proc.stdout is not None:
@@ -852,6 +854,25 @@ class Orchestrator:
                 self.mesh_records[n] = json.loads(record.read_text())
             except (OSError, ValueError):
                 continue
+
+    def _collect_router_records(self) -> None:
+        """Ask the routers started elsewhere for their records (``records-wanted``) and read them (at most 5 s)."""
+        directory = self._secret_dir()
+        try:
+            write_whole(directory / RECORDS_WANTED_FILE, {"run_id": self.keys.run_id})
+        except OSError:
+            return
+        deadline = time.monotonic() + 5.0
+        wanted = set(range(1, self.mesh.routers))
+        while wanted and time.monotonic() < deadline:
+            for n in sorted(wanted):
+                rec = read_json(record_file(directory, n))
+                if isinstance(rec, dict) and rec.get("run_id") == self.keys.run_id:
+                    self.mesh_records[n] = rec
+                    wanted.discard(n)
+            time.sleep(0.05)
+        if wanted and self.events is not None:
+            self.events.write("router_records_missing", networks=sorted(wanted))
 
     def _mesh_figures(self) -> dict[str, Any]:
         """``metrics.json``'s ``mesh``: the plan, each router's linked sessions, the data packets' latencies."""

@@ -434,7 +434,7 @@ def test_mesh_routers_are_on_their_network_and_the_backbone(mesh_compose, mesh_p
         assert svc["networks"] == [f"net{n}", BACKBONE], service
         assert argv(svc) == ["python", "-m", "rrmpc.orchestrator.router", "--secrets-dir", SECRETS,
                              "--network", str(n)], service
-        assert svc["volumes"] == [f"secrets:{SECRETS}:ro"], service
+        assert svc["volumes"] == [f"secrets:{SECRETS}"], service  # read-write: its record for the orchestrator
         assert "7447" in " ".join(svc["healthcheck"]["test"]), service
         # Started once the routers it links to listen, in either topology.
         linked = {0, *mesh_plan.connects_to(n)}

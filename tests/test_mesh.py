@@ -450,5 +450,9 @@ def test_routers_and_roles_started_by_hand_from_the_secrets_directory(tmp_path: 
     assert manifest["mesh"]["routers_started"] == "external" and manifest["mesh"]["router_pids"] == {}
     assert manifest["mesh"]["routers_linked"] == ["router/1", "router/2"]
     assert manifest["mesh"]["networks"] == plan.networks
-    assert metrics["complete"] is True and metrics["mesh"]["routers_recorded"] == [0]
+    # The routers started by hand handed their records over through the secrets directory
+    # before the metrics were written: every hop's latency is counted.
+    assert metrics["complete"] is True and metrics["mesh"]["routers_recorded"] == [0, 1, 2]
+    assert metrics["mesh"]["latency_ms"]["packets"] > 0 and "1" in metrics["mesh"]["latency_ms"]["hop"]
+    assert all((secrets / f"router_{n}.record.json").is_file() for n in (1, 2))
     assert_identical(load_npz(out / "trajectory.npz"), load_npz(single_router / "trajectory.npz"))
