@@ -5,6 +5,9 @@
 # trusting the run's CA certificate without a client certificate; with a
 # certificate named "plant" from a CA of its own; trusting only that CA).
 # compose-demo.sh runs it while the run is under way (OUTSIDER=1, the default).
+# In a run across networks (docker-compose.mesh.yml) every further router r<n> is
+# probed alike at the same time, from a container on its own network, with a
+# control holding the credentials of a role behind that router.
 #
 #   docker/compose-outsider.sh [PROJECT]     # default $COMPOSE_PROJECT_NAME, else rrmpc
 #
@@ -52,20 +55,54 @@ ca="$(docker exec "$orch" cat /secrets/ca.pem 2>/dev/null || true)"
 [[ -n "$ca" ]] || log "the orchestrator has no /secrets/ca.pem (yet); the run-CA attempts trust nothing"
 
 volume="$(docker inspect -f '{{range .Mounts}}{{if eq .Destination "/secrets"}}{{.Name}}{{end}}{{end}}' "$orch")"
-probe=(docker run --rm -i --network "$network" --label "rrmpc.outsider-probe=$project"
-       -e "ROUTER=orchestrator:$port" -e "RUN_ID=$run_id" -e "SCENARIO=$scenario"
-       -e "OBSERVE_S=${OBSERVE_S:-2}" -e "CONTROL_WAIT_S=${CONTROL_WAIT_S:-60}")
+# probe_router NETWORK HOST CONTROL_ROLE HEAR: the outsider attempts on HOST:$port from a
+# container on NETWORK, then (CONTROL=1) the control with CONTROL_ROLE's credentials.
+probe_router() {
+    local net="$1" host="$2" role="$3" hear="$4" r=0
+    local probe=(docker run --rm -i --network "$net" --label "rrmpc.outsider-probe=$project"
+                 -e "ROUTER=$host:$port" -e "RUN_ID=$run_id" -e "SCENARIO=$scenario"
+                 -e "OBSERVE_S=${OBSERVE_S:-2}" -e "CONTROL_WAIT_S=${CONTROL_WAIT_S:-60}")
+    "${probe[@]}" -e PROBE=outsider -e "RUN_CA=$ca" rrmpc:latest python - <"$here/outsider_probe.py" || r=$?
+    if (( r == 0 )) && [[ "${CONTROL:-1}" != 0 ]]; then
+        [[ -n "$volume" ]] || { log "the orchestrator mounts no secrets volume at /secrets: no control"; return 3; }
+        "${probe[@]}" -e PROBE=control -e "ROLE=$role" -e "HEAR=$hear" -v "$volume:/secrets:ro" rrmpc:latest \
+            python - <"$here/outsider_probe.py" || r=$?
+    fi
+    return "$r"
+}
+
 log "project $project, network $network, run id $run_id, router orchestrator:$port"
+pids=()
+probe_router "$network" orchestrator attacker tx &
+pids+=($!)
+# A run across networks: every further router (services r1, r2, ...) is probed alike and at
+# the same time, from its own network (the outsider sits beside that network's roles); its
+# control uses the credentials of a role behind it (the config naming it) and hears the clock.
+routers=0
+for rid in $(docker ps -q --filter "label=com.docker.compose.project=$project"); do
+    svc="$(docker inspect -f '{{index .Config.Labels "com.docker.compose.service"}}' "$rid")"
+    [[ "$svc" =~ ^r[0-9]+$ ]] || continue
+    net="$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$rid" | tr ' ' '\n' \
+           | grep -v -e '_backbone$' -e '^$' | head -1)"
+    stem="$(docker exec "$orch" sh -c "grep -l '/$svc:' /secrets/*.json5" 2>/dev/null \
+            | xargs -r -n1 basename | grep -v '^router_' | head -1 || true)"
+    stem="${stem%.json5}"
+    if [[ -z "$net" || -z "$stem" ]]; then log "router $svc: cannot tell its network or a role behind it"; exit 3; fi
+    log "router $svc:$port on network $net, control role ${stem//_//}"
+    probe_router "$net" "$svc" "${stem//_//}" clock &
+    pids+=($!)
+    routers=$((routers + 1))
+done
 rc=0
-"${probe[@]}" -e PROBE=outsider -e "RUN_CA=$ca" rrmpc:latest python - <"$here/outsider_probe.py" || rc=$?
-if (( rc == 0 )) && [[ "${CONTROL:-1}" != 0 ]]; then
-    [[ -n "$volume" ]] || { log "the orchestrator mounts no secrets volume at /secrets: no control"; exit 3; }
-    "${probe[@]}" -e PROBE=control -v "$volume:/secrets:ro" rrmpc:latest \
-        python - <"$here/outsider_probe.py" || rc=$?
-fi
+for pid in "${pids[@]}"; do
+    r=0; wait "$pid" || r=$?
+    # an outsider that got in (1) outweighs an inconclusive control (3), which outweighs a pass
+    if (( r == 1 )) || { (( r != 0 )) && (( rc != 1 )); }; then rc=$r; fi
+done
+(( routers == 0 )) || log "probed $routers further router(s) alike, at the same time"
 case "$rc" in
     0) if [[ "${CONTROL:-1}" != 0 ]]; then
-           log "ok: every outsider session refused; the control, with the run's own credentials, joined and saw tx packets"
+           log "ok: every outsider session refused; the control, with the run's own credentials, joined and heard the run"
        else log "ok: every outsider session refused (no control)"; fi ;;
     1) log "FAILED: an outsider joined the run's router" ;;
     3) log "inconclusive: the control saw no traffic (the run over or not started?)" ;;

@@ -223,9 +223,9 @@ if [[ " $parts " == *" mesh "* ]]; then
     project="$prefix-mesh"
     projects+=("$project")
     want="$(compose "$project" docker-compose.mesh.yml -- config --services | sort | tr '\n' ' ')"
-    # 300 steps: the run must outlast the outsider probe, whose control (the run's own
+    # 400 steps: the run must outlast the outsider probes, whose control (the run's own
     # credentials) has to see tx packets (100 steps end in about 10 s, before it can).
-    RUN_ARGS="--steps 300" demo mesh "$project" docker-compose.mesh.yml &
+    RUN_ARGS="--steps 400" demo mesh "$project" docker-compose.mesh.yml &
     demo_pid=$!
     seen= attached=
     while kill -0 "$demo_pid" 2>/dev/null; do

@@ -10,7 +10,10 @@ Runs inside a throw-away rrmpc:latest container that is none of the run's roles
              outsider may well have it; the CA's key never leaves the orchestrator
   OBSERVE_S  seconds an opened session listens (default 2)
   ROLE       (control) whose credentials in /secrets the control uses (default attacker)
-  CONTROL_WAIT_S  (control) how long it waits for the run's first tx packet (default 60)
+  HEAR       (control) what it must hear: ``tx`` (default: every data packet, which the
+             attacker proxy may receive) or ``clock`` (the clock, which every role may:
+             the control on a router whose roles are controllers)
+  CONTROL_WAIT_S  (control) how long it waits for the first of them (default 60)
 
 ``outsider`` tries four sessions: plain TCP; TLS trusting the run's CA without a client
 certificate; TLS with a client certificate named ``plant`` from a CA of its own; the same
@@ -20,8 +23,8 @@ status key. One JSON line per attempt; exit 1 if any session opened, else 0.
 
 ``control`` is the positive control (the run's own credentials of ROLE, as a thief would
 use them, from the secrets volume mounted read-only): it must open and see the run's tx
-packets, which shows the router was up and the probe able to tell; exit 0 if it saw
-any, 3 otherwise.
+packets (or clock ticks, HEAR), which shows the router was up and the probe able to tell;
+exit 0 if it saw any, 3 otherwise.
 """
 
 from __future__ import annotations
@@ -163,12 +166,13 @@ def outsider(keys: Keys, router: str, edges: tuple[str, ...], observe_s: float) 
     return 1 if breached else 0
 
 
-def control(keys: Keys, router: str, role: str, observe_s: float) -> int:
+def control(keys: Keys, router: str, role: str, observe_s: float, hear: str = "tx") -> int:
     stem = role.replace("/", "_")
     conf = json.loads(Path(f"/secrets/{stem}.json5").read_text())
     conf["connect"] = {"endpoints": [f"tls/{router}"]}
     session, outcome = open_session(conf)
-    line: dict[str, Any] = {"probe": "control", "role": role, "connected": session is not None}
+    line: dict[str, Any] = {"probe": "control", "role": role, "router": router, "hear": hear,
+                            "connected": session is not None}
     if session is None:
         line["refused"] = outcome
         print(json.dumps(line), flush=True)
@@ -180,14 +184,14 @@ def control(keys: Keys, router: str, role: str, observe_s: float) -> int:
         n[0] += 1
         got.set()
 
-    sub = session.declare_subscriber(keys.tx_all(), on_sample)
+    sub = session.declare_subscriber(keys.clock() if hear == "clock" else keys.tx_all(), on_sample)
     # Up to CONTROL_WAIT_S for the first one: a large fleet's controllers build their NLPs
     # for a while before the first step, on a busy machine for tens of seconds.
     got.wait(max(observe_s, float(os.environ.get("CONTROL_WAIT_S", "60"))))
     time.sleep(0.2)
     sub.undeclare()
     session.close()
-    line["tx_samples"] = n[0]
+    line[f"{hear}_samples"] = n[0]
     print(json.dumps(line), flush=True)
     return 0 if n[0] else 3
 
@@ -197,7 +201,7 @@ def main() -> int:
     router = os.environ.get("ROUTER", "orchestrator:7447")
     observe_s = float(os.environ.get("OBSERVE_S", "2"))
     if os.environ.get("PROBE", "outsider") == "control":
-        return control(keys, router, os.environ.get("ROLE", "attacker"), observe_s)
+        return control(keys, router, os.environ.get("ROLE", "attacker"), observe_s, os.environ.get("HEAR", "tx"))
     return outsider(keys, router, edges_of(os.environ.get("SCENARIO")), observe_s)
 
 
