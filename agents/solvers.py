@@ -20,6 +20,11 @@ concurrent processes may share the directory (the loser of a race compiles once 
 renames an identical file over it). A changed NLP (another horizon, weight, bound layout
 inside g) has another key, so a stale library is never loaded.
 
+``"sqp-compiled"`` -- the "sqp" path with its NLP functions (the Lagrangian's Hessian, the
+Jacobians) compiled into a cached shared library as for "ipopt-compiled" (a library of its own:
+the SQP method's functions, of the scaled NLP), loaded with ``nlpsol(name, "sqpmethod",
+"lib.so", opts)``; the same iterations as "sqp" up to the compiler's floating point.
+
 ``"sqp"`` -- ``nlpsol(..., "sqpmethod", {"qpsol": "qrqp" | "osqp"})`` with the exact
 Hessian, on the scaled NLP, warm-started from the caller's primal/dual guess. If it does
 not converge (``stats()["success"]`` false or a non-finite result), the IPOPT solver of the
@@ -54,9 +59,9 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-SolverPath = Literal["ipopt", "ipopt-compiled", "sqp"]
+SolverPath = Literal["ipopt", "ipopt-compiled", "sqp", "sqp-compiled"]
 QpSolver = Literal["qrqp", "osqp"]
-PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp")
+PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
 QP_SOLVERS: tuple[str, ...] = ("qrqp", "osqp")
 
 log = logging.getLogger(__name__)
@@ -71,15 +76,16 @@ class SolverSettings:
 
     Attributes
     ----------
-    path : {"ipopt", "ipopt-compiled", "sqp"}
+    path : {"ipopt", "ipopt-compiled", "sqp", "sqp-compiled"}
         Solver path. "ipopt": CasADi's SX virtual machine evaluates the NLP functions for
         IPOPT. "ipopt-compiled": the same functions as C compiled into a cached shared
         library. "sqp": CasADi's ``sqpmethod`` with a sparse QP solver, IPOPT as fallback.
+        "sqp-compiled": "sqp" with its functions compiled likewise.
     scale : bool or None
         Solve the scaled NLP (the MPC's declared `Scaling`). None: the path's default,
-        False for "ipopt" and "ipopt-compiled", True for "sqp".
+        False for "ipopt" and "ipopt-compiled", True for "sqp" and "sqp-compiled".
     qpsol : {"qrqp", "osqp"}
-        QP solver of the "sqp" path: "qrqp" (CasADi's active-set, exact) or "osqp" (ADMM).
+        QP solver of the SQP paths: "qrqp" (CasADi's active-set, exact) or "osqp" (ADMM).
     sqp_max_iter : int
         SQP iterations before the path gives up and falls back to IPOPT.
     sqp_tol_pr : float
@@ -99,7 +105,7 @@ class SolverSettings:
     rti_tol_pr : float
         Largest constraint or bound violation (scaled NLP) of an accepted real-time iterate.
     compiler : str
-        C compiler of the "ipopt-compiled" path (looked up on PATH).
+        C compiler of the compiled paths (looked up on PATH).
     compiler_flags : tuple of str
         Flags added to ``-shared -fPIC``; part of the cache key.
     """
@@ -126,14 +132,19 @@ class SolverSettings:
             raise ValueError("sqp_max_iter and the tolerances must be positive")
         if self.rti_iterations < 0 or self.rti_tol_pr <= 0:
             raise ValueError("rti_iterations must be >= 0 and rti_tol_pr positive")
-        if self.rti_iterations and self.path != "sqp":
+        if self.rti_iterations and not self.sqp:
             raise ValueError(f"the real-time mode (rti_iterations > 0) needs the sqp path, not {self.path!r}")
         object.__setattr__(self, "compiler_flags", tuple(self.compiler_flags))
 
     @property
+    def sqp(self) -> bool:
+        """Whether this is an SQP path ("sqp" or "sqp-compiled")."""
+        return self.path in ("sqp", "sqp-compiled")
+
+    @property
     def scaled(self) -> bool:
         """Whether the NLP is solved in scaled variables on this path."""
-        return (self.path == "sqp") if self.scale is None else bool(self.scale)
+        return self.sqp if self.scale is None else bool(self.scale)
 
 
 @dataclass(frozen=True)
@@ -230,10 +241,15 @@ class NlpSolver:
             self.library, self.compiled = compiled_library(name, solved, ipopt_opts, settings)
             self._main = ca.nlpsol(name, "ipopt", str(self.library), ipopt_opts)
         else:
-            self._main = ca.nlpsol(name, "sqpmethod", solved, sqp_options(settings))
+            opts = sqp_options(settings)
+            if path == "sqp-compiled":
+                self.library, self.compiled = compiled_library(name, solved, opts, settings, plugin="sqpmethod")
+                self._main = ca.nlpsol(name, "sqpmethod", str(self.library), opts)
+            else:
+                self._main = ca.nlpsol(name, "sqpmethod", solved, opts)
             if settings.fallback_to_ipopt:
                 self._fallback = ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts)
-        self._passthrough = not self.scaled and path != "sqp"
+        self._passthrough = not self.scaled and not settings.sqp
 
     # ------------------------------------------------------------------ calls
     def __call__(self, **args: Any) -> dict[str, Any]:
@@ -338,29 +354,34 @@ def _scaled_nlp(nlp: dict, dx: np.ndarray, dg: np.ndarray) -> dict:
 
 
 # ---------------------------------------------------------------------- compiled IPOPT
-def cache_key(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings) -> str:
-    """SHA-256 (hex) of the serialized NLP, the options, the compiler command and CasADi's version."""
+def cache_key(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings, plugin: str = "ipopt") -> str:
+    """SHA-256 (hex) of the serialized NLP, the plugin and its options, the compiler command and CasADi's version."""
     fn = ca.Function(name + "_nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     h = hashlib.sha256()
     h.update(f"casadi {ca.__version__}\n".encode())  # type: ignore[attr-defined]
+    if plugin != "ipopt":  # (the IPOPT libraries' keys stay what they were: caches remain valid)
+        h.update(f"plugin {plugin}\n".encode())
     h.update(json.dumps({"compiler": settings.compiler, "flags": list(settings.compiler_flags)}).encode())
     h.update(json.dumps(opts, sort_keys=True, default=repr).encode())
     h.update(fn.serialize().encode())
     return h.hexdigest()
 
 
-def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings) -> tuple[Path, bool]:
-    """(path of the cached shared library of `nlp`'s IPOPT functions, whether it was compiled now)."""
-    key = cache_key(name, nlp, opts, settings)
+def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings,
+                     plugin: str = "ipopt") -> tuple[Path, bool]:
+    """(path of the cached shared library of `nlp`'s functions for `plugin`, whether it was compiled now)."""
+    # The SQP method's functions (exact Hessian) depend on the NLP alone: its QP solver, limits and
+    # tolerances are not in the code, so every SQP setting shares one library.
+    key = cache_key(name, nlp, opts if plugin == "ipopt" else {}, settings, plugin)
     directory = cache_dir()
-    lib = directory / f"{name}-{key[:24]}.so"
+    lib = directory / f"{name}{'' if plugin == 'ipopt' else '-' + plugin}-{key[:24]}.so"
     if lib.is_file():
         return lib, False
     cc = shutil.which(settings.compiler)
     if cc is None:
-        raise RuntimeError(f"solver path 'ipopt-compiled' needs a C compiler: {settings.compiler!r} not found on PATH")
+        raise RuntimeError(f"solver path {settings.path!r} needs a C compiler: {settings.compiler!r} not found on PATH")
     directory.mkdir(parents=True, exist_ok=True)
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    solver = ca.nlpsol(name, plugin, nlp, opts)
     # Said before the work: the AUV's NLPs take about a minute each on a small machine.
     log.warning("compiling the NLP %r to C once (cached in %s; later runs load it)", name, directory)
     with tempfile.TemporaryDirectory(prefix="rrmpc-cg-") as tmp:

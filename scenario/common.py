@@ -202,7 +202,7 @@ class DetectionConfig:
 
 
 #: The values of [solver].path (`rrmpc.agents.solvers`).
-SOLVER_PATHS = ("ipopt", "ipopt-compiled", "sqp")
+SOLVER_PATHS = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
 
 
 def _scale(key: str, v: Any) -> bool | str:
@@ -230,21 +230,22 @@ class SolverConfig:
     The controllers' NLPs and results do not depend on it beyond the tolerances of
     docs/solvers.md: "ipopt" (default) is the reference, "ipopt-compiled" gives the same
     iterates from generated C (bit-identical closed loops on the built-in scenarios),
-    "sqp" the same local optimum within the stated tolerances.
+    "sqp" the same local optimum within the stated tolerances, "sqp-compiled" the same as
+    "sqp" from generated C.
 
     Attributes
     ----------
-    path : {"ipopt", "ipopt-compiled", "sqp"}
+    path : {"ipopt", "ipopt-compiled", "sqp", "sqp-compiled"}
         The solver path (`rrmpc.agents.solvers.SolverSettings.path`).
     qpsol : {"qrqp", "osqp"}
-        The sparse QP solver of the "sqp" path.
+        The sparse QP solver of the SQP paths.
     scale : bool or None
         Solve the NLP in the controllers' declared scaled variables; None ("auto" in the
-        TOML): the path's default, on for "sqp", off for the IPOPT paths.
+        TOML): the path's default, on for the SQP paths, off for the IPOPT paths.
     sqp_max_iter : int
-        SQP iterations before the "sqp" path falls back to IPOPT.
+        SQP iterations before an SQP path falls back to IPOPT.
     rti_iterations : int
-        The real-time mode of the "sqp" path: 0 (default) solves to convergence; K > 0
+        The real-time mode of the SQP paths: 0 (default) solves to convergence; K > 0
         accepts the K-th SQP iterate from the shifted warm start when it satisfies every
         constraint to ``rti_tol_pr``, else falls back to IPOPT (docs/solvers.md).
     rti_tol_pr : float

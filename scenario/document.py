@@ -225,8 +225,8 @@ def scenario_from_dict(raw: dict[str, Any], source: str = "<dict>",
     data = validate_table("", raw, _top_spec(schema, systems))
     if data["network"] is None:
         del data["network"]
-    if data["solver"]["rti_iterations"] and data["solver"]["path"] != "sqp":
-        raise ConfigError(f"solver.rti_iterations: the real-time mode needs path = \"sqp\", "
+    if data["solver"]["rti_iterations"] and data["solver"]["path"] not in ("sqp", "sqp-compiled"):
+        raise ConfigError(f"solver.rti_iterations: the real-time mode needs path = \"sqp\" or \"sqp-compiled\", "
                           f"got path = \"{data['solver']['path']}\"")
     method = data["scenario"]["method"]
     if method not in schema.methods:

@@ -256,3 +256,22 @@ def test_vehicle_compiled_path_and_cache(cache, designs, vehicle_instances, vehi
     assert short._hard.solver.compiled and short._hard.solver.library.name not in before
     after = libs()
     assert len(after) == 4 and all(after[k] == v for k, v in before.items())
+
+
+def test_vehicle_sqp_compiled_path_shares_one_library(cache, designs, vehicle_instances, vehicle_reference) -> None:
+    """SQP on generated C reaches IPOPT's optimum like SQP; every SQP setting (QP solver, real-time
+    mode) loads the one library of the NLP, which is not the IPOPT path's."""
+    n0 = len(solvers.compilations)
+    mpc = sb.vehicle_mpcs(SolverSettings(path="sqp-compiled", qpsol="osqp"), designs, agents=(1,))[1]
+    assert mpc._hard.solver.compiled and "sqpmethod" in mpc._hard.solver.library.name
+    for inst, ref in zip(vehicle_instances[1], vehicle_reference[1]):
+        r = sb.solve_vehicle_instance(mpc, inst)
+        assert r.status == ref.status and r.solver_path in ("sqp-compiled", "sqp->ipopt")
+        np.testing.assert_allclose(r.inputs, ref.inputs, rtol=0, atol=TOL_U)
+        assert r.cost == pytest.approx(ref.cost, rel=TOL_COST_REL, abs=TOL_COST_ABS)
+    compiled = len(solvers.compilations) - n0
+    other = sb.vehicle_mpcs(SolverSettings(path="sqp-compiled", qpsol="qrqp", rti_iterations=1), designs,
+                            agents=(1,))[1]
+    assert not other._hard.solver.compiled and other._hard.solver.library == mpc._hard.solver.library
+    assert len(solvers.compilations) - n0 == compiled == 2  # hard and soft NLP, once
+

@@ -128,7 +128,8 @@ def test_real_time_mode_accepts_a_feasible_iterate_and_falls_back_on_an_infeasib
 
 
 def test_real_time_mode_needs_the_sqp_path() -> None:
-    with pytest.raises(ConfigError, match='solver.rti_iterations: the real-time mode needs path = "sqp", got path = "ipopt"'):
+    with pytest.raises(ConfigError, match='solver.rti_iterations: the real-time mode needs path = "sqp" or '
+                                          '"sqp-compiled", got path = "ipopt"'):
         _with_solver("auv-nominal", rti_iterations=1)
     with pytest.raises(ValueError, match="needs the sqp path"):
         SolverSettings(path="ipopt-compiled", rti_iterations=2)
