@@ -330,6 +330,29 @@ def test_demos_keep_apart():
     assert default(option(jam, "--out")) == "/runs/compose-jam/" + RUN_TOKEN
 
 
+# --- the compose tools themselves -------------------------------------------------
+
+def _compose_tool() -> list[str] | None:
+    """``docker compose`` (v2) where it answers, else ``docker-compose`` (v1), else None."""
+    import shutil
+
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True,
+                                                 timeout=30).returncode == 0:
+        return ["docker", "compose"]
+    return ["docker-compose"] if shutil.which("docker-compose") else None
+
+
+@pytest.mark.skipif(_compose_tool() is None, reason="no compose tool here (docker compose or docker-compose)")
+@pytest.mark.parametrize("path", [COMPOSE, FLEET_COMPOSE, MESH_COMPOSE, JAM_COMPOSE], ids=lambda p: p.name)
+def test_compose_tool_accepts_the_file(path: Path) -> None:
+    """The tool here (v2 where it exists, else v1) parses and validates every file (no daemon needed)."""
+    tool = _compose_tool()
+    assert tool is not None
+    res = subprocess.run([*tool, "--project-directory", str(ROOT), "-f", str(path), "config", "-q"],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert res.returncode == 0, f"{' '.join(tool)} config: {res.stderr.strip()}"
+
+
 # --- real-link jamming (docker-compose.jam.yml) -----------------------------------
 
 def test_jam_file_runs_the_scenarios_jam_from_the_roles_namespace():
