@@ -73,10 +73,11 @@ def test_cli_refuses_a_bad_solver_path_in_one_line(tmp_path) -> None:
 
 def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
     """fleet-thesis, 12 steps under its DoS: the compiled path is bit-identical to IPOPT, SQP
-    matches it to the paths' tolerance (docs/solvers.md), and metrics.json names the path."""
+    matches it to the paths' tolerance (docs/solvers.md), SQP on compiled C matches SQP to the
+    compiler's rounding, and metrics.json names the path (and the recording each solve's)."""
     monkeypatch.setenv("RRMPC_CACHE_DIR", str(tmp_path / "cache"))
     runs = {}
-    for path in ("ipopt", "ipopt-compiled", "sqp"):
+    for path in ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled"):
         sink = run_in_process(_with_solver("fleet-thesis", steps=12, path=path))
         (tmp_path / path).mkdir()
         runs[path] = (sink.arrays(), sink.finish(tmp_path / path, 0.0))
@@ -90,6 +91,10 @@ def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
                                "rti_iterations": 0, "rti_tol_pr": 1e-6}
     assert np.max(np.abs(sqp["x"] - ref["x"])) < 1e-5
     assert m_sqp["ds_mean_m"] == pytest.approx(m_ref["ds_mean_m"], rel=1e-4)
+    sqpc, m_sqpc = runs["sqp-compiled"]
+    assert m_sqpc["solver"]["path"] == "sqp-compiled" and set(m_sqpc["solver_paths"]) <= {"sqp-compiled", "sqp->ipopt"}
+    assert m_sqpc["solver_paths"].get("sqp-compiled", 0) > 0
+    assert np.max(np.abs(sqpc["x"] - sqp["x"])) < 1e-9
 
 
 def _toy(settings: SolverSettings, circle: bool):

@@ -290,9 +290,9 @@ def payload_arrays(message: Any) -> dict[str, np.ndarray]:
 
 #: What produced a controller's step (the solver path of its hard NLP, `rrmpc.agents.solvers`):
 #: "none" (nothing solved: dual mode, or no measurement), IPOPT, IPOPT from compiled C, SQP,
-#: the real-time mode's accepted iterate, SQP that fell back to IPOPT. The recordings code it
-#: by its index here.
-SOLVE_PATHS = ("none", "ipopt", "ipopt-compiled", "sqp", "sqp-rti", "sqp->ipopt")
+#: the real-time mode's accepted iterate, SQP that fell back to IPOPT, SQP on compiled C. The
+#: recordings code it by its index here (a new path is appended: the codes of old recordings hold).
+SOLVE_PATHS = ("none", "ipopt", "ipopt-compiled", "sqp", "sqp-rti", "sqp->ipopt", "sqp-compiled")
 
 #: Controller status codes of the AUV recording (ControlOutput.status, or none sent).
 AUV_CONTROL_STATUS = {"none": -1, "optimal": 0, "soft": 1, "shifted": 2, "zero": 3}
