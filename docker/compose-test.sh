@@ -335,7 +335,8 @@ if bad:
     sys.exit(1)
 print(f"[compose-test] jam: {len(events) // 2} bursts applied by the jammer container on the controller's eth0; "
       f"auv/ca precision {ca['precision']}, recall {ca['recall']} ({ca['intended']} intended, {ca['detected']} "
-      f"detected steps); metrics complete, {metrics['steps']} steps", file=sys.stderr)
+      f"detected steps; {ca.get('unsent', 0)} the controller sent nothing for); metrics complete, "
+      f"{metrics['steps']} steps", file=sys.stderr)
 PY
         then
             log "jam: auv-real-link-jam over UDP in 5 containers, the controller's link jammed from its own namespace, in $(step_time "$t")"

@@ -8,7 +8,10 @@ the first step's tick). For every edge a jammed link carries, and every other ed
   ``[on, off]`` (wall times of the jammer's changes);
 * detected: the steps the edge's receiver recorded without a fresh packet (``<edge>_received``
   false) that the attack plan does not explain (``<edge>_jammed`` false); with no attack
-  rule active, every missed step;
+  rule active, every missed step; less the steps whose sender reported it sent nothing
+  (``unsent``: a realtime controller's own budget overrun, a measurement too late to solve or
+  skipped as stale), which are no loss of the link: there was no packet to lose (counted as
+  ``unsent``);
 * matched with a tolerance of one step: an intended step k and a detected step j match if
   |j - k| <= 1, each step in at most one pair (greedy over the sorted steps, a maximum
   matching for this interval rule). The tolerance absorbs the step at each window edge
@@ -23,7 +26,7 @@ by ``experiments/jam_summary.py`` (the multi-run table of ``experiments/real_lin
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -84,7 +87,8 @@ def _ratio(a: int, b: int) -> float | None:
 
 
 def edge_scores(tr: Mapping[str, Any], plan_edges: Sequence[str], jammed_edges: Sequence[str],
-                windows: Sequence[tuple[float, float]], t0: float, delta: float, frac: float) -> dict[str, dict]:
+                windows: Sequence[tuple[float, float]], t0: float, delta: float, frac: float,
+                unsent: Mapping[str, Collection[int]] | None = None) -> dict[str, dict]:
     """Per edge: the intended and detected steps, precision and recall (module docstring).
 
     Parameters
@@ -103,13 +107,15 @@ def edge_scores(tr: Mapping[str, Any], plan_edges: Sequence[str], jammed_edges: 
         The sample period (s).
     frac : float
         ``[realtime].deadline_fraction``.
+    unsent : mapping of str to collection of int, or None
+        Per edge, the steps its sender reported it sent nothing for (not losses).
 
     Returns
     -------
     dict of str to dict
         Per edge: ``jammed``, ``intended``, ``detected``, ``matched``, ``precision``,
-        ``recall``, their ``*_strict`` forms, and the steps (``intended_steps``,
-        ``detected_steps``).
+        ``recall``, their ``*_strict`` forms, ``unsent`` (missed steps left out: nothing
+        was sent), and the steps (``intended_steps``, ``detected_steps``).
     """
     out: dict[str, dict] = {}
     for edge in plan_edges:
@@ -125,7 +131,9 @@ def edge_scores(tr: Mapping[str, Any], plan_edges: Sequence[str], jammed_edges: 
             for on, off in windows:
                 in_window |= (deadline >= on) & (deadline <= off)
         intended = [int(k) for k in np.flatnonzero(in_window)]
-        detected = [int(k) for k in np.flatnonzero(~received & ~explained)]
+        missed = [int(k) for k in np.flatnonzero(~received & ~explained)]
+        skip = set((unsent or {}).get(edge, ()))
+        detected = [k for k in missed if k not in skip]
         matched = match_with_tolerance(intended, detected)
         strict = len(set(intended) & set(detected))
         out[edge] = {
@@ -133,7 +141,7 @@ def edge_scores(tr: Mapping[str, Any], plan_edges: Sequence[str], jammed_edges: 
             "intended": len(intended), "detected": len(detected), "matched": matched,
             "precision": _ratio(matched, len(detected)), "recall": _ratio(matched, len(intended)),
             "precision_strict": _ratio(strict, len(detected)), "recall_strict": _ratio(strict, len(intended)),
-            "intended_steps": intended, "detected_steps": detected,
+            "unsent": len(missed) - len(detected), "intended_steps": intended, "detected_steps": detected,
         }
     return out
 

@@ -254,6 +254,7 @@ class RealtimeLedger:
         self.deadline_misses = 0
         self.missed: list[tuple[int, str]] = []
         self.outcomes: dict[str, int] = dict.fromkeys(RT_OUTCOMES, 0)
+        self.unsent: dict[str, list[int]] = {}  # actuator edge -> steps its controller said it sent nothing for
 
     def add(self, k: int, done: dict[tuple[str, str], dict[str, Any]], links: dict[str, str], overran: bool) -> None:
         """Step k, as recorded.
@@ -273,6 +274,9 @@ class RealtimeLedger:
         self.clock_overruns += bool(overran)
         for role, (sensors, actuators) in self.loops.items():
             body = done.get((role, "control")) or {}
+            if (body.get("realtime") or {}).get("outcome") not in (None, "sent"):
+                for e in actuators:  # its own budget or a newer measurement: no packet of k to lose
+                    self.unsent.setdefault(e, []).append(k)
             if any(self.attacked(e, k) for e in (*sensors, *actuators)):
                 continue
             if (body.get("detection") or {}).get("alarm") is True:

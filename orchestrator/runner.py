@@ -952,6 +952,7 @@ class Orchestrator:
         with np.load(trajectory) as z:
             tr = {k: z[k] for k in z.files}
         delta, frac = self.sink.dt, self.scn.realtime.deadline_fraction
+        unsent = self.conductor.ledger.unsent if self.conductor is not None else {}
         scores: dict[str, dict[str, Any]] = {}
         jammed: set[str] = set()
         bursts = []
@@ -959,10 +960,11 @@ class Orchestrator:
             windows = applied_windows(record["events"], link["role"])
             bursts.append({"role": link["role"], "bursts": len(windows),
                            "jammed_s": round(sum(b - a for a, b in windows), 3)})
-            scores.update(edge_scores(tr, link["edges"], link["edges"], windows, record["t0_epoch_s"], delta, frac))
+            scores.update(edge_scores(tr, link["edges"], link["edges"], windows, record["t0_epoch_s"], delta, frac,
+                                      unsent))
             jammed.update(link["edges"])
         scores.update(edge_scores(tr, [e for e in self.scn.edges if e not in jammed], [], [], record["t0_epoch_s"],
-                                  delta, frac))
+                                  delta, frac, unsent))
         out["links"] = bursts
         out["edges"] = {e: {k: v for k, v in sc.items() if not k.endswith("_steps")} for e, sc in scores.items()}
         for e, sc in scores.items():

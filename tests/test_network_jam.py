@@ -242,6 +242,10 @@ def test_scores_of_a_recording() -> None:
     assert ca["intended_steps"] == [9, 10, 11, 12]  # deadlines (k + 0.9) 0.1 s inside the window
     assert (ca["matched"], ca["detected"], ca["recall"], ca["precision"]) == (4, 5, 1.0, 0.8)
     assert (ca["recall_strict"], ca["precision_strict"]) == (0.75, 0.6)
+    # a step whose sender said it sent nothing (its own overrun) is no loss of the link
+    own = edge_scores(tr, ["auv/ca"], ["auv/ca"], [(t0 + 0.95, t0 + 1.35)], t0, 0.1, 0.9, {"auv/ca": [30, 3]})["auv/ca"]
+    assert (own["detected"], own["unsent"], own["precision"], own["recall"]) == (4, 1, 1.0, 1.0)
+    assert ca["unsent"] == 0
     assert match_with_tolerance([1, 2, 3], [2, 3, 4]) == 3 and match_with_tolerance([1], [3]) == 0
     assert clock_origin([(t0 + 1.0, 2), (t0 + 2.0, 11)], 0.1, 0.9) == pytest.approx(t0 + 0.81)
 
