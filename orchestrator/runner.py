@@ -627,8 +627,12 @@ class Orchestrator:
             # Not under logs/, which holds one log per role: the zygote's stderr, removed if empty.
             self.zygote = Zygote(self.scn.to_toml(), env, self.out / "zygote.log", self.scn.realtime.startup_timeout_s)
         for role in self.roles:
+            # The orchestrator is there (it started the role): the role may wait for its scenario
+            # reply as long as the run's start-up may take (64 roles asking at once on 2 cores
+            # have seen more than the 5 s a role started by hand waits).
             args = ["--role", role, "--run-id", self.keys.run_id, "--mode", "client", "--connect", self._endpoint_of(role),
-                    "--run-nonce", self.run_nonce, *self._keys_arg(role)]
+                    "--run-nonce", self.run_nonce, "--orchestrator-timeout", f"{self.scn.realtime.startup_timeout_s:g}",
+                    *self._keys_arg(role)]
             if self.secrets is not None:
                 args += ["--zenoh-config", str(self.secrets.roles[role].config)]
             log_path = self.out / "logs" / f"{role.replace('/', '_')}.log"
