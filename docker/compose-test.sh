@@ -12,7 +12,7 @@
 #      probed and compared alike); meanwhile, from the host, `compose ps` must
 #      show one running container per role, and afterwards the manifest must
 #      name each role's container (id) and host (its service), metrics complete;
-#   5. mesh: docker/compose-demo.sh docker-compose.mesh.yml (fleet-thesis, 300 steps, over
+#   5. mesh: docker/compose-demo.sh docker-compose.mesh.yml (fleet-thesis, 800 steps, over
 #      three networks, a router on each; probed and compared alike: the
 #      trajectory bit-identical to the host's --in-process run); meanwhile,
 #      from the host, every service must be running at once and each
@@ -223,9 +223,10 @@ if [[ " $parts " == *" mesh "* ]]; then
     project="$prefix-mesh"
     projects+=("$project")
     want="$(compose "$project" docker-compose.mesh.yml -- config --services | sort | tr '\n' ' ')"
-    # 400 steps: the run must outlast the outsider probes, whose control (the run's own
-    # credentials) has to see tx packets (100 steps end in about 10 s, before it can).
-    RUN_ARGS="--steps 400" demo mesh "$project" docker-compose.mesh.yml &
+    # 800 steps: the run must outlast the outsider probes of its three routers (at the same
+    # time, each one's control last, which must still hear the run: 400 steps, about 16 s of
+    # stepping, once ended before r1's control connected under Compose v1).
+    RUN_ARGS="--steps 800" demo mesh "$project" docker-compose.mesh.yml &
     demo_pid=$!
     seen= attached=
     while kill -0 "$demo_pid" 2>/dev/null; do
