@@ -306,7 +306,7 @@ def serve(directory: Path, role: str, dev: str, wait_timeout_s: float, linger_ti
             print(f"rrmpc-jammer: {role}: the run ended before its clock started; nothing jammed", file=log)
             return 0
         t0_epoch = float(t0["t0_epoch_s"])
-        events = events_file(directory, index).open("a", encoding="utf-8")
+        events = events_file(directory, index).open("w", encoding="utf-8")  # this run's alone
 
         def record(entry: dict[str, Any]) -> None:
             assert events is not None
@@ -322,7 +322,7 @@ def serve(directory: Path, role: str, dev: str, wait_timeout_s: float, linger_ti
             jammer.halt()
         _tear_down(link)
         if events is not None and jammer is not None:
-            events.write(json.dumps({"event": "done", "role": role, "changes": len(jammer.events),
+            events.write(json.dumps({"event": "done", "run_id": run_id, "role": role, "changes": len(jammer.events),
                                      "errors": jammer.errors, "wall_time_s": round(time.time(), 6)}) + "\n")
             events.close()
     ok = sum(e["ok"] for e in jammer.events) if jammer is not None else 0

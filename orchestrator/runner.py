@@ -541,9 +541,12 @@ class Orchestrator:
             if i not in self.external_jammers:
                 continue
             changes, done = read_events(events_file(directory, i))
-            while done is None and self.clock_t0 is not None and time.monotonic() < deadline:
+            while (done is None or done.get("run_id") != self.keys.run_id) and self.clock_t0 is not None \
+                    and time.monotonic() < deadline:
                 time.sleep(0.05)
                 changes, done = read_events(events_file(directory, i))
+            if done is not None and done.get("run_id") != self.keys.run_id:
+                changes, done = [], None  # another run's file: this run's jammer wrote nothing yet
             events += changes
             if done is None and self.clock_t0 is not None:
                 errors.append(f"the jammer of {link.role} did not say its schedule was done (its changes may be "
