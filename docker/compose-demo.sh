@@ -137,6 +137,18 @@ while :; do
     sleep 1
 done
 sleep 1   # let the log follower print the last lines
+# The roles (and routers, jammers) leave by themselves once run-ended is there, a second after
+# it: give them up to 10 s before stopping what is left (a stop ends a lingering one with
+# SIGTERM, exit 143, which with 19 containers was most of them).
+linger_end=$(( $(date +%s) + 10 ))
+while (( $(date +%s) < linger_end )); do
+    left=0
+    for id in "${role_ids[@]}"; do
+        [[ "$(docker inspect -f '{{.State.Status}}' "$id" 2>/dev/null)" == running ]] && { left=1; break; }
+    done
+    (( left )) || break
+    sleep 0.5
+done
 "${compose[@]}" stop >/dev/null 2>&1 || true
 "${compose[@]}" ps >&2 || true
 log "orchestrator exit code $rc after $(( $(date +%s) - start )) s; results in runs/$OUT"
