@@ -48,19 +48,21 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from rrmpc.orchestrator.netjam import Jammer, Link, external_link, run_command, standing_commands
+from rrmpc.orchestrator.role import run_ended
+from rrmpc.orchestrator.router import read_json, write_whole
 from rrmpc.wire.errors import ConfigError, Stop
 
-__all__ = ["PLAN_FILE", "T0_FILE", "ready_file", "events_file", "write_whole", "read_json", "read_events",
+__all__ = ["PLAN_FILE", "T0_FILE", "ready_file", "events_file", "read_events",
            "plan_link", "check_device", "serve", "main"]
 
 #: The orchestrator's plan of the run's jammed links (secrets directory).
 PLAN_FILE = "jam-plan.json"
 #: The first step's tick in epoch seconds (secrets directory).
 T0_FILE = "jam-t0.json"
-#: Written by the compose entry point once the orchestrator exited (as `rrmpc.orchestrator.role` reads it).
-RUN_ENDED_FILE = "run-ended"
-#: How often the jammer looks at the secrets directory while it waits (s).
-POLL_S = 0.002
+#: How often the jammer looks for the first tick (s): a burst starts at most this late.
+T0_POLL_S = 0.002
+#: How often it looks for the plan and for ``run-ended`` (s).
+POLL_S = 0.05
 
 
 def ready_file(directory: Path, index: int) -> Path:
@@ -97,40 +99,6 @@ def events_file(directory: Path, index: int) -> Path:
         ``jam-<index>.events.jsonl`` in ``directory``.
     """
     return directory / f"jam-{index}.events.jsonl"
-
-
-def write_whole(path: Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` through a temporary file renamed into place (a reader sees all or nothing).
-
-    Parameters
-    ----------
-    path : Path
-        The file.
-    obj : object
-        Anything `json.dumps` takes.
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj) + "\n")
-    os.replace(tmp, path)
-
-
-def read_json(path: Path) -> Any:
-    """The JSON in a file another process writes whole.
-
-    Parameters
-    ----------
-    path : Path
-        The file.
-
-    Returns
-    -------
-    object
-        Its content; None if it is absent or unreadable (not yet written).
-    """
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
 
 
 def read_events(path: Path) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
@@ -202,12 +170,13 @@ def plan_link(plan: Any, role: str, dev: str) -> tuple[int, Link]:
 
 
 def _run_ended(directory: Path, run_id: str) -> bool:
-    marker = read_json(directory / RUN_ENDED_FILE)
-    return isinstance(marker, dict) and marker.get("run_id") == run_id
+    return run_ended(directory, run_id) is not None
 
 
-def _await(what: str, get: Callable[[], Any], timeout_s: float, give_up: Callable[[], bool] = lambda: False) -> Any:
-    """``get()`` once it is not None; None if ``give_up()``; `ConfigError` after ``timeout_s``."""
+def _await(what: str, get: Callable[[], Any], timeout_s: float, poll_s: float = POLL_S,
+           give_up: Callable[[], bool] = lambda: False) -> Any:
+    """``get()`` once it is not None (looked at every ``poll_s``); None if ``give_up()``; `ConfigError`
+    after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while True:
         got = get()
@@ -217,7 +186,7 @@ def _await(what: str, get: Callable[[], Any], timeout_s: float, give_up: Callabl
             return None
         if time.monotonic() > deadline:
             raise ConfigError(f"no {what} within {timeout_s:g} s (is the orchestrator of the run writing it?)")
-        time.sleep(POLL_S if what == T0_FILE else 0.05)
+        time.sleep(poll_s)
 
 
 def check_device(link: Link) -> None:
@@ -300,7 +269,7 @@ def serve(directory: Path, role: str, dev: str, wait_timeout_s: float, linger_ti
                                                    "host": socket.gethostname(), "pid": os.getpid()})
         print(f"rrmpc-jammer: {role}: {link.jam.mode} on {dev}, {len(link.windows)} burst(s); waiting for the "
               f"run's first tick", file=log, flush=True)
-        t0 = _await(T0_FILE, lambda: read_json(directory / T0_FILE), max(wait_timeout_s, 300.0),
+        t0 = _await(T0_FILE, lambda: read_json(directory / T0_FILE), max(wait_timeout_s, 300.0), T0_POLL_S,
                     lambda: _run_ended(directory, run_id))
         if t0 is None:
             print(f"rrmpc-jammer: {role}: the run ended before its clock started; nothing jammed", file=log)
@@ -316,7 +285,7 @@ def serve(directory: Path, role: str, dev: str, wait_timeout_s: float, linger_ti
         jammer = Jammer([link], time.monotonic() + (t0_epoch - time.time()), t0_epoch, on_change=record)
         jammer.start()
         while not jammer.finished and not _run_ended(directory, run_id):
-            time.sleep(0.05)
+            time.sleep(POLL_S)
     finally:
         if jammer is not None:
             jammer.halt()

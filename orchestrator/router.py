@@ -53,7 +53,7 @@ from rrmpc.wire.errors import ConfigError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys
 from rrmpc.wire.session import open_session, zenoh_config
 
-__all__ = ["Tap", "RunWatch", "router_file", "record_file", "main"]
+__all__ = ["Tap", "RunWatch", "router_file", "record_file", "write_whole", "read_json", "main"]
 
 #: How often the router notes its links (s).
 LINK_POLL_S = 0.2
@@ -102,10 +102,38 @@ def router_file(secrets_dir: Path, network: int) -> Path:
     return Path(secrets_dir) / f"router_{network}.json5"
 
 
-def _write_whole(path: Path, obj: Any) -> None:
+def write_whole(path: Path, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` through a temporary file renamed into place (a reader sees all or nothing).
+
+    Parameters
+    ----------
+    path : Path
+        The file (a secrets directory's: records, plans, markers).
+    obj : object
+        Anything `json.dumps` takes.
+    """
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(obj) + "\n")
     os.replace(tmp, path)
+
+
+def read_json(path: Path) -> Any:
+    """The JSON in a file another process writes whole (`write_whole`).
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    object
+        Its content; None if it is absent or unreadable (not yet written).
+    """
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
 
 
 def _await_files(secrets_dir: Path, network: int, timeout_s: float) -> tuple[Path, str]:
@@ -162,21 +190,17 @@ class RunWatch:
         elif self.seen:
             self.gone = True
 
+    def _names_run(self, name: str) -> bool:
+        marker = read_json(self.marker.parent / name)
+        return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+
     def ended(self) -> bool:
         """Whether ``run-ended`` names the run (its orchestrator exited)."""
-        try:
-            marker = json.loads(self.marker.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            return False
-        return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+        return self._names_run(RUN_ENDED_FILE)
 
     def records_wanted(self) -> bool:
         """Whether the orchestrator asks for the routers' records (``records-wanted`` names the run)."""
-        try:
-            marker = json.loads((self.marker.parent / RECORDS_WANTED_FILE).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            return False
-        return isinstance(marker, dict) and marker.get("run_id") == self.keys.run_id
+        return self._names_run(RECORDS_WANTED_FILE)
 
     def over(self) -> bool:
         """Whether the run is over (the orchestrator gone, or ``run-ended`` names the run)."""
@@ -304,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
                 while os.getppid() == parent if watch is None else not watch.over():
                     tap.poll_links()
                     if watch is not None and not handed and watch.records_wanted():
-                        _write_whole(record_file(args.secrets_dir, args.network), {"run_id": run_id, **tap.record()})
+                        write_whole(record_file(args.secrets_dir, args.network), {"run_id": run_id, **tap.record()})
                         handed = True
                     time.sleep(LINK_POLL_S)
                 if watch is not None:

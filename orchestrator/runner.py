@@ -72,13 +72,13 @@ import numpy as np
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.events import STEPS_FILE, EventLog, StepLog
 from rrmpc.orchestrator.jam_scores import edge_scores
-from rrmpc.orchestrator.jammer import PLAN_FILE, T0_FILE, events_file, read_events, read_json, ready_file, write_whole
+from rrmpc.orchestrator.jammer import PLAN_FILE, T0_FILE, events_file, read_events, ready_file
 from rrmpc.orchestrator.mesh import HOME, external_endpoints, latency_figures, plan_mesh, router_name
 from rrmpc.orchestrator.netjam import Jammer, Link, NetJam, applied_windows, check_tools, free_port, plan_external_links
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import degraded, degraded_line, without_jammed
 from rrmpc.orchestrator.role import ROUTER_READY_FILE, RUN_ID_FILE, RUN_NONCE_FILE
-from rrmpc.orchestrator.router import RECORDS_WANTED_FILE, Tap, record_file
+from rrmpc.orchestrator.router import RECORDS_WANTED_FILE, Tap, read_json, record_file, write_whole
 from rrmpc.orchestrator.system import system_of
 from rrmpc.orchestrator.zygote import Zygote
 from rrmpc.scenario import AttackPlan, Scenario
@@ -376,6 +376,8 @@ class Orchestrator:
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "logs").mkdir(exist_ok=True)
         (self.out / "scenario.toml").write_text(self.scn.to_toml())
+        if self.launch != "local":  # what the roles, routers and jammers started elsewhere read, in one place
+            self._secret_dir().mkdir(parents=True, exist_ok=True)
         self.events = EventLog(self.out / "events.jsonl")
         self.events.write("run_start", run_id=self.keys.run_id, scenario=self.scn.name, method=self.scn.method,
                           composition=self.scn.composition.as_dict(),
@@ -390,7 +392,6 @@ class Orchestrator:
             # (this process killed, its router gone), so no role outlives its run.
             bus.declare_token(self.keys.alive(ROLE_ORCHESTRATOR))
             if self.launch != "local":
-                self._secret_dir().mkdir(parents=True, exist_ok=True)
                 _write_private_text(self._secret_dir() / ROUTER_READY_FILE, self.endpoint)
             self.step_log = StepLog(self.out / STEPS_FILE)
             conductor = self.conductor = Conductor(self.keys, bus, self.layout, self.sink, self.scn.steps,
@@ -438,7 +439,6 @@ class Orchestrator:
         if not self.secure:
             print(INSECURE_WARNING if not self.authenticated else NO_TLS_WARNING, file=sys.stderr)
             if self.launch != "local":  # a role started with --secrets-dir reads its config there
-                self._secret_dir().mkdir(parents=True, exist_ok=True)
                 for role in self.roles:
                     write_private_json(self._secret_dir() / f"{role_file_stem(role)}.json5", {
                         "mode": "client", "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
@@ -610,7 +610,6 @@ class Orchestrator:
                 print(f"rrmpc: waiting for roles {', '.join(self.roles)} on {self.endpoint} "
                       f"(run id {self.keys.run_id})", file=sys.stderr)
             if self.external_jam:
-                self._secret_dir().mkdir(parents=True, exist_ok=True)
                 write_whole(self._secret_dir() / PLAN_FILE, {
                     "run_id": self.keys.run_id, "links": [link.to_json() for link in self.external_jam]})
                 for link in self.external_jam:
