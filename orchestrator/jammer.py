@@ -185,7 +185,7 @@ def _await(what: str, get: Callable[[], Any], timeout_s: float, poll_s: float = 
         if give_up():
             return None
         if time.monotonic() > deadline:
-            raise ConfigError(f"no {what} within {timeout_s:g} s (is the orchestrator of the run writing it?)")
+            raise ConfigError(f"no complete {what} within {timeout_s:g} s (is the orchestrator of the run writing it?)")
         time.sleep(poll_s)
 
 
