@@ -25,12 +25,16 @@ demo: $(STAMP)
 	$(BIN)/rrmpc compare fleet-thesis --methods proposed,lengthening-only,dual-only,robust-only,standard,fused --out $(DEMO)/fleet-thesis
 	@echo "figures and metrics in $(DEMO)/"
 
-## test: the whole suite, slow and process-level tests included
+## test: the whole suite, slow and process-level tests included: one pytest worker per core
+## (pytest-xdist, a test file per worker), then the tests marked `alone` by themselves
+TEST_WORKERS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not alone"
+	$(BIN)/python -m pytest -m alone
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow and not alone"
+	$(BIN)/python -m pytest -m "alone and not slow"
 
 ## bench: rrmpc bench: solver paths, do-mpc, runtime overhead, 4/16-vehicle scaling -> runs/bench.json (reported, never asserted)
 .PHONY: bench

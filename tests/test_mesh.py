@@ -41,6 +41,9 @@ from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import Keys
 from rrmpc.wire.security import ACL_MESSAGES, access_control, confine_acl, create_run_secrets, role_file_stem
 
+#: Times real-time deadlines, real links or machine-wide state: `make test` runs it by itself.
+pytestmark = pytest.mark.alone
+
 FLEET_ROLES = ("plant", "controller/veh/1", "controller/veh/2", "controller/veh/3", "controller/veh/4", "attacker")
 STEPS = "30"
 

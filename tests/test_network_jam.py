@@ -47,6 +47,9 @@ from rrmpc.orchestrator.system import system_of
 from rrmpc.scenario import JamConfig, NetworkConfig, jam_windows, scenario_from_text
 from rrmpc.wire.errors import ConfigError
 
+#: Times real-time deadlines, real links or machine-wide state: `make test` runs it by itself.
+pytestmark = pytest.mark.alone
+
 BASE = """
 [scenario]
 system = "auv"

@@ -54,6 +54,9 @@ from rrmpc.wire.messages import AuvMeasurement, payload_arrays
 from rrmpc.wire.packets import DataPacket, decode_control, encode, encode_control
 from rrmpc.wire.runtime import RoleRuntime, StepDeadlines
 
+#: Times real-time deadlines, real links or machine-wide state: `make test` runs it by itself.
+pytestmark = pytest.mark.alone
+
 RUN = "rt-test"
 X0 = np.array([-0.1, 0.1, 0.0349, 5.0, np.cos(np.pi / 18.0), 0.0])
 

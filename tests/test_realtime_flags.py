@@ -10,6 +10,9 @@ from runs import rrmpc
 
 from rrmpc.agents.node import MODE_HEARTBEAT_STEPS, RealtimeFlags
 
+#: Times real-time deadlines, real links or machine-wide state: `make test` runs it by itself.
+pytestmark = pytest.mark.alone
+
 
 def test_an_unchanged_flag_is_published_once_per_heartbeat() -> None:
     f = RealtimeFlags(m=2)
