@@ -301,6 +301,48 @@ def parse_scenario(text: str) -> Scenario:
     return _parsed[1]
 
 
+#: Realtime: how much lower each controller's CPU priority is than the shared roles' when a
+#: run has several controllers (``nice`` steps; each is about 1.25x less CPU weight on Linux).
+CONTROLLER_NICE = 5
+
+#: The prefix of every controller role (``controller/auv``, ``controller/veh/<i>``, a plug-in's).
+CONTROLLER_PREFIX = "controller/"
+
+
+def yield_to_shared_roles(role: str, roles: tuple[str, ...] | list[str]) -> int:
+    """Realtime: with several controllers, run each one at a lower CPU priority than the rest.
+
+    Every controller's loop runs through the same plant, attacker proxy and orchestrator
+    (clock, router, recording). With m controllers solving at once on a few cores, the
+    scheduler's equal shares left each shared role 1/(m + 3) of the CPU: at m = 64 they fell
+    behind, their backlog held up every loop, and the control plane's blocking publishers
+    then stalled the whole fleet. So, when a run has more than one controller, each runs
+    `CONTROLLER_NICE` steps nicer (what any process may do to itself, no privilege needed);
+    a run's only controller (the AUV's) is left as it is. Scheduling only: no result of a
+    lockstep run depends on it, and lockstep runs never call it.
+
+    Parameters
+    ----------
+    role : str
+        This process's role.
+    roles : sequence of str
+        Every role of the run.
+
+    Returns
+    -------
+    int
+        The niceness added (0: none).
+    """
+    controllers = [r for r in roles if r.startswith(CONTROLLER_PREFIX)]
+    if role not in controllers or len(controllers) < 2:
+        return 0
+    try:
+        os.nice(CONTROLLER_NICE)
+    except OSError:  # a platform without nice(2): the role runs all the same
+        return 0
+    return CONTROLLER_NICE
+
+
 def main(args: argparse.Namespace) -> None:
     """Join the run as ``args.role`` and serve until the orchestrator stops the run."""
     file_nonce = None
@@ -338,6 +380,8 @@ def main(args: argparse.Namespace) -> None:
             raise ValueError(f"role {args.role} is not part of this '{scn.system}' run (roles: {', '.join(roles)})")
         rt.steps = scn.steps
         rt.use_qos(run_qos(rt.keys, scn.clock))
+        if scn.clock == "realtime":
+            yield_to_shared_roles(args.role, roles)
         system.build_node(args.role, rt, scn)
         rt.ready()
         rt.serve()

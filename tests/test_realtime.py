@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -113,6 +114,21 @@ def test_metronome_priority_is_what_the_process_may_have() -> None:
     t.start()
     t.join()
     assert got[0] in ("SCHED_FIFO", "nice -10", "default")
+
+
+@pytest.mark.parametrize(("role", "roles", "added"), [
+    ("controller/veh/2", ("plant", "attacker", "controller/veh/1", "controller/veh/2"), 5),
+    ("plant", ("plant", "attacker", "controller/veh/1", "controller/veh/2"), 0),
+    ("attacker", ("plant", "attacker", "controller/veh/1", "controller/veh/2"), 0),
+    ("controller/auv", ("plant", "attacker", "controller/auv"), 0),  # a run's only controller keeps its share
+])
+def test_several_controllers_yield_the_cpu_to_the_shared_roles(role: str, roles: tuple[str, ...], added: int) -> None:
+    probe = ("import os, sys\nfrom rrmpc.orchestrator.role import yield_to_shared_roles\n"
+             f"before = os.nice(0)\nadded = yield_to_shared_roles({role!r}, {roles!r})\n"
+             "print(added, os.nice(0) - before)\n")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [str(added), str(added)]  # reported, and really applied to the process
 
 
 def test_metronome_halts_before_its_next_tick() -> None:
