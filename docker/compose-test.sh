@@ -374,12 +374,14 @@ if [[ " $parts " == *" again "* ]]; then
         log "again: two plain 'up --exit-code-from orchestrator' in a row, exit 0 each, new run directories ${dirs[*]}, figures drawn, in $(step_time "$t")"
         # A refused run (a fixed OUT that holds a run): no role may wait for it. Fresh
         # containers, so that a role's state is this up's (created only: never started).
+        # A plain up, which waits for every container: with --exit-code-from, compose stops
+        # the roles as soon as the orchestrator exits, before they could say why themselves.
         compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
         t=$(date +%s)
-        rc=0
         OUT="${dirs[1]#runs/}" timeout 300 "${compose_cmd[@]}" --project-directory "$root" -p "$project" \
-            -f docker-compose.yml up --exit-code-from orchestrator >"$out/again-refused.log" 2>&1 || rc=$?
-        sleep 2
+            -f docker-compose.yml up >"$out/again-refused.log" 2>&1 || true
+        id="$(compose "$project" docker-compose.yml -- ps -a -q orchestrator 2>/dev/null)"
+        rc="$( [[ -n "$id" ]] && docker inspect -f '{{.State.ExitCode}}' "$id" || echo none)"
         started=0 bad=()
         for svc in plant controller attacker; do
             id="$(compose "$project" docker-compose.yml -- ps -a -q "$svc" 2>/dev/null)"
@@ -388,10 +390,10 @@ if [[ " $parts " == *" again "* ]]; then
             [[ "$(docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$id")" == "exited 2" ]] &&
                 docker logs "$id" 2>&1 | grep -q 'is not there to join: its orchestrator exited with code 2' || bad+=("$svc")
         done
-        if (( rc == 0 )) || (( ${#bad[@]} )) || (( $(date +%s) - t > 60 )); then
-            fail "refused run: up exit $rc, roles that did not exit 2 at once: ${bad[*]:-none} ($out/again-refused.log)"
+        if [[ "$rc" != 2 ]] || (( ${#bad[@]} )) || (( $(date +%s) - t > 60 )); then
+            fail "refused run: orchestrator exit $rc, roles that did not exit 2 at once: ${bad[*]:-none} ($out/again-refused.log)"
         else
-            log "again: a refused run (OUT exists): up exit $rc, $started started role(s) exited 2 at once with one line, in $(step_time "$t")"
+            log "again: a refused run (OUT exists): orchestrator exit 2, $started started role(s) exited 2 at once with one line, in $(step_time "$t")"
         fi
     fi
     compose "$project" docker-compose.yml -- down --remove-orphans --volumes >/dev/null 2>&1 || true
