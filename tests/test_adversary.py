@@ -123,6 +123,10 @@ Plan = dict[str, range | None]
 PACKET_PROBES: Plan = {p: None for p in (FORGED_TORQUE, FUTURE_TORQUE, FORGED_STATE, LATE_STATE, EARLIER_RUN,
                                          FORGED_STOP, DEGENERATE, STALE, TX_FORGERY, STATUS_FORGERY)}
 EVERY_PROBE: Plan = {**PACKET_PROBES, BYPASS: None, MARKED: None}
+#: The probes whose drops the tests count one for one (`_own_key_forgeries`), and how many
+#: steps before a run's end they stop.
+COUNTED_PROBES = (TX_FORGERY, STATUS_FORGERY)
+COUNTED_MARGIN = 3
 #: The insecure run: each damaging probe on steps of its own, so its effect is told apart.
 #: Before step 3 nothing can move the trajectory (the probes sent on every step are stopped
 #: even there, or copy genuine bytes); both jams (44-47, 73-74) come before the forged torques,
@@ -479,6 +483,9 @@ def _probed_run(base: Path, name: str, scenario: str, steps: int, security: str,
     orch = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, stdin=subprocess.DEVNULL,
                             start_new_session=True)
     roles: list[subprocess.Popen[bytes]] = []
+    # The probes whose every drop the tests count exactly stop COUNTED_MARGIN steps before the
+    # end: a receiver's drop report still in flight when the run stops is not counted.
+    plan = {p: range(steps - COUNTED_MARGIN) if p in COUNTED_PROBES and v is None else v for p, v in plan.items()}
     adversary = Adversary(endpoint, secrets_dir if security == "tls" else None, plan, replay)
     deadline = time.monotonic() + TIMEOUT_S
     try:
