@@ -90,6 +90,10 @@ from rrmpc.wire.packets import decode_control, encode_control
 from rrmpc.wire.security import create_run_secrets, role_file_stem, tls_endpoint
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
 
+#: Its probes race the roles on a live run (a copier against the proxy, forgeries against
+#: the run's end): `make test` runs it by itself, not beside another worker's load.
+pytestmark = pytest.mark.alone
+
 ROLE = [sys.executable, "-m", "rrmpc.orchestrator.role"]
 AUV_ROLES = ("plant", "controller/auv", "attacker")
 SCENARIO = "auv-nominal"
