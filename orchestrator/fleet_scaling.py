@@ -45,6 +45,7 @@ from typing import Any
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.runner import Orchestrator
 from rrmpc.wire.errors import RunError
+from rrmpc.wire.keys import CONTROLLER_PREFIX
 
 #: The generated fleet: `rrmpc generate fleet --topology ring --coupling 0.1 --alpha 2 --gamma 0.3`.
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
@@ -148,10 +149,10 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     metrics = json.loads((out / "metrics.json").read_text())
     walls = [json.loads(line)["wall_s"] for line in (out / "steps.jsonl").read_text().splitlines()]
     peak = sampler.peak
-    vehicles = [v for r, v in peak.items() if r.startswith("controller/")]
+    vehicles = [v for r, v in peak.items() if r.startswith(CONTROLLER_PREFIX)]
     roles = [v for r, v in peak.items() if r != "orchestrator"]  # the role processes and the zygote
     startup = metrics.get("startup") or {}
-    vcpu = [c for r, c in sampler.startup_cpu_s.items() if r.startswith("controller/")]
+    vcpu = [c for r, c in sampler.startup_cpu_s.items() if r.startswith(CONTROLLER_PREFIX)]
     steps_cpu = None
     if sampler.first_cpu is not None and sampler.last_cpu is not None and sampler.last_cpu[0] > sampler.first_cpu[0]:
         span = sampler.last_cpu[0] - sampler.first_cpu[0]

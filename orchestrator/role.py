@@ -58,7 +58,7 @@ from rrmpc.scenario import Scenario, scenario_from_text
 from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import ROLE_ORCHESTRATOR, validate_run_id
+from rrmpc.wire.keys import CONTROLLER_PREFIX, ROLE_ORCHESTRATOR, validate_run_id
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 
@@ -304,9 +304,6 @@ def parse_scenario(text: str) -> Scenario:
 #: Realtime: how much lower each controller's CPU priority is than the shared roles' when a
 #: run has several controllers (``nice`` steps; each is about 1.25x less CPU weight on Linux).
 CONTROLLER_NICE = 5
-
-#: The prefix of every controller role (``controller/auv``, ``controller/veh/<i>``, a plug-in's).
-CONTROLLER_PREFIX = "controller/"
 
 
 def yield_to_shared_roles(role: str, roles: tuple[str, ...] | list[str]) -> int:

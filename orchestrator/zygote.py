@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from rrmpc.wire.errors import RunError
+from rrmpc.wire.keys import CONTROLLER_PREFIX
 
 #: What the zygote imports before it forks anything: the role module, the built-in systems
 #: (their nodes, the models, NumPy, CasADi) and Zenoh.
@@ -110,7 +111,7 @@ def _name_process(argv: list[str]) -> None:
         role = argv[argv.index("--role") + 1]
         import ctypes
 
-        name = "rrmpc " + role.removeprefix("controller/")
+        name = "rrmpc " + role.removeprefix(CONTROLLER_PREFIX)
         ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
     except (ValueError, IndexError, OSError, AttributeError):
         pass  # a name only: the role runs all the same

@@ -63,6 +63,8 @@ ROLE_PLANT = "plant"
 ROLE_ATTACKER = "attacker"
 ROLE_ORCHESTRATOR = "orchestrator"
 ROLE_CONTROLLER_AUV = "controller/auv"
+#: The prefix of every controller role (``controller/auv``, ``controller/veh/<i>``, a plug-in's).
+CONTROLLER_PREFIX = "controller/"
 
 _MAX_VEHICLE_ID = 999_999
 _RUN_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
