@@ -372,7 +372,8 @@ class AuvMpc:
             g_scale = np.ones(int(gg.numel()))
             if with_torque:  # the F(e_n, tau_n) rows are newtons
                 g_scale[blocks[-1][0] : blocks[-1][0] + NF * N] = TORQUE_SCALE_N
-            solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, c.solver, Scaling(x_scale, g_scale))
+            settings = c.solver.for_exact_penalty() if soft else c.solver
+            solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, settings, Scaling(x_scale, g_scale))
             return _Nlp(
                 solver=solver,
                 lbx=lbw,

@@ -19,10 +19,12 @@ ROLE `controller/veh/<i>`, vehicle i's controller per step k (Algorithm 2):
                       state sequence (3.9) on veh/i->j for every j that listens to i
 In the realtime clock a controller acts as soon as it has caught up with its messages, on
 the newest measurement only, with the newest flags it has (`NewestFirst`). A realtime flag
-is published when it changes and otherwise every `MODE_HEARTBEAT_STEPS` steps (the control
-plane is reliable, so a receiver's newest flag of each vehicle is its current one; a vehicle
-unheard for longer counts as outside its region): m flags a step instead of m each step
-once the fleet settles, where every one costs each of the m-1 receivers a MAC check. A measurement
+is published when it is set and changes or is `MODE_HEARTBEAT_STEPS` steps old, and unset
+only when the vehicle leaves its region (the control plane is reliable, so a receiver's
+newest flag of each vehicle is its current one; a vehicle unheard for longer than a
+heartbeat counts as outside its region, `RealtimeFlags`): at most m/`MODE_HEARTBEAT_STEPS`
+flags a step once the fleet settles and none before, where every one costs each of the
+m-1 receivers a MAC check. A measurement
 overtaken by a newer one while the controller was busy is skipped (``stale``), never
 solved for. The solve of step k gets what is left before step k's send-by time (the
 actuation tick minus ``[realtime].send_margin_s``, `rrmpc.wire.runtime.StepDeadlines`): a
@@ -37,7 +39,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -70,19 +72,23 @@ MODE_HEARTBEAT_STEPS = 10
 class RealtimeFlags:
     """The realtime clock's dual-mode flags (3.12): each vehicle's newest, published on change.
 
-    A vehicle publishes its flag when it differs from the one it last published, or when
-    that one is `MODE_HEARTBEAT_STEPS` steps old; the control plane is reliable, so the
-    newest flag heard of a vehicle is its current one. (3.12) holds at step k when every
-    one of the m vehicles' newest flags is set and no older than a heartbeat and a step:
-    a vehicle unheard for longer (stopped, or skipping its steps) counts as outside its
-    region, which keeps every agent on P_i.
+    A vehicle unheard for more than a heartbeat and a step counts as outside its region
+    (stopped, or skipping its steps), which keeps every agent on P_i; so only a set flag
+    needs to be said, and said again. A vehicle publishes its flag when it is set and
+    differs from the one it last published or that one is `MODE_HEARTBEAT_STEPS` steps old,
+    and an unset flag only when it follows a set one it published (leaving its region); the
+    control plane is reliable, so the newest flag heard of a vehicle is its current one.
+    (3.12) holds at step k when every one of the m vehicles' newest flags is set and no
+    older than a heartbeat and a step. Before any vehicle reaches its region nothing is
+    published (at N = 64 that was 64 x 63 flags, each a MAC check at its receiver, on the
+    run's first step alone, and a tenth of that every step after).
 
     Parameters
     ----------
     m : int
         The number of vehicles, this one included.
     heartbeat : int
-        Steps after which an unchanged flag is published again.
+        Steps after which an unchanged set flag is published again.
     """
 
     m: int
@@ -99,10 +105,13 @@ class RealtimeFlags:
         """This vehicle's flag of step k; whether to publish it."""
         self.heard(role, k, flag)
         last = self.published
-        if last is not None and last[1] == flag and k - last[0] < self.heartbeat:
-            return False
-        self.published = (k, flag)
-        return True
+        if flag:
+            due = last is None or not last[1] or k - last[0] >= self.heartbeat
+        else:
+            due = last is not None and last[1]  # leaving the region; unheard means outside already
+        if due:
+            self.published = (k, flag)
+        return due
 
     def all_in(self, k: int) -> bool:
         """Whether (3.12) holds at step k on the newest flags."""
@@ -437,12 +446,15 @@ class VehicleControllerNode(Node):
         ``[realtime].deadline_fraction`` (realtime only).
     send_margin_s : float
         ``[realtime].send_margin_s`` (realtime only).
+    warm_up_state : sequence of float or None
+        Realtime: x_i(0), solved from once before the role reports ready
+        (`rrmpc.agents.vehicle_mpc.VehicleMpc.warm_up`); None: no warm-up.
     """
 
     def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, fleet_roles: list[str],
                  neighbours: list[int], listeners: list[int], sample_period_s: float, realtime: bool,
                  detector: ResidualDetector | None = None, deadline_fraction: float = 0.9,
-                 send_margin_s: float = 0.005) -> None:
+                 send_margin_s: float = 0.005, warm_up_state: Sequence[float] | None = None) -> None:
         super().__init__(rt)
         self.detector = detector
         self.verdicts: dict[int, Verdict | None] = {}
@@ -463,6 +475,8 @@ class VehicleControllerNode(Node):
         if realtime:
             self.deadlines = StepDeadlines(sample_period_s, deadline_fraction, send_margin_s)
             self.newest = NewestFirst(rt, self.deadlines, self.flag_and_control, self.skip)
+            if warm_up_state is not None:
+                controller.mpc.warm_up(np.asarray(warm_up_state, float))
 
     def on_measurement(self, k: int) -> None:
         if self.newest is not None:

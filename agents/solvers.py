@@ -30,7 +30,8 @@ Hessian, on the scaled NLP, warm-started from the caller's primal/dual guess. If
 not converge (``stats()["success"]`` false or a non-finite result), the IPOPT solver of the
 same (unscaled) problem is called from the same warm start and its result is returned;
 ``stats()`` then has ``fallback=True``, ``solver_path="sqp->ipopt"`` and ``iter_count`` =
-SQP + IPOPT iterations.
+SQP + IPOPT iterations. The MPCs' soft (exact-penalty) NLPs are solved by IPOPT on the SQP
+paths (`SolverSettings.for_exact_penalty`): SQP did not converge on any of them measured.
 
 Scaling is a change of variables, declared once per MPC from its physical ranges
 (`Scaling`): w = D_x w_s, g_s = g / D_g. The objective is not scaled. Bounds, primal and
@@ -45,6 +46,7 @@ Determinism: no option of any path depends on wall-clock time.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -135,6 +137,25 @@ class SolverSettings:
         if self.rti_iterations and not self.sqp:
             raise ValueError(f"the real-time mode (rti_iterations > 0) needs the sqp path, not {self.path!r}")
         object.__setattr__(self, "compiler_flags", tuple(self.compiler_flags))
+
+    def for_exact_penalty(self) -> SolverSettings:
+        """The settings of an exact-penalty (soft) NLP: IPOPT on the SQP paths, else these.
+
+        The soft NLPs relax the state and terminal constraints by slacks under an L1 penalty
+        of weight 1e4: SQP's QP subproblems there are ill-conditioned, and SQP with OSQP or
+        qrqp ended unconverged on every soft solve measured (AUV and vehicle, after which
+        the IPOPT fallback solved it anyway), at 0.1-2 s a solve against a few ms for IPOPT.
+        So on the SQP paths the soft NLP goes to IPOPT directly, on the unscaled NLP, exactly
+        as the fallback would.
+
+        Returns
+        -------
+        SolverSettings
+            ``path="ipopt"`` unscaled on the SQP paths; these settings on the IPOPT paths.
+        """
+        if not self.sqp:
+            return self
+        return dataclasses.replace(self, path="ipopt", scale=False, rti_iterations=0)
 
     @property
     def sqp(self) -> bool:

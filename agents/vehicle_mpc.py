@@ -83,6 +83,8 @@ class VehicleMpcConfig:
     coupling: float | Mapping[int, float] = 0.022  # Q_ji = w I; a float applies to every neighbour
     max_neighbours: int | None = None  # NLP slots; None: len(neighbours) (at least 1)
     soft_penalty: float = 1.0e4  # L1 weight on every slack of the soft NLP
+    soft_first_after_infeasible: bool = True  # early recovery: after a failed hard NLP, the soft NLP first
+    soft_first_slack_tolerance: float = 1.0e-4  # slack (squared-norm units) that marks the hard NLP infeasible
     max_iter: int = 200  # IPOPT iterations, hard NLP
     soft_max_iter: int = 400
     tol: float = 1.0e-8
@@ -266,6 +268,7 @@ class VehicleMpc:
             self._rollout, self._cost, self._hard, self._soft = built
         self._prev_k: int | None = None
         self._prev_u: np.ndarray | None = None
+        self._last_hard_infeasible = False  # the previous solve's hard NLP failed (early recovery)
 
     # ------------------------------------------------------------------ bounds of the constraint kinds
     def state_bounds(self) -> list[tuple[int, str, float]]:
@@ -330,8 +333,9 @@ class VehicleMpc:
             opts = _solver_options(cfg.soft_max_iter if soft else cfg.max_iter, cfg.tol)
             # scaling of the non-default solver paths: u in units of u_max (states, slacks O(1))
             scale = Scaling(np.concatenate([np.full(N, self.u_max), np.ones(m if soft else 0)]), np.ones(m))
+            settings = cfg.solver.for_exact_penalty() if soft else cfg.solver
             solver = build_solver("vehicle_mpc_soft" if soft else "vehicle_mpc", {"x": w, "p": p, "f": f, "g": g}, opts,
-                                  cfg.solver, scale)
+                                  settings, scale)
             return _Nlp(solver, lbx, ubx, np.full(m, -np.inf), bnd.copy(), m if soft else 0)
 
         self._hard = assemble(False)
@@ -386,8 +390,41 @@ class VehicleMpc:
         ok = ok and bool(np.all(np.isfinite(w)))
         return ok, status, int(st.get("iter_count", 0)), w, float(sol["f"])
 
+    def _max_slack(self, w_soft: np.ndarray | None) -> float:
+        """The largest slack of a soft-NLP primal (0 without slacks)."""
+        if w_soft is None or self._soft.n_slack == 0:
+            return 0.0
+        return float(np.max(w_soft[self.N :]))
+
+    def warm_up(self, x: np.ndarray) -> float:
+        """Solve P_i once from ``x`` with no neighbour sequence and forget it; the seconds it took.
+
+        A realtime controller calls it before it reports ready: a process's first solve
+        pays for what later solves reuse (its first touch of the solver's memory in a forked
+        process, the first QP's workspace), and at step 0 every controller of a fleet would
+        pay it at once, on the same cores, against the step's deadline. The result is
+        discarded and the warm start reset (`reset`), so the first step starts cold exactly
+        as without it. Lockstep runs do not call it: OSQP keeps its step size between calls,
+        so the next solves could differ in the last bits, and lockstep runs are bit-identical.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            A state to solve from (the vehicle's x_i(0)).
+
+        Returns
+        -------
+        float
+            The warm-up solve's wall time, seconds.
+        """
+        t0 = time.perf_counter()
+        self.solve(0, np.asarray(x, float), [], [])
+        self.reset()
+        return time.perf_counter() - t0
+
     def reset(self) -> None:
         self._prev_k = self._prev_u = None
+        self._last_hard_infeasible = False
 
     def solve(self, k: int, x: np.ndarray, neighbour_seqs: list[np.ndarray], weights: list[float]) -> MpcResult:
         """Solve P_i at step k from x(k) with the assumed neighbour sequences; never raises on solver failure."""
@@ -395,20 +432,33 @@ class VehicleMpc:
         x = np.asarray(x, float).reshape(NX)
         p = self.parameters(x, neighbour_seqs, weights)
         u0, _ = self._guess(k, x)
-        ok, st, iters, w, f = self._run(self._hard, p, u0)
-        solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
+        ws0 = np.concatenate([u0, np.zeros(self._soft.n_slack)])
+        soft_first = None
+        if self.config.soft_first_after_infeasible and self._last_hard_infeasible:
+            soft_first = self._run(self._soft, p, ws0)
+        if soft_first is not None and soft_first[0] and self._max_slack(soft_first[3]) > self.config.soft_first_slack_tolerance:
+            # the exact-penalty optimum needs slack: the hard NLP has no feasible point here
+            # (its solve, from the same start, would end infeasible), so it is not attempted
+            ok, st, iters, w, f = False, "not attempted: the soft optimum needs slack", 0, None, math.nan
+            solver_path = str(self._soft.solver.stats().get("solver_path", self.config.solver.path))
+        else:
+            ok, st, iters, w, f = self._run(self._hard, p, u0)
+            solver_path = str(self._hard.solver.stats().get("solver_path", self.config.solver.path))
         hard_infeasible = not ok
+        self._last_hard_infeasible = hard_infeasible
         status: MpcStatus = "optimal"
         if not ok:
-            ok_s, _, it_s, ws, fs = self._run(self._soft, p, np.concatenate([u0, np.zeros(self._soft.n_slack)]))
+            ok_s, _, it_s, ws, fs = soft_first or self._run(self._soft, p, ws0)
             iters += it_s
             if ok_s:
+                assert ws is not None  # a successful solve has its primal
                 status, w, f = "soft", ws[: self.N], fs
             elif self._prev_u is not None:
                 status, w, f = "shifted", u0, math.nan
             else:
                 status, f = "feedback_fallback", math.nan
                 w, _ = self.feedback_extension(x, self.N)
+        assert w is not None  # every branch above ends with a primal
         u = np.clip(np.asarray(w[: self.N], float), -self.u_max, self.u_max)  # IPOPT's bound relaxation is ~1e-8
         X = self.rollout(x, u)
         if np.isfinite(f):

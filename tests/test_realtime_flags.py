@@ -22,8 +22,21 @@ def test_an_unchanged_flag_is_published_once_per_heartbeat() -> None:
 
 def test_a_change_is_published_at_once_either_way() -> None:
     f = RealtimeFlags(m=2)
-    flags = [False, False, True, True, True, False, False, True]
-    assert [k for k, flag in enumerate(flags) if f.own("controller/veh/1", k, flag)] == [0, 2, 5, 7]
+    flags = [True, True, False, False, True]
+    assert [k for k, flag in enumerate(flags) if f.own("controller/veh/1", k, flag)] == [0, 2, 4]
+
+
+def test_outside_its_region_a_vehicle_publishes_only_that_it_left() -> None:
+    """Unheard counts as outside: no flag before the region is reached, none repeated after leaving."""
+    f = RealtimeFlags(m=2)
+    flags = [False] * 25 + [True] * 3 + [False] * 30 + [True]
+    assert [k for k, flag in enumerate(flags) if f.own("controller/veh/1", k, flag)] == [25, 28, 58]
+    g = RealtimeFlags(m=2)  # and the receiver of those flags sees the vehicle outside throughout
+    for k, flag in enumerate(flags):
+        g.own("controller/veh/2", k, True)
+        if f.own("controller/veh/1", k, flag):
+            g.heard("controller/veh/1", k, flag)
+        assert g.all_in(k) == flag, k
 
 
 def test_3_12_holds_on_every_vehicles_newest_flag_while_fresh() -> None:

@@ -273,5 +273,6 @@ def test_vehicle_sqp_compiled_path_shares_one_library(cache, designs, vehicle_in
     other = sb.vehicle_mpcs(SolverSettings(path="sqp-compiled", qpsol="qrqp", rti_iterations=1), designs,
                             agents=(1,))[1]
     assert not other._hard.solver.compiled and other._hard.solver.library == mpc._hard.solver.library
-    assert len(solvers.compilations) - n0 == compiled == 2  # hard and soft NLP, once
+    assert len(solvers.compilations) - n0 == compiled == 1  # the hard NLP, once (the soft one is IPOPT's)
+    assert mpc._soft.solver.settings.path == "ipopt" and mpc._soft.solver.library is None
 
