@@ -77,5 +77,11 @@ while :; do
     wait "$child" && rc=0 || rc=$?
     kill -0 "$child" 2>/dev/null || break   # wait was cut short by a signal: wait again
 done
+# A signal that cut wait short just as the child ended leaves rc at 128 + signal; the
+# child's own status is still there for wait (127: none left to collect).
+if (( rc > 128 )); then
+    wait "$child" 2>/dev/null && r=0 || r=$?
+    (( r != 127 )) && rc=$r
+fi
 printf '{"run_id": "%s", "code": %d}\n' "$run_id" "$rc" >"$dir/run-ended"
 exit "$rc"
