@@ -59,6 +59,7 @@ from rrmpc.wire.auth import KeyRing, keyring_filename
 from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import CONTROLLER_PREFIX, ROLE_ORCHESTRATOR, validate_run_id
+from rrmpc.wire.packets import warm_up
 from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 
@@ -380,6 +381,7 @@ def main(args: argparse.Namespace) -> None:
         if scn.clock == "realtime":
             yield_to_shared_roles(args.role, roles)
         system.build_node(args.role, rt, scn)
+        warm_up()  # the wire's first-call costs, paid here instead of on the run's first step
         rt.ready()
         rt.serve()
     if give_up is not None:

@@ -391,3 +391,14 @@ class FleetActuationRecord:
     x_next: Annotated[np.ndarray, Array(float, "m", 2)]
     late_packets: int
     stale_packets: int = 0  # duplicates/replays of a step already received (not deadline misses)
+
+
+#: Every message declared here. Their fields are read once, at import (`_fields`): a role the
+#: run's zygote forks inherits them instead of reading them on its first step (0.3-0.5 ms a
+#: class; 0.85 ms of a vehicle controller's first step, when every controller of a fleet pays
+#: at once against the same deadline).
+MESSAGES: tuple[type, ...] = (AuvMeasurement, AuvCommand, VehicleMeasurement, VehicleCommand, NeighbourSequence,
+                              AuvControlRecord, RealtimeRecord, AuvActuationRecord, VehicleControlRecord,
+                              FleetActuationRecord)
+for _message in MESSAGES:
+    _fields(_message)

@@ -37,7 +37,7 @@ import msgpack
 import numpy as np
 
 from rrmpc.wire import keys as _keys
-from rrmpc.wire.auth import FORGED, TAG_SIZE, KeyRing
+from rrmpc.wire.auth import FORGED, TAG_SIZE, KeyRing, generate_keyrings
 from rrmpc.wire.checks import is_int, is_number
 from rrmpc.wire.errors import PacketError
 
@@ -53,6 +53,7 @@ __all__ = [
     "peek",
     "DropCounter",
     "peek_step",
+    "warm_up",
 ]
 
 SCHEMA_VERSION = 1
@@ -631,3 +632,22 @@ def peek_step(raw: object, tagged: bool = False) -> int | None:
         return None
     k = obj.get("k")
     return k if is_int(k) and 0 <= k <= MAX_STEP else None
+
+
+def warm_up() -> None:
+    """Sign, verify, encode and decode one data packet and one control message, then forget them.
+
+    A process's first packet pays once for what every later one reuses (OpenSSL's first
+    digest of the process, msgpack's and NumPy's first calls, and in a forked role the first
+    touch of every page of that code): 1.5 ms to encode and sign the first measurement in a
+    freshly forked process, 0.03-0.06 ms for the next ones. Every role calls it before it
+    reports ready, so none pays it on the clock. Stateless: no packet, key or counter outlives
+    the call.
+    """
+    run, sender, receiver, edge = "warm-up", "plant", "controller/veh/1", "veh/1/sc"
+    rings = generate_keyrings(run, [sender, receiver], {edge: [receiver]})
+    packet = DataPacket(run_id=run, sender=sender, edge=edge, k=0, t_gen=0.0, arrays={"x": np.zeros(2)}, meta={})
+    decode(encode(packet, rings[sender]), run_id=run, edge=edge, k_now=0, ring=rings[receiver],
+           expected={"x": (2,)})
+    decode_control(encode_control("phase_done", {"k": 0, "phase": "sense", "sent": {edge: True}}, run, rings[sender]),
+                   run, ring=rings[receiver], sender=sender)
