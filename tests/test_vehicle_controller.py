@@ -293,3 +293,16 @@ def test_closed_loop_deterministic(designs, runs) -> None:
     again = closed_loop(designs, "proposed")
     np.testing.assert_array_equal(again["X"], runs["proposed"]["X"])
     np.testing.assert_array_equal(again["U"], runs["proposed"]["U"])
+
+
+def test_a_warm_up_solve_leaves_nothing_behind(designs) -> None:
+    """VehicleMpc.warm_up (a realtime controller's solve before ready) is forgotten: the first
+    steps after it equal a fresh controller's, bit for bit on IPOPT, and it took real time."""
+    warmed, fresh = _pair(designs, "proposed")[0], _pair(designs, "proposed")[0]
+    x0 = np.array([-0.95, -0.3])
+    assert warmed.mpc.warm_up(x0) > 0.0
+    for k, x in enumerate((x0, np.array([-0.9, -0.25]), np.array([-0.8, -0.2]))):
+        a, b = warmed.step(k, x), fresh.step(k, x)
+        np.testing.assert_array_equal(a.inputs, b.inputs)
+        np.testing.assert_array_equal(a.lengthened_states, b.lengthened_states)
+        assert a.iterations == b.iterations and a.status == b.status
