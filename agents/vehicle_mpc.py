@@ -390,11 +390,9 @@ class VehicleMpc:
         ok = ok and bool(np.all(np.isfinite(w)))
         return ok, status, int(st.get("iter_count", 0)), w, float(sol["f"])
 
-    def _max_slack(self, w_soft: np.ndarray | None) -> float:
+    def _max_slack(self, w_soft: np.ndarray) -> float:
         """The largest slack of a soft-NLP primal (0 without slacks)."""
-        if w_soft is None or self._soft.n_slack == 0:
-            return 0.0
-        return float(np.max(w_soft[self.N :]))
+        return float(np.max(w_soft[self.N :], initial=0.0))
 
     def warm_up(self, x: np.ndarray) -> float:
         """Solve P_i once from ``x`` with no neighbour sequence and forget it; the seconds it took.

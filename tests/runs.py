@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -14,7 +15,9 @@ import numpy as np
 import pytest
 import zenoh
 
+import rrmpc.agents.build as build
 from rrmpc.orchestrator.events import STEPS_FILE
+from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR
 
 RRMPC = [sys.executable, "-m", "rrmpc.orchestrator"]
@@ -28,6 +31,15 @@ def rrmpc(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str
 def load_npz(path: Path) -> dict[str, np.ndarray]:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
+
+
+def in_process_with(monkeypatch: pytest.MonkeyPatch, scn: Any, builder: str, **changes: Any) -> dict[str, np.ndarray]:
+    """The arrays of ``scn`` run in process with the configs `rrmpc.agents.build.<builder>` returns
+    changed by ``changes`` (`dataclasses.replace`), the builder restored afterwards."""
+    original = getattr(build, builder)
+    with monkeypatch.context() as m:
+        m.setattr(build, builder, lambda *a, **k: dataclasses.replace(original(*a, **k), **changes))
+        return run_in_process(scn).arrays()
 
 
 def assert_identical(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:

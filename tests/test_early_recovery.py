@@ -9,13 +9,12 @@ loop is the same function of the scenario, at a fraction of the IPOPT iterations
 from __future__ import annotations
 
 import copy
-import dataclasses
 
 import numpy as np
 import pytest
+from runs import in_process_with
 
 import rrmpc.agents.build as build
-from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.scenario import scenario_from_dict
 
@@ -29,13 +28,7 @@ def _high_attack_standard(steps: int):
 
 
 def _loop(monkeypatch: pytest.MonkeyPatch, scn, early: bool) -> dict[str, np.ndarray]:
-    original = build.auv_mpc_config
-    monkeypatch.setattr(build, "auv_mpc_config", lambda *a, **k: dataclasses.replace(
-        original(*a, **k), soft_first_after_infeasible=early))
-    try:
-        return run_in_process(scn).arrays()
-    finally:
-        monkeypatch.setattr(build, "auv_mpc_config", original)
+    return in_process_with(monkeypatch, scn, "auv_mpc_config", soft_first_after_infeasible=early)
 
 
 def test_soft_first_is_the_default() -> None:

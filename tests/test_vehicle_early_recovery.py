@@ -10,14 +10,12 @@ the hard NLP for up to three steps in a row.
 from __future__ import annotations
 
 import copy
-import dataclasses
 
 import numpy as np
 import pytest
+from runs import in_process_with
 
-import rrmpc.agents.build as build
 from rrmpc.agents.vehicle_mpc import VehicleMpcConfig
-from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.scenario import scenario_from_dict
 
@@ -31,13 +29,7 @@ def _fused(steps: int, solver: dict | None = None):
 
 
 def _loop(monkeypatch: pytest.MonkeyPatch, scn, early: bool) -> dict[str, np.ndarray]:
-    original = build._controller_config
-    monkeypatch.setattr(build, "_controller_config", lambda *a, **k: dataclasses.replace(
-        original(*a, **k), soft_first_after_infeasible=early))
-    try:
-        return run_in_process(scn).arrays()
-    finally:
-        monkeypatch.setattr(build, "_controller_config", original)
+    return in_process_with(monkeypatch, scn, "_controller_config", soft_first_after_infeasible=early)
 
 
 def test_soft_first_is_the_default() -> None:

@@ -393,12 +393,11 @@ class FleetActuationRecord:
     stale_packets: int = 0  # duplicates/replays of a step already received (not deadline misses)
 
 
-#: Every message declared here. Their fields are read once, at import (`_fields`): a role the
-#: run's zygote forks inherits them instead of reading them on its first step (0.3-0.5 ms a
-#: class; 0.85 ms of a vehicle controller's first step, when every controller of a fleet pays
-#: at once against the same deadline).
-MESSAGES: tuple[type, ...] = (AuvMeasurement, AuvCommand, VehicleMeasurement, VehicleCommand, NeighbourSequence,
-                              AuvControlRecord, RealtimeRecord, AuvActuationRecord, VehicleControlRecord,
-                              FleetActuationRecord)
+#: Every message declared here (each public dataclass of this module). Their fields are read
+#: once, at import (`_fields`): a role the run's zygote forks inherits them instead of reading
+#: them on its first step (0.3-0.5 ms a class; 0.85 ms of a vehicle controller's first step,
+#: when every controller of a fleet pays at once against the same deadline).
+MESSAGES: tuple[type, ...] = tuple(v for v in list(globals().values()) if isinstance(v, type) and dataclasses.is_dataclass(v)
+                                   and v.__module__ == __name__ and not v.__name__.startswith("_"))
 for _message in MESSAGES:
     _fields(_message)
