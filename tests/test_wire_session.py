@@ -38,6 +38,13 @@ def test_defaults_disable_multicast() -> None:
     assert _get(conf, "scouting/multicast/enabled") is False
 
 
+def test_defaults_disable_shared_memory_unless_the_file_sets_it(tmp_path: Path) -> None:
+    assert _get(zenoh_config(), "transport/shared_memory/enabled") is False
+    path = tmp_path / "z.json5"
+    path.write_text("{ transport: { shared_memory: { enabled: true } } }")
+    assert _get(zenoh_config(config_file=path), "transport/shared_memory/enabled") is True
+
+
 def test_mode_connect_listen() -> None:
     conf = zenoh_config(mode="client", connect=["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448"],
                         listen=["tcp/127.0.0.1:0"])

@@ -5,7 +5,10 @@ Follows zenoh-python's ``examples/common/common.py``: one helper adds
 arguments into a ``zenoh.Config``. Unlike Zenoh's default, multicast scouting
 is OFF unless the config file sets it, so two runs on one host never discover
 each other; processes of a run find each other through explicit endpoints
-(typically the orchestrator's router, see ``free_tcp_endpoint``).
+(typically the orchestrator's router, see ``free_tcp_endpoint``). Zenoh's shared-memory
+transport is OFF too unless the file mentions ``shared_memory``: every payload of a run is
+far below its 3 kB threshold, so it carried nothing, yet each process touched its 16 MB pool
+(measured: a 16-vehicle fleet's vehicle process 105 MB resident with it, 85 MB without).
 """
 
 from __future__ import annotations
@@ -95,12 +98,14 @@ def zenoh_config(
 
     ``config_file=None`` falls back to ``$ZENOH_CONFIG`` when set. ``mode=None``
     keeps the file's mode (Zenoh's default: peer). Multicast scouting is
-    disabled unless the file mentions ``multicast`` (then the file decides).
+    disabled unless the file mentions ``multicast``, the shared-memory transport unless it
+    mentions ``shared_memory`` (then the file decides).
     Raises ``ZenohConfigError`` on a missing/invalid file, mode or endpoint.
     """
     if config_file is None:
         config_file = os.environ.get(CONFIG_ENV) or None
     file_sets_multicast = False
+    file_sets_shared_memory = False
     if config_file is not None:
         path = Path(config_file)
         try:
@@ -113,10 +118,13 @@ def zenoh_config(
             raise ZenohConfigError(f"invalid zenoh config {path}: {_one_line(exc)}") from None
         # A textual check is enough: the file either says something about multicast or not.
         file_sets_multicast = re.search(r"\bmulticast\b", text) is not None
+        file_sets_shared_memory = re.search(r"\bshared_memory\b", text) is not None
     else:
         conf = zenoh.Config()
     if not file_sets_multicast:
         _insert(conf, "scouting/multicast/enabled", False)
+    if not file_sets_shared_memory:
+        _insert(conf, "transport/shared_memory/enabled", False)
     if mode is not None:
         if mode not in MODES:
             raise ZenohConfigError(f"invalid zenoh mode {mode!r}: expected one of {', '.join(MODES)}")
