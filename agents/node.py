@@ -12,19 +12,16 @@ ROLE `controller/veh/<i>`, vehicle i's controller per step k (Algorithm 2):
   rx(veh/j->i)        neighbour j's lengthened state sequence x_j^l(.|k_g); held until the
                       step after k_g, so agent i solves at k with what j sent at k-1 or
                       before ((3.10)-(3.11)), never with j's sequence of the same step
-  tick(k, "mode")     publish the flag (3.12) x_i(k) in Omega(eps_i) on ctl/mode/<role>
+  tick(k, "mode")     report the flag (3.12) x_i(k) in Omega(eps_i) to the orchestrator
                       (the detection mechanism section 3.3.3 assumes: never attacked)
-  tick(k, "control")  dual mode (3.13) if every agent's flag is set, else solve P_i;
-                      publish the input sequence (torques) on veh/i/ca and the lengthened
-                      state sequence (3.9) on veh/i->j for every j that listens to i
+  tick(k, "control")  the tick carries every agent's flag's conjunction
+                      (`rrmpc.orchestrator.dual_mode`): dual mode (3.13) if it holds, else
+                      solve P_i; publish the input sequence (torques) on veh/i/ca and the
+                      lengthened state sequence (3.9) on veh/i->j for every j that listens to i
 In the realtime clock a controller acts as soon as it has caught up with its messages, on
-the newest measurement only, with the newest flags it has (`NewestFirst`). A realtime flag
-is published when it is set and changes or is `MODE_HEARTBEAT_STEPS` steps old, and unset
-only when the vehicle leaves its region (the control plane is reliable, so a receiver's
-newest flag of each vehicle is its current one; a vehicle unheard for longer than a
-heartbeat counts as outside its region, `RealtimeFlags`): at most m/`MODE_HEARTBEAT_STEPS`
-flags a step once the fleet settles and none before, where every one costs each of the
-m-1 receivers a MAC check. A measurement
+the newest measurement only (`NewestFirst`), in dual mode if its own flag of that step is
+set and so is the newest tick's conjunction of the others' (their flags of a step or two
+before), and reports its flag with its control. A measurement
 overtaken by a newer one while the controller was busy is skipped (``stale``), never
 solved for. The solve of step k gets what is left before step k's send-by time (the
 actuation tick minus ``[realtime].send_margin_s``, `rrmpc.wire.runtime.StepDeadlines`): a
@@ -40,7 +37,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,7 +47,7 @@ from rrmpc.agents.build import control_record, vehicle_control_record, vehicle_t
 from rrmpc.agents.detector import ResidualDetector, Verdict
 from rrmpc.agents.vehicle_controller import VehicleController
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import AUV_CA, AUV_SC, MODE_PREFIX, neighbour_edge, parse_neighbour_edge, vehicle_edge
+from rrmpc.wire.keys import AUV_CA, AUV_SC, neighbour_edge, parse_neighbour_edge, vehicle_edge
 from rrmpc.wire.messages import (
     AuvCommand,
     AuvMeasurement,
@@ -63,60 +60,6 @@ from rrmpc.wire.messages import (
     to_wire,
 )
 from rrmpc.wire.runtime import Node, RoleRuntime, StepDeadlines
-
-#: Realtime: a vehicle re-publishes an unchanged dual-mode flag (3.12) every this many steps.
-MODE_HEARTBEAT_STEPS = 10
-
-
-@dataclass
-class RealtimeFlags:
-    """The realtime clock's dual-mode flags (3.12): each vehicle's newest, published on change.
-
-    A vehicle unheard for more than a heartbeat and a step counts as outside its region
-    (stopped, or skipping its steps), which keeps every agent on P_i; so only a set flag
-    needs to be said, and said again. A vehicle publishes its flag when it is set and
-    differs from the one it last published or that one is `MODE_HEARTBEAT_STEPS` steps old,
-    and an unset flag only when it follows a set one it published (leaving its region); the
-    control plane is reliable, so the newest flag heard of a vehicle is its current one.
-    (3.12) holds at step k when every one of the m vehicles' newest flags is set and no
-    older than a heartbeat and a step. Before any vehicle reaches its region nothing is
-    published (at N = 64 that was 64 x 63 flags, each a MAC check at its receiver, on the
-    run's first step alone, and a tenth of that every step after).
-
-    Parameters
-    ----------
-    m : int
-        The number of vehicles, this one included.
-    heartbeat : int
-        Steps after which an unchanged set flag is published again.
-    """
-
-    m: int
-    heartbeat: int = MODE_HEARTBEAT_STEPS
-    newest: dict[str, tuple[int, bool]] = field(default_factory=dict)
-    published: tuple[int, bool] | None = None
-
-    def heard(self, role: str, k: int, flag: bool) -> None:
-        """Another vehicle's flag of step k (an older one than its newest is ignored)."""
-        if k >= self.newest.get(role, (-1, False))[0]:
-            self.newest[role] = (k, flag)
-
-    def own(self, role: str, k: int, flag: bool) -> bool:
-        """This vehicle's flag of step k; whether to publish it."""
-        self.heard(role, k, flag)
-        last = self.published
-        if flag:
-            due = last is None or not last[1] or k - last[0] >= self.heartbeat
-        else:
-            due = last is not None and last[1]  # leaving the region; unheard means outside already
-        if due:
-            self.published = (k, flag)
-        return due
-
-    def all_in(self, k: int) -> bool:
-        """Whether (3.12) holds at step k on the newest flags."""
-        fresh = [flag for kf, flag in self.newest.values() if kf >= k - self.heartbeat - 1]
-        return len(fresh) == self.m and all(fresh)
 
 #: Test hook, never set in a real run: ``EVERY:SECONDS`` makes a realtime controller sleep
 #: SECONDS after each solve of a step k > 0 divisible by EVERY, so a test can force budget
@@ -429,8 +372,6 @@ class VehicleControllerNode(Node):
         The pure core: P_i, lengthened sequences (3.9), dual mode (3.13).
     agent : int
         i (1-based).
-    fleet_roles : sequence of str
-        The role of every vehicle controller of the fleet, in agent order.
     neighbours : sequence of int
         N_i, the agents i receives from.
     listeners : sequence of int
@@ -451,26 +392,21 @@ class VehicleControllerNode(Node):
         (`rrmpc.agents.vehicle_mpc.VehicleMpc.warm_up`); None: no warm-up.
     """
 
-    def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, fleet_roles: list[str],
-                 neighbours: list[int], listeners: list[int], sample_period_s: float, realtime: bool,
+    def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, neighbours: list[int],
+                 listeners: list[int], sample_period_s: float, realtime: bool,
                  detector: ResidualDetector | None = None, deadline_fraction: float = 0.9,
                  send_margin_s: float = 0.005, warm_up_state: Sequence[float] | None = None) -> None:
         super().__init__(rt)
         self.detector = detector
         self.verdicts: dict[int, Verdict | None] = {}
         self.controller, self.i, self.dt, self.realtime = controller, agent, sample_period_s, realtime
-        self.m = len(fleet_roles)
-        self.others = [r for r in fleet_roles if r != rt.role]
         self.listeners = list(listeners)
         self.length = controller.config.horizon_steps + controller.n_a + 1
         self.pending: list[tuple[int, int, np.ndarray]] = []  # (k_generated, j, sequence) not yet usable
-        self.flags: dict[int, dict[str, bool]] = {}  # step -> role -> in terminal region (3.12)
-        self.rt_flags = RealtimeFlags(self.m)  # realtime: each vehicle's newest flag
         self.x_now: dict[int, np.ndarray] = {}
         self.sensor = Measurements(rt, vehicle_edge(agent, "sc"), VehicleMeasurement, self.on_measurement)
         for j in neighbours:
             rt.subscribe(rt.keys.rx(neighbour_edge(j, agent)), self.on_neighbour)
-        rt.subscribe(rt.keys.mode_all(), self.on_mode)
         self.newest: NewestFirst | None = None
         if realtime:
             self.deadlines = StepDeadlines(sample_period_s, deadline_fraction, send_margin_s)
@@ -483,12 +419,16 @@ class VehicleControllerNode(Node):
             self.newest.arrived(k)
 
     def flag_and_control(self, k: int, budget: Budget) -> None:
-        """Realtime: the flag (3.12) and the solve of step k, sent only by ``budget.send_by``."""
-        self.publish_mode(k)
-        self.control(k, budget)
+        """Realtime: the flag (3.12) and the solve of step k, sent only by ``budget.send_by``.
+
+        Dual mode (3.13) if this vehicle's flag of step k is set and the newest tick (of
+        step k-1 or later) says every vehicle's newest flag is."""
+        flag = self.flag(k)
+        fleet = self.fleet_in_terminal
+        self.control(k, budget, all_in=flag and fleet is not None and fleet[0] >= k - 1 and fleet[1], flag=flag)
 
     def skip(self, k: int, record: RealtimeRecord) -> None:
-        """Report x_i(k) not solved (realtime: stale or late); nothing is sent, no flag published."""
+        """Report x_i(k) not solved (realtime: stale or late); nothing is sent, no flag reported."""
         self.sensor.take(k)
         sent = {vehicle_edge(self.i, "ca"): False, **{neighbour_edge(self.i, j): False for j in self.listeners}}
         self.rt.status("phase_done", k=k, phase="control", sent=sent, control=None, realtime=to_wire(record))
@@ -508,56 +448,16 @@ class VehicleControllerNode(Node):
         self.pending.append((pkt.k, j, np.array(pkt.arrays["x"], dtype=float)))
         rt.status("received", edge=edge, k=pkt.k)
 
-    def on_mode(self, key: str, payload: bytes) -> None:
-        rt = self.rt
-        msg = rt.control(key, payload)
-        try:
-            sender = rt.keys.role_from_mode_key(key)
-        except ValueError as exc:
-            rt.drops.drop(key, str(exc), code="bad_key")
-            return
-        if msg is None or sender == rt.role:
-            return
-        kind, body = msg
-        k, flag = body.get("k"), body.get("in_terminal")
-        if kind != "mode" or sender not in self.others or not isinstance(k, int) or not isinstance(flag, bool):
-            rt.drops.drop(key, "malformed mode flag", code="bad_body")
-            return
-        if isinstance(k, bool) or not max(0, self.sensor.step_now - 1) <= k <= self.sensor.step_now + 1:
-            rt.drops.drop(key, f"mode flag for step {k!r:.30} outside [now - 1, now + 1]", code="bad_step")
-            return
-        if self.realtime:
-            # No receipt: a flag is never in a realtime report's ``sent`` (not an attackable edge,
-            # no phase waits on it); a receipt per flag was m(m-1) status messages a step.
-            self.rt_flags.heard(sender, k, flag)
-            return
-        flags = self.flags.setdefault(k, {})
-        flags[sender] = flag
-        if len(flags) - (rt.role in flags) == len(self.others):
-            # Lockstep: every flag of step k comes, so one receipt for all of them, not one per
-            # flag (m(m-1) status messages a step for m vehicles).
-            rt.status("received", edges=sorted(MODE_PREFIX + s for s in flags if s != rt.role), k=k)
-
-    def publish_mode(self, k: int) -> None:
-        rt = self.rt
+    def flag(self, k: int) -> bool:
+        """The flag (3.12) of step k: x_i(k), screened by the detector, in Omega(eps_i)
+        (no measurement: unset)."""
         x, self.verdicts[k] = screen(self.detector, k, self.sensor.take(k))
         if x is not None:
             self.x_now[k] = x
-        flag = x is not None and self.controller.in_terminal(x)
-        if self.realtime:
-            if not self.rt_flags.own(rt.role, k, flag):
-                return  # unchanged and recently published: the receivers' newest flag is this one
-        else:
-            self.flags.setdefault(k, {})[rt.role] = flag
-        rt.publish(rt.keys.mode(rt.role), rt.control_message("mode", k=k, in_terminal=flag))
+        return x is not None and self.controller.in_terminal(x)
 
-    def all_in_terminal(self, k: int) -> bool:
-        if self.realtime:
-            return self.rt_flags.all_in(k)
-        have = self.flags.get(k, {})
-        return len(have) == self.m and all(have.values())
-
-    def control(self, k: int, budget: Budget | None = None) -> None:
+    def control(self, k: int, budget: Budget | None = None, *, all_in: bool,
+                flag: bool | None = None) -> None:
         """Solve P_i (or dual mode) for x_i(k) and send; realtime: only by ``budget.send_by``.
 
         Parameters
@@ -566,6 +466,11 @@ class VehicleControllerNode(Node):
             The step.
         budget : Budget or None
             Realtime: the solve's budget (`NewestFirst`); None in lockstep.
+        all_in : bool
+            (3.12) for the fleet at step k, as this step's tick and flag say.
+        flag : bool or None
+            Realtime: this vehicle's flag of step k, reported with the control (lockstep
+            reports it in the mode phase).
         """
         rt, i = self.rt, self.i
         for kg, j, seq in sorted(p for p in self.pending if p[0] <= k - 1):
@@ -579,7 +484,7 @@ class VehicleControllerNode(Node):
         if budget is not None:
             budget.start()
         if x is not None:
-            out = self.controller.step(k, x, self.all_in_terminal(k))
+            out = self.controller.step(k, x, all_in)
         if budget is not None:
             rt_record = budget.finish(produced=out is not None)
             extra["realtime"] = to_wire(rt_record)
@@ -595,8 +500,8 @@ class VehicleControllerNode(Node):
             record = to_wire(vehicle_control_record(out))
             if self.detector is not None:
                 self.detector.inputs.record(k, torques.T)
-        for old in [s for s in self.flags if s < k - 1]:
-            del self.flags[old]
+        if flag is not None:
+            extra["in_terminal"] = flag
         rt.status("phase_done", k=k, phase="control", sent=sent, control=record,
                   **detection_body(vehicle_edge(i, "sc"), self.verdicts.pop(k, None)), **extra)
 
@@ -605,7 +510,7 @@ class VehicleControllerNode(Node):
         if self.realtime:
             return
         if phase == "mode":
-            self.publish_mode(k)
-            self.rt.status("phase_done", k=k, phase="mode", sent={MODE_PREFIX + self.rt.role: True})
+            self.rt.status("phase_done", k=k, phase="mode", sent={}, in_terminal=self.flag(k))
         elif phase == "control":
-            self.control(k)
+            fleet = self.fleet_in_terminal  # the control tick of step k: every flag of step k is in
+            self.control(k, all_in=fleet == (k, True))

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rrmpc.orchestrator.detection_metrics import LinkLog
+from rrmpc.orchestrator.dual_mode import REALTIME_FLAG_LAG_STEPS, DualModeFlags
 from rrmpc.orchestrator.events import EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import SWITCH_INTERVAL_S, Metronome, RealtimeLedger
@@ -96,21 +97,20 @@ class StepBook:
                 if not sent:
                     continue
                 receivers = self.layout.receivers.get(channel, ())
-                if self.layout.attackable(channel):
-                    while (forwarded := self.decisions.get((channel, k))) is None:
-                        yield ROLE_ATTACKER, f"no decision on {channel}"
-                        if not resume:
-                            break
-                    if forwarded is None:
-                        continue
-                    for kr in self.released.get((channel, k), ()):
-                        for r in receivers:
-                            while not self._verdict(channel, kr, r, True):
-                                yield r, f"no verdict on {channel} step {kr}"
-                                if not resume:
-                                    break
-                    if not forwarded:
-                        continue
+                while (forwarded := self.decisions.get((channel, k))) is None:
+                    yield ROLE_ATTACKER, f"no decision on {channel}"
+                    if not resume:
+                        break
+                if forwarded is None:
+                    continue
+                for kr in self.released.get((channel, k), ()):
+                    for r in receivers:
+                        while not self._verdict(channel, kr, r, True):
+                            yield r, f"no verdict on {channel} step {kr}"
+                            if not resume:
+                                break
+                if not forwarded:
+                    continue
                 # Genuine bytes must be received; a tampered packet may be rejected by its receivers.
                 may_reject = self.actions.get((channel, k), "forward") != "forward"
                 for r in receivers:
@@ -120,9 +120,9 @@ class StepBook:
                             break
 
     def phase_complete(self, k: int, phase: str, roles: tuple[str, ...]) -> bool:
-        """Every role reported the phase done, every packet it sent on an attackable edge has
-        the attacker's decision, and every delivered packet was acknowledged by its receivers
-        (or, if the proxy tampered with it, rejected).
+        """Every role reported the phase done, every packet it sent has the attacker's
+        decision, and every delivered packet was acknowledged by its receivers (or, if the
+        proxy tampered with it, rejected).
 
         Checked after every inbound message: the check resumes where the last one of the
         phase stopped (`_gaps` with ``resume``), so a phase of n conditions costs O(n) over
@@ -222,6 +222,7 @@ class Conductor:
         self.reported: dict[str, int] = {}  # controller -> the newest step it reported its control of
         self.metronome: Metronome | None = None  # the realtime clock, once it runs
         self.ledger = RealtimeLedger(layout.senders, layout.receivers, attacked)
+        self.flags = DualModeFlags(layout.flag_roles) if layout.flag_roles else None
         # The receivers' verdict per edge and step: into the sink's log if it keeps one (RecordSink does).
         sink_links = getattr(sink, "links", None)
         self.links: LinkLog = sink_links if isinstance(sink_links, LinkLog) else LinkLog(steps)
@@ -254,6 +255,8 @@ class Conductor:
             self.ledger.outcome(body["realtime"])  # whenever it comes: a late report's overrun still counts
         if kind == "phase_done" and body["phase"] == "control":
             self.reported[role] = max(body["k"], self.reported.get(role, -1))
+        if kind == "phase_done" and "in_terminal" in body and self.flags is not None:
+            self.flags.heard(role, body["k"], body["in_terminal"])  # a late one is older than the newest
         if kind == "ready":
             self.ready[role] = {"pid": body["pid"], "zid": body["zid"],
                                 "host": body.get("host"), "container": body.get("container")}
@@ -277,8 +280,7 @@ class Conductor:
                 entry["released"] = list(body["released"])
             self.applied.append(entry)
         elif kind == "received":
-            for edge in body["edges"] if "edges" in body else (body["edge"],):
-                self.book.received.add((edge, body["k"], role))
+            self.book.received.add((body["edge"], body["k"], role))
         elif kind == "drop":
             code = body.get("code") or "invalid"
             if "k" in body:  # the receiver's verdict on a packet it could read the stamp of
@@ -334,7 +336,13 @@ class Conductor:
         self._send_clock(self._tick_message(k, phase))
 
     def _tick_message(self, k: int, phase: str) -> bytes:
-        return encode_control("tick", {"k": k, "phase": phase}, self.keys.run_id, self.ring)
+        """Step k's tick of ``phase``; in a run with flag roles, with (3.12) as known now
+        (`rrmpc.orchestrator.dual_mode`). Realtime: called by the clock's own thread."""
+        body: dict[str, Any] = {"k": k, "phase": phase}
+        if self.flags is not None:
+            lag = 0 if self.metronome is None else REALTIME_FLAG_LAG_STEPS
+            body["all_in_terminal"] = self.flags.all_in(k, lag)
+        return encode_control("tick", body, self.keys.run_id, self.ring)
 
     def _send_clock(self, payload: bytes) -> None:
         self.bus.publish(self.keys.clock(), payload)
@@ -424,7 +432,7 @@ class Conductor:
         for body in done.values():
             for channel, sent in body.get("sent", {}).items():
                 receivers = self.layout.receivers.get(channel, ())
-                if not sent or not receivers or not self.layout.attackable(channel):
+                if not sent or not receivers:
                     continue
                 if all((channel, k, r) in self.book.received for r in receivers):
                     out[channel] = "accepted"

@@ -193,7 +193,8 @@ def build_targets(scenarios: tuple[str, ...] = SCENARIOS) -> list[Target]:
 def _clock_channel(keys: Keys, handler: Handler) -> Channel:
     rng = random.Random(1)
     return Channel(keys.clock(), handler, "control",
-                   _control_template(keys, "tick", lambda: {"k": rng.randint(0, 3), "phase": "sense"}),
+                   _control_template(keys, "tick", lambda: {"k": rng.randint(0, 3), "phase": "sense",
+                                                            "all_in_terminal": rng.random() < 0.5}),
                    deliver_valid=False)
 
 
@@ -221,11 +222,6 @@ def _node_target(name: str, scn: Scenario, rt: RoleRuntime, node: Any, bus: Fuzz
             channels.append(Channel(key_expr, handler, "data", _data_template(
                 keys, ROLE_PLANT, node.sensor.edge, lambda n=n: {"x": _rows(rng, None, n)},  # type: ignore[misc]
                 lambda: (node.sensor.step_now, node.sensor.step_now + 1)), {"x": (n,)}))
-        elif isinstance(node, VehicleControllerNode) and key_expr == keys.mode_all():
-            for other in node.others:
-                channels.append(Channel(keys.mode(other), handler, "control", _control_template(
-                    keys, "mode", lambda: {"k": node.sensor.step_now + rng.randint(0, 1),
-                                           "in_terminal": rng.random() < 0.5})))
         elif isinstance(node, VehicleControllerNode):
             edge = keys.edge_from_rx_key(key_expr)
             j = parse_neighbour_edge(edge)[0]  # type: ignore[index]
@@ -249,7 +245,8 @@ def _node_target(name: str, scn: Scenario, rt: RoleRuntime, node: Any, bus: Fuzz
         if isinstance(node, (AuvControllerNode, VehicleControllerNode)):
             snap["measurements"] = (node.sensor.by_step, node.sensor.step_now)
         if isinstance(node, VehicleControllerNode):
-            snap["pending"], snap["flags"], snap["x_now"] = node.pending, node.flags, node.x_now
+            snap["pending"], snap["x_now"] = node.pending, node.x_now
+            snap["fleet_in_terminal"] = node.fleet_in_terminal
         if isinstance(node, AttackerNode):
             record = node.core.record()  # grows with every accepted packet: its length and tail suffice
             snap["decisions"] = (len(record), record[-1:])
@@ -400,15 +397,17 @@ def mutate_control(rng: random.Random, m: dict[str, Any]) -> tuple[dict[str, Any
     body = m["body"]
     if op <= 2 and body:  # a body field of the wrong type or range
         name = rng.choice(sorted(body))
-        body[name] = rng.choice([*WRONG_VALUES, -5, 10**15, "mode:", "auv/zz"])
+        body[name] = rng.choice([*WRONG_VALUES, -5, 10**15, "auv/zz"])
         return m, _body_field_degenerate(m["kind"], name, body[name])
-    if op == 3:  # an unknown body field: the clock rejects it, status and mode messages may tolerate it
+    if op == 3:  # an unknown body field: the clock rejects it, status messages may tolerate it
         body[rng.choice(["extra", "mac", "K"])] = rng.randint(0, 5)
         return m, True if m["kind"] in ("tick", "stop") else None
     if op == 4:  # a missing body field
         if body:
-            del body[rng.choice(sorted(body))]
-            return m, None if m["kind"] in ("stop", "drop") else True
+            name = rng.choice(sorted(body))
+            del body[name]
+            optional = m["kind"] in ("stop", "drop") or name == "all_in_terminal"  # a tick's is optional
+            return m, None if optional else True
         return m, None
     if op == 5:
         m[rng.choice(["v", "run", "kind", "body", "extra"])] = rng.choice([*WRONG_VALUES, "nope", "other-run"])
@@ -435,7 +434,7 @@ def _body_field_degenerate(kind: str, name: str, value: Any) -> bool | None:
         return None if is_int else True
     if name in ("zid", "reason", "message"):
         return None if isinstance(value, str) else True
-    if name in ("in_terminal", "forwarded"):
+    if name in ("in_terminal", "all_in_terminal", "forwarded"):
         return not isinstance(value, bool)
     if name == "sent":
         return None if isinstance(value, dict) and not value else True

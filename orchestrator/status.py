@@ -15,14 +15,12 @@ from typing import Any
 
 from rrmpc.wire.checks import is_int
 from rrmpc.wire.errors import PacketError
-from rrmpc.wire.keys import MODE_PREFIX, validate_edge, validate_role
+from rrmpc.wire.keys import validate_edge
 from rrmpc.wire.messages import RealtimeRecord, from_wire
 from rrmpc.wire.runtime import TICK_PHASES
 
 #: Most drops one "drop" status may stand for (its ``count``).
 MAX_DROP_BATCH = 1_000_000
-#: Most channels one "received" status may acknowledge at once (its ``edges``).
-MAX_RECEIPT_EDGES = 1024
 
 #: The attacker's actions (rrmpc.attacker.core.ACTIONS).
 _ACTIONS = ("forward", "drop", "fdi", "replay", "hold")
@@ -32,25 +30,18 @@ def _bad(what: str) -> PacketError:
     return PacketError(f"malformed status message: {what}", "bad_status")
 
 
-
-
-
-
 def _step(body: dict[str, Any]) -> None:
     if not is_int(body.get("k")) or body["k"] < 0:
         raise _bad(f"step k {body.get('k')!r:.40}")
 
 
 def _edge(body: dict[str, Any]) -> None:
-    """An attackable edge id, or a dual-mode flag channel `mode:<role>`."""
+    """An attackable edge id, or ``ctl:<name>``, a control-plane channel."""
     channel = body.get("edge")
     if isinstance(channel, str) and channel.startswith("ctl:") and channel[4:].isidentifier():
-        return  # a control-plane channel a role dropped a message on (clock, mode, ...)
+        return  # a control-plane channel a role dropped a message on (clock, scenario, ...)
     try:
-        if isinstance(channel, str) and channel.startswith(MODE_PREFIX):
-            validate_role(channel[len(MODE_PREFIX):])
-        else:
-            validate_edge(channel)
+        validate_edge(channel)
     except ValueError as exc:
         raise _bad(str(exc)) from None
 
@@ -81,6 +72,8 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
             _edge({"edge": edge})
         if "realtime" in body:
             from_wire(RealtimeRecord, body["realtime"])
+        if "in_terminal" in body:  # a vehicle's dual-mode flag (3.12), rrmpc.orchestrator.dual_mode
+            _typed(body, "in_terminal", lambda v: isinstance(v, bool), "a bool")
         check_phase(body["phase"], body)
     elif kind == "decision":
         _step(body)
@@ -93,14 +86,7 @@ def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, di
                    "a list of steps")
     elif kind == "received":
         _step(body)
-        if "edges" in body:  # one receipt for several channels of step k (a lockstep step's mode flags)
-            edges = body["edges"]
-            if not isinstance(edges, list) or not 1 <= len(edges) <= MAX_RECEIPT_EDGES or "edge" in body:
-                raise _bad(f"'edges' is not a list of 1..{MAX_RECEIPT_EDGES} channels (without 'edge')")
-            for edge in edges:
-                _edge({"edge": edge})
-        else:
-            _edge(body)
+        _edge(body)
     elif kind == "drop":
         _edge(body)
         _typed(body, "reason", lambda v: isinstance(v, str), "a string")

@@ -26,7 +26,6 @@ from typing import Any, Protocol
 from rrmpc.scenario import SYSTEMS as SCENARIO_SYSTEMS
 from rrmpc.scenario import Scenario, SystemSchema, register_system
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import MODE_PREFIX
 from rrmpc.wire.runtime import Node, RoleRuntime
 
 #: Environment variable naming plug-in systems: ``module:attribute[,module:attribute...]``.
@@ -47,24 +46,23 @@ class Layout:
     phases : tuple of (str, tuple of str)
         The phases of one step, in order, each with the roles that act in it.
     receivers : dict of str to tuple of str
-        For every channel a packet can travel on, the roles that acknowledge it:
-        attackable edges (their packets need the attacker's decision) and control-plane
-        channels named ``mode:<role>`` (never attacked).
+        For every attackable edge, the roles that acknowledge its packets (each packet
+        needs the attacker's decision, then their receipts).
     senders : dict of str to str
-        For every attackable edge, the one role that sends it (publishes its tx key); a
-        ``mode:<role>`` channel is sent by ``<role>``. The router's access control
-        (`rrmpc.wire.security.access_control`) lets a role publish only on its own edges;
-        a secure run refuses a layout with an edge missing here.
+        For every attackable edge, the one role that sends it (publishes its tx key). The
+        router's access control (`rrmpc.wire.security.access_control`) lets a role publish
+        only on its own edges; a secure run refuses a layout with an edge missing here.
+    flag_roles : tuple of str
+        The roles whose step reports carry a dual-mode flag ``in_terminal`` (3.12); when
+        any, every clock tick carries their conjunction ``all_in_terminal``
+        (`rrmpc.orchestrator.dual_mode`).
     """
 
     roles: tuple[str, ...]
     phases: tuple[tuple[str, tuple[str, ...]], ...]
     receivers: dict[str, tuple[str, ...]]
     senders: dict[str, str] = field(default_factory=dict)
-
-    @staticmethod
-    def attackable(channel: str) -> bool:
-        return not channel.startswith(MODE_PREFIX)
+    flag_roles: tuple[str, ...] = ()
 
 
 class Sink(Protocol):

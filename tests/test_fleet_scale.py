@@ -24,9 +24,7 @@ from runs import RRMPC, rrmpc
 import rrmpc.agents.build as build
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.progress import Progress
-from rrmpc.orchestrator.status import MAX_RECEIPT_EDGES, check_status
 from rrmpc.scenario.fleet import MAX_VEHICLES
-from rrmpc.wire.errors import PacketError
 
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 
@@ -120,16 +118,6 @@ def test_progress_shows_start_up_and_no_eta_before_steps_are_timed() -> None:
     assert sorted(steps) == [1, *range(2, 21, 2)]  # the first step, then a line per 10 % off a TTY
     assert "eta   --" in steps[1] and "eta   --" in steps[2]  # not yet measured: no ETA at all
     assert all("eta   --" not in ln and "steps/s" in ln for d, ln in steps.items() if d > 2)
-
-
-def test_one_receipt_may_acknowledge_several_mode_flags() -> None:
-    edges = [f"mode:controller/veh/{i}" for i in range(1, 6)]
-    check_status("received", {"k": 3, "edges": edges}, lambda phase, body: None)
-    for body in ({"k": 3, "edges": []}, {"k": 3, "edges": "mode:controller/veh/1"},
-                 {"k": 3, "edges": edges, "edge": edges[0]}, {"k": 3, "edges": ["no such edge!"]},
-                 {"k": 3, "edges": edges * (MAX_RECEIPT_EDGES // len(edges) + 1)}):
-        with pytest.raises(PacketError):
-            check_status("received", body, lambda phase, b: None)
 
 
 def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monkeypatch: pytest.MonkeyPatch) -> None:

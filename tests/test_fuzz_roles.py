@@ -103,16 +103,18 @@ def test_zero_row_torque_sequence_is_dropped_and_leaves_the_buffer() -> None:
     assert target.state() != before
 
 
-@pytest.mark.parametrize("k", [-1, 2, 10**15, True, 1.0])
-def test_mode_flag_for_a_step_outside_the_window_is_dropped(k: Any) -> None:
+@pytest.mark.parametrize("value", [1, 0, None, "yes", [True]])
+def test_a_tick_with_a_malformed_dual_mode_condition_is_dropped(value: Any) -> None:
     target = _targets()["fleet/controller/veh/3"]
-    channel = next(c for c in target.channels if "/ctl/mode/" in c.key)
-    payload = encode_control("mode", {"k": k, "in_terminal": True}, "in-process")
-    _check(target, channel, payload, True)
+    (channel,) = _channels(target, clock=True)
+    _check(target, channel, encode_control("tick", {"k": 0, "phase": "sense", "all_in_terminal": value},
+                                           "in-process"), True)
+    # The same tick with a bool is taken (the probe can fail): one of the two changes the condition kept.
     changed = []
-    for flag in (True, False):  # step 0 is in the window: one of the two changes the stored flag
+    for flag in (True, False):
         before = target.state()
-        channel.handler(channel.key, encode_control("mode", {"k": 0, "in_terminal": flag}, "in-process"))
+        channel.handler(channel.key, encode_control("tick", {"k": 0, "phase": "sense", "all_in_terminal": flag},
+                                                    "in-process"))
         changed.append(target.state() != before)
     assert any(changed)
 

@@ -204,7 +204,7 @@ def test_qos_blocks_in_lockstep_and_drops_data_in_realtime() -> None:
         assert lock.for_key(key).reliability == zenoh.Reliability.RELIABLE
         assert real.for_key(key).reliability == zenoh.Reliability.BEST_EFFORT
     assert real.for_key(keys.status(ROLE_PLANT)).reliability == zenoh.Reliability.RELIABLE
-    assert real.for_key(keys.mode(ROLE_CONTROLLER_AUV)).congestion_control == zenoh.CongestionControl.BLOCK
+    assert real.for_key(keys.status(ROLE_CONTROLLER_AUV)).congestion_control == zenoh.CongestionControl.BLOCK
 
 
 def test_tls_over_a_udp_endpoint_is_refused_in_one_line(tmp_path: Path) -> None:

@@ -127,12 +127,12 @@ def test_fleet_acl_follows_the_graph() -> None:
     me = "controller/veh/2"
     vehicles = scn.data["fleet"]["vehicles"]
     listeners = [i for i, v in enumerate(vehicles, start=1) if 2 in v["neighbors"]]
-    assert _rule_keys(acl, f"{me}:publish") == {keys.status(me), keys.tx("veh/2/ca"), keys.mode(me),
+    assert _rule_keys(acl, f"{me}:publish") == {keys.status(me), keys.tx("veh/2/ca"),
                                                 *(keys.tx(f"veh/2->{i}") for i in listeners)}
-    others = [r for r in layout.roles if r.startswith("controller/") and r != me]
-    assert _rule_keys(acl, f"{me}:deliver") == {keys.clock(), keys.rx("veh/2/sc"), *(keys.mode(r) for r in others),
+    # Nothing from the other vehicles but their sequences: the dual-mode flags go to the
+    # orchestrator in the status reports, and the condition (3.12) comes back on the clock.
+    assert _rule_keys(acl, f"{me}:deliver") == {keys.clock(), keys.rx("veh/2/sc"),
                                                 *(keys.rx(f"veh/{j}->2") for j in vehicles[1]["neighbors"])}
-    assert keys.mode_all() in _rule_keys(acl, f"{me}:subscribe")
     assert _rule_keys(acl, "plant:publish") == {keys.status("plant"), *(keys.tx(f"veh/{i}/sc")
                                                                          for i in range(1, len(vehicles) + 1))}
 

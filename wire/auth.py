@@ -20,8 +20,8 @@ Who may send on an edge (`edge_senders`): a sensor edge (``.../sc``) the plant; 
 the AUV controller; ``veh/<i>/ca`` vehicle i's controller; ``veh/<j>-><i>`` vehicle j's
 controller; a plug-in edge ``<sys>/<link>`` the controller roles ``controller/<sys>[/...]``
 (any role but the plant, the attacker and the orchestrator if there is none). On the
-control plane: the clock and the scenario reply the orchestrator, ``status/<role>`` and
-``mode/<role>`` the role named in the key.
+control plane: the clock and the scenario reply the orchestrator, ``status/<role>`` the
+role named in the key.
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ from typing import Any
 from rrmpc.wire.errors import ConfigError, PacketError
 from rrmpc.wire.keys import (
     AUV_CA,
-    MODE_PREFIX,
     ROLE_ATTACKER,
     ROLE_CONTROLLER_AUV,
     ROLE_ORCHESTRATOR,
@@ -293,8 +292,7 @@ def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str,
     roles : iterable of str
         Every role process of the run (the orchestrator is added).
     receivers : mapping of str to iterable of str
-        ``Layout.receivers``: for every data edge and every ``mode:<role>`` channel, the roles
-        that receive it.
+        ``Layout.receivers``: for every data edge, the roles that receive it.
     nonce : bytes, optional
         The run's nonce (default: random).
     compromised : iterable of str, optional
@@ -315,16 +313,12 @@ def generate_keyrings(run_id: str, roles: Iterable[str], receivers: Mapping[str,
         peers[ROLE_ATTACKER].update(r for r in compromised if r in keys)
     edges: dict[str, dict[str, tuple[str, ...]]] = {r: {} for r in everyone}
     for channel, rcv in receivers.items():
-        if channel.startswith(MODE_PREFIX):
-            senders: tuple[str, ...] = (channel[len(MODE_PREFIX):],)
-        else:
-            senders = edge_senders(channel, roles)
-            edges[ROLE_ORCHESTRATOR][channel] = senders
+        senders = edge_senders(channel, roles)
+        edges[ROLE_ORCHESTRATOR][channel] = senders
         for r in rcv:
             if r in peers:
                 peers[r].update(senders)
-                if not channel.startswith(MODE_PREFIX):
-                    edges[r][channel] = senders
+                edges[r][channel] = senders
     rings = {r: KeyRing(r, run_id, nonce, keys[r], {p: keys[p] for p in sorted(peers[r] - {r}) if p in keys},
                         edges[r]) for r in roles}
     rings[ROLE_ORCHESTRATOR] = KeyRing(ROLE_ORCHESTRATOR, run_id, nonce, keys[ROLE_ORCHESTRATOR],

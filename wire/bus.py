@@ -132,9 +132,8 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
       scenario and seed only if no packet is lost except by the attack schedule, and
       every phase waits for each packet's receipt, so a dropped one would stall the
       barrier until its timeout.
-    * Everything else (status reports, mode flags): blocking, never lost (the control plane
-      is the recording and the detection mechanism); mode flags on ``DATA_HIGH`` in
-      ``realtime``, since a controller reads them when it solves.
+    * Everything else (status reports, with the vehicles' dual-mode flags): blocking, never
+      lost (the control plane is the recording and the detection mechanism).
 
     Parameters
     ----------
@@ -153,9 +152,7 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
         return QosPolicy(exact={keys.clock(): clock_qos})
     data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=False,
                reliability=zenoh.Reliability.BEST_EFFORT)
-    mode = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, express=False)
-    return QosPolicy(exact={keys.clock(): clock_qos},
-                     prefixes=((f"{keys.prefix}/data/", data), (f"{keys.prefix}/ctl/mode/", mode)))
+    return QosPolicy(exact={keys.clock(): clock_qos}, prefixes=((f"{keys.prefix}/data/", data),))
 
 
 @dataclass(frozen=True)

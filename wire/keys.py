@@ -9,7 +9,6 @@ Layout (everything lives under ``rrmpc/<run_id>/``)::
     rrmpc/<run>/ctl/alive/<role>      liveliness tokens
     rrmpc/<run>/ctl/scenario          queryable serving the resolved scenario
     rrmpc/<run>/ctl/events/<role>     notable events for events.jsonl
-    rrmpc/<run>/ctl/mode/<role>       dual-mode flags (3.12) of the vehicle controllers
 
 Edges are the attackable links, with canonical string ids:
 
@@ -51,7 +50,6 @@ __all__ = [
     "vehicle_edge",
     "parse_vehicle_edge",
     "vehicle_controller_role",
-    "MODE_PREFIX",
 ]
 
 ROOT = "rrmpc"
@@ -76,11 +74,6 @@ _SEGMENT_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 _MAX_ROLE_LEN = 128
 _PLUGIN_EDGE_RE = re.compile(r"([a-z][a-z0-9_]{0,31})/[a-z][a-z0-9_]{0,31}")
 _BUILTIN_NAMESPACES = ("auv", "veh")
-
-#: Channel name of a vehicle controller's dual-mode flag (3.12) on the control plane:
-#: ``mode:<role>`` (never attacked, so not an edge).
-MODE_PREFIX = "mode:"
-
 
 def validate_run_id(run_id: object) -> str:
     """Return ``run_id`` if it is 1-64 chars of ``[A-Za-z0-9_-]``, else raise ValueError."""
@@ -250,17 +243,6 @@ class Keys:
 
     def role_from_events_key(self, key: object) -> str:
         return validate_role(self._strip(key, "ctl/events/"))
-
-    def mode(self, role: str) -> str:
-        """A vehicle controller's terminal-region flag (3.12): the detection mechanism the
-        thesis assumes for dual mode (section 3.3.3), on the control plane, never attacked."""
-        return f"{self.prefix}/ctl/mode/{validate_role(role)}"
-
-    def mode_all(self) -> str:
-        return f"{self.prefix}/ctl/mode/**"
-
-    def role_from_mode_key(self, key: object) -> str:
-        return validate_role(self._strip(key, "ctl/mode/"))
 
     def _strip(self, key: object, section: str) -> str:
         text = str(key)  # zenoh.KeyExpr stringifies to its canonical form

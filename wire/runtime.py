@@ -11,7 +11,10 @@ Protocol of the control plane (never attacked; docs/contracts.md sections 2-3):
 * each role declares a liveliness token `Keys.alive(role)` and publishes status messages
   on `Keys.status(role)`: "ready" {pid, zid, host, container}, "phase_done" {k, phase, sent{edge: bool}, ...},
   "received" {edge, k}, "decision" {edge, k, forwarded}, "drop" {edge, reason}, "error";
-* the orchestrator publishes on `Keys.clock()`: "tick" {k, phase} and "stop" {reason}.
+* the orchestrator publishes on `Keys.clock()`: "tick" {k, phase[, all_in_terminal]} and
+  "stop" {reason}; a fleet run's ticks carry the dual-mode condition (3.12) over every
+  vehicle's flag, which each vehicle controller reports in its "phase_done" as
+  ``in_terminal`` (`rrmpc.orchestrator.dual_mode`).
 
 Security (`rrmpc.wire.auth`): a runtime given a `KeyRing` signs every packet and status it
 sends and verifies every packet it receives, the MAC first, under the key of the role the
@@ -398,9 +401,10 @@ class RoleRuntime:
         """Decode a control-plane message; a bad one is dropped and counted, never raised.
 
         With a key ring the message must be signed by the role its key names: the
-        orchestrator on the clock, ``<role>`` on ``mode/<role>`` and ``status/<role>``.
-        The clock's own kinds are checked beyond the envelope: a "tick" needs an int
-        ``k >= 0`` and a known ``phase``, a "stop" an optional string ``reason``.
+        orchestrator on the clock, ``<role>`` on ``status/<role>``. The clock's own kinds
+        are checked beyond the envelope: a "tick" needs an int ``k >= 0``, a known
+        ``phase`` and at most a bool ``all_in_terminal``, a "stop" an optional string
+        ``reason``.
         """
         try:
             sender = self._sender_of(key) if self.ring is not None else None
@@ -426,11 +430,10 @@ class RoleRuntime:
         text = str(key)
         if text in (self.keys.clock(), self.keys.scenario()):
             return ROLE_ORCHESTRATOR
-        for parse in (self.keys.role_from_mode_key, self.keys.role_from_status_key):
-            try:
-                return parse(text)
-            except ValueError:
-                continue
+        try:
+            return self.keys.role_from_status_key(text)
+        except ValueError:
+            pass
         raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
 
 
@@ -539,6 +542,9 @@ class StepDeadlines:
 class Node:
     """Base of every role's node: listens to the clock, ends on "stop", hands ticks to `on_tick`.
 
+    A tick's dual-mode condition (3.12), if it carries one, is kept as `fleet_in_terminal`
+    before `on_tick` sees the tick.
+
     Parameters
     ----------
     rt : RoleRuntime
@@ -551,6 +557,8 @@ class Node:
 
     def __init__(self, rt: RoleRuntime) -> None:
         self.rt = rt
+        #: (k, all_in_terminal) of the newest tick that carried the condition (3.12), if any.
+        self.fleet_in_terminal: tuple[int, bool] | None = None
         rt.subscribe(rt.keys.clock(), self.on_clock)
 
     def on_clock(self, key: str, payload: bytes) -> None:
@@ -563,6 +571,8 @@ class Node:
         elif kind == "tick":
             if self.deadlines is not None:
                 self.deadlines.observe(int(body["k"]), str(body["phase"]), self.rt.received_at())
+            if "all_in_terminal" in body and (self.fleet_in_terminal is None or body["k"] >= self.fleet_in_terminal[0]):
+                self.fleet_in_terminal = (int(body["k"]), bool(body["all_in_terminal"]))
             self.on_tick(int(body["k"]), str(body["phase"]))
 
     def on_tick(self, k: int, phase: str) -> None:
@@ -572,6 +582,8 @@ class Node:
 #: Phases a "tick" may announce: every phase orchestrator.runner drives (AUV: sense, control,
 #: actuate; the fleet adds "mode"). A tick naming any other phase is dropped as malformed.
 TICK_PHASES = ("sense", "mode", "control", "actuate")
+#: What a "tick" may carry: its step, its phase, and in a fleet run the dual-mode condition (3.12).
+TICK_FIELDS = frozenset({"k", "phase", "all_in_terminal"})
 
 
 def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
@@ -582,8 +594,10 @@ def _check_clock_body(kind: str, body: dict[str, Any]) -> None:
             raise PacketError(f"tick with a bad step k {k!r:.40}", "bad_body")
         if phase not in TICK_PHASES:
             raise PacketError(f"tick with an unknown phase {phase!r:.40}", "bad_body")
-        if set(body) - {"k", "phase"}:
-            raise PacketError(f"tick with unknown fields {sorted(set(body) - {'k', 'phase'})!r:.60}", "bad_body")
+        if set(body) - TICK_FIELDS:
+            raise PacketError(f"tick with unknown fields {sorted(set(body) - TICK_FIELDS)!r:.60}", "bad_body")
+        if not isinstance(body.get("all_in_terminal", False), bool):
+            raise PacketError(f"tick with a bad all_in_terminal {body['all_in_terminal']!r:.40}", "bad_body")
     elif kind == "stop":
         if set(body) - {"reason"} or not isinstance(body.get("reason", ""), str):
             raise PacketError("malformed stop message", "bad_body")

@@ -18,9 +18,6 @@ receiver of edge e               --                                          ``d
 attacker                         ``data/rx/<e>`` for every edge              ``data/tx/**``
 every role                       ``ctl/status/<role>``, token                ``ctl/clock``, the scenario
                                  ``ctl/alive/<role>``, a scenario query      reply
-sender of a ``mode:<r>`` flag    ``ctl/mode/<r>``                            --
-receiver of ``mode:<r>``         --                                          ``ctl/mode/**`` (declare),
-                                                                             ``ctl/mode/<r>`` (deliver)
 orchestrator (as a client of     ``ctl/clock``, the scenario queryable and   ``ctl/status/**``,
 an external router)              its replies                                 ``ctl/alive/**``
 ===============================  ==========================================  ==========================
@@ -62,7 +59,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import MODE_PREFIX, ROLE_ATTACKER, ROLE_ORCHESTRATOR, Keys, validate_role
+from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, Keys, validate_role
 
 __all__ = [
     "SECRETS_DIRNAME",
@@ -465,8 +462,7 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
     senders : mapping of str to str
         Attackable edge -> the role that sends it (publishes its tx key).
     receivers : mapping of str to sequence of str
-        Channel -> the roles that receive it: attackable edges (rx keys) and ``mode:<role>``
-        control-plane flags (sent by ``<role>`` itself on ``ctl/mode/<role>``).
+        Attackable edge -> the roles that receive it (subscribe its rx key).
     routers : sequence of str
         The run's other routers (``router/<n>``, a run across networks): with the
         orchestrator's router, the faces between routers may use every message type on the
@@ -484,7 +480,7 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
     """
     roles = [validate_role(r) for r in roles]
     known = set(roles)
-    edges = [c for c in receivers if not c.startswith(MODE_PREFIX)]
+    edges = list(receivers)
     for edge in edges:
         if edge not in senders:
             raise ConfigError(f"the layout names no sender of edge {edge}: cannot restrict its tx key")
@@ -492,9 +488,6 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
         for r in who:
             if r not in known:
                 raise ConfigError(f"channel {channel} names role {r!r}, not one of the run's roles")
-    for channel in receivers:
-        if channel.startswith(MODE_PREFIX) and channel[len(MODE_PREFIX):] not in known:
-            raise ConfigError(f"mode channel {channel} of a role outside the run")
     rules: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
@@ -586,18 +579,13 @@ def _grants(keys: Keys, role: str, senders: Mapping[str, str], receivers: Mappin
     """What ``role`` may put, declare a subscriber on, and be delivered (key expressions)."""
     sends = [keys.tx(e) for e, s in senders.items() if s == role]
     reads = [keys.rx(e) for e in edges if role in receivers[e]]
-    mode_reads = [keys.mode(c[len(MODE_PREFIX):]) for c in receivers
-                  if c.startswith(MODE_PREFIX) and role in receivers[c]]
-    mode_sends = [keys.mode(role)] if MODE_PREFIX + role in receivers else []
-    puts = [keys.status(role), *sends, *mode_sends]
+    puts = [keys.status(role), *sends]
     declares = [keys.clock(), *reads]
-    delivered = [keys.clock(), *reads, *mode_reads]
+    delivered = [keys.clock(), *reads]
     if role == ROLE_ATTACKER:
         puts += [keys.rx(e) for e in edges]
         declares.append(keys.tx_all())
         delivered.append(keys.tx_all())
-    if mode_reads:
-        declares.append(keys.mode_all())  # the node subscribes the wildcard; delivery stays per sender
     return {"puts": puts, "declares": declares, "delivered": delivered}
 
 

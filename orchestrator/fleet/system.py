@@ -26,7 +26,6 @@ from rrmpc.plant.node import PlantNode
 from rrmpc.scenario import Scenario, VehicleConfig, attack_plan_from_scenario
 from rrmpc.scenario.fleet import FLEET_SYSTEM
 from rrmpc.wire.keys import (
-    MODE_PREFIX,
     ROLE_ATTACKER,
     ROLE_PLANT,
     neighbour_edge,
@@ -65,13 +64,13 @@ class FleetSystem:
             for j in veh.neighbors:
                 receivers[neighbour_edge(j, i)] = (me,)
                 senders[neighbour_edge(j, i)] = vehicle_controller_role(j)
-            receivers[MODE_PREFIX + me] = tuple(c for c in controllers if c != me)
         return Layout(
             roles=(ROLE_PLANT, *controllers, ROLE_ATTACKER),
             phases=(("sense", (ROLE_PLANT,)), ("mode", controllers), ("control", controllers),
                     ("actuate", (ROLE_PLANT,))),
             receivers=receivers,
             senders=senders,
+            flag_roles=controllers,
         )
 
     def build_node(self, role: str, rt: RoleRuntime, scn: Scenario) -> Node:
@@ -84,8 +83,7 @@ class FleetSystem:
         i = self._agent(role, scn)
         vehicles = fleet.vehicles
         controller = vehicle_controller_from_scenario(scn, i, vehicle_design_of(scn, i))
-        roles = [vehicle_controller_role(j) for j in range(1, len(vehicles) + 1)]
-        return VehicleControllerNode(rt, controller, i, roles, list(vehicles[i - 1].neighbors), _listeners(vehicles, i),
+        return VehicleControllerNode(rt, controller, i, list(vehicles[i - 1].neighbors), _listeners(vehicles, i),
                                      fleet.sample_period_s, realtime=scn.clock == "realtime",
                                      detector=vehicle_detector_from_scenario(scn, i),
                                      deadline_fraction=scn.realtime.deadline_fraction,
