@@ -450,34 +450,47 @@ def peek(raw: object, *, run_id: str, edge: str, authenticated: bool, nonce: byt
 # -- control plane ----------------------------------------------------------
 
 
-def _check_plain(value: object, depth: int, budget: list[int], where: str) -> None:
+#: Where in a control body a value sits: "body", or (its container's place, its key or index).
+#: Spelled out (`_place`) only for an error message: a report's every value is checked.
+Place = str | tuple["Place", str | int]
+
+
+def _place(where: Place) -> str:
+    """``body.control.u0``, ``body.edges[2]``: the place of a value, as an error names it."""
+    if isinstance(where, str):
+        return where
+    parent, key = where
+    return f"{_place(parent)}[{key}]" if isinstance(key, int) else f"{_place(parent)}.{_short(key, 20)}"
+
+
+def _check_plain(value: object, depth: int, budget: list[int], where: Place) -> None:
     """Plain msgpack value: None/bool/int/float(finite)/str/bytes/list/str-keyed map."""
     budget[0] -= 1
     if budget[0] < 0:
         raise PacketError(f"control body has too many items (max {MAX_CONTROL_ITEMS})", "bad_body")
     if depth > MAX_CONTROL_DEPTH:
-        raise PacketError(f"control body nested too deep at {where}", "bad_body")
+        raise PacketError(f"control body nested too deep at {_place(where)}", "bad_body")
     if value is None or isinstance(value, (bool, str, bytes)):
         return
     if is_int(value):
         if not -(2**63) <= value < 2**64:
-            raise PacketError(f"integer out of range at {where}", "bad_body")
+            raise PacketError(f"integer out of range at {_place(where)}", "bad_body")
         return
     if isinstance(value, float):
         if not math.isfinite(value):
-            raise PacketError(f"non-finite value at {where}", "non_finite")
+            raise PacketError(f"non-finite value at {_place(where)}", "non_finite")
         return
     if isinstance(value, (list, tuple)):
         for idx, item in enumerate(value):
-            _check_plain(item, depth + 1, budget, f"{where}[{idx}]")
+            _check_plain(item, depth + 1, budget, (where, idx))
         return
     if isinstance(value, dict):
         for key, item in value.items():
             if not isinstance(key, str):
-                raise PacketError(f"non-str key {_short(key)} at {where}", "bad_body")
-            _check_plain(item, depth + 1, budget, f"{where}.{_short(key, 20)}")
+                raise PacketError(f"non-str key {_short(key)} at {_place(where)}", "bad_body")
+            _check_plain(item, depth + 1, budget, (where, key))
         return
-    raise PacketError(f"unsupported type {type(value).__name__} at {where}", "bad_body")
+    raise PacketError(f"unsupported type {type(value).__name__} at {_place(where)}", "bad_body")
 
 
 def _check_kind(kind: object) -> str:
