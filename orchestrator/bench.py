@@ -199,12 +199,15 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
             node = node[p]
         return node
 
+    from rrmpc.orchestrator.solver_bench import default_path_name
+
+    auv, vehicle = default_path_name("auv-nominal"), default_path_name("fleet-thesis")  # each system's default
     rows: list[tuple[str, Any, float, str]] = [
-        ("AUV default path p50 [ms]", get("solvers", "auv", "ipopt", "p50_ms"), 1.5, "<="),
-        ("AUV default path p99 [ms]", get("solvers", "auv", "ipopt", "p99_ms"), 3.0, "<="),
+        ("AUV default path p50 [ms]", get("solvers", "auv", auv, "p50_ms"), 1.5, "<="),
+        ("AUV default path p99 [ms]", get("solvers", "auv", auv, "p99_ms"), 3.0, "<="),
         ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-rti", "p99_ms"), 1.0, "<="),
-        ("vehicle default path p50 [ms]", get("solvers", "vehicle", "ipopt", "p50_ms"), 0.3, "<="),
-        ("vehicle default path p99 [ms]", get("solvers", "vehicle", "ipopt", "p99_ms"), 0.6, "<="),
+        ("vehicle default path p50 [ms]", get("solvers", "vehicle", vehicle, "p50_ms"), 0.3, "<="),
+        ("vehicle default path p99 [ms]", get("solvers", "vehicle", vehicle, "p99_ms"), 0.6, "<="),
         ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50"), 5.0, ">="),
         ("AUV realtime, idle: deadline misses", get("realtime", "busy_0", "deadline_misses"), 0.0, "<="),
         ("AUV realtime, idle: clock overruns", get("realtime", "busy_0", "clock_overruns"), 0.0, "<="),

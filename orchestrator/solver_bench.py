@@ -32,6 +32,7 @@ from rrmpc.agents.vehicle_mpc import MpcResult, VehicleMpc
 from rrmpc.models.auv import AuvParams
 from rrmpc.models.fleet import THESIS_VEHICLES
 from rrmpc.models.reference import SineReference
+from rrmpc.orchestrator.scenarios import load_scenario
 from rrmpc.plant.actuator_buffer import ActuatorBuffer
 from rrmpc.plant.auv_plant import AuvPlant, AuvPlantConfig, saturate
 from rrmpc.plant.fleet_plant import THESIS_COUPLING_WEIGHT, THESIS_NEIGHBOURS, FleetPlant
@@ -50,6 +51,27 @@ PATHS: dict[str, SolverSettings] = {
     "sqp-compiled-osqp": SolverSettings(path="sqp-compiled", qpsol="osqp"),  # SQP on generated C
     "sqp-compiled-rti": SolverSettings(path="sqp-compiled", rti_iterations=1),
 }
+
+
+def default_path_name(scenario: str) -> str:
+    """The `PATHS` entry that built-in ``scenario``'s controllers solve on by default.
+
+    Parameters
+    ----------
+    scenario : str
+        A built-in scenario (its system's ``[solver]`` defaults, `SystemSchema.solver_defaults`).
+
+    Returns
+    -------
+    str
+        The name of the benchmarked path with the same solver, QP solver and real-time mode.
+    """
+    cfg = load_scenario(scenario).solver
+    for name, s in PATHS.items():
+        if (s.path, s.rti_iterations) == (cfg.path, cfg.rti_iterations) and (
+                s.path.startswith("ipopt") or s.qpsol == cfg.qpsol):
+            return name
+    raise ValueError(f"{scenario}: its default solver {cfg.path}/{cfg.qpsol} is not a benchmarked path")
 
 
 @dataclass(frozen=True)

@@ -228,10 +228,11 @@ class SolverConfig:
     """The validated ``[solver]`` table: how every controller of the run solves its NLPs.
 
     The controllers' NLPs and results do not depend on it beyond the tolerances of
-    docs/solvers.md: "ipopt" (default) is the reference, "ipopt-compiled" gives the same
-    iterates from generated C (bit-identical closed loops on the built-in scenarios),
-    "sqp" the same local optimum within the stated tolerances, "sqp-compiled" the same as
-    "sqp" from generated C.
+    docs/solvers.md: "ipopt" is the reference, "ipopt-compiled" gives the same iterates from
+    generated C (bit-identical closed loops on the built-in scenarios), "sqp" the same local
+    optimum within the stated tolerances, "sqp-compiled" the same as "sqp" from generated C.
+    The dataclass's defaults are the common ones; a system may override them in its
+    scenarios (the fleet's: "sqp" with "osqp", `SystemSchema.solver_defaults`).
 
     Attributes
     ----------

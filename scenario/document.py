@@ -132,7 +132,8 @@ class Scenario:
 
     @property
     def solver(self) -> SolverConfig:
-        """The typed ``[solver]`` table (how every controller solves its NLPs; IPOPT by default)."""
+        """The typed ``[solver]`` table: how every controller solves its NLPs (a key the
+        scenario leaves out takes its system's default, `SystemSchema.solver_defaults`)."""
         return SolverConfig.from_section(self.data["solver"])  # validation fills every default in
 
     @property
@@ -191,7 +192,8 @@ def _top_spec(schema: SystemSchema, systems: Mapping[str, SystemSchema]) -> Spec
         "realtime": (table(REALTIME_SPEC), {}),
         "security": (table(SECURITY_SPEC), {}),
         "detection": (table(DETECTION_SPEC), {}),
-        "solver": (table(SOLVER_SPEC), {}),
+        "solver": (table({key: (check, schema.solver_defaults.get(key, default))
+                          for key, (check, default) in SOLVER_SPEC.items()}), {}),
         "network": (table(NETWORK_SPEC), None),  # optional: absent stays absent (no default tree)
     }
 

@@ -406,4 +406,7 @@ def check_fleet_plan(config: FleetConfig, plan: Any) -> None:
 #: The vehicle fleet of chapter 3 as a scenario system.
 FLEET_SYSTEM = SystemSchema(name="fleet", section="fleet", methods=FLEET_METHODS, spec=FLEET_SPEC,
                             to_config=FleetConfig.from_section, edges=fleet_edges, resolve=resolve_topology,
-                            space=FLEET_SPACE, check_plan=check_fleet_plan, roles=fleet_roles)
+                            space=FLEET_SPACE, check_plan=check_fleet_plan, roles=fleet_roles,
+                            # SQP + OSQP (docs/solvers.md): fleet-thesis's metrics as IPOPT's to 1e-4
+                            # (tests/test_solver_section.py), its solves 0.38x IPOPT's at p50, p99 equal
+                            solver_defaults={"path": "sqp", "qpsol": "osqp"})

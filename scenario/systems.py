@@ -9,8 +9,8 @@ a schema, not editing the loader.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 from rrmpc.scenario.checks import Check, Spec, table
@@ -50,6 +50,11 @@ class SystemSchema:
     roles : callable or None
         ``roles(config) -> list[str]``: the run's role processes (the orchestrator's layout
         has the same), so ``[[network.jam]]`` names only real roles. None: not checked here.
+    solver_defaults : mapping of str to object
+        Defaults of ``[solver]`` keys in this system's scenarios where they differ from the
+        common ones (`rrmpc.scenario.common.SOLVER_SPEC`): the fastest path whose closed
+        loop matches IPOPT's within the tolerances of docs/solvers.md on every built-in
+        scenario of the system and that compiles nothing on first use.
     """
 
     name: str
@@ -62,6 +67,7 @@ class SystemSchema:
     space: MethodSpace | None = None
     check_plan: Callable[[Any, Any], None] | None = None
     roles: Callable[[Any], list[str]] | None = None
+    solver_defaults: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.space is not None and tuple(self.methods) != self.space.names:

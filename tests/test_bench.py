@@ -40,13 +40,16 @@ def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> Non
 
 
 def test_targets_say_met_missed_or_not_measured() -> None:
-    report = {"solvers": {"auv": {"ipopt": {"p50_ms": 1.2, "p99_ms": 4.0}}},
+    report = {"solvers": {"auv": {"ipopt": {"p50_ms": 1.2, "p99_ms": 4.0}},
+                          # the fleet's default path is SQP + OSQP: IPOPT's vehicle figures are not its
+                          "vehicle": {"ipopt": {"p50_ms": 0.1, "p99_ms": 0.2}, "sqp-osqp": {"p99_ms": 0.9}}},
               "scaling": {"rows": [{"agents": 64, "clock": "realtime", "deadline_misses": 3, "clock_overruns": 0}],
                           "growth_exponent": 0.9}}
     verdicts = {t["target"]: t["met"] for t in targets(report)}
     assert verdicts["AUV default path p50 [ms] <= 1.5"] is True
     assert verdicts["AUV default path p99 [ms] <= 3"] is False
     assert verdicts["vehicle default path p50 [ms] <= 0.3"] is None
+    assert verdicts["vehicle default path p99 [ms] <= 0.6"] is False
     assert verdicts["N=64 realtime deadline misses <= 0"] is False
     assert verdicts["N=64 realtime clock overruns <= 0"] is True
     assert verdicts["lockstep growth exponent in N <= 1"] is True

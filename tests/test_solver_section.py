@@ -15,7 +15,7 @@ from runs import rrmpc
 from rrmpc.agents.build import auv_mpc_config_from_scenario, vehicle_controller_from_scenario
 from rrmpc.agents.solvers import SolverSettings
 from rrmpc.orchestrator.harness import run_in_process
-from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.sink import solver_path_counts
 from rrmpc.scenario import SolverConfig, scenario_from_dict
 from rrmpc.wire.errors import ConfigError
@@ -29,12 +29,48 @@ def _with_solver(name: str, steps: int | None = None, **solver: object):
     return scenario_from_dict(d)
 
 
-def test_default_is_ipopt_the_reference() -> None:
+def test_the_auv_s_default_is_ipopt_the_reference() -> None:
     scn = load_scenario("auv-nominal")
     assert scn.solver == SolverConfig()
     assert scn.data["solver"] == {"path": "ipopt", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
                                   "rti_iterations": 0, "rti_tol_pr": 1e-6}
     assert auv_mpc_config_from_scenario(scn).solver == SolverSettings()
+
+
+def test_the_fleet_s_default_is_sqp_with_osqp_and_a_scenario_may_name_another() -> None:
+    scn = load_scenario("fleet-thesis")
+    assert scn.solver == SolverConfig(path="sqp", qpsol="osqp")
+    assert vehicle_controller_from_scenario(scn, 1).mpc.config.solver == SolverSettings(path="sqp", qpsol="osqp")
+    assert _with_solver("fleet-thesis", path="ipopt").solver.path == "ipopt"
+    assert _with_solver("fleet-thesis", qpsol="qrqp").solver == SolverConfig(path="sqp")
+    assert scenario_from_dict(scn.data).solver == scn.solver  # written out, read back: the same
+
+
+#: Metrics of a run that are wall-clock timings or name the solver, not the closed loop.
+_NOT_CLOSED_LOOP = ("solve_ms", "wall_s", "solver", "solver_paths", "startup", "per_agent")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in builtin_names() if load_scenario(n).solver.path != "ipopt"])
+def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, tmp_path) -> None:
+    """Every float metric of the closed loop within 1e-4 (relative, or absolute below 1e-4) of
+    the IPOPT run's, every count and flag equal: the rule a system's default path is held to."""
+    runs = {}
+    for label, scn in (("default", load_scenario(name)), ("ipopt", _with_solver(name, path="ipopt"))):
+        sink = run_in_process(scn)
+        (tmp_path / label).mkdir()
+        runs[label] = sink.finish(tmp_path / label, 0.0)
+    default, ref = runs["default"], runs["ipopt"]
+    compared = 0
+    for key, value in ref.items():
+        if key.startswith(_NOT_CLOSED_LOOP) or not isinstance(value, (int, float, bool, list)):
+            continue
+        compared += 1
+        if isinstance(value, float) or (isinstance(value, list) and value and all(isinstance(v, float) for v in value)):
+            assert default[key] == pytest.approx(value, rel=1e-4, abs=1e-4), key
+        else:
+            assert default[key] == value, key
+    assert compared >= 10
 
 
 @pytest.mark.parametrize(("solver", "message"), [
@@ -87,7 +123,7 @@ def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
     assert m_comp["solver"]["path"] == "ipopt-compiled"
     assert np.array_equal(comp["x"], ref["x"]) and np.array_equal(comp["T_applied"], ref["T_applied"])
     sqp, m_sqp = runs["sqp"]
-    assert m_sqp["solver"] == {"path": "sqp", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
+    assert m_sqp["solver"] == {"path": "sqp", "qpsol": "osqp", "scale": "auto", "sqp_max_iter": 50,
                                "rti_iterations": 0, "rti_tol_pr": 1e-6}
     assert np.max(np.abs(sqp["x"] - ref["x"])) < 1e-5
     assert m_sqp["ds_mean_m"] == pytest.approx(m_ref["ds_mean_m"], rel=1e-4)
@@ -143,7 +179,7 @@ def test_real_time_mode_needs_the_sqp_path() -> None:
 def test_fleet_closed_loop_in_real_time_mode() -> None:
     """fleet-thesis, 30 steps: one SQP iteration per solve where it is feasible, IPOPT where not;
     the regulation result equals the exact path's (measured: ds_mean equal to 5 digits over 100 steps)."""
-    ref = run_in_process(_with_solver("fleet-thesis", steps=30)).arrays()
+    ref = run_in_process(_with_solver("fleet-thesis", steps=30, path="ipopt")).arrays()
     rti = run_in_process(_with_solver("fleet-thesis", steps=30, path="sqp", rti_iterations=1)).arrays()
     assert np.max(np.abs(rti["x"] - ref["x"])) < 1e-4
     # the recording says which solves were accepted real-time iterates and which fell back

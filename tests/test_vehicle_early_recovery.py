@@ -36,9 +36,9 @@ def test_soft_first_is_the_default() -> None:
     assert VehicleMpcConfig().soft_first_after_infeasible
 
 
-@pytest.mark.parametrize("solver", [None, {"path": "sqp", "qpsol": "osqp"}], ids=["ipopt", "sqp-osqp"])
+@pytest.mark.parametrize("solver", [{"path": "ipopt"}, {"path": "sqp", "qpsol": "osqp"}], ids=["ipopt", "sqp-osqp"])
 def test_early_recovery_keeps_the_fleet_closed_loop_and_saves_iterations(
-        monkeypatch: pytest.MonkeyPatch, solver: dict | None) -> None:
+        monkeypatch: pytest.MonkeyPatch, solver: dict) -> None:
     scn = _fused(steps=12, solver=solver)
     late = _loop(monkeypatch, scn, early=False)
     early = _loop(monkeypatch, scn, early=True)
@@ -49,7 +49,7 @@ def test_early_recovery_keeps_the_fleet_closed_loop_and_saves_iterations(
         if key not in ("iterations", "solver_path"):
             if late[key].dtype.kind != "f":
                 assert np.array_equal(late[key], early[key]), key
-            elif solver is None:  # IPOPT: bit-identical
+            elif solver["path"] == "ipopt":  # IPOPT: bit-identical
                 assert np.array_equal(late[key], early[key], equal_nan=True), key
             else:  # OSQP adapts its step size over the calls, so a skipped call moves the last bits
                 np.testing.assert_allclose(early[key], late[key], rtol=0, atol=1e-9, equal_nan=True, err_msg=key)
