@@ -21,7 +21,13 @@ clock, one after the other, into a temporary directory. Reported, never asserted
 * ``startup_cpu_s_roles`` / ``startup_cpu_s_per_vehicle``: CPU seconds (user + system) the
   role processes had used when step 0 was recorded, in all and per vehicle controller;
 * ``steps_cpu_share``: while the steps run, the CPU seconds per second used by the role
-  processes (and the zygote) and by the orchestrator (this process: its router included);
+  processes (and the zygote) and by the orchestrator (this process: its router included),
+  and apart by the plant and by the attacker proxy (every data packet of the run passes
+  through it: the first to fall behind if one process must be sharded);
+* ``cpu_s_per_step``: the same as CPU seconds per step (share times ``wall_per_step_s``),
+  and the role processes' per vehicle (``roles_per_vehicle``, the shared roles' share in it);
+* ``attacker_decisions_per_s``: the attacker proxy's decisions (one per data packet it
+  forwarded or dropped, ``attacks.json``) per second of stepping, steps after the first;
 * ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
 * the 1-minute load average before and after the run (the machine is shared).
 
@@ -157,8 +163,18 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     if sampler.first_cpu is not None and sampler.last_cpu is not None and sampler.last_cpu[0] > sampler.first_cpu[0]:
         span = sampler.last_cpu[0] - sampler.first_cpu[0]
         roles_cpu = sum(sampler.last_cpu[1][r] - c for r, c in sampler.first_cpu[1].items())
+        first, last = sampler.first_cpu[1], sampler.last_cpu[1]
         steps_cpu = {"roles": round(roles_cpu / span, 2),
-                     "orchestrator": round((sampler.last_cpu[2] - sampler.first_cpu[2]) / span, 2)}
+                     "orchestrator": round((sampler.last_cpu[2] - sampler.first_cpu[2]) / span, 2),
+                     **{r: round((last[r] - first[r]) / span, 3) for r in ("plant", "attacker") if r in first}}
+    wall_per_step = (walls[-1] - walls[0]) / (len(walls) - 1) if len(walls) > 1 else None
+    cpu_per_step = None
+    if steps_cpu is not None and wall_per_step is not None:
+        cpu_per_step = {r: round(share * wall_per_step, 4) for r, share in steps_cpu.items()}
+        cpu_per_step["roles_per_vehicle"] = round(steps_cpu["roles"] * wall_per_step / agents, 5)  # shared roles too
+    applied = json.loads((out / "attacks.json").read_text()).get("applied", []) if (out / "attacks.json").exists() else []
+    stepping_s = walls[-1] - walls[0] if len(walls) > 1 else 0.0
+    decisions = sum(1 for d in applied if isinstance(d, dict) and d.get("k", 0) >= 1)
 
     def per(role: str) -> dict[str, float] | None:
         if role not in peak:
@@ -180,7 +196,7 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
         "total_s": round(total_s, 2),
         "startup_cpu_s_per_vehicle": round(statistics.mean(vcpu), 3) if vcpu else None,
         "startup_cpu_s_roles": round(sum(sampler.startup_cpu_s.values()), 2),
-        "wall_per_step_s": round((walls[-1] - walls[0]) / (len(walls) - 1), 3) if len(walls) > 1 else None,
+        "wall_per_step_s": None if wall_per_step is None else round(wall_per_step, 3),
         "processes": len(roles) + 1,
         "total_rss_mb": round(sum(v[0] for v in roles), 1),
         "total_pss_mb": round(sum(v[1] for v in roles), 1),
@@ -194,6 +210,8 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
         "orchestrator": per("orchestrator"),
         "zygote": per("zygote"),
         "steps_cpu_share": steps_cpu,
+        "cpu_s_per_step": cpu_per_step,
+        "attacker_decisions_per_s": round(decisions / stepping_s, 1) if stepping_s > 0 else None,
         "solve_ms_p50": metrics.get("solve_ms_p50"),
         "solve_ms_p99": metrics.get("solve_ms_p99"),
         "load_before": round(load_before, 2),
@@ -233,7 +251,8 @@ def print_table(rows: list[dict[str, Any]], title: str) -> None:
 def _table(rows: list[dict[str, Any]], title: str) -> None:
     print(title)
     print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'PSS/veh MB':>10s} "
-          f"{'total RSS MB':>12s} {'total PSS MB':>12s} {'solve p50/p99 ms':>17s} {'load':>11s}")
+          f"{'total RSS MB':>12s} {'total PSS MB':>12s} {'solve p50/p99 ms':>17s} {'CPU s/step':>10s} "
+          f"{'atk dec/s':>9s} {'atk CPU':>7s} {'load':>11s}")
     for r in rows:
         def f(v: Any, fmt: str) -> str:
             return "-" if v is None else format(v, fmt)
@@ -241,7 +260,10 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
         print(f"{r['agents']:4d} {f(r['startup_s'], '10.1f')} {f(r['ready_s'], '8.1f')} "
               f"{f(r['wall_per_step_s'], '7.3f')} {f(r['vehicle_rss_mb_mean'], '10.1f')} "
               f"{f(r['vehicle_pss_mb_mean'], '10.1f')} {f(r['total_rss_mb'], '12.0f')} "
-              f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} {r['load_before']:5.2f}>{r['load_after']:5.2f}"
+              f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} "
+              f"{f(sum(v for k, v in (r.get('cpu_s_per_step') or {}).items() if k in ('roles', 'orchestrator')) or None, '10.3f')} "
+              f"{f(r.get('attacker_decisions_per_s'), '9.0f')} {f((r.get('steps_cpu_share') or {}).get('attacker'), '7.2f')} "
+              f"{r['load_before']:5.2f}>{r['load_after']:5.2f}"
               + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
 
 

@@ -80,6 +80,8 @@ def test_bench_scaling_section_writes_its_figures(tmp_path: Path) -> None:
                                                         (3, "realtime")]
     assert all(r["complete"] for r in rows)
     assert all(r["processes"] >= r["agents"] + 2 for r in rows if r["clock"] == "lockstep")  # vehicles, plant, attacker
+    # every data packet after step 0 passes the attacker proxy: a rate, whatever the clock
+    assert all(r["attacker_decisions_per_s"] > 0 for r in rows), [r["attacker_decisions_per_s"] for r in rows]
     rt = [r for r in rows if r["clock"] == "realtime"]
     assert all(r["deadline_loops"] > 0 and r["deadline_misses"] is not None for r in rt)
     assert report["scaling"]["growth_exponent"] is not None
