@@ -17,6 +17,7 @@ from rrmpc.agents.solvers import SolverSettings
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.sink import solver_path_counts
+from rrmpc.orchestrator.system import get
 from rrmpc.scenario import SolverConfig, scenario_from_dict
 from rrmpc.wire.errors import ConfigError
 
@@ -50,14 +51,27 @@ def test_the_fleet_s_default_is_sqp_with_osqp_and_a_scenario_may_name_another() 
 _NOT_CLOSED_LOOP = ("solve_ms", "wall_s", "solver", "solver_paths", "startup", "per_agent")
 
 
+def _not_on_ipopt() -> list[tuple[str, str]]:
+    """(built-in scenario, method) for every method of each built-in scenario whose default path is not IPOPT."""
+    out = []
+    for name in builtin_names():
+        scn = load_scenario(name)
+        if scn.solver.path != "ipopt":
+            out += [(name, method) for method in get(scn.system).schema.methods]
+    return out
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in builtin_names() if load_scenario(n).solver.path != "ipopt"])
-def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, tmp_path) -> None:
+@pytest.mark.parametrize(("name", "method"), _not_on_ipopt())
+def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, method: str, tmp_path) -> None:
     """Every float metric of the closed loop within 1e-4 (relative, or absolute below 1e-4) of
-    the IPOPT run's, every count and flag equal: the rule a system's default path is held to."""
+    the IPOPT run's, every count and flag equal, for every method: the rule a system's default
+    path is held to."""
     runs = {}
-    for label, scn in (("default", load_scenario(name)), ("ipopt", _with_solver(name, path="ipopt"))):
-        sink = run_in_process(scn)
+    default = copy.deepcopy(load_scenario(name).data)
+    default["scenario"]["method"] = method
+    for label, data in (("default", default), ("ipopt", {**default, "solver": {"path": "ipopt"}})):
+        sink = run_in_process(scenario_from_dict(data))
         (tmp_path / label).mkdir()
         runs[label] = sink.finish(tmp_path / label, 0.0)
     default, ref = runs["default"], runs["ipopt"]
