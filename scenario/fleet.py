@@ -106,8 +106,8 @@ FLEET_SPACE = MethodSpace(
 #: The values of [scenario].method for the fleet (the presets of `FLEET_SPACE`).
 FLEET_METHODS = FLEET_SPACE.names
 #: Largest fleet a scenario may declare: the largest measured end to end, one process per vehicle
-#: on a 2-core machine (README, Scale). Beyond it the all-to-all mode flags (N(N-1) deliveries per
-#: step) and one process per vehicle make a lockstep step take seconds.
+#: on a 2-core machine (README, Scale: 0.44 s a lockstep step at 128, about 5 ms of CPU per vehicle,
+#: one process each).
 MAX_VEHICLES = 128
 
 

@@ -1,6 +1,6 @@
 """Large fleets, one process per vehicle: what a role process imports, the designs the orchestrator
-serves, the controller NLPs the zygote builds, the fleet-size limit, the start-up progress, the
-one receipt per step of the mode flags and the role start method. The 12-vehicle ring's
+serves, the controller NLPs the zygote builds, the fleet-size limit, the start-up progress and
+the role start method. The 12-vehicle ring's
 processes against the in-process run are in ``tests/test_fleet_processes.py``.
 
 Behaviour only; the timings are in ``rrmpc bench --only scaling`` (reported, never asserted).
