@@ -40,6 +40,7 @@ the hard NLP.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import math
 import pickle
@@ -249,6 +250,30 @@ def prebuild(params: VehicleParams, design: VehicleDesign, config: VehicleMpcCon
     mpc = VehicleMpc(params, design, config, n_slots)
     _PREBUILT[key] = (mpc._rollout, mpc._cost, mpc._hard, mpc._soft)
     return True
+
+
+def release_prebuilt() -> int:
+    """Drop the prebuilt NLPs this process did not take, and give their memory back.
+
+    A role forked from the zygote inherits every NLP the zygote built for the run (one per
+    distinct vehicle) and takes at most its own; the others' pages stay in its resident set
+    as long as they are mapped. So once the role has built its node: drop them (their
+    references go with the table: no collection, which would write to, and so copy, every
+    object the role shares with the zygote) and have glibc return the freed heap pages to the
+    system (``malloc_trim``; elsewhere nothing more).
+
+    Returns
+    -------
+    int
+        How many NLPs were dropped.
+    """
+    dropped = len(_PREBUILT)
+    _PREBUILT.clear()
+    try:
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
+    return dropped
 
 
 class VehicleMpc:

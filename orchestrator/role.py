@@ -381,6 +381,9 @@ def main(args: argparse.Namespace) -> None:
         if scn.clock == "realtime":
             yield_to_shared_roles(args.role, roles)
         system.build_node(args.role, rt, scn)
+        built = getattr(system, "role_process_built", None)
+        if built is not None:
+            built(scn)
         warm_up()  # the wire's first-call costs, paid here instead of on the run's first step
         rt.ready()
         rt.serve()

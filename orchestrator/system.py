@@ -124,7 +124,9 @@ class System(Protocol):
     # computes once for all its local role processes (into ``directory``, private to the run)
     # and the environment variables that tell them where (the fleet's vehicle designs); and
     # ``warm_role_process(scn) -> None``, what the run's zygote (`rrmpc.orchestrator.zygote`)
-    # builds once before it forks the role processes, which then find it built.
+    # builds once before it forks the role processes, which then find it built; and
+    # ``role_process_built(scn) -> None``, what a role process does once its node is built
+    # (drop what the zygote built for the other roles).
 
     def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         """The figures of one run, or of several methods overlaid, into ``out_dir``."""

@@ -24,6 +24,7 @@ from runs import RRMPC, rrmpc
 import rrmpc.agents.build as build
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.progress import Progress
+from rrmpc.orchestrator.system import get
 from rrmpc.scenario.fleet import MAX_VEHICLES
 
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
@@ -133,6 +134,21 @@ def test_a_prebuilt_controller_nlp_is_taken_once_and_solves_as_a_built_one(monke
     assert own.mpc._hard is not taken.mpc._hard  # ... and vehicle 5, of the same type, built its own
     monkeypatch.setattr(vehicle_mpc, "_PREBUILT", {})
     fresh = build.vehicle_controller_from_scenario(scn, 1, build.vehicle_design_of(scn, 1))
+    x, seqs = np.array([0.8, -0.3]), [np.full((fresh.N, 2), 0.1)]
+    a, b = taken.mpc.solve(0, x, seqs, [0.1]), fresh.mpc.solve(0, x, seqs, [0.1])
+    assert np.asarray(a.inputs).tobytes() == np.asarray(b.inputs).tobytes() and a.status == b.status
+
+
+def test_a_role_drops_the_nlps_it_did_not_take_and_still_solves(monkeypatch: pytest.MonkeyPatch) -> None:
+    import rrmpc.agents.vehicle_mpc as vehicle_mpc
+
+    scn = fleet_scenario(8, "ring", coupling_weight=0.1, steps=5, attack=dict(ATTACK))
+    monkeypatch.setattr(vehicle_mpc, "_PREBUILT", {})
+    build.prebuild_vehicle_controllers(scn)
+    taken = build.vehicle_controller_from_scenario(scn, 2, build.vehicle_design_of(scn, 2))
+    assert vehicle_mpc.release_prebuilt() == 3 and vehicle_mpc._PREBUILT == {}
+    assert get("fleet").role_process_built(scn) is None and vehicle_mpc._PREBUILT == {}  # the system's hook: the same
+    fresh = build.vehicle_controller_from_scenario(scn, 2, build.vehicle_design_of(scn, 2))
     x, seqs = np.array([0.8, -0.3]), [np.full((fresh.N, 2), 0.1)]
     a, b = taken.mpc.solve(0, x, seqs, [0.1]), fresh.mpc.solve(0, x, seqs, [0.1])
     assert np.asarray(a.inputs).tobytes() == np.asarray(b.inputs).tobytes() and a.status == b.status

@@ -17,6 +17,7 @@ from rrmpc.agents.build import (
 from rrmpc.agents.detector import vehicle_detector_from_scenario
 from rrmpc.agents.node import VehicleControllerNode
 from rrmpc.agents.theory import run_findings
+from rrmpc.agents.vehicle_mpc import release_prebuilt
 from rrmpc.attacker.core import AttackerCore
 from rrmpc.attacker.node import AttackerNode
 from rrmpc.orchestrator.fleet.recording import FleetSink
@@ -125,6 +126,17 @@ class FleetSystem:
             The run's scenario.
         """
         prebuild_vehicle_controllers(scn)
+
+    def role_process_built(self, scn: Scenario) -> None:
+        """In a role process, once its node is built: drop the controller NLPs the zygote built
+        for the other vehicles (`rrmpc.agents.vehicle_mpc.release_prebuilt`).
+
+        Parameters
+        ----------
+        scn : Scenario
+            The run's scenario.
+        """
+        release_prebuilt()
 
     def sink(self, scn: Scenario) -> FleetSink:
         return FleetSink(scn)
