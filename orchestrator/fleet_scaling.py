@@ -159,7 +159,7 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     roles = [v for r, v in peak.items() if r != "orchestrator"]  # the role processes and the zygote
     startup = metrics.get("startup") or {}
     vcpu = [c for r, c in sampler.startup_cpu_s.items() if r.startswith(CONTROLLER_PREFIX)]
-    steps_cpu = None
+    steps_cpu: dict[str, float] | None = None
     if sampler.first_cpu is not None and sampler.last_cpu is not None and sampler.last_cpu[0] > sampler.first_cpu[0]:
         span = sampler.last_cpu[0] - sampler.first_cpu[0]
         roles_cpu = sum(sampler.last_cpu[1][r] - c for r, c in sampler.first_cpu[1].items())
@@ -168,7 +168,7 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
                      "orchestrator": round((sampler.last_cpu[2] - sampler.first_cpu[2]) / span, 2),
                      **{r: round((last[r] - first[r]) / span, 3) for r in ("plant", "attacker") if r in first}}
     wall_per_step = (walls[-1] - walls[0]) / (len(walls) - 1) if len(walls) > 1 else None
-    cpu_per_step = None
+    cpu_per_step: dict[str, float] | None = None
     if steps_cpu is not None and wall_per_step is not None:
         cpu_per_step = {r: round(share * wall_per_step, 4) for r, share in steps_cpu.items()}
         cpu_per_step["roles_per_vehicle"] = round(steps_cpu["roles"] * wall_per_step / agents, 5)  # shared roles too
