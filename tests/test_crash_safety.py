@@ -23,6 +23,7 @@ from runs import RRMPC, alive, role_pids, rrmpc, wait_for_steps
 
 from rrmpc.orchestrator.events import STEPS_FILE, StepLog, read_steps
 from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.wire.errors import Stop
 
 
 def test_summarise_bad_input_is_one_line(tmp_path: Path) -> None:
@@ -95,3 +96,23 @@ def test_the_next_local_run_removes_a_killed_runs_credentials(tmp_path: Path) ->
         (d / "keys").mkdir(parents=True)
     assert remove_orphaned_secrets(tmp_path) == [orphan]
     assert not orphan.exists() and mine.exists() and other.exists()
+
+
+def _interrupted(**_args: object) -> None:
+    raise Stop("SIGTERM")  # what the role's signal handler raises, wherever the main thread is
+
+
+def test_a_signal_during_a_solve_ends_the_role_instead_of_failing_the_solve() -> None:
+    """The MPCs guard their solves against any failure (a failed solve must not end the
+    controller), but a SIGTERM that comes during one is not a failure: `Stop` passes the guard."""
+    from rrmpc.agents.solvers import SolverSettings
+    from rrmpc.orchestrator.solver_bench import auv_mpc, vehicle_mpcs
+
+    vehicle = vehicle_mpcs(SolverSettings(path="sqp", qpsol="osqp"), agents=(1,))[1]
+    vehicle._hard.solver = _interrupted  # type: ignore[assignment]
+    with pytest.raises(Stop):
+        vehicle.solve(0, np.array([0.8, -0.3]), [np.zeros((vehicle.N, 2))], [0.1])
+    auv = auv_mpc(SolverSettings())
+    auv._hard.solver = _interrupted  # type: ignore[assignment]
+    with pytest.raises(Stop):
+        auv.solve(0, np.array([-0.1, 0.1, 0.0349, 5.0, 1.0, 0.0]))

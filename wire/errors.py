@@ -12,7 +12,7 @@ The hierarchy is small and maps onto the command line's exit codes::
     │   └── CliError                bad command-line input
     ├── PacketError (ValueError)    a packet failed validation (dropped and counted)
     └── RunError (RuntimeError)     a run that cannot go on -> exit 1
-    Stop                            control flow: ends a role loop cleanly (not an RrmpcError)
+    Stop (BaseException)            control flow: ends a role loop cleanly (not an RrmpcError)
 
 Every message is one line and names its cause (a key, a flag, a step). The standard
 bases (``ValueError``, ``RuntimeError``) are kept so that code catching them still does.
@@ -96,9 +96,11 @@ class RunError(RrmpcError, RuntimeError):
     """A run that cannot go on; the message is one line and names the cause (exit 1)."""
 
 
-class Stop(Exception):
+class Stop(BaseException):
     """Raised inside a role loop to end it cleanly.
 
-    Deliberately not an :class:`RrmpcError`: it is control flow (SIGINT/SIGTERM), and a
-    handler of rrmpc errors must never swallow it.
+    Control flow (SIGINT/SIGTERM), so a `BaseException` as KeyboardInterrupt is: no
+    ``except Exception`` on its way (a solver's guard against a failed solve, a handler's
+    against a bad packet) may swallow it. As an `Exception`, a SIGTERM that came during a
+    vehicle's solve was taken for a failed solve and the role ran on.
     """
