@@ -25,7 +25,8 @@ clock, one after the other, into a temporary directory. Reported, never asserted
   and apart by the plant and by the attacker proxy (every data packet of the run passes
   through it: the first to fall behind if one process must be sharded);
 * ``cpu_s_per_step``: the same as CPU seconds per step (share times ``wall_per_step_s``),
-  and the role processes' per vehicle (``roles_per_vehicle``, the shared roles' share in it);
+  the two together (``total``), and the role processes' per vehicle (``roles_per_vehicle``,
+  the shared roles' share in it);
 * ``attacker_decisions_per_s``: the attacker proxy's decisions (one per data packet it
   forwarded or dropped, ``attacks.json``) per second of stepping, steps after the first;
 * ``solve_ms_p50`` / ``solve_ms_p99``: the run's ``metrics.json``;
@@ -171,6 +172,7 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     cpu_per_step: dict[str, float] | None = None
     if steps_cpu is not None and wall_per_step is not None:
         cpu_per_step = {r: round(share * wall_per_step, 4) for r, share in steps_cpu.items()}
+        cpu_per_step["total"] = round((steps_cpu["roles"] + steps_cpu["orchestrator"]) * wall_per_step, 4)
         cpu_per_step["roles_per_vehicle"] = round(steps_cpu["roles"] * wall_per_step / agents, 5)  # shared roles too
     applied = json.loads((out / "attacks.json").read_text()).get("applied", []) if (out / "attacks.json").exists() else []
     stepping_s = walls[-1] - walls[0] if len(walls) > 1 else 0.0
@@ -261,7 +263,7 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
               f"{f(r['wall_per_step_s'], '7.3f')} {f(r['vehicle_rss_mb_mean'], '10.1f')} "
               f"{f(r['vehicle_pss_mb_mean'], '10.1f')} {f(r['total_rss_mb'], '12.0f')} "
               f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} "
-              f"{f(sum(v for k, v in (r.get('cpu_s_per_step') or {}).items() if k in ('roles', 'orchestrator')) or None, '10.3f')} "
+              f"{f((r.get('cpu_s_per_step') or {}).get('total'), '10.3f')} "
               f"{f(r.get('attacker_decisions_per_s'), '9.0f')} {f((r.get('steps_cpu_share') or {}).get('attacker'), '7.2f')} "
               f"{r['load_before']:5.2f}>{r['load_after']:5.2f}"
               + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))

@@ -433,8 +433,7 @@ class RoleRuntime:
         try:
             return self.keys.role_from_status_key(text)
         except ValueError:
-            pass
-        raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged")
+            raise PacketError(f"forged packet: nobody may send on {text[:80]}", "forged") from None
 
 
 #: A container id (64 hex digits) in a cgroup path: ``/docker/<id>``, ``docker-<id>.scope``, ``libpod-<id>``, ...

@@ -480,8 +480,7 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
     """
     roles = [validate_role(r) for r in roles]
     known = set(roles)
-    edges = list(receivers)
-    for edge in edges:
+    for edge in receivers:
         if edge not in senders:
             raise ConfigError(f"the layout names no sender of edge {edge}: cannot restrict its tx key")
     for channel, who in (*((e, (s,)) for e, s in senders.items()), *receivers.items()):
@@ -491,7 +490,7 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
     rules: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
-    grants = {role: _grants(keys, role, senders, receivers, edges) for role in roles}
+    grants = {role: _grants(keys, role, senders, receivers) for role in roles}
     # Every subscription of the run (the orchestrator's own included): a publisher learns of
     # those matching its keys (Zenoh's write-side filtering), so a role must be told of them.
     subscriptions = [keys.status_all(), *(k for g in grants.values() for k in g["declares"])]
@@ -574,16 +573,16 @@ def confine_acl(acl: Mapping[str, Any], roles: Sequence[str]) -> dict[str, Any]:
             "subjects": [sub for sub in acl["subjects"] if sub["id"] in used_subjects]}
 
 
-def _grants(keys: Keys, role: str, senders: Mapping[str, str], receivers: Mapping[str, Sequence[str]],
-            edges: Sequence[str]) -> dict[str, list[str]]:
+def _grants(keys: Keys, role: str, senders: Mapping[str, str], receivers: Mapping[str, Sequence[str]]
+            ) -> dict[str, list[str]]:
     """What ``role`` may put, declare a subscriber on, and be delivered (key expressions)."""
     sends = [keys.tx(e) for e, s in senders.items() if s == role]
-    reads = [keys.rx(e) for e in edges if role in receivers[e]]
+    reads = [keys.rx(e) for e, who in receivers.items() if role in who]
     puts = [keys.status(role), *sends]
     declares = [keys.clock(), *reads]
     delivered = [keys.clock(), *reads]
     if role == ROLE_ATTACKER:
-        puts += [keys.rx(e) for e in edges]
+        puts += [keys.rx(e) for e in receivers]
         declares.append(keys.tx_all())
         delivered.append(keys.tx_all())
     return {"puts": puts, "declares": declares, "delivered": delivered}
