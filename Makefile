@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench wheelhouse image compose-demo compose-fleet-demo compose-mesh-demo compose-test clean
+.PHONY: demo test test-fast bench solvers wheelhouse image compose-demo compose-fleet-demo compose-mesh-demo compose-test clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,10 +14,15 @@ $(STAMP): pyproject.toml
 	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+## solvers: compile the NLPs the built-in scenarios solve on generated C (the AUV's, about a minute on 2 cores,
+## once; a few seconds when the cache has them). Without it those runs solve uncompiled: the same results, slower.
+solvers: $(STAMP)
+	@$(BIN)/rrmpc solvers build || echo "make: the NLPs were not compiled: the runs that would load them solve uncompiled (the same results, slower)"
+
 DEMO ?= runs/demo
 
 ## demo: the thesis comparisons (chapters 2 and 3) over separate processes and Zenoh; writes runs/demo/
-demo: $(STAMP)
+demo: solvers
 	@if [ -e $(DEMO) ]; then echo "$(DEMO) exists: remove it or run make demo DEMO=other/dir"; exit 2; fi
 	$(BIN)/rrmpc run auv-nominal --method proposed --out $(DEMO)/auv-nominal
 	$(BIN)/rrmpc compare auv-short-dos --methods proposed,standard --out $(DEMO)/auv-short-dos
@@ -28,23 +33,23 @@ demo: $(STAMP)
 ## test: the whole suite, slow and process-level tests included: one pytest worker per core
 ## (pytest-xdist, a test file per worker), then the tests marked `alone` by themselves
 TEST_WORKERS ?= auto
-test: $(STAMP)
+test: solvers
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not alone"
 	$(BIN)/python -m pytest -m alone
 
-test-fast: $(STAMP)
+test-fast: solvers
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow and not alone"
 	$(BIN)/python -m pytest -m "alone and not slow"
 
 ## bench: rrmpc bench: solver paths, do-mpc, runtime overhead, 4/16-vehicle scaling -> runs/bench.json (reported, never asserted)
 .PHONY: bench
-bench: $(STAMP)
+bench: solvers
 	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[test,bench]'  # the do-mpc peer
 	$(BIN)/rrmpc bench --json runs/bench.json --figures runs/bench
 
 ## bench-solvers: every solver path on the same recorded AUV and vehicle instances (reported, never asserted)
 .PHONY: bench-solvers
-bench-solvers: $(STAMP)
+bench-solvers: solvers
 	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet -e '.[test,bench]'  # the do-mpc peer
 	$(BIN)/rrmpc bench --only solvers,dompc --json runs/bench-solvers.json
 
@@ -56,7 +61,7 @@ bench-fleet: $(STAMP)
 ## jam-demo: real-link jamming, tbf bursts on a veth link into a network namespace (root; experiments/README.md)
 .PHONY: jam-demo
 JAM_DEMO ?= runs/jam-demo
-jam-demo: $(STAMP)
+jam-demo: solvers
 	bash experiments/real_link_jamming.sh $(JAM_DEMO)
 
 ## bench-mesh: added latency of a router hop on the data packets of realtime runs over 3 routers (reported, never asserted)

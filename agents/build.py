@@ -49,7 +49,7 @@ def solver_settings(solver: SolverConfig | None) -> SolverSettings:
         return SolverSettings()
     return SolverSettings(path=solver.path, scale=solver.scale, qpsol=solver.qpsol,  # type: ignore[arg-type]
                           sqp_max_iter=solver.sqp_max_iter, rti_iterations=solver.rti_iterations,
-                          rti_tol_pr=solver.rti_tol_pr)
+                          rti_tol_pr=solver.rti_tol_pr, compile_missing=solver.compile_missing)
 
 
 def auv_mpc_config(auv: AuvConfig, composition: Composition, solver: SolverConfig | None = None) -> AuvMpcConfig:

@@ -20,6 +20,14 @@ concurrent processes may share the directory (the loser of a race compiles once 
 renames an identical file over it). A changed NLP (another horizon, weight, bound layout
 inside g) has another key, so a stale library is never loaded.
 
+A library that is not in the cache is compiled on first use (``compile_missing``, the
+default), or, with ``compile_missing=False`` (the AUV scenarios' default), not compiled: the
+solver runs on CasADi's own functions, the same iterations (``stats()["solver_path"]`` names
+the uncompiled path), and the library is noted in `missing_libraries`, which ``rrmpc solvers
+build`` compiles ahead (`rrmpc.orchestrator.solver_build`). The generated C and CasADi's
+virtual machine do the same IEEE operations in the same order (``-ffp-contract=off``: no
+fused multiply-add either), so which of the two ran does not change a result.
+
 ``"sqp-compiled"`` -- the "sqp" path with its NLP functions (the Lagrangian's Hessian, the
 Jacobians) compiled into a cached shared library as for "ipopt-compiled" (a library of its own:
 the SQP method's functions, of the scaled NLP), loaded with ``nlpsol(name, "sqpmethod",
@@ -110,6 +118,10 @@ class SolverSettings:
         C compiler of the compiled paths (looked up on PATH).
     compiler_flags : tuple of str
         Flags added to ``-shared -fPIC``; part of the cache key.
+    compile_missing : bool
+        On a compiled path whose library is not in the cache: compile it now (True; about a
+        minute for an AUV NLP on a small machine), or solve on CasADi's own functions with
+        the same iterations and note the library in `missing_libraries` (False).
     """
 
     path: SolverPath = "ipopt"
@@ -123,7 +135,8 @@ class SolverSettings:
     rti_iterations: int = 0
     rti_tol_pr: float = 1.0e-6
     compiler: str = "gcc"
-    compiler_flags: tuple[str, ...] = ("-O1",)
+    compiler_flags: tuple[str, ...] = ("-O1", "-ffp-contract=off")
+    compile_missing: bool = True
 
     def __post_init__(self) -> None:
         if self.path not in PATHS:
@@ -256,21 +269,33 @@ class NlpSolver:
         solved = _scaled_nlp(nlp, self._dx, self._dg) if self.scaled else nlp
         path = settings.path
         self._fallback: ca.Function | None = None
-        if path == "ipopt":
-            self._main = ca.nlpsol(name, "ipopt", solved, ipopt_opts)
-        elif path == "ipopt-compiled":
-            self.library, self.compiled = compiled_library(name, solved, ipopt_opts, settings)
-            self._main = ca.nlpsol(name, "ipopt", str(self.library), ipopt_opts)
+        if path in ("ipopt", "ipopt-compiled"):
+            self.library = self._library(name, solved, ipopt_opts, "ipopt") if path == "ipopt-compiled" else None
+            self._main = ca.nlpsol(name, "ipopt", str(self.library) if self.library else solved, ipopt_opts)
         else:
             opts = sqp_options(settings)
-            if path == "sqp-compiled":
-                self.library, self.compiled = compiled_library(name, solved, opts, settings, plugin="sqpmethod")
-                self._main = ca.nlpsol(name, "sqpmethod", str(self.library), opts)
-            else:
-                self._main = ca.nlpsol(name, "sqpmethod", solved, opts)
+            self.library = self._library(name, solved, opts, "sqpmethod") if path == "sqp-compiled" else None
+            self._main = ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts)
             if settings.fallback_to_ipopt:
                 self._fallback = ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts)
         self._passthrough = not self.scaled and not settings.sqp
+        #: The path that solves: the settings' path, or its uncompiled form when the library is missing.
+        self.solver_path = path if self.library or not path.endswith("-compiled") else path.removesuffix("-compiled")
+
+    def _library(self, name: str, nlp: dict, opts: dict[str, Any], plugin: str) -> Path | None:
+        """The cached library of `nlp` for `plugin`; compiled now, or None (noted as missing), when absent."""
+        settings = self.settings
+        lib = library_path(name, nlp, opts, settings, plugin)
+        if lib.is_file():
+            return lib
+        if settings.compile_missing:
+            self.compiled = True
+            return compile_library(name, nlp, opts, settings, plugin)
+        if lib not in missing_libraries:
+            log.warning("the NLP %r is not compiled yet: it is solved on CasADi's own functions (the same "
+                        "iterations, slower); `rrmpc solvers build` compiles it into %s", name, lib.parent)
+        missing_libraries[lib] = MissingLibrary(name, nlp, opts, settings, plugin)
+        return None
 
     # ------------------------------------------------------------------ calls
     def __call__(self, **args: Any) -> dict[str, Any]:
@@ -278,7 +303,7 @@ class NlpSolver:
         if self._passthrough:
             sol = self._main(**args)
             st = dict(self._main.stats())
-            st.setdefault("solver_path", self.settings.path)
+            st.setdefault("solver_path", self.solver_path)
             st["fallback"] = False
             self._stats = st
             return sol
@@ -287,7 +312,7 @@ class NlpSolver:
         st = dict(self._main.stats())
         out = self._scale_out(sol)
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
-        st["solver_path"] = self.settings.path
+        st["solver_path"] = self.solver_path
         st["fallback"] = False
         if not ok and self.settings.rti_iterations and self._feasible(sol, scaled_args):
             ok = True  # a real-time iterate: not converged, but within every constraint
@@ -388,16 +413,53 @@ def cache_key(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettin
     return h.hexdigest()
 
 
-def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings,
-                     plugin: str = "ipopt") -> tuple[Path, bool]:
-    """(path of the cached shared library of `nlp`'s functions for `plugin`, whether it was compiled now)."""
+def library_path(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings, plugin: str = "ipopt") -> Path:
+    """Where the cache keeps the shared library of `nlp`'s functions for `plugin` (present or not)."""
     # The SQP method's functions (exact Hessian) depend on the NLP alone: its QP solver, limits and
     # tolerances are not in the code, so every SQP setting shares one library.
     key = cache_key(name, nlp, opts if plugin == "ipopt" else {}, settings, plugin)
-    directory = cache_dir()
-    lib = directory / f"{name}{'' if plugin == 'ipopt' else '-' + plugin}-{key[:24]}.so"
-    if lib.is_file():
-        return lib, False
+    return cache_dir() / f"{name}{'' if plugin == 'ipopt' else '-' + plugin}-{key[:24]}.so"
+
+
+@dataclass(frozen=True, eq=False)
+class MissingLibrary:
+    """A library a solver was built without (``compile_missing=False``): what `compile_library` needs."""
+
+    name: str
+    nlp: dict
+    opts: dict[str, Any]
+    settings: SolverSettings
+    plugin: str
+
+    @property
+    def path(self) -> Path:
+        return library_path(self.name, self.nlp, self.opts, self.settings, self.plugin)
+
+    def compile(self) -> Path:
+        return compile_library(self.name, self.nlp, self.opts, self.settings, self.plugin)
+
+
+#: The libraries this process's solvers were built without, by path (`SolverSettings.compile_missing`).
+missing_libraries: dict[Path, MissingLibrary] = {}
+
+
+def compile_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings, plugin: str = "ipopt") -> Path:
+    """Generate `nlp`'s functions for `plugin` as C, compile them and put the library into the cache.
+
+    Written to a temporary file and renamed, so concurrent processes may share the cache.
+
+    Returns
+    -------
+    Path
+        The library (`library_path`).
+
+    Raises
+    ------
+    RuntimeError
+        No compiler on PATH, or the compiler failed (its last line in the message).
+    """
+    lib = library_path(name, nlp, opts, settings, plugin)
+    directory = lib.parent
     cc = shutil.which(settings.compiler)
     if cc is None:
         raise RuntimeError(f"solver path {settings.path!r} needs a C compiler: {settings.compiler!r} not found on PATH")
@@ -425,7 +487,7 @@ def compiled_library(name: str, nlp: dict, opts: dict[str, Any], settings: Solve
                 os.unlink(tmp_lib)
     compilations.append(lib)
     log.info("compiled %s", lib)
-    return lib, True
+    return lib
 
 
 __all__ = [
@@ -438,7 +500,10 @@ __all__ = [
     "build_solver",
     "cache_dir",
     "cache_key",
+    "MissingLibrary",
     "compilations",
-    "compiled_library",
+    "compile_library",
+    "library_path",
+    "missing_libraries",
     "sqp_options",
 ]

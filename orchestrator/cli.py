@@ -9,6 +9,7 @@
   rrmpc methods [--json]              (every preset of every system and its composition)
   rrmpc design SCENARIO [--json] [--out DIR] [--grid N] [--campaign N [--seed S] [--workers N] [--scheduler ADDR]]
   rrmpc sweep SPEC.toml [--out DIR] [--workers N] [--scheduler ADDR] [--no-figures] [--quiet]
+  rrmpc solvers build [SCENARIO ...] [--methods a,b] [--jobs N]   (compile the compiled paths' NLPs ahead)
   rrmpc summarise RUN_DIR [--force]   (rebuild trajectory.npz/metrics.json of a run cut short)
   rrmpc cleanup-network               (remove the jammed links of runs whose orchestrator is gone; root)
 
@@ -66,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rrmpc", description="Robust and resilient MPC under DoS attacks, over Zenoh.")
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True,
-                           metavar="{run,compare,scenarios,methods,generate,design,sweep,summarise,cleanup-network}")
+                           metavar="{run,compare,scenarios,methods,generate,design,sweep,bench,solvers,summarise,cleanup-network}")
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("scenario", help="a built-in name (rrmpc scenarios) or a path to a TOML file")
@@ -187,6 +188,15 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--figures", type=Path, metavar="DIR", help="draw time per step against N and the solver "
                                                                    "percentiles here")
 
+    solv = sub.add_parser("solvers", help="the compiled solver paths' NLP libraries")
+    solv_sub = solv.add_subparsers(dest="solvers_command", required=True, metavar="{build}")
+    sb = solv_sub.add_parser("build", help="compile, into the cache, every NLP library the controllers of the "
+                                           "scenarios load on a compiled path and the cache lacks (a run "
+                                           "with [solver].compile_missing = false solves uncompiled until then)")
+    sb.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                    help="built-in names or TOML paths (default: every built-in scenario)")
+    sb.add_argument("--methods", help="comma-separated methods (default: every method of each scenario's system)")
+    sb.add_argument("--jobs", type=_positive_int, help="libraries compiled at once (default: the CPU count)")
     summ = sub.add_parser("summarise", help="rebuild trajectory.npz and metrics.json of a run cut short "
                                             "(e.g. a killed orchestrator) from its steps.jsonl")
     summ.add_argument("run_dir", type=Path, help="the run directory (scenario.toml, steps.jsonl)")
@@ -224,6 +234,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_sweep(args)
         if args.command == "bench":
             return _cmd_bench(args)
+        if args.command == "solvers":
+            return _cmd_solvers_build(args)
         if args.command == "cleanup-network":
             return _cmd_cleanup_network()
         return _cmd_compare(args)
@@ -583,6 +595,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
               json_path=args.json, figures_dir=args.figures)
     if args.json:
         print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_solvers_build(args: argparse.Namespace) -> int:
+    from rrmpc.orchestrator.solver_build import build_solvers
+
+    methods = [m.strip() for m in (args.methods or "").split(",") if m.strip()]
+    if args.methods is not None and not methods:
+        raise CliError("--methods needs at least one method")
+    report = build_solvers(args.scenarios, methods, args.jobs)
+    if report.compiled:
+        print(f"rrmpc solvers build: {len(report.compiled)} compiled in {report.wall_s:.0f} s")
     return 0
 
 

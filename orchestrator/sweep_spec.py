@@ -755,8 +755,11 @@ def point_key(kind: str, data: dict[str, Any], params: Any = None) -> str:
     Returns
     -------
     str
-        24 hex digits of the SHA-256 of the canonical JSON of the three (and `KEY_FORMAT`).
+        24 hex digits of the SHA-256 of the canonical JSON of the three (and `KEY_FORMAT`), without
+        ``[solver].compile_missing``: compiled or not, a compiled path's iterates are the same.
     """
+    if "compile_missing" in data.get("solver", {}):
+        data = {**data, "solver": {k: v for k, v in data["solver"].items() if k != "compile_missing"}}
     blob = json.dumps({"format": KEY_FORMAT, "kind": kind, "scenario": data, "params": params}, sort_keys=True,
                       separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]

@@ -126,7 +126,9 @@ class System(Protocol):
     # ``warm_role_process(scn) -> None``, what the run's zygote (`rrmpc.orchestrator.zygote`)
     # builds once before it forks the role processes, which then find it built; and
     # ``role_process_built(scn) -> None``, what a role process does once its node is built
-    # (drop what the zygote built for the other roles).
+    # (drop what the zygote built for the other roles); and ``build_controllers(scn) -> None``,
+    # every controller of a run of ``scn`` built as its role builds it, which is how
+    # ``rrmpc solvers build`` learns the NLP libraries to compile (`rrmpc.orchestrator.solver_build`).
 
     def figures(self, scn: Scenario, runs: dict[str, Path], out_dir: Path) -> None:
         """The figures of one run, or of several methods overlaid, into ``out_dir``."""

@@ -306,4 +306,8 @@ def _auv_roles(_config: AuvConfig) -> list[str]:
 #: The AUV of chapter 2 as a scenario system.
 AUV_SYSTEM = SystemSchema(name="auv", section="auv", methods=AUV_METHODS, spec=AUV_SPEC,
                           to_config=AuvConfig.from_section, edges=_auv_edges, space=AUV_SPACE,
-                          roles=_auv_roles)
+                          roles=_auv_roles,
+                          # IPOPT on generated C (docs/solvers.md): the same iterates as IPOPT bit for bit,
+                          # 0.30x its time at p50; solved uncompiled, the same, until `rrmpc solvers build`
+                          # (make's environment step) has compiled the NLP
+                          solver_defaults={"path": "ipopt-compiled", "compile_missing": False})

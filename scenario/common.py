@@ -220,6 +220,7 @@ SOLVER_SPEC: Spec = {
     "sqp_max_iter": (integer(1, 1000), 50),
     "rti_iterations": (integer(0, 100), 0),
     "rti_tol_pr": (number(0.0, open_lo=True), 1e-6),
+    "compile_missing": (boolean, True),
 }
 
 
@@ -251,6 +252,10 @@ class SolverConfig:
         constraint to ``rti_tol_pr``, else falls back to IPOPT (docs/solvers.md).
     rti_tol_pr : float
         Largest constraint violation (scaled NLP) of an accepted real-time iterate.
+    compile_missing : bool
+        On a compiled path whose library is not in the cache yet: compile it when the
+        controller is built (true), or solve on CasADi's own functions, with the same
+        iterations, until ``rrmpc solvers build`` has compiled it (false).
     """
 
     path: str = "ipopt"
@@ -259,6 +264,7 @@ class SolverConfig:
     sqp_max_iter: int = 50
     rti_iterations: int = 0
     rti_tol_pr: float = 1e-6
+    compile_missing: bool = True
 
     @classmethod
     def from_section(cls, d: dict[str, Any]) -> SolverConfig:
@@ -269,4 +275,4 @@ class SolverConfig:
         """The table as recorded in metrics.json (``scale`` "auto" when None)."""
         return {"path": self.path, "qpsol": self.qpsol, "scale": "auto" if self.scale is None else self.scale,
                 "sqp_max_iter": self.sqp_max_iter, "rti_iterations": self.rti_iterations,
-                "rti_tol_pr": self.rti_tol_pr}
+                "rti_tol_pr": self.rti_tol_pr, "compile_missing": self.compile_missing}

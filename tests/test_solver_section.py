@@ -17,6 +17,7 @@ from rrmpc.agents.solvers import SolverSettings
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.sink import solver_path_counts
+from rrmpc.orchestrator.solver_build import build_solvers
 from rrmpc.orchestrator.system import get
 from rrmpc.scenario import SolverConfig, scenario_from_dict
 from rrmpc.wire.errors import ConfigError
@@ -30,12 +31,14 @@ def _with_solver(name: str, steps: int | None = None, **solver: object):
     return scenario_from_dict(d)
 
 
-def test_the_auv_s_default_is_ipopt_the_reference() -> None:
+def test_the_auv_s_default_is_ipopt_on_generated_c_never_compiled_by_a_run() -> None:
     scn = load_scenario("auv-nominal")
-    assert scn.solver == SolverConfig()
-    assert scn.data["solver"] == {"path": "ipopt", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
-                                  "rti_iterations": 0, "rti_tol_pr": 1e-6}
-    assert auv_mpc_config_from_scenario(scn).solver == SolverSettings()
+    assert scn.solver == SolverConfig(path="ipopt-compiled", compile_missing=False)
+    assert scn.data["solver"] == {"path": "ipopt-compiled", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
+                                  "rti_iterations": 0, "rti_tol_pr": 1e-6, "compile_missing": False}
+    assert auv_mpc_config_from_scenario(scn).solver == SolverSettings(path="ipopt-compiled", compile_missing=False)
+    # the dataclass's own default stays IPOPT, the reference
+    assert SolverConfig().path == "ipopt" and SolverSettings().path == "ipopt"
 
 
 def test_the_fleet_s_default_is_sqp_with_osqp_and_a_scenario_may_name_another() -> None:
@@ -51,12 +54,20 @@ def test_the_fleet_s_default_is_sqp_with_osqp_and_a_scenario_may_name_another() 
 _NOT_CLOSED_LOOP = ("solve_ms", "wall_s", "solver", "solver_paths", "startup", "per_agent")
 
 
+#: Steps of each closed loop of the default-path rule: the AUV's scenarios are 600 steps long
+#: (auv-long-dos's standard baseline alone took 228 s for the two runs); the first 80 hold
+#: several DoS bursts of every AUV scenario and the fleet's dual-mode switch.
+RULE_STEPS = 80
+
+
 def _not_on_ipopt() -> list[tuple[str, str]]:
-    """(built-in scenario, method) for every method of each built-in scenario whose default path is not IPOPT."""
+    """(built-in scenario, method) for every method of each built-in lockstep scenario whose
+    default path is not IPOPT (auv-real-link-jam runs on the realtime clock only, its
+    controller is auv-nominal's)."""
     out = []
     for name in builtin_names():
         scn = load_scenario(name)
-        if scn.solver.path != "ipopt":
+        if scn.solver.path != "ipopt" and scn.clock == "lockstep":
             out += [(name, method) for method in get(scn.system).schema.methods]
     return out
 
@@ -64,17 +75,26 @@ def _not_on_ipopt() -> list[tuple[str, str]]:
 @pytest.mark.slow
 @pytest.mark.parametrize(("name", "method"), _not_on_ipopt())
 def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, method: str, tmp_path) -> None:
-    """Every float metric of the closed loop within 1e-4 (relative, or absolute below 1e-4) of
-    the IPOPT run's, every count and flag equal, for every method: the rule a system's default
-    path is held to."""
+    """Every float metric of the closed loop (its first `RULE_STEPS` steps) within 1e-4
+    (relative, or absolute below 1e-4) of the IPOPT run's, every count and flag equal, for every
+    method: the rule a system's default path is held to. A default on generated C is held to it
+    compiled (what `make` builds first; compiled here where the cache lacks it), not on its
+    uncompiled stand-in."""
+    path = load_scenario(name).solver.path
+    if path.endswith("-compiled"):
+        build_solvers([name], [method], say=lambda _line: None)
     runs = {}
     default = copy.deepcopy(load_scenario(name).data)
     default["scenario"]["method"] = method
+    default["scenario"]["steps"] = min(default["scenario"]["steps"], RULE_STEPS)
     for label, data in (("default", default), ("ipopt", {**default, "solver": {"path": "ipopt"}})):
         sink = run_in_process(scenario_from_dict(data))
         (tmp_path / label).mkdir()
         runs[label] = sink.finish(tmp_path / label, 0.0)
     default, ref = runs["default"], runs["ipopt"]
+    assert set(default["solver_paths"]) <= {path, "sqp->ipopt", "ipopt"} and default["solver_paths"].get(path, 0) > 0
+    if path == "ipopt-compiled":  # the same iterates bit for bit: every solve on the compiled path
+        assert set(default["solver_paths"]) == {path}
     compared = 0
     for key, value in ref.items():
         if key.startswith(_NOT_CLOSED_LOOP) or not isinstance(value, (int, float, bool, list)):
@@ -107,7 +127,10 @@ def test_the_section_reaches_every_controller_and_survives_the_round_trip() -> N
         s = vehicle_controller_from_scenario(scn, i).mpc.config.solver
         assert (s.path, s.qpsol, s.scale, s.sqp_max_iter) == ("sqp", "osqp", True, 20)
     auv = _with_solver("auv-nominal", path="ipopt-compiled", scale=False)
-    assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", scale=False)
+    assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", scale=False,
+                                                                      compile_missing=False)
+    eager = _with_solver("auv-nominal", path="ipopt-compiled", compile_missing=True)
+    assert auv_mpc_config_from_scenario(eager).solver.compile_missing
     again = scenario_from_dict(scn.data)
     assert again.solver == scn.solver and "[solver]" in scn.to_toml()
 
@@ -138,7 +161,7 @@ def test_fleet_closed_loop_on_each_path(tmp_path, monkeypatch) -> None:
     assert np.array_equal(comp["x"], ref["x"]) and np.array_equal(comp["T_applied"], ref["T_applied"])
     sqp, m_sqp = runs["sqp"]
     assert m_sqp["solver"] == {"path": "sqp", "qpsol": "osqp", "scale": "auto", "sqp_max_iter": 50,
-                               "rti_iterations": 0, "rti_tol_pr": 1e-6}
+                               "rti_iterations": 0, "rti_tol_pr": 1e-6, "compile_missing": True}
     assert np.max(np.abs(sqp["x"] - ref["x"])) < 1e-5
     assert m_sqp["ds_mean_m"] == pytest.approx(m_ref["ds_mean_m"], rel=1e-4)
     sqpc, m_sqpc = runs["sqp-compiled"]
@@ -184,7 +207,7 @@ def test_real_time_mode_accepts_a_feasible_iterate_and_falls_back_on_an_infeasib
 
 def test_real_time_mode_needs_the_sqp_path() -> None:
     with pytest.raises(ConfigError, match='solver.rti_iterations: the real-time mode needs path = "sqp" or '
-                                          '"sqp-compiled", got path = "ipopt"'):
+                                          '"sqp-compiled", got path = "ipopt-compiled"'):
         _with_solver("auv-nominal", rti_iterations=1)
     with pytest.raises(ValueError, match="needs the sqp path"):
         SolverSettings(path="ipopt-compiled", rti_iterations=2)

@@ -48,6 +48,10 @@ class AuvSystem:
                                      send_margin_s=scn.realtime.send_margin_s)
         raise ValueError(f"unknown role {role!r} of an AUV run")
 
+    def build_controllers(self, scn: Scenario) -> None:
+        """Build the AUV controller of ``scn`` as its role does (`rrmpc.orchestrator.solver_build`)."""
+        auv_controller_from_scenario(scn)
+
     def findings(self, scn: Scenario) -> None:
         """The AUV has no run-level checks of its own (its design is the thesis's, section 2.4)."""
 

@@ -127,6 +127,10 @@ class FleetSystem:
         """
         prebuild_vehicle_controllers(scn)
 
+    def build_controllers(self, scn: Scenario) -> None:
+        """Build every vehicle controller's NLPs of ``scn`` as the roles do (`rrmpc.orchestrator.solver_build`)."""
+        prebuild_vehicle_controllers(scn)
+
     def role_process_built(self, scn: Scenario) -> None:
         """In a role process, once its node is built: drop the controller NLPs the zygote built
         for the other vehicles (`rrmpc.agents.vehicle_mpc.release_prebuilt`).
