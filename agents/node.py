@@ -387,15 +387,16 @@ class VehicleControllerNode(Node):
         ``[realtime].deadline_fraction`` (realtime only).
     send_margin_s : float
         ``[realtime].send_margin_s`` (realtime only).
-    warm_up_state : sequence of float or None
-        Realtime: x_i(0), solved from once before the role reports ready
-        (`rrmpc.agents.vehicle_mpc.VehicleMpc.warm_up`); None: no warm-up.
+    initial_state : sequence of float or None
+        Realtime: x_i(0) of the scenario, whose step-0 solve is done before the role reports
+        ready and used at step 0 when its inputs are these (`VehicleController.prime`); None:
+        step 0 solves when it comes.
     """
 
     def __init__(self, rt: RoleRuntime, controller: VehicleController, agent: int, neighbours: list[int],
                  listeners: list[int], sample_period_s: float, realtime: bool,
                  detector: ResidualDetector | None = None, deadline_fraction: float = 0.9,
-                 send_margin_s: float = 0.005, warm_up_state: Sequence[float] | None = None) -> None:
+                 send_margin_s: float = 0.005, initial_state: Sequence[float] | None = None) -> None:
         super().__init__(rt)
         self.detector = detector
         self.verdicts: dict[int, Verdict | None] = {}
@@ -411,8 +412,8 @@ class VehicleControllerNode(Node):
         if realtime:
             self.deadlines = StepDeadlines(sample_period_s, deadline_fraction, send_margin_s)
             self.newest = NewestFirst(rt, self.deadlines, self.flag_and_control, self.skip)
-            if warm_up_state is not None:
-                controller.mpc.warm_up(np.asarray(warm_up_state, float))
+            if initial_state is not None:
+                controller.prime(np.asarray(initial_state, float))
 
     def on_measurement(self, k: int) -> None:
         if self.newest is not None:

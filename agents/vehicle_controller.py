@@ -214,6 +214,26 @@ class VehicleController:
         us, xs = self.mpc.feedback_extension(x_last, self.n_a)
         return np.concatenate([states, xs]), np.concatenate([inputs, us])
 
+    def prime(self, x0: np.ndarray) -> float:
+        """Solve step 0's P_i ahead from x_i(0), as step 0 will if nothing has arrived by then.
+
+        A realtime controller calls it before it reports ready (`VehicleMpc.prime`): step 0
+        then returns this solve when its measurement and assumed sequences (Remark 5's zeros:
+        nothing received) are bit for bit these, and solves otherwise.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray
+            x_i(0) of the scenario.
+
+        Returns
+        -------
+        float
+            The solve's wall time, seconds.
+        """
+        seqs = [self._assumed(j, 0)[0] for j in self.neighbours]
+        return self.mpc.prime(0, np.asarray(x0, float), seqs, [self.config.coupling_weight(j) for j in self.neighbours])
+
     def step(self, k: int, x_measured: np.ndarray, all_in_terminal: bool = False) -> VehicleOutput:
         k = int(k)
         x = np.asarray(x_measured, dtype=float).reshape(-1)

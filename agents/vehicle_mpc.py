@@ -276,6 +276,16 @@ def release_prebuilt() -> int:
     return dropped
 
 
+@dataclass(frozen=True)
+class _Primed:
+    """A solve done ahead (`VehicleMpc.prime`): its step, parameter vector, result and the warm start after it."""
+
+    k: int
+    p: np.ndarray
+    result: MpcResult
+    after: tuple[int | None, np.ndarray | None, bool]
+
+
 class VehicleMpc:
     """P_i for one vehicle, built once for (params, design, config, n_slots)."""
 
@@ -294,6 +304,7 @@ class VehicleMpc:
         self._prev_k: int | None = None
         self._prev_u: np.ndarray | None = None
         self._last_hard_infeasible = False  # the previous solve's hard NLP failed (early recovery)
+        self._primed: _Primed | None = None  # a solve done ahead for the first call (`prime`)
 
     # ------------------------------------------------------------------ bounds of the constraint kinds
     def state_bounds(self) -> list[tuple[int, str, float]]:
@@ -419,41 +430,55 @@ class VehicleMpc:
         """The largest slack of a soft-NLP primal (0 without slacks)."""
         return float(np.max(w_soft[self.N :], initial=0.0))
 
-    def warm_up(self, x: np.ndarray) -> float:
-        """Solve P_i once from ``x`` with no neighbour sequence and forget it; the seconds it took.
+    def prime(self, k: int, x: np.ndarray, neighbour_seqs: list[np.ndarray], weights: list[float]) -> float:
+        """Solve P_i ahead, from a fresh warm start, for the next `solve` call to return; the seconds it took.
 
-        A realtime controller calls it before it reports ready: a process's first solve
-        pays for what later solves reuse (its first touch of the solver's memory in a forked
-        process, the first QP's workspace), and at step 0 every controller of a fleet would
-        pay it at once, on the same cores, against the step's deadline. The result is
-        discarded and the warm start reset (`reset`), so the first step starts cold exactly
-        as without it. Lockstep runs do not call it: OSQP keeps its step size between calls,
-        so the next solves could differ in the last bits, and lockstep runs are bit-identical.
+        A realtime controller calls it before it reports ready, with the inputs of its step 0
+        (x_i(0) of the scenario, the zero sequences of Remark 5 for neighbours not heard
+        from yet): at step 0 every controller of a fleet would otherwise solve at once, from a
+        cold start and on a process's first touch of its solver's memory, on the same cores
+        against the same deadline. The next `solve` returns this result, and leaves the warm
+        start as this solve left it, only if it is called with the same k and bit for bit the
+        same parameters (state, sequences, weights) from a fresh warm start, that is exactly
+        when it would have computed the same: the solver is deterministic, and whatever state
+        it keeps between calls is then that of one solve, as in a run without it. Any other
+        first call solves, and the primed result is dropped.
 
         Parameters
         ----------
-        x : numpy.ndarray
-            A state to solve from (the vehicle's x_i(0)).
+        k : int
+            The step the result is for.
+        x, neighbour_seqs, weights
+            As for `solve`.
 
         Returns
         -------
         float
-            The warm-up solve's wall time, seconds.
+            The solve's wall time, seconds.
         """
         t0 = time.perf_counter()
-        self.solve(0, np.asarray(x, float), [], [])
         self.reset()
+        x = np.asarray(x, float).reshape(NX)
+        result = self.solve(k, x, neighbour_seqs, weights)
+        after = (self._prev_k, self._prev_u, self._last_hard_infeasible)
+        self.reset()
+        self._primed = _Primed(int(k), self.parameters(x, neighbour_seqs, weights), result, after)
         return time.perf_counter() - t0
 
     def reset(self) -> None:
         self._prev_k = self._prev_u = None
         self._last_hard_infeasible = False
+        self._primed = None
 
     def solve(self, k: int, x: np.ndarray, neighbour_seqs: list[np.ndarray], weights: list[float]) -> MpcResult:
         """Solve P_i at step k from x(k) with the assumed neighbour sequences; never raises on solver failure."""
         t0 = time.perf_counter()
         x = np.asarray(x, float).reshape(NX)
         p = self.parameters(x, neighbour_seqs, weights)
+        primed, self._primed = self._primed, None
+        if primed is not None and primed.k == int(k) and self._prev_k is None and np.array_equal(primed.p, p):
+            self._prev_k, self._prev_u, self._last_hard_infeasible = primed.after
+            return primed.result
         u0, _ = self._guess(k, x)
         ws0 = np.concatenate([u0, np.zeros(self._soft.n_slack)])
         soft_first = None

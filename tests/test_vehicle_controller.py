@@ -7,10 +7,13 @@ on every edge (bursts <= N_a). Measured numbers: docs/fleet.md.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from rrmpc.agents.fleet_design import design_vehicle
+from rrmpc.agents.solvers import SolverSettings
 from rrmpc.agents.vehicle_controller import VehicleController, VehicleOutput, config_for_method
 from rrmpc.agents.vehicle_mpc import VehicleMpcConfig
 from rrmpc.models.fleet import THESIS_VEHICLES
@@ -295,14 +298,33 @@ def test_closed_loop_deterministic(designs, runs) -> None:
     np.testing.assert_array_equal(again["U"], runs["proposed"]["U"])
 
 
-def test_a_warm_up_solve_leaves_nothing_behind(designs) -> None:
-    """VehicleMpc.warm_up (a realtime controller's solve before ready) is forgotten: the first
-    steps after it equal a fresh controller's, bit for bit on IPOPT, and it took real time."""
-    warmed, fresh = _pair(designs, "proposed")[0], _pair(designs, "proposed")[0]
+@pytest.mark.parametrize("solver", [SolverSettings(), SolverSettings(path="sqp", qpsol="osqp")], ids=["ipopt", "sqp-osqp"])
+def test_a_primed_step_0_is_the_step_0_of_a_run_without_it(designs, solver) -> None:
+    """VehicleController.prime (a realtime controller's step-0 solve before ready): step 0 then
+    does not solve, and a run with it equals one without it bit for bit, on IPOPT and on the
+    fleet's SQP + OSQP default; a step 0 with other inputs solves, and equals a fresh
+    controller's on IPOPT."""
+    def controller() -> VehicleController:
+        cfg = replace(config_for_method("proposed", N_A, THESIS_COUPLING_WEIGHT), solver=solver)
+        return VehicleController(2, THESIS_VEHICLES[1], designs[1], cfg, [1])
+
     x0 = np.array([-0.95, -0.3])
-    assert warmed.mpc.warm_up(x0) > 0.0
+    primed, fresh = controller(), controller()
+    assert primed.prime(x0) > 0.0
+    calls = primed.mpc._hard.solver.solves
     for k, x in enumerate((x0, np.array([-0.9, -0.25]), np.array([-0.8, -0.2]))):
-        a, b = warmed.step(k, x), fresh.step(k, x)
+        a, b = primed.step(k, x), fresh.step(k, x)
+        if k == 0:
+            assert primed.mpc._hard.solver.solves == calls  # step 0 took the solve done ahead
         np.testing.assert_array_equal(a.inputs, b.inputs)
         np.testing.assert_array_equal(a.lengthened_states, b.lengthened_states)
         assert a.iterations == b.iterations and a.status == b.status
+    assert primed.mpc._primed is None
+    if solver.path == "ipopt":  # another x(0): the primed solve is dropped and step 0 solved
+        other, again = controller(), controller()
+        other.prime(x0)
+        calls = other.mpc._hard.solver.solves
+        a, b = other.step(0, x0 + 1e-12), again.step(0, x0 + 1e-12)
+        assert other.mpc._hard.solver.solves == calls + 1
+        np.testing.assert_array_equal(a.inputs, b.inputs)
+        assert other.mpc._primed is None

@@ -89,7 +89,7 @@ class FleetSystem:
                                      detector=vehicle_detector_from_scenario(scn, i),
                                      deadline_fraction=scn.realtime.deadline_fraction,
                                      send_margin_s=scn.realtime.send_margin_s,
-                                     warm_up_state=vehicles[i - 1].initial_state)
+                                     initial_state=vehicles[i - 1].initial_state)
 
     def findings(self, scn: Scenario) -> dict[str, Any]:
         """The conditions of Assumptions 6/8 and Theorems 1/2 on every vehicle, once per run
