@@ -164,16 +164,8 @@ if (( rc == 0 )) && [[ "${HOST_CHECK:-1}" != 0 ]]; then
         host_out="$(mktemp -d)"
         host_start=$(date +%s)
         if .venv/bin/rrmpc run "runs/$OUT/scenario.toml" --in-process --no-figures --quiet --out "$host_out/run" >/dev/null &&
-           .venv/bin/python - "runs/$OUT/trajectory.npz" "$host_out/run/trajectory.npz" <<'PY'
-import sys
-import numpy as np
-a, b = (np.load(p) for p in sys.argv[1:3])
-diff = sorted(set(a.files) ^ set(b.files)) + [k for k in sorted(set(a.files) & set(b.files))
-                                              if not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc")]
-print(f"[compose-demo] trajectory.npz vs the host's --in-process run: "
-      f"{'identical, ' + str(len(a.files)) + ' arrays' if not diff else 'DIFFERENT: ' + ', '.join(diff)}", file=sys.stderr)
-sys.exit(1 if diff else 0)
-PY
+           .venv/bin/python docker/same_trajectory.py "runs/$OUT/trajectory.npz" "$host_out/run/trajectory.npz" \
+               "[compose-demo] trajectory.npz vs the host's --in-process run:"
         then log "host check done in $(( $(date +%s) - host_start )) s"
         else rc=1; log "host check FAILED"; fi
         rm -rf "$host_out"

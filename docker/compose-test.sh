@@ -482,16 +482,8 @@ PY
         host_out="$(mktemp -d)"
         if ! .venv/bin/rrmpc run "$run/scenario.toml" --in-process --no-figures --quiet --steps "$k" \
                 --out "$host_out/run" >/dev/null 2>"$out/kill-host.log" ||
-           ! .venv/bin/python - "$run/trajectory.npz" "$host_out/run/trajectory.npz" <<'PY'
-import sys
-import numpy as np
-a, b = (np.load(p) for p in sys.argv[1:3])
-diff = sorted(set(a.files) ^ set(b.files)) + [k for k in sorted(set(a.files) & set(b.files))
-                                              if not np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind in "fc")]
-print(f"[compose-test] kill: the summarised trajectory.npz vs the host's --in-process run over as many steps: "
-      f"{'identical, ' + str(len(a.files)) + ' arrays' if not diff else 'DIFFERENT: ' + ', '.join(diff)}", file=sys.stderr)
-sys.exit(1 if diff else 0)
-PY
+           ! .venv/bin/python docker/same_trajectory.py "$run/trajectory.npz" "$host_out/run/trajectory.npz" \
+               "[compose-test] kill: the summarised trajectory.npz vs the host's --in-process run over as many steps:"
         then rm -rf "$host_out"; fail "kill: the summarised trajectory is not the host's over $k steps"; return 1; fi
         rm -rf "$host_out"
         log "kill: rrmpc summarise rebuilt $k steps of $KILL_STEPS ($recorded in steps.jsonl), complete: false; identical to the host's $k-step run"

@@ -68,6 +68,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, Literal
 
 import casadi as ca
@@ -75,6 +76,7 @@ import numpy as np
 
 from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig, _solver_options
 from rrmpc.agents.error_model import error_state, tau_from_torque
+from rrmpc.agents.solvers import SolverSettings
 from rrmpc.models.auv import NF, NX, AuvParams, auv_xdot
 from rrmpc.models.integrate import rk4
 from rrmpc.models.reference import Reference, SineReference, reference_matrix
@@ -304,12 +306,14 @@ def _stats(ms: Sequence[float]) -> dict[str, float]:
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
-def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str, Any]:
-    """Time do-mpc and AuvMpc (default IPOPT path) on the same recorded AUV instances, interleaved.
+def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3,
+                    default_path: SolverSettings | None = None) -> dict[str, Any]:
+    """Time do-mpc and AuvMpc (IPOPT, and its default path) on the same recorded AUV instances, interleaved.
 
     Every instance is solved by do-mpc with the project's IPOPT options, by do-mpc with its
-    default IPOPT options and by AuvMpc, one after the other, `repeats` times after an
-    untimed pass. Timing is the wall time (`time.perf_counter`) of the solve call only:
+    default IPOPT options, by AuvMpc on IPOPT (do-mpc's solver: the like-for-like figure)
+    and, with ``default_path``, by AuvMpc on that path, one after the other, `repeats` times
+    after an untimed pass. Timing is the wall time (`time.perf_counter`) of the solve call only:
     ``make_step`` for do-mpc (the warm start is written before), ``AuvMpc.solve`` for the
     project (its memory restored before).
 
@@ -319,6 +323,8 @@ def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str
         From `rrmpc.orchestrator.solver_bench.record_auv_instances` (force formulation, N = 8).
     repeats : int, optional
         Timed passes over the instances.
+    default_path : SolverSettings or None, optional
+        The AUV scenarios' default solver path, timed beside (None: not timed).
 
     Returns
     -------
@@ -329,7 +335,10 @@ def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str
         "project"; ``"compared"``, ``"not_compared"``: instance counts; ``"same_iterations"``:
         compared instances where both took the same IPOPT iterations; ``"dompc_failed"``:
         instances where do-mpc's IPOPT failed; and ``"default_options"``: the same keys for
-        do-mpc with its default IPOPT options (against the same AuvMpc timings).
+        do-mpc with its default IPOPT options (against the same AuvMpc timings). With
+        ``default_path``: ``"rrmpc_default"`` (its path and the same three figures) and
+        ``"ratio_p50_default"``, ``"ratio_p99_default"``: do-mpc (project options) / AuvMpc
+        on that path.
 
     Raises
     ------
@@ -345,11 +354,13 @@ def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str
     c, par, ref = peers["project"].config, peers["project"].params, peers["project"].reference
     project = AuvMpc(c, par, ref)
 
-    def run_project(inst: Instance) -> tuple[float, Any]:
-        _restore(project, inst)
-        t0 = time.perf_counter()
-        sol = project.solve(*inst.args)
-        return 1e3 * (time.perf_counter() - t0), sol
+    def run_project(mpc: AuvMpc) -> Callable[[Instance], tuple[float, Any]]:
+        def run(inst: Instance) -> tuple[float, Any]:
+            _restore(mpc, inst)
+            t0 = time.perf_counter()
+            sol = mpc.solve(*inst.args)
+            return 1e3 * (time.perf_counter() - t0), sol
+        return run
 
     def run_peer(peer: DompcAuvMpc) -> Callable[[Instance], tuple[float, Any]]:
         def run(inst: Instance) -> tuple[float, Any]:
@@ -361,7 +372,9 @@ def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str
         return run
 
     runners: dict[str, Callable[[Instance], tuple[float, Any]]] = {
-        "project": run_peer(peers["project"]), "default": run_peer(peers["default"]), "rrmpc": run_project}
+        "project": run_peer(peers["project"]), "default": run_peer(peers["default"]), "rrmpc": run_project(project)}
+    if default_path is not None:
+        runners["rrmpc-default"] = run_project(AuvMpc(replace(c, solver=default_path), par, ref))
     first = {name: [run(inst)[1] for inst in instances] for name, run in runners.items()}  # untimed pass
     times: dict[str, list[float]] = {name: [] for name in runners}
     for _ in range(repeats):
@@ -385,6 +398,11 @@ def benchmark_dompc(instances: Sequence[Instance], repeats: int = 3) -> dict[str
 
     report = entry("project")
     report["default_options"] = entry("default")
+    if default_path is not None:
+        d = _stats(times["rrmpc-default"])
+        report["rrmpc_default"] = {"path": default_path.path, **d}
+        report["ratio_p50_default"] = report["dompc"]["p50_ms"] / d["p50_ms"]
+        report["ratio_p99_default"] = report["dompc"]["p99_ms"] / d["p99_ms"]
     return report
 
 

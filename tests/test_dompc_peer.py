@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig
+from rrmpc.agents.solvers import SolverSettings
 from rrmpc.models.auv import AuvParams
 from rrmpc.models.reference import SineReference
 from rrmpc.orchestrator import dompc_peer
@@ -93,7 +94,8 @@ def test_a_different_problem_is_detected(instances) -> None:
 
 
 def test_benchmark_report(instances) -> None:
-    report = dompc_peer.benchmark_dompc(instances[:3], repeats=1)
+    report = dompc_peer.benchmark_dompc(instances[:3], repeats=1, default_path=SolverSettings(path="ipopt-compiled"))
+    assert report["rrmpc_default"]["path"] == "ipopt-compiled" and report["ratio_p50_default"] > 0
     for entry, options in ((report, "project"), (report["default_options"], "default")):
         assert entry["options"] == options
         assert entry["compared"] == 3 and entry["dompc_failed"] == 0
