@@ -431,10 +431,6 @@ class MissingLibrary:
     settings: SolverSettings
     plugin: str
 
-    @property
-    def path(self) -> Path:
-        return library_path(self.name, self.nlp, self.opts, self.settings, self.plugin)
-
     def compile(self) -> Path:
         return compile_library(self.name, self.nlp, self.opts, self.settings, self.plugin)
 
