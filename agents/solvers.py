@@ -23,8 +23,8 @@ inside g) has another key, so a stale library is never loaded.
 A library that is not in the cache is compiled on first use (``compile_missing``, the
 default), or, with ``compile_missing=False`` (the AUV scenarios' default), not compiled: the
 solver runs on CasADi's own functions, the same iterations (``stats()["solver_path"]`` names
-the uncompiled path), and the library is noted in `missing_libraries`, which ``rrmpc solvers
-build`` compiles ahead (`rrmpc.orchestrator.solver_build`). The generated C and CasADi's
+the uncompiled path); inside `collect_missing` the library is noted instead, which is how
+``rrmpc solvers build`` learns what to compile ahead (`rrmpc.orchestrator.solver_build`). The generated C and CasADi's
 virtual machine do the same IEEE operations in the same order (``-ffp-contract=off``: no
 fused multiply-add either), so which of the two ran does not change a result.
 
@@ -54,6 +54,7 @@ Determinism: no option of any path depends on wall-clock time.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -62,6 +63,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -121,7 +123,7 @@ class SolverSettings:
     compile_missing : bool
         On a compiled path whose library is not in the cache: compile it now (True; about a
         minute for an AUV NLP on a small machine), or solve on CasADi's own functions with
-        the same iterations and note the library in `missing_libraries` (False).
+        the same iterations (False; inside `collect_missing` the library is noted).
     """
 
     path: SolverPath = "ipopt"
@@ -291,10 +293,12 @@ class NlpSolver:
         if settings.compile_missing:
             self.compiled = True
             return compile_library(name, nlp, opts, settings, plugin)
-        if lib not in missing_libraries:
+        if _collecting is not None:
+            _collecting.setdefault(lib, MissingLibrary(name, nlp, opts, settings, plugin))
+        elif lib not in _warned:
+            _warned.add(lib)
             log.warning("the NLP %r is not compiled yet: it is solved on CasADi's own functions (the same "
                         "iterations, slower); `rrmpc solvers build` compiles it into %s", name, lib.parent)
-        missing_libraries[lib] = MissingLibrary(name, nlp, opts, settings, plugin)
         return None
 
     # ------------------------------------------------------------------ calls
@@ -435,8 +439,27 @@ class MissingLibrary:
         return compile_library(self.name, self.nlp, self.opts, self.settings, self.plugin)
 
 
-#: The libraries this process's solvers were built without, by path (`SolverSettings.compile_missing`).
-missing_libraries: dict[Path, MissingLibrary] = {}
+# The libraries noted inside `collect_missing` (None outside: a run keeps no NLP for them), and
+# those a solver was built without outside it, each warned about once.
+_collecting: dict[Path, MissingLibrary] | None = None
+_warned: set[Path] = set()
+
+
+@contextlib.contextmanager
+def collect_missing() -> Iterator[dict[Path, MissingLibrary]]:
+    """Note, instead of warning about, every library a solver built inside is built without.
+
+    Yields
+    ------
+    dict of Path to MissingLibrary
+        The libraries noted so far, by cache path (filled while the block runs).
+    """
+    global _collecting
+    outer, _collecting = _collecting, {}
+    try:
+        yield _collecting
+    finally:
+        _collecting = outer
 
 
 def compile_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings, plugin: str = "ipopt") -> Path:
@@ -497,9 +520,9 @@ __all__ = [
     "cache_dir",
     "cache_key",
     "MissingLibrary",
+    "collect_missing",
     "compilations",
     "compile_library",
     "library_path",
-    "missing_libraries",
     "sqp_options",
 ]

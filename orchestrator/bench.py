@@ -208,8 +208,7 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
         ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-rti", "p99_ms"), 1.0, "<="),
         ("vehicle default path p50 [ms]", get("solvers", "vehicle", vehicle, "p50_ms"), 0.3, "<="),
         ("vehicle default path p99 [ms]", get("solvers", "vehicle", vehicle, "p99_ms"), 0.6, "<="),
-        ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50" if auv == "ipopt" else "ratio_p50_default"),
-         5.0, ">="),
+        ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50_default"), 5.0, ">="),
         ("AUV realtime, idle: deadline misses", get("realtime", "busy_0", "deadline_misses"), 0.0, "<="),
         ("AUV realtime, idle: clock overruns", get("realtime", "busy_0", "clock_overruns"), 0.0, "<="),
         ("AUV realtime, idle: tick jitter p99 [ms]", get("realtime", "busy_0", "tick_jitter_ms", "p99"), 2.0, "<="),
@@ -360,7 +359,6 @@ def _dompc(repeats: int) -> dict[str, Any]:
         return {"skipped": reason}
     from rrmpc.orchestrator.solver_bench import PATHS, default_path_name, record_auv_instances
 
-    default = PATHS[default_path_name("auv-nominal")]
     result: dict[str, Any] = dompc_peer.benchmark_dompc(record_auv_instances(100), repeats=repeats,
-                                                        default_path=None if default.path == "ipopt" else default)
+                                                        default_path=PATHS[default_path_name("auv-nominal")])
     return result

@@ -7,10 +7,10 @@ CasADi's own functions instead, with the same iterations, so a run never stops a
 compile; this command is what fills the cache.
 
 For every scenario and every method of its system, the run's controllers are built as the
-roles build them (the system's ``build_controllers``) with ``compile_missing`` off, which
-notes each library not in the cache (`rrmpc.agents.solvers.missing_libraries`). The distinct
-missing libraries are then compiled, ``jobs`` at a time, each in a forked process that
-compiles the very NLP object noted here. Each library is keyed by its NLP, so one built for
+roles build them (the system's ``build_controllers``) with ``compile_missing`` off, inside
+`rrmpc.agents.solvers.collect_missing`, which notes each library not in the cache. The
+distinct missing libraries are then compiled, ``jobs`` at a time, each in a forked process
+that compiles the very NLP object noted here. Each library is keyed by its NLP, so one built for
 ``auv-nominal`` serves every scenario with the same controller.
 """
 
@@ -49,8 +49,15 @@ def _deferred(scn: Scenario) -> Scenario:
     return scenario_from_dict(data, source=f"{scn.name} (solvers build)", systems={scn.system: scn.schema})
 
 
-def _worker_init() -> None:
-    """A forked worker ends on SIGTERM and leaves Ctrl-C to the parent (not the CLI's handlers)."""
+# A forked worker's libraries to compile (`_worker_init`).
+_to_compile: dict[Path, solvers.MissingLibrary] = {}
+
+
+def _worker_init(libraries: dict[Path, solvers.MissingLibrary]) -> None:
+    """A forked worker: its libraries (handed over by the fork, not pickled); it ends on SIGTERM
+    and leaves Ctrl-C to the parent (not the CLI's handlers)."""
+    global _to_compile
+    _to_compile = libraries
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -59,7 +66,7 @@ def _compile(path: Path) -> tuple[Path, float]:
     """In a forked worker: compile the noted library at ``path``."""
     t0 = time.monotonic()
     logging.getLogger(solvers.__name__).setLevel(logging.ERROR)  # the progress line is the parent's
-    solvers.missing_libraries[path].compile()
+    _to_compile[path].compile()
     return path, time.monotonic() - t0
 
 
@@ -95,10 +102,7 @@ def build_solvers(names: Sequence[str] = (), methods: Sequence[str] = (), jobs: 
     jobs = jobs or os.cpu_count() or 1
     needed: dict[Path, str] = {}  # library -> the first "scenario method" that needs it
     uncompiled: list[str] = []
-    quiet = logging.getLogger(solvers.__name__)
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)  # the "not compiled yet" notes are what this collects
-    try:
+    with solvers.collect_missing() as noted:
         for name in names or builtin_names():
             base = load_scenario(name)
             system = system_of(base)
@@ -113,34 +117,26 @@ def build_solvers(names: Sequence[str] = (), methods: Sequence[str] = (), jobs: 
                 if build is None or not scn.solver.path.endswith("-compiled"):
                     uncompiled.append(label)
                     continue
-                before = set(solvers.missing_libraries)
                 build(_deferred(scn))
-                for path in set(solvers.missing_libraries) - before:
-                    needed[path] = label
-    finally:
-        quiet.setLevel(level)
-    missing = sorted(p for p in needed if not p.is_file())
-    if not missing:
+                for path in noted:
+                    needed.setdefault(path, label)
+    if not noted:
         say(f"rrmpc solvers build: nothing to compile: every library these controllers load is in {solvers.cache_dir()}"
             + (f"; {len(uncompiled)} scenario methods solve on an uncompiled path" if uncompiled else ""))
         return BuildReport((), tuple(uncompiled), time.monotonic() - t0)
+    missing = sorted(noted)
     workers = max(1, min(jobs, len(missing)))
     say(f"rrmpc solvers build: compiling {len(missing)} NLP libraries, {workers} at a time, into "
         f"{solvers.cache_dir()} (about a minute each on a small machine)")
     done: list[Path] = []
-    ctx = multiprocessing.get_context("fork")  # the workers compile the NLP objects built here
-    pool = ctx.Pool(workers, initializer=_worker_init)
     try:
-        for path, seconds in pool.imap_unordered(_compile, missing):
-            done.append(path)
-            lib = solvers.missing_libraries[path]
-            say(f"  [{len(done)}/{len(missing)}] {lib.name} of {needed[path]}: {seconds:.0f} s -> {path.name}")
-        pool.close()
+        with multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init, initargs=(noted,)) as pool:
+            for path, seconds in pool.imap_unordered(_compile, missing):
+                done.append(path)
+                say(f"  [{len(done)}/{len(missing)}] {noted[path].name} of {needed[path]}: {seconds:.0f} s "
+                    f"-> {path.name}")
     except RuntimeError as exc:  # no compiler, or it failed: its last line
         raise CliError(str(exc)) from None
-    finally:
-        pool.terminate()  # a no-op after close() but for the workers' exit; ends them on an error
-        pool.join()
     return BuildReport(tuple(done), tuple(uncompiled), time.monotonic() - t0)
 
 
