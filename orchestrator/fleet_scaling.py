@@ -17,7 +17,13 @@ clock, one after the other, into a temporary directory. Reported, never asserted
   the zygote they were forked from, if any), the mean and max per vehicle controller, and
   the plant, attacker, orchestrator (this process) and zygote apart. RSS counts
   every page a process maps, shared ones included, so it overstates what N processes cost
-  together; PSS splits each shared page among its sharers (the totals add up);
+  together; PSS splits each shared page among its sharers (the totals add up). A vehicle's
+  RSS is also given in its two parts, anonymous memory (``Anonymous``: its heap, stacks and
+  the zygote's heap it was forked with) and file-backed pages (the rest: the mapped shared
+  libraries). The file-backed part depends on the machine's page cache, not only on the
+  code: a page fault maps the neighbouring pages of the library that are already cached, so
+  after the libraries were read whole (an install, a copy) the same processes map more of
+  them than after the cache was dropped;
 * ``startup_cpu_s_roles`` / ``startup_cpu_s_per_vehicle``: CPU seconds (user + system) the
   role processes had used when step 0 was recorded, in all and per vehicle controller;
 * ``steps_cpu_share``: while the steps run, the CPU seconds per second used by the role
@@ -58,10 +64,11 @@ from rrmpc.wire.keys import CONTROLLER_PREFIX
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 
 
-def memory_mb(pid: int) -> tuple[float, float, float] | None:
-    """(RSS, PSS, USS) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable).
+def memory_mb(pid: int) -> tuple[float, float, float, float] | None:
+    """(RSS, PSS, USS, anonymous) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable).
 
-    USS is the process's private pages (``Private_Clean`` + ``Private_Dirty``): what it alone costs."""
+    USS is the process's private pages (``Private_Clean`` + ``Private_Dirty``): what it alone
+    costs; anonymous is the part of RSS that no file backs (``Anonymous``)."""
     try:
         text = Path(f"/proc/{pid}/smaps_rollup").read_text()
     except OSError:
@@ -69,11 +76,15 @@ def memory_mb(pid: int) -> tuple[float, float, float] | None:
     fields = {}
     for line in text.splitlines():
         parts = line.split()
-        if len(parts) >= 2 and parts[0] in ("Rss:", "Pss:", "Private_Clean:", "Private_Dirty:"):
+        if len(parts) >= 2 and parts[0] in _SMAPS_FIELDS:
             fields[parts[0]] = float(parts[1]) / 1024.0
-    if len(fields) < 4:
+    if len(fields) < len(_SMAPS_FIELDS):
         return None
-    return fields["Rss:"], fields["Pss:"], fields["Private_Clean:"] + fields["Private_Dirty:"]
+    return (fields["Rss:"], fields["Pss:"], fields["Private_Clean:"] + fields["Private_Dirty:"],
+            fields["Anonymous:"])
+
+
+_SMAPS_FIELDS = ("Rss:", "Pss:", "Private_Clean:", "Private_Dirty:", "Anonymous:")
 
 
 def cpu_s(pid: int) -> float | None:
@@ -92,7 +103,7 @@ class Sampler(threading.Thread):
         super().__init__(daemon=True)
         self.orch, self.t0 = orch, t0
         self.first_step_s: float | None = None
-        self.peak: dict[str, tuple[float, float, float]] = {}
+        self.peak: dict[str, tuple[float, ...]] = {}  # role: memory_mb's figures, each its largest
         self.startup_cpu_s: dict[str, float] = {}  # each role's CPU seconds when step 0 was recorded
         # (when, CPU s of each role process, CPU s of this process) at the first memory sample and
         # at the last one all the processes of the first were still there at
@@ -125,8 +136,8 @@ class Sampler(threading.Thread):
                 for role, pid in procs.items():
                     m = memory_mb(pid)
                     if m is not None:
-                        old = self.peak.get(role, (0.0, 0.0, 0.0))
-                        self.peak[role] = (max(old[0], m[0]), max(old[1], m[1]), max(old[2], m[2]))
+                        old = self.peak.get(role, (0.0,) * len(m))
+                        self.peak[role] = tuple(max(a, b) for a, b in zip(old, m))
             self.stop.wait(0.02)
 
 
@@ -181,7 +192,7 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     def per(role: str) -> dict[str, float] | None:
         if role not in peak:
             return None
-        rss, pss, uss = peak[role]
+        rss, pss, uss, _ = peak[role]
         return {"rss_mb": round(rss, 1), "pss_mb": round(pss, 1), "uss_mb": round(uss, 1)}
 
     realtime = {key: metrics.get(key) for key in REALTIME_KEYS} if clock == "realtime" else {}
@@ -205,6 +216,8 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
         "vehicle_rss_mb_mean": round(statistics.mean(v[0] for v in vehicles), 1) if vehicles else None,
         "vehicle_pss_mb_mean": round(statistics.mean(v[1] for v in vehicles), 1) if vehicles else None,
         "vehicle_uss_mb_mean": round(statistics.mean(v[2] for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_anon_mb_mean": round(statistics.mean(v[3] for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_file_mb_mean": round(statistics.mean(v[0] - v[3] for v in vehicles), 1) if vehicles else None,
         "vehicle_rss_mb_max": round(max(v[0] for v in vehicles), 1) if vehicles else None,
         "vehicle_pss_mb_max": round(max(v[1] for v in vehicles), 1) if vehicles else None,
         "plant": per("plant"),
@@ -252,7 +265,7 @@ def print_table(rows: list[dict[str, Any]], title: str) -> None:
 
 def _table(rows: list[dict[str, Any]], title: str) -> None:
     print(title)
-    print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'PSS/veh MB':>10s} "
+    print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'anon+file':>11s} {'PSS/veh MB':>10s} "
           f"{'total RSS MB':>12s} {'total PSS MB':>12s} {'solve p50/p99 ms':>17s} {'CPU s/step':>10s} "
           f"{'atk dec/s':>9s} {'atk CPU':>7s} {'load':>11s}")
     for r in rows:
@@ -261,6 +274,7 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
         solve = f"{f(r['solve_ms_p50'], '.1f')}/{f(r['solve_ms_p99'], '.1f')}"
         print(f"{r['agents']:4d} {f(r['startup_s'], '10.1f')} {f(r['ready_s'], '8.1f')} "
               f"{f(r['wall_per_step_s'], '7.3f')} {f(r['vehicle_rss_mb_mean'], '10.1f')} "
+              f"{f(r.get('vehicle_rss_anon_mb_mean'), '5.1f')}+{f(r.get('vehicle_rss_file_mb_mean'), '5.1f')} "
               f"{f(r['vehicle_pss_mb_mean'], '10.1f')} {f(r['total_rss_mb'], '12.0f')} "
               f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} "
               f"{f((r.get('cpu_s_per_step') or {}).get('total'), '10.3f')} "

@@ -7,6 +7,7 @@ says (overhead arithmetic, growth fit, target verdicts, the JSON it writes), not
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from runs import RRMPC
 
 from rrmpc.orchestrator.bench import step_overhead_ms, targets
 from rrmpc.orchestrator.events import STEPS_FILE
-from rrmpc.orchestrator.fleet_scaling import growth_exponent
+from rrmpc.orchestrator.fleet_scaling import growth_exponent, memory_mb
 
 
 def test_growth_exponent_fits_a_power_law() -> None:
@@ -25,6 +26,20 @@ def test_growth_exponent_fits_a_power_law() -> None:
     assert growth_exponent(sizes, [0.002 * n**1.5 for n in sizes]) == pytest.approx(1.5, abs=1e-12)
     assert growth_exponent([4], [0.1]) is None
     assert growth_exponent([4, 4], [0.1, 0.2]) is None
+
+
+def test_memory_splits_resident_pages_into_anonymous_and_file_backed() -> None:
+    before = memory_mb(os.getpid())
+    assert before is not None
+    rss, pss, uss, anon = before
+    assert 0 < uss <= pss <= rss and 0 < anon < rss  # this process maps libraries too
+    block = np.ones(40 * 2**20 // 8)  # 40 MB of anonymous pages, every one touched
+    after = memory_mb(os.getpid())
+    assert after is not None
+    assert after[3] - anon == pytest.approx(40.0, abs=4.0)
+    assert after[0] - rss == pytest.approx(40.0, abs=4.0)
+    del block
+    assert memory_mb(2**22 + 12345) is None  # no such process
 
 
 def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> None:
