@@ -20,10 +20,10 @@ clock, one after the other, into a temporary directory. Reported, never asserted
   together; PSS splits each shared page among its sharers (the totals add up). A vehicle's
   RSS is also given in its two parts, anonymous memory (``Anonymous``: its heap, stacks and
   the zygote's heap it was forked with) and file-backed pages (the rest: the mapped shared
-  libraries). The file-backed part depends on the machine's page cache, not only on the
-  code: a page fault maps the neighbouring pages of the library that are already cached, so
-  after the libraries were read whole (an install, a copy) the same processes map more of
-  them than after the cache was dropped;
+  libraries). The file-backed part is not the code's alone: it depends on how the kernel
+  holds the libraries' pages in its page cache (measured: the same code's vehicles mapped
+  about 17 MB more of them in the runs right after the environment was installed than in
+  every run after the page cache had once been dropped; the README's benchmark section);
 * ``startup_cpu_s_roles`` / ``startup_cpu_s_per_vehicle``: CPU seconds (user + system) the
   role processes had used when step 0 was recorded, in all and per vehicle controller;
 * ``steps_cpu_share``: while the steps run, the CPU seconds per second used by the role
