@@ -53,7 +53,7 @@ import statistics
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from rrmpc.orchestrator.generate import fleet_scenario
 from rrmpc.orchestrator.runner import Orchestrator
@@ -64,11 +64,22 @@ from rrmpc.wire.keys import CONTROLLER_PREFIX
 ATTACK = {"kind": "frequency-duration", "alpha": 2.0, "gamma": 0.3}
 
 
-def memory_mb(pid: int) -> tuple[float, float, float, float] | None:
-    """(RSS, PSS, USS, anonymous) of process ``pid`` in MB from ``/proc/PID/smaps_rollup`` (None: gone or unreadable).
+class Memory(NamedTuple):
+    """A process's memory in MB (``/proc/PID/smaps_rollup``).
 
-    USS is the process's private pages (``Private_Clean`` + ``Private_Dirty``): what it alone
-    costs; anonymous is the part of RSS that no file backs (``Anonymous``)."""
+    ``uss``: its private pages (``Private_Clean`` + ``Private_Dirty``), what it alone costs;
+    ``anon``: the part of ``rss`` that no file backs (``Anonymous``); ``file``: the rest of
+    ``rss``, the mapped files (the shared libraries)."""
+
+    rss: float
+    pss: float
+    uss: float
+    anon: float
+    file: float
+
+
+def memory_mb(pid: int) -> Memory | None:
+    """The memory of process ``pid`` (None: gone or unreadable)."""
     try:
         text = Path(f"/proc/{pid}/smaps_rollup").read_text()
     except OSError:
@@ -80,8 +91,8 @@ def memory_mb(pid: int) -> tuple[float, float, float, float] | None:
             fields[parts[0]] = float(parts[1]) / 1024.0
     if len(fields) < len(_SMAPS_FIELDS):
         return None
-    return (fields["Rss:"], fields["Pss:"], fields["Private_Clean:"] + fields["Private_Dirty:"],
-            fields["Anonymous:"])
+    rss, anon = fields["Rss:"], fields["Anonymous:"]
+    return Memory(rss, fields["Pss:"], fields["Private_Clean:"] + fields["Private_Dirty:"], anon, rss - anon)
 
 
 _SMAPS_FIELDS = ("Rss:", "Pss:", "Private_Clean:", "Private_Dirty:", "Anonymous:")
@@ -103,7 +114,7 @@ class Sampler(threading.Thread):
         super().__init__(daemon=True)
         self.orch, self.t0 = orch, t0
         self.first_step_s: float | None = None
-        self.peak: dict[str, tuple[float, ...]] = {}  # role: memory_mb's figures, each its largest
+        self.peak: dict[str, Memory] = {}  # role: each figure's largest sample
         self.startup_cpu_s: dict[str, float] = {}  # each role's CPU seconds when step 0 was recorded
         # (when, CPU s of each role process, CPU s of this process) at the first memory sample and
         # at the last one all the processes of the first were still there at
@@ -136,8 +147,8 @@ class Sampler(threading.Thread):
                 for role, pid in procs.items():
                     m = memory_mb(pid)
                     if m is not None:
-                        old = self.peak.get(role, (0.0,) * len(m))
-                        self.peak[role] = tuple(max(a, b) for a, b in zip(old, m))
+                        old = self.peak.get(role)
+                        self.peak[role] = m if old is None else Memory(*(max(a, b) for a, b in zip(old, m)))
             self.stop.wait(0.02)
 
 
@@ -192,8 +203,8 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
     def per(role: str) -> dict[str, float] | None:
         if role not in peak:
             return None
-        rss, pss, uss, _ = peak[role]
-        return {"rss_mb": round(rss, 1), "pss_mb": round(pss, 1), "uss_mb": round(uss, 1)}
+        m = peak[role]
+        return {"rss_mb": round(m.rss, 1), "pss_mb": round(m.pss, 1), "uss_mb": round(m.uss, 1)}
 
     realtime = {key: metrics.get(key) for key in REALTIME_KEYS} if clock == "realtime" else {}
     return {
@@ -211,15 +222,15 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
         "startup_cpu_s_roles": round(sum(sampler.startup_cpu_s.values()), 2),
         "wall_per_step_s": None if wall_per_step is None else round(wall_per_step, 3),
         "processes": len(roles) + 1,
-        "total_rss_mb": round(sum(v[0] for v in roles), 1),
-        "total_pss_mb": round(sum(v[1] for v in roles), 1),
-        "vehicle_rss_mb_mean": round(statistics.mean(v[0] for v in vehicles), 1) if vehicles else None,
-        "vehicle_pss_mb_mean": round(statistics.mean(v[1] for v in vehicles), 1) if vehicles else None,
-        "vehicle_uss_mb_mean": round(statistics.mean(v[2] for v in vehicles), 1) if vehicles else None,
-        "vehicle_rss_anon_mb_mean": round(statistics.mean(v[3] for v in vehicles), 1) if vehicles else None,
-        "vehicle_rss_file_mb_mean": round(statistics.mean(v[0] - v[3] for v in vehicles), 1) if vehicles else None,
-        "vehicle_rss_mb_max": round(max(v[0] for v in vehicles), 1) if vehicles else None,
-        "vehicle_pss_mb_max": round(max(v[1] for v in vehicles), 1) if vehicles else None,
+        "total_rss_mb": round(sum(v.rss for v in roles), 1),
+        "total_pss_mb": round(sum(v.pss for v in roles), 1),
+        "vehicle_rss_mb_mean": round(statistics.mean(v.rss for v in vehicles), 1) if vehicles else None,
+        "vehicle_pss_mb_mean": round(statistics.mean(v.pss for v in vehicles), 1) if vehicles else None,
+        "vehicle_uss_mb_mean": round(statistics.mean(v.uss for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_anon_mb_mean": round(statistics.mean(v.anon for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_file_mb_mean": round(statistics.mean(v.file for v in vehicles), 1) if vehicles else None,
+        "vehicle_rss_mb_max": round(max(v.rss for v in vehicles), 1) if vehicles else None,
+        "vehicle_pss_mb_max": round(max(v.pss for v in vehicles), 1) if vehicles else None,
         "plant": per("plant"),
         "attacker": per("attacker"),
         "orchestrator": per("orchestrator"),
@@ -283,5 +294,5 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
               + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
 
 
-__all__ = ["REALTIME_KEYS", "Sampler", "cpu_s", "growth_exponent", "measure", "memory_mb", "print_table",
+__all__ = ["REALTIME_KEYS", "Memory", "Sampler", "cpu_s", "growth_exponent", "measure", "memory_mb", "print_table",
            "scaling_scenario"]

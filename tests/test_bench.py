@@ -31,13 +31,13 @@ def test_growth_exponent_fits_a_power_law() -> None:
 def test_memory_splits_resident_pages_into_anonymous_and_file_backed() -> None:
     before = memory_mb(os.getpid())
     assert before is not None
-    rss, pss, uss, anon = before
-    assert 0 < uss <= pss <= rss and 0 < anon < rss  # this process maps libraries too
+    assert 0 < before.uss <= before.pss <= before.rss and 0 < before.anon < before.rss  # it maps libraries too
+    assert before.anon + before.file == pytest.approx(before.rss)
     block = np.ones(40 * 2**20 // 8)  # 40 MB of anonymous pages, every one touched
     after = memory_mb(os.getpid())
     assert after is not None
-    assert after[3] - anon == pytest.approx(40.0, abs=4.0)
-    assert after[0] - rss == pytest.approx(40.0, abs=4.0)
+    assert after.anon - before.anon == pytest.approx(40.0, abs=4.0)
+    assert after.rss - before.rss == pytest.approx(40.0, abs=4.0)
     del block
     assert memory_mb(2**22 + 12345) is None  # no such process
 
