@@ -81,6 +81,7 @@ from rrmpc.agents.error_model import (
     torque_from_tau,
 )
 from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.numeric_call import NumericFunction
 from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.models.auv import NF, NX, AuvParams, auv_xdot
 from rrmpc.models.integrate import rk4, rk4_stages
@@ -304,11 +305,11 @@ class AuvMpc:
 
         # outputs, evaluated numerically after a solve
         w_hard = ca.vertcat(ca.vec(Z), ca.vec(U))
-        self._post = ca.Function(
+        self._post = NumericFunction(ca.Function(
             "post",
             [w_hard, p],
             [ca.horzcat(*F).T, ca.horzcat(*taus).T, ca.horzcat(*X).T, ca.horzcat(*E).T, J],
-        )
+        ))
 
         # decision bounds
         inf = np.inf
@@ -396,7 +397,7 @@ class AuvMpc:
         traj = [xs]
         for n in range(N):
             traj.append(self._step_force(traj[-1], Fs[:, n]))
-        self._rollout = ca.Function("rollout", [xs, Fs], [ca.horzcat(*traj).T])
+        self._rollout = NumericFunction(ca.Function("rollout", [xs, Fs], [ca.horzcat(*traj).T]))
 
     # ------------------------------------------------------------------ numerics
     def parameters(self, k: int, x_measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -71,6 +71,8 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from rrmpc.agents.numeric_call import NumericFunction
+
 SolverPath = Literal["ipopt", "ipopt-compiled", "sqp", "sqp-compiled"]
 QpSolver = Literal["qrqp", "osqp"]
 PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
@@ -270,16 +272,18 @@ class NlpSolver:
             raise ValueError("scale factors must be positive")
         solved = _scaled_nlp(nlp, self._dx, self._dg) if self.scaled else nlp
         path = settings.path
-        self._fallback: ca.Function | None = None
+        self._fallback: NumericFunction | None = None
         if path in ("ipopt", "ipopt-compiled"):
             self.library = self._library(name, solved, ipopt_opts, "ipopt") if path == "ipopt-compiled" else None
-            self._main = ca.nlpsol(name, "ipopt", str(self.library) if self.library else solved, ipopt_opts)
+            self._main = _numeric(ca.nlpsol(name, "ipopt", str(self.library) if self.library else solved, ipopt_opts),
+                                  ipopt_opts)
         else:
             opts = sqp_options(settings)
             self.library = self._library(name, solved, opts, "sqpmethod") if path == "sqp-compiled" else None
-            self._main = ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts)
+            self._main = _numeric(ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts),
+                                  opts)
             if settings.fallback_to_ipopt:
-                self._fallback = ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts)
+                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts), ipopt_opts)
         self._passthrough = not self.scaled and not settings.sqp
         #: The path that solves: the settings' path, or its uncompiled form when the library is missing.
         self.solver_path = path if self.library or not path.endswith("-compiled") else path.removesuffix("-compiled")
@@ -306,14 +310,14 @@ class NlpSolver:
         self.solves += 1
         if self._passthrough:
             sol = self._main(**args)
-            st = dict(self._main.stats())
+            st = self._main.stats()
             st.setdefault("solver_path", self.solver_path)
             st["fallback"] = False
             self._stats = st
             return sol
         scaled_args = self._scale_in(args)
         sol = self._main(**scaled_args)
-        st = dict(self._main.stats())
+        st = self._main.stats()
         out = self._scale_out(sol)
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
         st["solver_path"] = self.solver_path
@@ -326,7 +330,7 @@ class NlpSolver:
             self.fallbacks += 1
             first_status, first_iters = str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))
             out = self._fallback(**args)
-            st = dict(self._fallback.stats())
+            st = self._fallback.stats()
             st["iter_count"] = int(st.get("iter_count", 0)) + first_iters
             st["solver_path"] = "sqp->ipopt"
             st["fallback"] = True
@@ -354,20 +358,21 @@ class NlpSolver:
 
     # ------------------------------------------------------------------ scaling maps
     def _scale_in(self, args: dict[str, Any]) -> dict[str, Any]:
+        """The arguments of the scaled NLP: bounds and primal guess divided by their scale, duals multiplied."""
         dx, dg = self._dx, self._dg
         out: dict[str, Any] = {}
         for key, val in args.items():
             if val is None:
                 continue
-            v = np.asarray(ca.DM(val) if isinstance(val, ca.DM) else val, float).reshape(-1)
+            v = np.ravel(val)  # a scalar becomes one entry, broadcast against the scale below
             if key in ("x0", "lbx", "ubx"):
-                v = np.broadcast_to(v, (self.n_x,)) / dx
+                v = v / dx
             elif key in ("lbg", "ubg"):
-                v = np.broadcast_to(v, (self.n_g,)) / dg
+                v = v / dg
             elif key == "lam_x0":
-                v = np.broadcast_to(v, (self.n_x,)) * dx
+                v = v * dx
             elif key == "lam_g0":
-                v = np.broadcast_to(v, (self.n_g,)) * dg
+                v = v * dg
             out[key] = v
         return out
 
@@ -381,6 +386,11 @@ class NlpSolver:
             "lam_g": np.asarray(sol["lam_g"], float).reshape(-1) / dg,
             "lam_p": np.asarray(sol["lam_p"], float).reshape(-1),
         }
+
+
+def _numeric(solver: ca.Function, opts: dict[str, Any]) -> NumericFunction:
+    """`solver` called on NumPy buffers, failing as its options say (`NumericFunction`)."""
+    return NumericFunction(solver, error_on_fail=bool(opts.get("error_on_fail", True)))
 
 
 def build_solver(name: str, nlp: dict, ipopt_opts: dict[str, Any], settings: SolverSettings | None = None,

@@ -54,6 +54,7 @@ import numpy as np
 
 from rrmpc.agents.fleet_design import VehicleDesign
 from rrmpc.agents.ipopt import ipopt_options
+from rrmpc.agents.numeric_call import NumericFunction
 from rrmpc.agents.solvers import NlpSolver, Scaling, SolverSettings, build_solver
 from rrmpc.models.fleet import NX, VehicleParams, vehicle_step
 from rrmpc.scenario.fleet import FLEET_METHODS, FLEET_SPACE
@@ -351,8 +352,8 @@ class VehicleMpc:
             bounds.append(b * b)
         gexpr = ca.vertcat(*cons)
         bnd = np.array(bounds, float)
-        self._rollout = ca.Function("vehicle_rollout", [x0, U], [ca.horzcat(*X).T])
-        self._cost = ca.Function("vehicle_cost", [U, p], [obj])
+        self._rollout = NumericFunction(ca.Function("vehicle_rollout", [x0, U], [ca.horzcat(*X).T]))
+        self._cost = NumericFunction(ca.Function("vehicle_cost", [U, p], [obj]))
 
         def assemble(soft: bool) -> _Nlp:
             m = int(gexpr.numel())

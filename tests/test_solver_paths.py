@@ -133,7 +133,7 @@ def test_default_path_is_plain_nlpsol(vehicle_instances, designs) -> None:
     assert mpc._hard.solver._passthrough
     inst = vehicle_instances[1][3]
     res = sb.solve_vehicle_instance(mpc, inst)
-    raw = mpc._hard.solver._main  # the nlpsol Function itself
+    raw = mpc._hard.solver._main.function  # the nlpsol Function itself, called the usual way
     sb._restore(mpc, inst)
     u0, _ = mpc._guess(inst.args[0], np.asarray(inst.args[1], float))
     p = mpc.parameters(*inst.args[1:])
