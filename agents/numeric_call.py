@@ -79,6 +79,9 @@ class NumericFunction:
     def __init__(self, function: ca.Function, error_on_fail: bool = True) -> None:
         self.function = function
         self.error_on_fail = error_on_fail
+        self._calls = 0
+        self._totals_before: dict[str, float] = {}  # the buffer's running totals before the last call
+        self._totals_after: dict[str, float] | None = None  # ... and after it, once read
         self.names_in = [function.name_in(i) for i in range(function.n_in())]
         self.names_out = [function.name_out(i) for i in range(function.n_out())]
         self._in = [_Slot(function.sparsity_in(i)) for i in range(function.n_in())]
@@ -106,7 +109,12 @@ class NumericFunction:
                 raise TypeError(f"{self.function.name()}: takes {len(self._in)} inputs, got {len(args)}")
             for name, slot, value in zip(self.names_in, self._in, args):
                 slot.load(name, value)
+        if self._calls and self._totals_after is None:  # the last call's stats were not read
+            self._totals_after = _totals(self._buffer.stats())
+        self._totals_before = self._totals_after or {}
         self._trigger()
+        self._calls += 1
+        self._totals_after = None
         if self.error_on_fail and self._buffer.ret() != 0:
             raise RuntimeError(f"{self.function.name()}: evaluation failed")
         if named:
@@ -115,5 +123,22 @@ class NumericFunction:
         return results[0] if len(results) == 1 else results
 
     def stats(self) -> dict[str, Any]:
-        """The statistics of the last call (a solver's return status, iterations, timings)."""
-        return dict(self._buffer.stats())
+        """The statistics of the last call (a solver's return status, iterations, timings).
+
+        The buffer's memory keeps its call counts and timers running over the calls, where
+        CasADi's own call starts them afresh; they are given here for the last call alone."""
+        stats = dict(self._buffer.stats())
+        totals = _totals(stats)
+        if self._totals_after is None:
+            self._totals_after = totals
+        stats.update({key: value - self._totals_before.get(key, 0) for key, value in totals.items()})
+        return stats
+
+
+#: The statistics a buffer's memory keeps running totals of: call counts and timers.
+_RUNNING = ("n_call_", "t_wall_", "t_proc_")
+
+
+def _totals(stats: dict[str, Any]) -> dict[str, float]:
+    return {key: value for key, value in stats.items()
+            if key.startswith(_RUNNING) and isinstance(value, (int, float)) and not isinstance(value, bool)}

@@ -62,6 +62,25 @@ def test_bad_calls_fail_with_one_clear_error() -> None:
         nf(np.zeros(3), m)
 
 
+def test_stats_are_those_of_the_last_call_alone() -> None:
+    x = ca.SX.sym("x", 2)
+    nlp = {"x": x, "f": ca.sumsqr(x - 1) + x[0] ** 4, "g": x[0] + x[1]}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "error_on_fail": False}
+    plain = ca.nlpsol("plain", "ipopt", nlp, opts)
+    numeric = NumericFunction(ca.nlpsol("numeric", "ipopt", nlp, opts), error_on_fail=False)
+    for call in range(4):
+        plain(x0=0.2 * call, lbg=0, ubg=1)
+        numeric(x0=0.2 * call, lbg=0, ubg=1)
+        if call == 1:
+            continue  # a call whose stats nobody reads: the next call's are its own all the same
+        ref, got = plain.stats(), numeric.stats()
+        for key in ("iter_count", "n_call_nlp_f", "n_call_nlp_grad_f", "n_call_nlp_hess_l", "n_call_nlp_jac_g"):
+            assert got[key] == ref[key] > 0, key
+        running = numeric._buffer.stats()["t_wall_nlp_hess_l"]  # what the buffer's memory has summed up
+        assert 0 < got["t_wall_nlp_hess_l"] and (call == 0 or got["t_wall_nlp_hess_l"] < running)
+        assert numeric.stats()["n_call_nlp_f"] == ref["n_call_nlp_f"]  # read twice: the same
+
+
 def _infeasible_sqp() -> tuple[dict, dict]:
     x = ca.SX.sym("x", 2)
     nlp = {"x": x, "f": ca.sumsqr(x), "g": ca.sumsqr(x)}
