@@ -82,6 +82,7 @@ class NumericFunction:
         self._calls = 0
         self._totals_before: dict[str, float] = {}  # the buffer's running totals before the last call
         self._totals_after: dict[str, float] | None = None  # ... and after it, once read
+        self._running: list[str] | None = None  # the keys of those totals
         self.names_in = [function.name_in(i) for i in range(function.n_in())]
         self.names_out = [function.name_out(i) for i in range(function.n_out())]
         self._in = [_Slot(function.sparsity_in(i)) for i in range(function.n_in())]
@@ -110,7 +111,7 @@ class NumericFunction:
             for name, slot, value in zip(self.names_in, self._in, args):
                 slot.load(name, value)
         if self._calls and self._totals_after is None:  # the last call's stats were not read
-            self._totals_after = _totals(self._buffer.stats())
+            self.stats()
         self._totals_before = self._totals_after or {}
         self._trigger()
         self._calls += 1
@@ -128,7 +129,9 @@ class NumericFunction:
         The buffer's memory keeps its call counts and timers running over the calls, where
         CasADi's own call starts them afresh; they are given here for the last call alone."""
         stats = dict(self._buffer.stats())
-        totals = _totals(stats)
+        if self._running is None:  # the same keys on every call of one function
+            self._running = _running_keys(stats)
+        totals = {key: stats[key] for key in self._running}
         if self._totals_after is None:
             self._totals_after = totals
         stats.update({key: value - self._totals_before.get(key, 0) for key, value in totals.items()})
@@ -139,6 +142,6 @@ class NumericFunction:
 _RUNNING = ("n_call_", "t_wall_", "t_proc_")
 
 
-def _totals(stats: dict[str, Any]) -> dict[str, float]:
-    return {key: value for key, value in stats.items()
-            if key.startswith(_RUNNING) and isinstance(value, (int, float)) and not isinstance(value, bool)}
+def _running_keys(stats: dict[str, Any]) -> list[str]:
+    return [key for key, value in stats.items()
+            if key.startswith(_RUNNING) and isinstance(value, (int, float)) and not isinstance(value, bool)]
