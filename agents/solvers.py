@@ -2,13 +2,14 @@
 
 Every MPC builds its NLPs with `build_solver(name, nlp, ipopt_opts, settings, scaling)`
 and calls the returned `NlpSolver` exactly like a CasADi ``nlpsol`` Function
-(``solver(x0=..., p=..., lbx=..., ...)``, then ``solver.stats()``). `SolverSettings`
-chooses the path:
+(``solver(x0=..., p=..., lbx=..., ...)``, then ``solver.stats()``), with NumPy results: every
+solver is called on NumPy buffers (`rrmpc.agents.numeric_call.NumericFunction`, the same
+evaluation without CasADi's per-call conversions). `SolverSettings` chooses the path:
 
 ``"ipopt"`` (default) -- ``nlpsol(..., "ipopt")`` on the NLP as built, the SX virtual
 machine evaluates the functions. With scaling off (the default for this path) the
 returned object calls that Function with the caller's arguments unchanged, so results are
-bit-identical to building the nlpsol directly.
+bit-identical to calling the nlpsol directly.
 
 ``"ipopt-compiled"`` -- the same IPOPT problem, but the NLP functions (f, g, their
 gradient, Jacobian and Lagrangian Hessian) are generated as C by CasADi, compiled with
