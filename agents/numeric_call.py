@@ -79,9 +79,10 @@ class NumericFunction:
     def __init__(self, function: ca.Function, error_on_fail: bool = True) -> None:
         self.function = function
         self.error_on_fail = error_on_fail
-        self._calls = 0
-        self._totals_before: dict[str, float] = {}  # the buffer's running totals before the last call
-        self._totals_after: dict[str, float] | None = None  # ... and after it, once read
+        # The buffer's running totals before the last call, and after it once read (None: not
+        # read yet); a fresh memory's are all zero.
+        self._totals_before: dict[str, float] = {}
+        self._totals_after: dict[str, float] | None = {}
         self._running: list[str] | None = None  # the keys of those totals
         self.names_in = [function.name_in(i) for i in range(function.n_in())]
         self.names_out = [function.name_out(i) for i in range(function.n_out())]
@@ -110,11 +111,11 @@ class NumericFunction:
                 raise TypeError(f"{self.function.name()}: takes {len(self._in)} inputs, got {len(args)}")
             for name, slot, value in zip(self.names_in, self._in, args):
                 slot.load(name, value)
-        if self._calls and self._totals_after is None:  # the last call's stats were not read
+        if self._totals_after is None:  # the last call's stats were not read
             self.stats()
-        self._totals_before = self._totals_after or {}
+        assert self._totals_after is not None  # stats() sets them
+        self._totals_before = self._totals_after
         self._trigger()
-        self._calls += 1
         self._totals_after = None
         if self.error_on_fail and self._buffer.ret() != 0:
             raise RuntimeError(f"{self.function.name()}: evaluation failed")

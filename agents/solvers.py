@@ -297,9 +297,9 @@ class NlpSolver:
             return lib
         if settings.compile_missing:
             self.compiled = True
-            return compile_library(name, nlp, opts, settings, plugin)
+            return compile_library(lib, name, nlp, opts, settings, plugin)
         if _collecting is not None:
-            _collecting.setdefault(lib, MissingLibrary(name, nlp, opts, settings, plugin))
+            _collecting.setdefault(lib, MissingLibrary(lib, name, nlp, opts, settings, plugin))
         elif lib not in _warned:
             _warned.add(lib)
             log.warning("the NLP %r is not compiled yet: it is solved on CasADi's own functions (the same "
@@ -440,6 +440,7 @@ def library_path(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSet
 class MissingLibrary:
     """A library a solver was built without (``compile_missing=False``): what `compile_library` needs."""
 
+    path: Path
     name: str
     nlp: dict
     opts: dict[str, Any]
@@ -447,7 +448,7 @@ class MissingLibrary:
     plugin: str
 
     def compile(self) -> Path:
-        return compile_library(self.name, self.nlp, self.opts, self.settings, self.plugin)
+        return compile_library(self.path, self.name, self.nlp, self.opts, self.settings, self.plugin)
 
 
 # The libraries noted inside `collect_missing` (None outside: a run keeps no NLP for them), and
@@ -473,22 +474,23 @@ def collect_missing() -> Iterator[dict[Path, MissingLibrary]]:
         _collecting = outer
 
 
-def compile_library(name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings, plugin: str = "ipopt") -> Path:
-    """Generate `nlp`'s functions for `plugin` as C, compile them and put the library into the cache.
+def compile_library(lib: Path, name: str, nlp: dict, opts: dict[str, Any], settings: SolverSettings,
+                    plugin: str = "ipopt") -> Path:
+    """Generate `nlp`'s functions for `plugin` as C, compile them and put the library at `lib`.
 
-    Written to a temporary file and renamed, so concurrent processes may share the cache.
+    `lib` is the library's place in the cache (`library_path` of the same arguments). Written
+    to a temporary file and renamed, so concurrent processes may share the cache.
 
     Returns
     -------
     Path
-        The library (`library_path`).
+        `lib`.
 
     Raises
     ------
     RuntimeError
         No compiler on PATH, or the compiler failed (its last line in the message).
     """
-    lib = library_path(name, nlp, opts, settings, plugin)
     directory = lib.parent
     cc = shutil.which(settings.compiler)
     if cc is None:
