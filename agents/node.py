@@ -219,7 +219,7 @@ class Measurements:
         if pkt is None:
             return
         self.by_step[pkt.k] = np.array(pkt.arrays["x"], dtype=float)
-        self.rt.status("received", edge=self.edge, k=pkt.k)
+        self.rt.packet_report("received", edge=self.edge, k=pkt.k)
         self.on_measurement(pkt.k)
 
     def advance(self, k: int) -> None:
@@ -447,7 +447,7 @@ class VehicleControllerNode(Node):
             return
         j = parse_neighbour_edge(edge)[0]  # type: ignore[index]
         self.pending.append((pkt.k, j, np.array(pkt.arrays["x"], dtype=float)))
-        rt.status("received", edge=edge, k=pkt.k)
+        rt.packet_report("received", edge=edge, k=pkt.k)
 
     def flag(self, k: int) -> bool:
         """The flag (3.12) of step k: x_i(k), screened by the detector, in Omega(eps_i)

@@ -75,4 +75,4 @@ class AttackerNode(Node):
         body = {"edge": edge, "k": pkt.k, "forwarded": dec.forwarded, "action": dec.action}
         if dec.released:
             body["released"] = dec.released_steps
-        rt.status("decision", **body)
+        rt.packet_report("decision", **body)

@@ -42,7 +42,7 @@ from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus
 from rrmpc.wire.errors import PacketError, RunError
 from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
-from rrmpc.wire.packets import decode_control, encode_control
+from rrmpc.wire.packets import decode_control, encode_control, split_status_batch
 
 #: Realtime: how long after step k+2 has begun step k waits for a busy controller's report.
 REPORT_GRACE_S = 1.0
@@ -218,6 +218,9 @@ class Conductor:
         self.drop_counts: dict[tuple[str, str, str], int] = {}  # (role, channel, code) -> drops
         self.next_step = 0  # steps before it are recorded
         self.late_reports = 0  # step reports and decisions that came after their step was recorded
+        #: Status payloads taken off the bus and the messages they held (one, or a batch).
+        self.status_payloads = 0
+        self.status_messages = 0
         self.actuated_at: dict[int, float] = {}  # step -> when the plant's actuation report arrived
         self.reported: dict[str, int] = {}  # controller -> the newest step it reported its control of
         self.metronome: Metronome | None = None  # the realtime clock, once it runs
@@ -230,10 +233,24 @@ class Conductor:
 
     # ------------------------------------------------------------------ inbound
     def on_status(self, key: str, payload: bytes) -> None:
+        """A role's status payload: one control message or a batch of them (`split_status_batch`),
+        each verified, checked and booked on its own, in order."""
         try:
             role = self.keys.role_from_status_key(key)
             if role not in self.layout.roles:
                 raise PacketError(f"status from unknown role {role!r}", "unknown_role")
+            messages = split_status_batch(payload)
+        except (PacketError, ValueError) as exc:
+            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc),
+                      exc.code if isinstance(exc, PacketError) else "bad_key")
+            return
+        self.status_payloads += 1
+        self.status_messages += len(messages)
+        for message in messages:
+            self._on_status_message(key, role, message)
+
+    def _on_status_message(self, key: str, role: str, payload: bytes) -> None:
+        try:
             kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=role)  # MAC first
             check_status(kind, body, self.sink.check)
         except (PacketError, ValueError) as exc:

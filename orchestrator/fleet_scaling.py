@@ -238,11 +238,21 @@ def measure(agents: int, steps: int, work: Path, clock: str = "lockstep") -> dic
         "steps_cpu_share": steps_cpu,
         "cpu_s_per_step": cpu_per_step,
         "attacker_decisions_per_s": round(decisions / stepping_s, 1) if stepping_s > 0 else None,
+        "status_payloads_per_vehicle_step": per_vehicle_step(metrics, "payloads", agents),
+        "status_messages_per_vehicle_step": per_vehicle_step(metrics, "messages", agents),
         "solve_ms_p50": metrics.get("solve_ms_p50"),
         "solve_ms_p99": metrics.get("solve_ms_p99"),
         "load_before": round(load_before, 2),
         "load_after": round(os.getloadavg()[0], 2),
     }
+
+
+def per_vehicle_step(metrics: dict[str, Any], what: str, agents: int) -> float | None:
+    """The control plane's ``what`` (``payloads`` or ``messages``, ``status_traffic`` of
+    ``metrics.json``) per vehicle and recorded step; None without them."""
+    traffic, steps = metrics.get("status_traffic") or {}, metrics.get("steps")  # the steps recorded
+    count = traffic.get(what)
+    return round(count / (agents * steps), 2) if isinstance(count, int) and isinstance(steps, int) and steps > 0 else None
 
 
 #: The realtime figures of a run's metrics.json a scaling row copies.
@@ -266,19 +276,26 @@ def print_table(rows: list[dict[str, Any]], title: str) -> None:
     rt = [r for r in rows if r.get("clock") == "realtime"]
     if rt:
         print(f"{'N':>4s} {'steps':>6s} {'missed':>7s} {'overruns':>9s} {'jitter p99 ms':>14s} {'ds_mean m':>10s} "
-              f"{'degraded':>9s}")
+              f"{'degraded':>9s} {'status/veh-step':>15s}")
         for r in rt:
             p99 = (r.get("tick_jitter_ms") or {}).get("p99")
             print(f"{r['agents']:4d} {r['steps']:6d} {r.get('deadline_misses')!s:>7s} {r.get('clock_overruns')!s:>9s} "
                   f"{'-' if p99 is None else format(p99, '.1f'):>14s} {r.get('ds_mean_m') or float('nan'):10.4f} "
-                  f"{r.get('realtime_degraded')!s:>9s}" + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
+                  f"{r.get('realtime_degraded')!s:>9s} {_traffic(r):>15s}"
+                  + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
+
+
+def _traffic(row: dict[str, Any]) -> str:
+    """``payloads/messages`` of the control plane per vehicle and step, or ``-``."""
+    payloads, messages = row.get("status_payloads_per_vehicle_step"), row.get("status_messages_per_vehicle_step")
+    return "-" if payloads is None or messages is None else f"{payloads:.2f}/{messages:.2f}"
 
 
 def _table(rows: list[dict[str, Any]], title: str) -> None:
     print(title)
     print(f"{'N':>4s} {'start-up s':>10s} {'ready s':>8s} {'s/step':>7s} {'RSS/veh MB':>10s} {'anon+file':>11s} {'PSS/veh MB':>10s} "
           f"{'total RSS MB':>12s} {'total PSS MB':>12s} {'solve p50/p99 ms':>17s} {'CPU s/step':>10s} "
-          f"{'atk dec/s':>9s} {'atk CPU':>7s} {'load':>11s}")
+          f"{'atk dec/s':>9s} {'atk CPU':>7s} {'status/veh-step':>15s} {'load':>11s}")
     for r in rows:
         def f(v: Any, fmt: str) -> str:
             return "-" if v is None else format(v, fmt)
@@ -290,9 +307,9 @@ def _table(rows: list[dict[str, Any]], title: str) -> None:
               f"{f(r['total_pss_mb'], '12.0f')} {solve:>17s} "
               f"{f((r.get('cpu_s_per_step') or {}).get('total'), '10.3f')} "
               f"{f(r.get('attacker_decisions_per_s'), '9.0f')} {f((r.get('steps_cpu_share') or {}).get('attacker'), '7.2f')} "
-              f"{r['load_before']:5.2f}>{r['load_after']:5.2f}"
+              f"{_traffic(r):>15s} {r['load_before']:5.2f}>{r['load_after']:5.2f}"
               + ("" if r["complete"] else f"  INCOMPLETE: {r['error']}"))
 
 
-__all__ = ["REALTIME_KEYS", "Memory", "Sampler", "cpu_s", "growth_exponent", "measure", "memory_mb", "print_table",
-           "scaling_scenario"]
+__all__ = ["REALTIME_KEYS", "Memory", "Sampler", "cpu_s", "growth_exponent", "measure", "memory_mb", "per_vehicle_step",
+           "print_table", "scaling_scenario"]

@@ -60,7 +60,7 @@ from rrmpc.wire.bus import ZenohBus, run_qos
 from rrmpc.wire.errors import ConfigError
 from rrmpc.wire.keys import CONTROLLER_PREFIX, ROLE_ORCHESTRATOR, validate_run_id
 from rrmpc.wire.packets import warm_up
-from rrmpc.wire.runtime import RoleRuntime, role_arg_parser, run_role
+from rrmpc.wire.runtime import PACKET_REPORT_HOLD_S, RoleRuntime, role_arg_parser, run_role
 from rrmpc.wire.session import zenoh_config_from_args
 
 #: Exit code of a role whose orchestrator went away mid-run.
@@ -380,6 +380,7 @@ def main(args: argparse.Namespace) -> None:
         rt.use_qos(run_qos(rt.keys, scn.clock))
         if scn.clock == "realtime":
             yield_to_shared_roles(args.role, roles)
+            rt.packet_report_hold_s = PACKET_REPORT_HOLD_S
         system.build_node(args.role, rt, scn)
         built = getattr(system, "role_process_built", None)
         if built is not None:

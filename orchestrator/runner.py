@@ -907,6 +907,8 @@ class Orchestrator:
             "drops_by_code": self.conductor.drops_by_code(),
             "drops_by_role": self.conductor.drops_by_role(),
             "authenticated": self.ring is not None,
+            "status_traffic": {"payloads": self.conductor.status_payloads,
+                               "messages": self.conductor.status_messages},
             "clock_overruns": 0,
             "realtime_degraded": False,
             "startup": {"roles": len(self.roles), "ready_s": None if self.ready_s is None else round(self.ready_s, 3)},

@@ -90,7 +90,7 @@ class PlantNode(Node):
         except ValueError as exc:
             rt.reject(edge, PacketError(str(exc), "bad_array"), k=pkt.k)
             return
-        rt.status("received", edge=edge, k=pkt.k)
+        rt.packet_report("received", edge=edge, k=pkt.k)
 
     def on_tick(self, k: int, phase: str) -> None:
         rt = self.rt

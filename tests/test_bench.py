@@ -17,7 +17,7 @@ from runs import RRMPC
 
 from rrmpc.orchestrator.bench import step_overhead_ms, targets
 from rrmpc.orchestrator.events import STEPS_FILE
-from rrmpc.orchestrator.fleet_scaling import growth_exponent, memory_mb
+from rrmpc.orchestrator.fleet_scaling import growth_exponent, memory_mb, per_vehicle_step
 
 
 def test_growth_exponent_fits_a_power_law() -> None:
@@ -40,6 +40,13 @@ def test_memory_splits_resident_pages_into_anonymous_and_file_backed() -> None:
     assert after.rss - before.rss == pytest.approx(40.0, abs=4.0)
     del block
     assert memory_mb(2**22 + 12345) is None  # no such process
+
+
+def test_status_traffic_per_vehicle_step() -> None:
+    metrics = {"steps": 20, "status_traffic": {"payloads": 120, "messages": 500}}
+    assert per_vehicle_step(metrics, "payloads", 4) == 1.5 and per_vehicle_step(metrics, "messages", 4) == 6.25
+    assert per_vehicle_step({"steps": 0, "status_traffic": {"payloads": 1}}, "payloads", 4) is None
+    assert per_vehicle_step({"steps": 5}, "payloads", 4) is None  # a metrics.json without the figures
 
 
 def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> None:
@@ -98,6 +105,8 @@ def test_bench_scaling_section_writes_its_figures(tmp_path: Path) -> None:
     assert all(r["processes"] >= r["agents"] + 2 for r in rows if r["clock"] == "lockstep")  # vehicles, plant, attacker
     # every data packet after step 0 passes the attacker proxy: a rate, whatever the clock
     assert all(r["attacker_decisions_per_s"] > 0 for r in rows), [r["attacker_decisions_per_s"] for r in rows]
+    # every status message is in some payload, and a payload holds one or more of them
+    assert all(0 < r["status_payloads_per_vehicle_step"] <= r["status_messages_per_vehicle_step"] for r in rows)
     rt = [r for r in rows if r["clock"] == "realtime"]
     assert all(r["deadline_loops"] > 0 and r["deadline_misses"] is not None for r in rt)
     assert report["scaling"]["growth_exponent"] is not None

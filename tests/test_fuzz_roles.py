@@ -126,6 +126,30 @@ def test_conductor_drops_status_beyond_the_run(k: int) -> None:
     _check(target, channel, encode_control("received", {"k": k, "edge": "auv/sc"}, "in-process"), True)
 
 
+@pytest.mark.parametrize("name", ["auv/conductor", "fleet/conductor"])
+@FUZZ
+@given(data=st.data())
+def test_a_status_batch_of_wrong_messages_is_dropped_message_by_message(name: str, data: st.DataObject) -> None:
+    """A batch (a msgpack array of control messages) of structured wrong ones, garbage and
+    maps: nothing escapes, and a batch of degenerate messages alone leaves the book as it was."""
+    target = _targets()[name]
+    channel = data.draw(st.sampled_from([c for c in target.channels if "/ctl/status/" in c.key]))
+    rng = random.Random(data.draw(st.integers(0, 2**32), label="seed"))
+    items: list[bytes] = []
+    degenerate: bool | None = True  # garbage may happen to be valid: then nothing is claimed
+    for _ in range(data.draw(st.integers(1, 4), label="size")):
+        if data.draw(st.booleans(), label="structured"):
+            item = one_input(rng, channel)
+            if item is None or item[1] is not True:
+                continue
+            items.append(item[0])
+        else:
+            items.append(data.draw(st.binary(max_size=64) | _packed_map(CONTROL_FIELDS), label="garbage"))
+            degenerate = None
+    if items:
+        _check(target, channel, msgpack.packb(items, use_bin_type=True), degenerate)
+
+
 def test_conductor_drops_an_unhashable_phase() -> None:
     target = _targets()["fleet/conductor"]
     channel = target.channels[0]

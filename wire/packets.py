@@ -546,6 +546,43 @@ def decode_control(
     return kind, body
 
 
+#: Control messages one status payload may carry (`encode_status_batch`).
+MAX_STATUS_BATCH = 256
+
+# msgpack's array headers: fixarray 0x90-0x9f, array 16, array 32. A control message (signed or
+# not) starts with a map header, so the first byte tells a batch from a single message.
+_ARRAY_HEADERS = frozenset(range(0x90, 0xA0)) | {0xDC, 0xDD}
+
+
+def encode_status_batch(messages: list[bytes]) -> bytes:
+    """One status payload of a role's control messages, in order: the message itself if it
+    is one, else a msgpack array of them (each still signed on its own: the batch is framing,
+    not a message)."""
+    if not 1 <= len(messages) <= MAX_STATUS_BATCH:
+        raise ValueError(f"a status batch holds 1..{MAX_STATUS_BATCH} messages, got {len(messages)}")
+    if len(messages) == 1:
+        return messages[0]
+    return msgpack.packb(messages, use_bin_type=True)
+
+
+def split_status_batch(raw: bytes, max_bytes: int = 1 << 20) -> list[bytes]:
+    """The control messages of one status payload (`encode_status_batch`), in order; raise
+    only ``PacketError`` (code ``bad_batch``) on a batch that is not an array of at most
+    `MAX_STATUS_BATCH` byte strings. Each message is then decoded, and verified, on its own."""
+    raw = _as_bytes(raw, max_bytes)
+    if not raw or raw[0] not in _ARRAY_HEADERS:
+        return [raw]
+    try:
+        items = msgpack.unpackb(raw, raw=False, use_list=True, max_array_len=MAX_STATUS_BATCH,
+                                max_map_len=0, max_str_len=0, max_ext_len=0)
+    except Exception as exc:  # msgpack raises a zoo of types; all mean "garbage"
+        raise PacketError(f"status batch is not a msgpack array of at most {MAX_STATUS_BATCH} byte strings "
+                          f"({type(exc).__name__})", "bad_batch") from None
+    if not isinstance(items, list) or not items or not all(isinstance(item, bytes) for item in items):
+        raise PacketError("status batch is not a non-empty array of byte strings", "bad_batch")
+    return items
+
+
 # -- drop accounting ----------------------------------------------------------
 
 

@@ -11,6 +11,8 @@ Protocol of the control plane (never attacked; docs/contracts.md sections 2-3):
 * each role declares a liveliness token `Keys.alive(role)` and publishes status messages
   on `Keys.status(role)`: "ready" {pid, zid, host, container}, "phase_done" {k, phase, sent{edge: bool}, ...},
   "received" {edge, k}, "decision" {edge, k, forwarded}, "drop" {edge, reason}, "error";
+  one payload carries one message or a batch of them in order (`RoleRuntime.serve`,
+  `RoleRuntime.packet_report`; `rrmpc.wire.packets.encode_status_batch`);
 * the orchestrator publishes on `Keys.clock()`: "tick" {k, phase[, all_in_terminal]} and
   "stop" {reason}; a fleet run's ticks carry the dual-mode condition (3.12) over every
   vehicle's flag, which each vehicle controller reports in its "phase_done" as
@@ -49,6 +51,7 @@ from rrmpc.wire.bus import Bus, Handler, QosPolicy, ZenohBus
 from rrmpc.wire.errors import ConfigError, PacketError, Stop
 from rrmpc.wire.keys import ROLE_ORCHESTRATOR, Keys, validate_role, validate_run_id
 from rrmpc.wire.packets import (
+    MAX_STATUS_BATCH,
     MAX_STEP,
     DataPacket,
     DropCounter,
@@ -57,6 +60,7 @@ from rrmpc.wire.packets import (
     decode_control,
     encode,
     encode_control,
+    encode_status_batch,
     peek_step,
 )
 from rrmpc.wire.session import add_zenoh_args
@@ -68,6 +72,10 @@ STALE = "stale"
 LATE = "late"
 #: Drop code of a handler that raised.
 HANDLER_ERROR = "handler_error"
+#: Realtime: how long a role's packet reports may wait for its next status
+#: (`RoleRuntime.packet_report`), well inside the orchestrator's grace for a step's reports
+#: (a second after step k+2 began).
+PACKET_REPORT_HOLD_S = 0.25
 
 
 #: A role reports its drops to the orchestrator one by one up to this many per (channel, code);
@@ -166,6 +174,16 @@ class RoleRuntime:
         self.steps: int | None = None  # the run's length once known: a tick beyond it is dropped
         self._owned: ZenohBus | None = None
         self._idle: list[Callable[[], None]] = []
+        # Status messages held while `serve` has more inbound messages to handle, then published
+        # as one payload (`flush_status`); only the serving thread holds them.
+        self._outbox: list[bytes] = []
+        self._serving: int | None = None  # the serving thread's id while `serve` runs
+        #: Realtime: receipts and decisions wait for the role's next status, at most this
+        #: long (`packet_report`); None (lockstep: the barrier waits on them) sends them at once.
+        self.packet_report_hold_s: float | None = None
+        self._held_since: float | None = None  # when the oldest packet report still held was
+        self._held_step: int | None = None  # the earliest step a held packet report is about
+        self._urgent = False  # the outbox holds a status that is not a packet report
 
     @classmethod
     def join(cls, role: str, run_id: str, config: zenoh.Config, connect_timeout_s: float = 30.0,
@@ -229,12 +247,33 @@ class RoleRuntime:
         raise ConfigError(f"no orchestrator answered on {self.keys.scenario()} within {timeout_s:.0f} s")
 
     def serve(self) -> None:
-        """Run the role's handlers until the clock says "stop"; the idle work whenever nothing waits."""
+        """Run the role's handlers until the clock says "stop"; the idle work whenever nothing waits.
+
+        The status messages the handlers send are held while more inbound messages wait and
+        go out together, in order, as one payload (`flush_status`) once the handlers have
+        caught up, before the idle work and after it: a burst of packets (the attacker proxy
+        deciding one per vehicle) costs the orchestrator and the network one message, not
+        one per decision, and no status waits longer than the messages queued before it.
+        """
         bus = self._zenoh()
-        while not self.finished:
-            bus.dispatch(0.2)
-            if self._idle and not bus.pending():
-                self.run_idle()
+        self._serving = threading.get_ident()
+        try:
+            while not self.finished:
+                wait = 0.2
+                if self._held_since is not None and self.packet_report_hold_s is not None:
+                    wait = min(wait, max(0.0, self._held_since + self.packet_report_hold_s - time.monotonic()))
+                bus.dispatch(wait)
+                if not bus.pending():
+                    self.flush_status()
+                    if self._idle:
+                        self.run_idle()
+                        self.flush_status()
+        finally:
+            self._serving = None
+            try:
+                self.flush_status(force=True)
+            except Exception:  # a session already gone: the run is over for this role anyway
+                log.debug("could not flush %d held status messages", len(self._outbox), exc_info=True)
 
     def when_idle(self, work: Callable[[], None]) -> None:
         """Call ``work()`` each time the handlers have caught up with every message that arrived.
@@ -313,7 +352,54 @@ class RoleRuntime:
         return encode_control(kind, body, self.keys.run_id, self.ring)
 
     def status(self, kind: str, **body: Any) -> None:
-        self.publish(self.keys.status(self.role), self.control_message(kind, **body))
+        """Send a status message to the orchestrator: at once, or, from a handler `serve`
+        runs, with the others of its burst (`flush_status`)."""
+        message = self.control_message(kind, **body)
+        if self._serving is None or self._serving != threading.get_ident():
+            self.publish(self.keys.status(self.role), message)
+            return
+        self._outbox.append(message)
+        self._urgent = True
+        if len(self._outbox) >= MAX_STATUS_BATCH:
+            self.flush_status(force=True)
+
+    def packet_report(self, kind: str, **body: Any) -> None:
+        """A status about one data packet: a receiver's "received" or the proxy's "decision".
+
+        Lockstep: like every status (the phase's barrier waits on them). Realtime
+        (`packet_report_hold_s` set): from a handler `serve` runs, the report of step k
+        waits for the role's next other status and goes out with it, but never past the
+        first clock tick of a later step nor longer than `packet_report_hold_s`. A realtime
+        step is recorded once its reports are in, or once step k+2 has begun and every
+        controller has reported a later step, so a report of step k must be in before
+        step k+2: it is, by the tick rule, at any sampling period. A controller's receipt of
+        its measurement rides on its step report, the plant's receipts on its actuation
+        report, and the proxy sends its decisions about once a step instead of one message
+        each.
+        """
+        if self.packet_report_hold_s is None or self._serving is None or self._serving != threading.get_ident():
+            self.status(kind, **body)
+            return
+        self._outbox.append(self.control_message(kind, **body))
+        if self._held_since is None:
+            self._held_since = time.monotonic()
+        k = body.get("k")
+        if isinstance(k, int) and (self._held_step is None or k < self._held_step):
+            self._held_step = k
+        if len(self._outbox) >= MAX_STATUS_BATCH:
+            self.flush_status(force=True)
+
+    def flush_status(self, force: bool = False) -> None:
+        """Publish the held status messages, in order, as one payload (`encode_status_batch`):
+        if any is not a packet report, or the oldest has waited `packet_report_hold_s`, or ``force``."""
+        if not self._outbox:
+            return
+        if not (force or self._urgent or self._held_since is None or self.packet_report_hold_s is None
+                or time.monotonic() - self._held_since >= self.packet_report_hold_s):
+            return
+        held, self._outbox = self._outbox, []
+        self._urgent, self._held_since, self._held_step = False, None, None
+        self.publish(self.keys.status(self.role), encode_status_batch(held))
 
     def ready(self) -> None:
         """Tell the orchestrator this role is wired and waits for the clock."""
@@ -412,6 +498,8 @@ class RoleRuntime:
             _check_clock_body(kind, body)
             if kind == "tick" and self.steps is not None and body["k"] >= self.steps:
                 raise PacketError(f"tick for step {body['k']} beyond the run's {self.steps} steps", "bad_body")
+            if kind == "tick" and self._held_step is not None and body["k"] > self._held_step:
+                self.flush_status(force=True)  # a later step has begun: its packet reports go now
         except PacketError as exc:
             self.drops.drop(key, exc)
             # Every role hears the clock: reporting each drop would multiply a flood onto the
