@@ -374,7 +374,7 @@ class RoleRuntime:
         controller has reported a later step, so a report of step k must be in before
         step k+2: it is, by the tick rule, at any sampling period. A controller's receipt of
         its measurement rides on its step report, the plant's receipts on its actuation
-        report, and the proxy sends its decisions about once a step instead of one message
+        report, and the proxy sends its decisions a few times a step instead of one message
         each.
         """
         if self.packet_report_hold_s is None or self._serving is None or self._serving != threading.get_ident():
