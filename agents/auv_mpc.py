@@ -309,7 +309,7 @@ class AuvMpc:
             "post",
             [w_hard, p],
             [ca.horzcat(*F).T, ca.horzcat(*taus).T, ca.horzcat(*X).T, ca.horzcat(*E).T, J],
-        ))
+        ), keep_stats=False)
 
         # decision bounds
         inf = np.inf
@@ -397,7 +397,7 @@ class AuvMpc:
         traj = [xs]
         for n in range(N):
             traj.append(self._step_force(traj[-1], Fs[:, n]))
-        self._rollout = NumericFunction(ca.Function("rollout", [xs, Fs], [ca.horzcat(*traj).T]))
+        self._rollout = NumericFunction(ca.Function("rollout", [xs, Fs], [ca.horzcat(*traj).T]), keep_stats=False)
 
     # ------------------------------------------------------------------ numerics
     def parameters(self, k: int, x_measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

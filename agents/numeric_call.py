@@ -74,11 +74,16 @@ class NumericFunction:
         CasADi's default, raises ``RuntimeError`` when an evaluation reports failure; False
         returns what the evaluation wrote, as CasADi's call does (a solver that did not
         converge, whose ``stats()`` say so).
+    keep_stats : bool
+        Keep the last call's statistics (a solver's status and iterations). False, for a
+        function whose statistics nobody reads (a rollout, a cost): each call skips reading
+        the buffer's running totals (a dict conversion of 5-30 us), and `stats` raises.
     """
 
-    def __init__(self, function: ca.Function, error_on_fail: bool = True) -> None:
+    def __init__(self, function: ca.Function, error_on_fail: bool = True, keep_stats: bool = True) -> None:
         self.function = function
         self.error_on_fail = error_on_fail
+        self.keep_stats = keep_stats
         # The buffer's running totals before the last call, and after it once read (None: not
         # read yet); a fresh memory's are all zero.
         self._totals_before: dict[str, float] = {}
@@ -111,12 +116,14 @@ class NumericFunction:
                 raise TypeError(f"{self.function.name()}: takes {len(self._in)} inputs, got {len(args)}")
             for name, slot, value in zip(self.names_in, self._in, args):
                 slot.load(name, value)
-        if self._totals_after is None:  # the last call's stats were not read
-            self.stats()
-        assert self._totals_after is not None  # stats() sets them
-        self._totals_before = self._totals_after
+        if self.keep_stats:
+            if self._totals_after is None:  # the last call's stats were not read
+                self.stats()
+            assert self._totals_after is not None  # stats() sets them
+            self._totals_before = self._totals_after
         self._trigger()
-        self._totals_after = None
+        if self.keep_stats:
+            self._totals_after = None
         if self.error_on_fail and self._buffer.ret() != 0:
             raise RuntimeError(f"{self.function.name()}: evaluation failed")
         if named:
@@ -129,6 +136,8 @@ class NumericFunction:
 
         The buffer's memory keeps its call counts and timers running over the calls, where
         CasADi's own call starts them afresh; they are given here for the last call alone."""
+        if not self.keep_stats:
+            raise RuntimeError(f"{self.function.name()}: built with keep_stats=False, it keeps no statistics")
         stats = dict(self._buffer.stats())
         if self._running is None:  # the same keys on every call of one function
             self._running = _running_keys(stats)

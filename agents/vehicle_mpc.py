@@ -352,8 +352,8 @@ class VehicleMpc:
             bounds.append(b * b)
         gexpr = ca.vertcat(*cons)
         bnd = np.array(bounds, float)
-        self._rollout = NumericFunction(ca.Function("vehicle_rollout", [x0, U], [ca.horzcat(*X).T]))
-        self._cost = NumericFunction(ca.Function("vehicle_cost", [U, p], [obj]))
+        self._rollout = NumericFunction(ca.Function("vehicle_rollout", [x0, U], [ca.horzcat(*X).T]), keep_stats=False)
+        self._cost = NumericFunction(ca.Function("vehicle_cost", [U, p], [obj]), keep_stats=False)
 
         def assemble(soft: bool) -> _Nlp:
             m = int(gexpr.numel())

@@ -131,3 +131,15 @@ def test_a_solve_that_reports_failure_quietly_gives_casadis_results(monkeypatch:
     for key, value in got.items():
         assert np.array_equal(np.array(ref[key]).ravel(), np.ravel(value), equal_nan=True), key
     assert numeric.function.stats()["return_status"] == stats["return_status"]
+
+
+def test_a_function_that_keeps_no_statistics_gives_the_same_results_and_refuses_stats() -> None:
+    f = _function()
+    kept, lean = NumericFunction(f), NumericFunction(f, keep_stats=False)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x, m, s = rng.normal(size=3), rng.normal(size=(2, 3)), float(rng.normal())
+        for ref, got in zip(kept(x, m, s), lean(x, m, s)):
+            assert np.array_equal(np.asarray(ref), np.asarray(got))
+    with pytest.raises(RuntimeError, match="keep_stats=False"):
+        lean.stats()
