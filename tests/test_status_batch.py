@@ -113,7 +113,7 @@ class _Wire:
         self.router = ZenohBus(zenoh_config(mode="router", listen=[endpoint]), connect_timeout_s=0.0)
         self.payloads: list[tuple[float, list[tuple[str, dict[str, Any]]]]] = []
         self.lock = threading.Lock()
-        self.router.session.declare_subscriber(self.keys.status_all(), self._heard)
+        self.listener = self.router.session.declare_subscriber(self.keys.status_all(), self._heard)
         self.rt = RoleRuntime(ROLE_CONTROLLER_AUV, RUN, ZenohBus(zenoh_config(mode="client", connect=[endpoint])))
         self.rt.packet_report_hold_s = hold_s
         self.node = _Probe(self.rt, handle_s)
