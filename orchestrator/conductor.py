@@ -241,8 +241,7 @@ class Conductor:
                 raise PacketError(f"status from unknown role {role!r}", "unknown_role")
             messages = split_status_batch(payload)
         except (PacketError, ValueError) as exc:
-            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc),
-                      exc.code if isinstance(exc, PacketError) else "bad_key")
+            self._drop_unusable(key, exc)
             return
         self.status_payloads += 1
         self.status_messages += len(messages)
@@ -254,8 +253,7 @@ class Conductor:
             kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=role)  # MAC first
             check_status(kind, body, self.sink.check)
         except (PacketError, ValueError) as exc:
-            self.drop(key, exc.reason if isinstance(exc, PacketError) else str(exc),
-                      exc.code if isinstance(exc, PacketError) else "bad_key")
+            self._drop_unusable(key, exc)
             return
         if "k" in body and not body["k"] < self.steps:  # checked an int >= 0: a step beyond the run is garbage
             self.drop(key, f"status for step {body['k']} beyond the run's {self.steps} steps")
@@ -306,6 +304,13 @@ class Conductor:
                            reason=body["reason"], code=code)
         elif kind == "error":
             raise RunError(f"role {role} failed: {body['message']}")
+
+    def _drop_unusable(self, key: str, exc: PacketError | ValueError) -> None:
+        """A status the orchestrator could not read: its code if it is a `PacketError`, else ``bad_key``."""
+        if isinstance(exc, PacketError):
+            self.drop(key, exc.reason, exc.code)
+        else:
+            self.drop(key, str(exc), "bad_key")
 
     def drop(self, key: str, reason: str, code: str = "invalid") -> None:
         """A control-plane message the orchestrator itself could not use: count and log it."""

@@ -260,7 +260,8 @@ class RoleRuntime:
         try:
             while not self.finished:
                 wait = 0.2
-                if self._held_since is not None and self.packet_report_hold_s is not None:
+                if self._held_since is not None:  # a packet report is held: wake when its hold runs out
+                    assert self.packet_report_hold_s is not None  # only then are reports held
                     wait = min(wait, max(0.0, self._held_since + self.packet_report_hold_s - time.monotonic()))
                 bus.dispatch(wait)
                 if not bus.pending():
@@ -355,13 +356,11 @@ class RoleRuntime:
         """Send a status message to the orchestrator: at once, or, from a handler `serve`
         runs, with the others of its burst (`flush_status`)."""
         message = self.control_message(kind, **body)
-        if self._serving is None or self._serving != threading.get_ident():
+        if self._serving != threading.get_ident():
             self.publish(self.keys.status(self.role), message)
             return
-        self._outbox.append(message)
         self._urgent = True
-        if len(self._outbox) >= MAX_STATUS_BATCH:
-            self.flush_status(force=True)
+        self._hold(message)
 
     def packet_report(self, kind: str, **body: Any) -> None:
         """A status about one data packet: a receiver's "received" or the proxy's "decision".
@@ -377,15 +376,19 @@ class RoleRuntime:
         report, and the proxy sends its decisions a few times a step instead of one message
         each.
         """
-        if self.packet_report_hold_s is None or self._serving is None or self._serving != threading.get_ident():
+        if self.packet_report_hold_s is None or self._serving != threading.get_ident():
             self.status(kind, **body)
             return
-        self._outbox.append(self.control_message(kind, **body))
         if self._held_since is None:
             self._held_since = time.monotonic()
         k = body.get("k")
-        if isinstance(k, int) and (self._held_step is None or k < self._held_step):
-            self._held_step = k
+        if isinstance(k, int):
+            self._held_step = k if self._held_step is None else min(self._held_step, k)
+        self._hold(self.control_message(kind, **body))
+
+    def _hold(self, message: bytes) -> None:
+        """Put ``message`` in the outbox; a full one goes at once."""
+        self._outbox.append(message)
         if len(self._outbox) >= MAX_STATUS_BATCH:
             self.flush_status(force=True)
 
@@ -394,12 +397,17 @@ class RoleRuntime:
         if any is not a packet report, or the oldest has waited `packet_report_hold_s`, or ``force``."""
         if not self._outbox:
             return
-        if not (force or self._urgent or self._held_since is None or self.packet_report_hold_s is None
-                or time.monotonic() - self._held_since >= self.packet_report_hold_s):
+        if not (force or self._urgent or self._waited_out()):
             return
         held, self._outbox = self._outbox, []
         self._urgent, self._held_since, self._held_step = False, None, None
         self.publish(self.keys.status(self.role), encode_status_batch(held))
+
+    def _waited_out(self) -> bool:
+        """Whether the oldest held packet report has waited its `packet_report_hold_s`."""
+        if self._held_since is None or self.packet_report_hold_s is None:
+            return False
+        return time.monotonic() - self._held_since >= self.packet_report_hold_s
 
     def ready(self) -> None:
         """Tell the orchestrator this role is wired and waits for the clock."""
