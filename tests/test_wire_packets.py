@@ -13,9 +13,13 @@ from hypothesis import strategies as st
 
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.packets import (
+    MAX_CONTROL_DEPTH,
+    MAX_CONTROL_ITEMS,
     SCHEMA_VERSION,
     DataPacket,
     DropCounter,
+    _check_plain,
+    _is_plain,
     decode,
     decode_control,
     encode,
@@ -462,6 +466,63 @@ def test_fuzz_control_mutations(name: str, value: object) -> None:
     except PacketError:
         return
     assert isinstance(kind, str) and isinstance(body, dict)
+
+
+def _deep(depth: int) -> dict[str, Any]:
+    body: dict[str, Any] = {"leaf": 1}
+    for _ in range(depth):
+        body = {"a": body}
+    return body
+
+
+_bodies = st.dictionaries(
+    st.text(max_size=6),
+    st.recursive(
+        st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=8)
+        | st.binary(max_size=8) | st.builds(np.float64, st.floats()) | st.just(object()),
+        lambda kids: st.lists(kids, max_size=4) | st.tuples(kids, kids)
+        | st.dictionaries(st.text(max_size=6) | st.integers(0, 3), kids, max_size=4),
+        max_leaves=16,
+    ),
+    max_size=4,
+) | st.integers(0, 12).map(_deep)
+
+
+@FUZZ
+@given(_bodies)
+def test_the_fast_body_check_accepts_only_what_the_full_check_accepts(body: dict[str, Any]) -> None:
+    # The control bodies' check (`_check_body`) settles the common case in one flat pass and
+    # leaves every other body to the full check: the fast pass may only say yes where the
+    # full check does, and says yes for every body of built-in types the full check accepts.
+    try:
+        _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+        accepted = True
+    except PacketError:
+        accepted = False
+    if _is_plain(body):
+        assert accepted
+
+    def builtin(v: object) -> bool:
+        if isinstance(v, dict) and type(v) is dict:
+            return all(builtin(x) for x in v.values())
+        if isinstance(v, list | tuple) and type(v) in (list, tuple):
+            return all(builtin(x) for x in v)
+        return type(v) in (float, int, str, bytes, bool, type(None))
+
+    if accepted and builtin(body):
+        assert _is_plain(body)
+
+
+def test_the_fast_body_check_counts_items_and_depth_as_the_full_check() -> None:
+    assert _is_plain(_deep(MAX_CONTROL_DEPTH - 1)) and not _is_plain(_deep(MAX_CONTROL_DEPTH))
+    with pytest.raises(PacketError, match="nested too deep"):
+        _check_plain(_deep(MAX_CONTROL_DEPTH), 0, [MAX_CONTROL_ITEMS], "body")
+    wide = {"a": [0] * (MAX_CONTROL_ITEMS - 2)}  # the body, the list and its items
+    assert _is_plain(wide)
+    wide["a"].append(0)
+    assert not _is_plain(wide)
+    with pytest.raises(PacketError, match="too many items"):
+        encode_control("k", wide, RUN)
 
 
 # -- drop counter ---------------------------------------------------------------

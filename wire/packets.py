@@ -493,6 +493,52 @@ def _check_plain(value: object, depth: int, budget: list[int], where: Place) -> 
     raise PacketError(f"unsupported type {type(value).__name__} at {_place(where)}", "bad_body")
 
 
+_INT_MIN, _INT_END = -(2**63), 2**64
+
+
+def _is_plain(body: dict[str, Any]) -> bool:
+    """True only if `_check_plain` would accept ``body``: one pass over it, level by level.
+
+    The common case of every control message (built-in types, finite floats) is settled here
+    without the place bookkeeping `_check_plain` keeps for its errors; anything else, a value
+    it would reject or merely an unusual type (a subclass), returns False and `_check_plain`
+    decides and names the fault.
+    """
+    level: list[Any] = [body]
+    depth = count = 0
+    while level:
+        count += len(level)
+        if depth > MAX_CONTROL_DEPTH or count > MAX_CONTROL_ITEMS:
+            return False
+        below: list[Any] = []
+        for value in level:
+            kind = type(value)
+            if kind is float:
+                if value - value != 0.0:  # inf - inf and nan - nan are nan
+                    return False
+            elif kind is int:
+                if not _INT_MIN <= value < _INT_END:
+                    return False
+            elif kind is dict:
+                for key in value:
+                    if type(key) is not str:
+                        return False
+                below.extend(value.values())
+            elif kind is list or kind is tuple:
+                below.extend(value)
+            elif not (kind is str or kind is bool or kind is bytes or value is None):
+                return False
+        level = below
+        depth += 1
+    return True
+
+
+def _check_body(body: dict[str, Any]) -> None:
+    """Raise ``PacketError`` unless ``body`` is plain (`_check_plain`), at the cost of `_is_plain`."""
+    if not _is_plain(body):
+        _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+
+
 def _check_kind(kind: object) -> str:
     if not isinstance(kind, str) or not _NAME_RE.fullmatch(kind):
         raise PacketError(f"invalid control kind {_short(kind)}", "bad_kind")
@@ -508,7 +554,7 @@ def encode_control(kind: str, body: dict[str, Any], run_id: str, ring: KeyRing |
     _check_kind(kind)
     if not isinstance(body, dict):
         raise PacketError("control body is not a map", "bad_body")
-    _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+    _check_body(body)
     if ring is None:
         msg = {"v": SCHEMA_VERSION, "run": run_id, "kind": kind, "body": body}
         return msgpack.packb(msg, use_bin_type=True)
@@ -542,7 +588,7 @@ def decode_control(
     body = obj["body"]
     if not isinstance(body, dict):
         raise PacketError("control body is not a map", "bad_body")
-    _check_plain(body, 0, [MAX_CONTROL_ITEMS], "body")
+    _check_body(body)
     return kind, body
 
 
