@@ -36,13 +36,14 @@ from rrmpc.orchestrator.dual_mode import REALTIME_FLAG_LAG_STEPS, DualModeFlags
 from rrmpc.orchestrator.events import EventLog, StepLog
 from rrmpc.orchestrator.progress import Progress
 from rrmpc.orchestrator.realtime import SWITCH_INTERVAL_S, Metronome, RealtimeLedger
-from rrmpc.orchestrator.status import check_status
+from rrmpc.orchestrator.status import check_status, report_items
 from rrmpc.orchestrator.system import Layout, Sink
 from rrmpc.wire.auth import KeyRing
 from rrmpc.wire.bus import Bus
 from rrmpc.wire.errors import PacketError, RunError
 from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, ROLE_PLANT, Keys
 from rrmpc.wire.packets import decode_control, encode_control, split_status_batch
+from rrmpc.wire.runtime import PACKET_REPORT_KINDS, REPORTS
 
 #: Realtime: how long after step k+2 has begun step k waits for a busy controller's report.
 REPORT_GRACE_S = 1.0
@@ -221,6 +222,7 @@ class Conductor:
         #: Status payloads taken off the bus and the messages they held (one, or a batch).
         self.status_payloads = 0
         self.status_messages = 0
+        self.packet_reports = 0  # receipts and decisions, alone or in "reports" messages
         self.actuated_at: dict[int, float] = {}  # step -> when the plant's actuation report arrived
         self.reported: dict[str, int] = {}  # controller -> the newest step it reported its control of
         self.metronome: Metronome | None = None  # the realtime clock, once it runs
@@ -249,8 +251,21 @@ class Conductor:
             self._on_status_message(key, role, message)
 
     def _on_status_message(self, key: str, role: str, payload: bytes) -> None:
+        """One control message of a status payload: verified, then booked; a "reports" message
+        (`report_items`) is booked report by report, each checked on its own."""
         try:
             kind, body = decode_control(payload, self.keys.run_id, ring=self.ring, sender=role)  # MAC first
+            reports = report_items(body) if kind == REPORTS else [(kind, body)]
+        except (PacketError, ValueError) as exc:
+            self._drop_unusable(key, exc)
+            return
+        self.packet_reports += len(reports) if kind == REPORTS else kind in PACKET_REPORT_KINDS
+        for kind, body in reports:
+            self._book(key, role, kind, body)
+
+    def _book(self, key: str, role: str, kind: str, body: dict[str, Any]) -> None:
+        """Check one status of ``role`` against its kind and enter it in the run's books."""
+        try:
             check_status(kind, body, self.sink.check)
         except (PacketError, ValueError) as exc:
             self._drop_unusable(key, exc)

@@ -273,6 +273,7 @@ def _conductor_target(name: str, scn: Scenario, conductor: Conductor, bus: FuzzB
         "received": lambda: {"k": rng.randint(0, 3), "edge": rng.choice(edges)},
         "drop": lambda: {"edge": rng.choice(edges), "reason": "bad"},
     }
+    bodies["reports"] = lambda: {"items": [["decision", bodies["decision"]()], ["received", bodies["received"]()]]}
     for role in conductor.layout.roles:
         for kind, body in bodies.items():
             channels.append(Channel(keys.status(role), handler, "control", _control_template(keys, kind, body)))

@@ -17,7 +17,7 @@ from rrmpc.wire.checks import is_int
 from rrmpc.wire.errors import PacketError
 from rrmpc.wire.keys import validate_edge
 from rrmpc.wire.messages import RealtimeRecord, from_wire
-from rrmpc.wire.runtime import TICK_PHASES
+from rrmpc.wire.runtime import MAX_REPORTS, PACKET_REPORT_KINDS, TICK_PHASES
 
 #: Most drops one "drop" status may stand for (its ``count``).
 MAX_DROP_BATCH = 1_000_000
@@ -49,6 +49,25 @@ def _edge(body: dict[str, Any]) -> None:
 def _typed(rec: dict[str, Any], key: str, check: Callable[[Any], bool], what: str) -> None:
     if not check(rec.get(key)):
         raise _bad(f"'{key}' is not {what}")
+
+
+def report_items(body: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """The packet reports of a "reports" message (`rrmpc.wire.runtime.REPORTS`), in order.
+
+    Only the framing is checked here: ``items`` is a list of 2 to `MAX_REPORTS` pairs
+    ``[kind, body]`` with a packet report's kind and a map; each body is then checked as the
+    lone report of its kind would be (`check_status`), so one bad item is one drop.
+    """
+    items = body.get("items")
+    if set(body) != {"items"} or not isinstance(items, list) or not 2 <= len(items) <= MAX_REPORTS:
+        raise _bad(f"reports need 'items', a list of 2..{MAX_REPORTS} [kind, body] pairs")
+    out = []
+    for item in items:
+        if not (isinstance(item, list) and len(item) == 2 and item[0] in PACKET_REPORT_KINDS
+                and isinstance(item[1], dict)):
+            raise _bad(f"a report is not a [kind, body] pair of {', '.join(PACKET_REPORT_KINDS)}: {item!r:.60}")
+        out.append((item[0], item[1]))
+    return out
 
 
 def check_status(kind: str, body: dict[str, Any], check_phase: Callable[[str, dict[str, Any]], None]) -> None:

@@ -2,10 +2,10 @@
 
 The framing (`encode_status_batch` / `split_status_batch`) is checked on its own and at the
 orchestrator (`Conductor.on_status`: every message of a batch verified and booked on its
-own). The role side runs a real `RoleRuntime.serve` over Zenoh on loopback: a burst of
-inbound packets answered by one payload, nothing lost or reordered; in realtime a packet
-report waits for the next other status, for a tick of a later step, or for its hold time,
-never longer.
+own; a "reports" message report by report). The role side runs a real `RoleRuntime.serve`
+over Zenoh on loopback: a burst of inbound packets answered by one payload, nothing lost or
+reordered; in realtime the packet reports held together are one message, and they wait for
+the next other status, for a tick of a later step, or for their hold time, never longer.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import pytest
 
 from rrmpc.orchestrator.conductor import Conductor
 from rrmpc.orchestrator.scenarios import load_scenario
+from rrmpc.orchestrator.status import report_items
 from rrmpc.orchestrator.system import system_of
 from rrmpc.wire.auth import generate_keyrings
 from rrmpc.wire.bus import MemoryBus, ZenohBus
@@ -32,7 +33,7 @@ from rrmpc.wire.packets import (
     encode_status_batch,
     split_status_batch,
 )
-from rrmpc.wire.runtime import Node, RoleRuntime
+from rrmpc.wire.runtime import MAX_REPORTS, REPORTS, Node, RoleRuntime
 from rrmpc.wire.session import free_tcp_endpoint, zenoh_config
 
 RUN = "batch-test"
@@ -61,13 +62,17 @@ def test_a_malformed_batch_is_one_bad_batch_error(payload: bytes) -> None:
     assert exc.value.code == "bad_batch"
 
 
-def test_the_orchestrator_books_every_message_of_a_batch_and_drops_a_forged_one_alone() -> None:
+def _auv_conductor() -> tuple[Conductor, MemoryBus, Keys, dict[str, Any]]:
     scn = load_scenario("auv-nominal")
     system = system_of(scn)
     layout = system.layout(scn)
     rings = generate_keyrings(RUN, layout.roles, layout.receivers)
     bus, keys = MemoryBus(), Keys(RUN)
-    conductor = Conductor(keys, bus, layout, system.sink(scn), 10, ring=rings["orchestrator"])
+    return Conductor(keys, bus, layout, system.sink(scn), 10, ring=rings["orchestrator"]), bus, keys, rings
+
+
+def test_the_orchestrator_books_every_message_of_a_batch_and_drops_a_forged_one_alone() -> None:
+    conductor, bus, keys, rings = _auv_conductor()
     own, other = rings[ROLE_ATTACKER], rings[ROLE_PLANT]
     batch = [encode_control("decision", {"edge": AUV_SC, "k": 1, "forwarded": True}, RUN, own),
              encode_control("decision", {"edge": AUV_CA, "k": 1, "forwarded": False}, RUN, other),  # not its key
@@ -77,6 +82,38 @@ def test_the_orchestrator_books_every_message_of_a_batch_and_drops_a_forged_one_
     bus.drain()
     assert conductor.book.decisions == {(AUV_SC, 1): True, (AUV_CA, 2): True}
     assert conductor.drops_by_code() == {"bad_batch": 1, "forged": 1}
+
+
+def test_the_orchestrator_books_each_report_of_a_reports_message_and_drops_a_bad_one_alone() -> None:
+    conductor, bus, keys, rings = _auv_conductor()
+    items = [["decision", {"edge": AUV_SC, "k": 1, "forwarded": True, "action": "forward"}],
+             ["decision", {"edge": AUV_CA, "k": 1, "forwarded": "yes"}],  # not a bool: this one dropped
+             ["decision", {"edge": AUV_CA, "k": 2, "forwarded": False, "action": "drop"}],
+             ["received", {"edge": AUV_SC, "k": 2}]]
+    bus.publish(keys.status(ROLE_ATTACKER), encode_control(REPORTS, {"items": items}, RUN, rings[ROLE_ATTACKER]))
+    bus.drain()
+    assert conductor.book.decisions == {(AUV_SC, 1): True, (AUV_CA, 2): False}
+    assert conductor.book.actions == {(AUV_SC, 1): "forward", (AUV_CA, 2): "drop"}
+    assert conductor.book.received == {(AUV_SC, 2, ROLE_ATTACKER)}
+    assert conductor.drops_by_code() == {"bad_status": 1}
+    assert (conductor.status_messages, conductor.packet_reports) == (1, 4)
+
+
+@pytest.mark.parametrize("body", [
+    {"items": [["decision", {"edge": AUV_SC, "k": 1, "forwarded": True}]]},  # one report goes alone
+    {"items": [["received", {"edge": AUV_SC, "k": 1}]] * (MAX_REPORTS + 1)},  # too many
+    {"items": [["phase_done", {"k": 1}], ["received", {"edge": AUV_SC, "k": 1}]]},  # not a packet report
+    {"items": [["received"], ["received", {"edge": AUV_SC, "k": 1}]]},  # not a pair
+    {"items": [["received", [1]], ["received", {"edge": AUV_SC, "k": 1}]]},  # not a map
+    {"items": "received"},
+    {"items": [["received", {"edge": AUV_SC, "k": 1}]] * 2, "extra": 1},
+])
+def test_a_malformed_reports_message_is_one_drop_and_books_nothing(body: dict[str, Any]) -> None:
+    conductor, bus, keys, rings = _auv_conductor()
+    bus.publish(keys.status(ROLE_ATTACKER), encode_control(REPORTS, body, RUN, rings[ROLE_ATTACKER]))
+    bus.drain()
+    assert not conductor.book.received and not conductor.book.decisions
+    assert conductor.drops_by_code() == {"bad_status": 1}
 
 
 # ----------------------------------------------------------------------------- the role side, over Zenoh
@@ -135,8 +172,10 @@ class _Wire:
         self.router.session.put(self.keys.clock(), encode_control("tick", {"k": k, "phase": "sense"}, RUN))
 
     def heard(self) -> list[tuple[str, dict[str, Any]]]:
+        """Every status heard, in order, a "reports" message's reports one by one."""
         with self.lock:
-            return [m for _, batch in self.payloads for m in batch]
+            return [r for _, batch in self.payloads for kind, body in batch
+                    for r in (report_items(body) if kind == REPORTS else [(kind, body)])]
 
     def wait_for(self, n: int, timeout_s: float = 10.0) -> list[tuple[str, dict[str, Any]]]:
         end = time.monotonic() + timeout_s
@@ -177,6 +216,7 @@ def test_realtime_reports_wait_for_the_next_status_or_a_later_steps_tick(wire: _
     heard = wire.wait_for(3)
     assert [(kind, body["k"]) for kind, body in heard] == [("received", 1), ("received", 2), ("phase_done", 2)]
     assert len(wire.payloads) == 1
+    assert [kind for kind, _ in wire.payloads[0][1]] == [REPORTS, "phase_done"]  # both receipts: one message
     wire.send(b"3", b"4")
     wire.tick(3)  # not later than step 3: they stay
     time.sleep(0.5)
@@ -184,6 +224,16 @@ def test_realtime_reports_wait_for_the_next_status_or_a_later_steps_tick(wire: _
     wire.tick(4)  # step 4 has begun: the report of step 3 (and 4 with it) goes
     heard = wire.wait_for(5)
     assert [(kind, body["k"]) for kind, body in heard[3:]] == [("received", 3), ("received", 4)]
+
+
+@pytest.mark.parametrize("wire", [(30.0,)], indirect=True)
+def test_realtime_reports_beyond_one_messages_share_go_in_several_in_order(wire: _Wire) -> None:
+    n = MAX_REPORTS + 44
+    wire.send(*(str(k).encode() for k in range(n)), b"status")
+    heard = wire.wait_for(n + 1)
+    assert [(kind, body["k"]) for kind, body in heard] == [("received", k) for k in range(n)] + [("phase_done", n)]
+    messages = [(kind, len(body.get("items", ()))) for _, batch in wire.payloads for kind, body in batch]
+    assert messages == [(REPORTS, MAX_REPORTS), (REPORTS, 44), ("phase_done", 0)]
 
 
 @pytest.mark.parametrize("wire", [(0.3,)], indirect=True)

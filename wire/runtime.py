@@ -76,6 +76,14 @@ HANDLER_ERROR = "handler_error"
 #: (`RoleRuntime.packet_report`), well inside the orchestrator's grace for a step's reports
 #: (a second after step k+2 began).
 PACKET_REPORT_HOLD_S = 0.25
+#: The status kinds about one data packet (`RoleRuntime.packet_report`): a receiver's receipt and
+#: the attacker proxy's decision.
+PACKET_REPORT_KINDS = ("received", "decision")
+#: Realtime: the packet reports a role held together, as one status message
+#: ``{"items": [[kind, body], ...]}``, each item what the lone report's kind and body would be.
+REPORTS = "reports"
+#: Most packet reports one "reports" message carries.
+MAX_REPORTS = 256
 
 
 #: A role reports its drops to the orchestrator one by one up to this many per (channel, code);
@@ -177,6 +185,7 @@ class RoleRuntime:
         # Status messages held while `serve` has more inbound messages to handle, then published
         # as one payload (`flush_status`); only the serving thread holds them.
         self._outbox: list[bytes] = []
+        self._reports: list[list[Any]] = []  # held packet reports not yet in a message: [kind, body]
         self._serving: int | None = None  # the serving thread's id while `serve` runs
         #: Realtime: receipts and decisions wait for the role's next status, at most this
         #: long (`packet_report`); None (lockstep: the barrier waits on them) sends them at once.
@@ -359,6 +368,7 @@ class RoleRuntime:
         if self._serving != threading.get_ident():
             self.publish(self.keys.status(self.role), message)
             return
+        self._seal_reports()  # the reports held so far go before it, as they came
         self._urgent = True
         self._hold(message)
 
@@ -374,7 +384,9 @@ class RoleRuntime:
         step k+2: it is, by the tick rule, at any sampling period. A controller's receipt of
         its measurement rides on its step report, the plant's receipts on its actuation
         report, and the proxy sends its decisions a few times a step instead of one message
-        each.
+        each. The reports held together are one signed "reports" message (`REPORTS`), up to
+        `MAX_REPORTS` of them, so each costs its sender one signature and the orchestrator one
+        verification per message, not per packet.
         """
         if self.packet_report_hold_s is None or self._serving != threading.get_ident():
             self.status(kind, **body)
@@ -384,21 +396,39 @@ class RoleRuntime:
         k = body.get("k")
         if isinstance(k, int):
             self._held_step = k if self._held_step is None else min(self._held_step, k)
-        self._hold(self.control_message(kind, **body))
+        self._reports.append([kind, body])
+        if len(self._reports) >= MAX_REPORTS:
+            self._seal_reports()
+
+    def _seal_reports(self) -> None:
+        """The held packet reports into the outbox as one message: a lone one as itself, else `REPORTS`."""
+        if not self._reports:
+            return
+        reports, self._reports = self._reports, []
+        if len(reports) == 1:
+            message = self.control_message(reports[0][0], **reports[0][1])
+        else:
+            message = self.control_message(REPORTS, items=reports)
+        self._hold(message)
 
     def _hold(self, message: bytes) -> None:
         """Put ``message`` in the outbox; a full one goes at once."""
         self._outbox.append(message)
         if len(self._outbox) >= MAX_STATUS_BATCH:
-            self.flush_status(force=True)
+            self._publish_outbox()
 
     def flush_status(self, force: bool = False) -> None:
         """Publish the held status messages, in order, as one payload (`encode_status_batch`):
         if any is not a packet report, or the oldest has waited `packet_report_hold_s`, or ``force``."""
-        if not self._outbox:
+        if not (self._outbox or self._reports):
             return
         if not (force or self._urgent or self._waited_out()):
             return
+        self._seal_reports()
+        if self._outbox:
+            self._publish_outbox()
+
+    def _publish_outbox(self) -> None:
         held, self._outbox = self._outbox, []
         self._urgent, self._held_since, self._held_step = False, None, None
         self.publish(self.keys.status(self.role), encode_status_batch(held))
