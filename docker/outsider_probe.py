@@ -126,7 +126,7 @@ def intrude(session: zenoh.Session, keys: Keys, edges: tuple[str, ...], observe_
             session.liveliness().declare_subscriber("**", count("tokens"), history=True)]
     seen["replies"] = sum(r.ok is not None for r in session.get(keys.scenario(), timeout=1.0))
     deadline = time.monotonic() + observe_s
-    targets = [*(keys.rx(e) for e in edges), keys.clock(), *(keys.status(r) for r in ROLES)]
+    targets = [*(keys.rx(e) for e in edges), *keys.clocks(), *(keys.status(r) for r in ROLES)]
     while time.monotonic() < deadline:
         for key in targets:
             session.put(key, MARKER)

@@ -370,7 +370,8 @@ class Conductor:
         return all(r in self.ready for r in self.layout.roles)
 
     def tick(self, k: int, phase: str) -> None:
-        self._send_clock(self._tick_message(k, phase))
+        """Lockstep: step k's tick of ``phase``, on the clock every role hears."""
+        self.bus.publish(self.keys.clock(), self._tick_message(k, phase))
 
     def _tick_message(self, k: int, phase: str) -> bytes:
         """Step k's tick of ``phase``; in a run with flag roles, with (3.12) as known now
@@ -381,8 +382,10 @@ class Conductor:
             body["all_in_terminal"] = self.flags.all_in(k, lag)
         return encode_control("tick", body, self.keys.run_id, self.ring)
 
-    def _send_clock(self, payload: bytes) -> None:
-        self.bus.publish(self.keys.clock(), payload)
+    def _send_clock(self, phase: str, payload: bytes) -> None:
+        """A realtime tick: the actuation ticks on their own key, which only the plant hears
+        (no controller acts on them, and each would be one more message per vehicle and step)."""
+        self.bus.publish(self.keys.actuation_clock() if phase == "actuate" else self.keys.clock(), payload)
 
     def stop(self, reason: str) -> None:
         self.bus.publish(self.keys.clock(), encode_control("stop", {"reason": reason}, self.keys.run_id, self.ring))

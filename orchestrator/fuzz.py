@@ -190,10 +190,11 @@ def build_targets(scenarios: tuple[str, ...] = SCENARIOS) -> list[Target]:
     return targets
 
 
-def _clock_channel(keys: Keys, handler: Handler) -> Channel:
+def _clock_channel(keys: Keys, key: str, handler: Handler) -> Channel:
     rng = random.Random(1)
-    return Channel(keys.clock(), handler, "control",
-                   _control_template(keys, "tick", lambda: {"k": rng.randint(0, 3), "phase": "sense",
+    phase = "actuate" if key == keys.actuation_clock() else "sense"
+    return Channel(key, handler, "control",
+                   _control_template(keys, "tick", lambda: {"k": rng.randint(0, 3), "phase": phase,
                                                             "all_in_terminal": rng.random() < 0.5}),
                    deliver_valid=False)
 
@@ -207,8 +208,8 @@ def _node_target(name: str, scn: Scenario, rt: RoleRuntime, node: Any, bus: Fuzz
     keys, rng = rt.keys, random.Random(2)
     channels: list[Channel] = []
     for key_expr, handler in bus.subscriptions:
-        if key_expr == keys.clock():
-            channels.append(_clock_channel(keys, handler))
+        if key_expr in keys.clocks():
+            channels.append(_clock_channel(keys, key_expr, handler))
         elif isinstance(node, PlantNode):
             edge = keys.edge_from_rx_key(key_expr)
             sender = "controller/auv" if edge == "auv/ca" else f"controller/veh/{parse_vehicle_edge(edge)[0]}"  # type: ignore[index]

@@ -153,11 +153,11 @@ class Metronome(threading.Thread):
     payload : callable
         ``payload(k, phase) -> bytes``: the tick's message, built before its instant.
     send : callable
-        ``send(payload)``: publish it.
+        ``send(phase, payload)``: publish it.
     """
 
     def __init__(self, t0: float, period_s: float, phases: Sequence[tuple[str, float]], steps: int,
-                 payload: Callable[[int, str], bytes], send: Callable[[bytes], None]) -> None:
+                 payload: Callable[[int, str], bytes], send: Callable[[str, bytes], None]) -> None:
         super().__init__(name="rrmpc-metronome", daemon=True)
         self.t0, self.period_s, self.phases, self.steps = t0, period_s, tuple(phases), steps
         self.payload, self.send = payload, send
@@ -183,7 +183,7 @@ class Metronome(threading.Thread):
                             return
                     if self._halt.is_set():
                         return
-                    self.send(message)
+                    self.send(phase, message)
                     self.lateness_ms.append((time.monotonic() - due) * 1e3)
                     self.published += 1
         except BaseException as exc:  # reported by the conductor's thread, which ends the run

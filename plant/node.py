@@ -60,6 +60,7 @@ class PlantNode(Node):
         self.expected = payload_shapes(core.command)
         (self.command_array,) = self.expected
         self.actuated = -1  # last step actuated
+        rt.subscribe(rt.keys.actuation_clock(), self.on_clock)  # realtime's actuation ticks
         for edge in core.actuators:
             rt.subscribe(rt.keys.rx(edge), self.on_actuator_packet)
 

@@ -41,7 +41,7 @@ NAMES = ["auv/plant", "auv/controller/auv", "auv/attacker", "auv/conductor", "fl
 
 def _channels(target: Target, clock: bool = False) -> list[Channel]:
     """The target's channels; the clock apart (a tick beyond the packet range is a known issue, below)."""
-    return [c for c in target.channels if c.key.endswith("/ctl/clock") == clock]
+    return [c for c in target.channels if c.key.endswith(("/ctl/clock", "/ctl/actuate")) == clock]
 
 
 #: Arbitrary msgpack values (what a garbage packet's fields can hold).
@@ -162,8 +162,8 @@ def test_conductor_drops_an_unhashable_phase() -> None:
 @pytest.mark.parametrize("k", [10**15, 2**63, 2**64 - 1])
 def test_clock_tick_beyond_the_packet_range_is_dropped(name: str, k: int) -> None:
     target = _targets()[name]
-    (channel,) = _channels(target, clock=True)
-    _check(target, channel, encode_control("tick", {"k": k, "phase": "sense"}, "in-process"), True)
+    for channel in _channels(target, clock=True):  # the plant hears the actuation clock too
+        _check(target, channel, encode_control("tick", {"k": k, "phase": "sense"}, "in-process"), True)
 
 
 @pytest.mark.parametrize("name", NAMES[:3] + NAMES[4:6])
@@ -171,7 +171,7 @@ def test_clock_tick_beyond_the_packet_range_is_dropped(name: str, k: int) -> Non
 @given(data=st.data())
 def test_clock_garbage_is_dropped(name: str, data: st.DataObject) -> None:
     target = _targets()[name]
-    (channel,) = _channels(target, clock=True)
+    channel = data.draw(st.sampled_from(_channels(target, clock=True)), label="clock")
     item = one_input(random.Random(data.draw(st.integers(0, 2**32), label="seed")), channel)
     if item is None:
         return

@@ -35,6 +35,7 @@ from runs import RRMPC
 from rrmpc.agents.build import auv_controller_from_scenario
 from rrmpc.agents.node import SOLVE_DELAY_ENV, AuvControllerNode, solve_delay_from_env
 from rrmpc.orchestrator.conductor import Conductor
+from rrmpc.orchestrator.fuzz import build_targets
 from rrmpc.orchestrator.realtime import (
     Metronome,
     RealtimeLedger,
@@ -95,7 +96,7 @@ def test_metronome_ticks_on_absolute_times_and_measures_its_lateness() -> None:
     sent: list[tuple[bytes, float]] = []
     t0, dt = time.monotonic() + 0.05, 0.02
     m = Metronome(t0, dt, (("sense", 0.0), ("actuate", 0.9)), 5, lambda k, ph: f"{k}:{ph}".encode(),
-                  lambda p: sent.append((p, time.monotonic())))
+                  lambda ph, p: sent.append((p, time.monotonic())))
     m.start()
     m.join(timeout=10)
     assert m.error is None and not m.is_alive()
@@ -133,7 +134,7 @@ def test_several_controllers_yield_the_cpu_to_the_shared_roles(role: str, roles:
 
 def test_metronome_halts_before_its_next_tick() -> None:
     sent: list[bytes] = []
-    m = Metronome(time.monotonic() + 30.0, 0.1, (("sense", 0.0),), 3, lambda k, ph: b"t", sent.append)
+    m = Metronome(time.monotonic() + 30.0, 0.1, (("sense", 0.0),), 3, lambda k, ph: b"t", lambda ph, p: sent.append(p))
     m.start()
     m.halt()
     assert not m.is_alive() and sent == [] and m.lateness_ms == []
@@ -194,9 +195,10 @@ def test_qos_blocks_in_lockstep_and_drops_data_in_realtime() -> None:
     keys = Keys(RUN)
     lock, real = run_qos(keys, "lockstep"), run_qos(keys, "realtime")
     for policy in (lock, real):
-        clock = policy.for_key(keys.clock())
-        assert clock.priority == zenoh.Priority.REAL_TIME and clock.express
-        assert clock.congestion_control == zenoh.CongestionControl.BLOCK
+        for key in keys.clocks():
+            clock = policy.for_key(key)
+            assert clock.priority == zenoh.Priority.REAL_TIME and clock.express
+            assert clock.congestion_control == zenoh.CongestionControl.BLOCK
         assert policy.for_key(keys.status(ROLE_PLANT)).congestion_control == zenoh.CongestionControl.BLOCK
     for key in (keys.tx(AUV_CA), keys.rx(AUV_SC)):
         assert lock.for_key(key).congestion_control == zenoh.CongestionControl.BLOCK
@@ -205,6 +207,31 @@ def test_qos_blocks_in_lockstep_and_drops_data_in_realtime() -> None:
         assert real.for_key(key).reliability == zenoh.Reliability.BEST_EFFORT
     assert real.for_key(keys.status(ROLE_PLANT)).reliability == zenoh.Reliability.RELIABLE
     assert real.for_key(keys.status(ROLE_CONTROLLER_AUV)).congestion_control == zenoh.CongestionControl.BLOCK
+
+
+def test_only_the_plant_hears_the_actuation_ticks() -> None:
+    # Realtime's actuation ticks have a key of their own: a controller or the proxy acts on
+    # none of them, and each would be one more delivery per vehicle and step.
+    targets = build_targets(("auv-nominal", "fleet-thesis"))
+    assert len(targets) == 4 + 7  # the AUV: 3 roles and the conductor; the thesis fleet: 6 and the conductor
+    for target in targets:
+        hears = {c.key.rsplit("/", 1)[1] for c in target.channels if c.key.endswith(("/ctl/clock", "/ctl/actuate"))}
+        assert hears == ({"clock", "actuate"} if target.name.endswith("/plant") else
+                         set() if target.name.endswith("/conductor") else {"clock"}), target.name
+
+
+def test_the_realtime_clock_sends_its_actuation_ticks_apart() -> None:
+    scn = load_scenario("auv-nominal")
+    system, keys, bus = system_of(scn), Keys(RUN), MemoryBus()
+    conductor = Conductor(keys, bus, system.layout(scn), system.sink(scn), 10)
+    heard: list[tuple[str, str]] = []
+    for key in keys.clocks():
+        bus.subscribe(key, lambda k, p: heard.append((str(k), decode_control(p, RUN)[1]["phase"])))
+    for phase in ("sense", "actuate"):
+        conductor._send_clock(phase, conductor._tick_message(0, phase))
+    conductor.tick(1, "actuate")  # lockstep: every tick on the one clock
+    bus.drain()
+    assert heard == [(keys.clock(), "sense"), (keys.actuation_clock(), "actuate"), (keys.clock(), "actuate")]
 
 
 def test_tls_over_a_udp_endpoint_is_refused_in_one_line(tmp_path: Path) -> None:

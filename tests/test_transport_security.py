@@ -104,17 +104,17 @@ def test_auv_acl_gives_each_role_only_its_own_keys() -> None:
     assert _rule_keys(acl, "plant:publish") == {keys.status("plant"), keys.tx("auv/sc")}
     assert _rule_keys(acl, "controller/auv:publish") == {keys.status("controller/auv"), keys.tx("auv/ca")}
     assert _rule_keys(acl, "attacker:publish") == {keys.status("attacker"), keys.rx("auv/ca"), keys.rx("auv/sc")}
-    assert _rule_keys(acl, "plant:subscribe") == {keys.clock(), keys.rx("auv/ca")}
+    assert _rule_keys(acl, "plant:subscribe") == {keys.clock(), keys.actuation_clock(), keys.rx("auv/ca")}
     assert _rule_keys(acl, "controller/auv:deliver") == {keys.clock(), keys.rx("auv/sc")}
     assert _rule_keys(acl, "attacker:deliver") == {keys.clock(), keys.tx_all()}
     assert _rule_keys(acl, "plant:alive") == {keys.alive("plant")}
-    assert _rule_keys(acl, "orchestrator:publish") == {keys.clock()}
+    assert _rule_keys(acl, "orchestrator:publish") == {keys.clock(), keys.actuation_clock()}
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     assert subjects == {f"role:{r}": [r] for r in (*AUV_ROLES, "orchestrator")}
     # Nobody but the orchestrator may put on the clock, nobody but the attacker on rx.
     for rule in acl["rules"]:
         if "put" in rule["messages"] and rule["flows"] == ["ingress"] and not rule["id"].startswith("orchestrator:"):
-            assert keys.clock() not in rule["key_exprs"]
+            assert not set(keys.clocks()) & set(rule["key_exprs"])
             if not rule["id"].startswith("attacker:"):
                 assert not any("/data/rx/" in k for k in rule["key_exprs"])
 

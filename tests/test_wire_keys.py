@@ -42,6 +42,8 @@ def test_layout() -> None:
     assert k.tx_all() == "rrmpc/r1/data/tx/**"
     assert k.rx_all() == "rrmpc/r1/data/rx/**"
     assert k.clock() == "rrmpc/r1/ctl/clock"
+    assert k.actuation_clock() == "rrmpc/r1/ctl/actuate"
+    assert k.clocks() == ("rrmpc/r1/ctl/clock", "rrmpc/r1/ctl/actuate")
     assert k.status("controller/veh/3") == "rrmpc/r1/ctl/status/controller/veh/3"
     assert k.status_all() == "rrmpc/r1/ctl/status/**"
     assert k.alive("plant") == "rrmpc/r1/ctl/alive/plant"

@@ -149,10 +149,10 @@ def run_qos(keys: Keys, clock: str) -> QosPolicy:
     """
     clock_qos = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, express=True)
     if clock != "realtime":
-        return QosPolicy(exact={keys.clock(): clock_qos})
+        return QosPolicy(exact=dict.fromkeys(keys.clocks(), clock_qos))
     data = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, express=False,
                reliability=zenoh.Reliability.BEST_EFFORT)
-    return QosPolicy(exact={keys.clock(): clock_qos}, prefixes=((f"{keys.prefix}/data/", data),))
+    return QosPolicy(exact=dict.fromkeys(keys.clocks(), clock_qos), prefixes=((f"{keys.prefix}/data/", data),))
 
 
 @dataclass(frozen=True)

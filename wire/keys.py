@@ -4,7 +4,10 @@ Layout (everything lives under ``rrmpc/<run_id>/``)::
 
     rrmpc/<run>/data/tx/<edge>        senders publish here (attacker subscribes)
     rrmpc/<run>/data/rx/<edge>        attacker republishes here (receivers subscribe)
-    rrmpc/<run>/ctl/clock             lockstep clock (orchestrator publishes)
+    rrmpc/<run>/ctl/clock             clock: every tick of lockstep, the sense ticks of
+                                      realtime, "stop" (orchestrator publishes)
+    rrmpc/<run>/ctl/actuate           realtime actuation ticks (orchestrator publishes,
+                                      the plant listens)
     rrmpc/<run>/ctl/status/<role>     readiness / step-done reports
     rrmpc/<run>/ctl/alive/<role>      liveliness tokens
     rrmpc/<run>/ctl/scenario          queryable serving the resolved scenario
@@ -210,7 +213,17 @@ class Keys:
     # -- control plane (never attacked) ------------------------------------
 
     def clock(self) -> str:
+        """The clock every role hears: lockstep's ticks, realtime's sense ticks, "stop"."""
         return f"{self.prefix}/ctl/clock"
+
+    def actuation_clock(self) -> str:
+        """Realtime's actuation ticks, apart so that only the role that acts on them, the plant,
+        hears them (its node subscribes, the access-control list lets no other role)."""
+        return f"{self.prefix}/ctl/actuate"
+
+    def clocks(self) -> tuple[str, str]:
+        """Both clock keys (`clock`, `actuation_clock`)."""
+        return self.clock(), self.actuation_clock()
 
     def status(self, role: str) -> str:
         return f"{self.prefix}/ctl/status/{validate_role(role)}"

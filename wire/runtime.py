@@ -10,11 +10,13 @@ Protocol of the control plane (never attacked; docs/contracts.md sections 2-3):
 * the orchestrator serves the resolved scenario on `Keys.scenario()` (a queryable);
 * each role declares a liveliness token `Keys.alive(role)` and publishes status messages
   on `Keys.status(role)`: "ready" {pid, zid, host, container}, "phase_done" {k, phase, sent{edge: bool}, ...},
-  "received" {edge, k}, "decision" {edge, k, forwarded}, "drop" {edge, reason}, "error";
+  "received" {edge, k}, "decision" {edge, k, forwarded}, "reports" {items} (realtime: the
+  receipts or decisions held together), "drop" {edge, reason}, "error";
   one payload carries one message or a batch of them in order (`RoleRuntime.serve`,
   `RoleRuntime.packet_report`; `rrmpc.wire.packets.encode_status_batch`);
 * the orchestrator publishes on `Keys.clock()`: "tick" {k, phase[, all_in_terminal]} and
-  "stop" {reason}; a fleet run's ticks carry the dual-mode condition (3.12) over every
+  "stop" {reason}, except realtime's actuation ticks, on `Keys.actuation_clock()`, which the
+  plant alone subscribes to; a fleet run's ticks carry the dual-mode condition (3.12) over every
   vehicle's flag, which each vehicle controller reports in its "phase_done" as
   ``in_terminal`` (`rrmpc.orchestrator.dual_mode`).
 
@@ -554,7 +556,7 @@ class RoleRuntime:
     def _sender_of(self, key: str) -> str:
         """The role allowed to publish on a control key."""
         text = str(key)
-        if text in (self.keys.clock(), self.keys.scenario()):
+        if text in (*self.keys.clocks(), self.keys.scenario()):
             return ROLE_ORCHESTRATOR
         try:
             return self.keys.role_from_status_key(text)

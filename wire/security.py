@@ -16,10 +16,11 @@ role                             may publish (put / token / query)           may
 sender of edge e                 ``data/tx/<e>``                             --
 receiver of edge e               --                                          ``data/rx/<e>``
 attacker                         ``data/rx/<e>`` for every edge              ``data/tx/**``
-every role                       ``ctl/status/<role>``, token                ``ctl/clock``, the scenario
-                                 ``ctl/alive/<role>``, a scenario query      reply
-orchestrator (as a client of     ``ctl/clock``, the scenario queryable and   ``ctl/status/**``,
-an external router)              its replies                                 ``ctl/alive/**``
+every role                       ``ctl/status/<role>``, token                ``ctl/clock``, the
+                                 ``ctl/alive/<role>``, a scenario query      scenario reply
+plant                            (as every role)                             ``ctl/actuate``
+orchestrator (as a client of     ``ctl/clock``, ``ctl/actuate``, the         ``ctl/status/**``,
+an external router)              scenario queryable and its replies          ``ctl/alive/**``
 ===============================  ==========================================  ==========================
 
 The orchestrator normally *is* the router (its own session is not a remote face, so the
@@ -59,7 +60,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from rrmpc.wire.errors import ConfigError
-from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, Keys, validate_role
+from rrmpc.wire.keys import ROLE_ATTACKER, ROLE_ORCHESTRATOR, ROLE_PLANT, Keys, validate_role
 
 __all__ = [
     "SECRETS_DIRNAME",
@@ -505,9 +506,9 @@ def access_control(keys: Keys, roles: Sequence[str], senders: Mapping[str, str],
         subjects.append({"id": sid, "cert_common_names": [common_name(role)]})
         ids: list[str] = []
         if role == ROLE_ORCHESTRATOR:
-            ids.append(rule(f"{role}:publish", ["put", "delete"], "ingress", [keys.clock()]))
+            ids.append(rule(f"{role}:publish", ["put", "delete"], "ingress", list(keys.clocks())))
             ids.append(rule(f"{role}:matching", ["declare_subscriber"], "egress",
-                            [sub for sub in dict.fromkeys(subscriptions) if _intersects(sub, [keys.clock()])]))
+                            [sub for sub in dict.fromkeys(subscriptions) if _intersects(sub, keys.clocks())]))
             ids.append(rule(f"{role}:serve", ["declare_queryable", "reply"], "ingress", [keys.scenario()]))
             ids.append(rule(f"{role}:asked", ["query"], "egress", [keys.scenario()]))
             ids.append(rule(f"{role}:watch", ["declare_subscriber"], "ingress", [keys.status_all()]))
@@ -579,8 +580,9 @@ def _grants(keys: Keys, role: str, senders: Mapping[str, str], receivers: Mappin
     sends = [keys.tx(e) for e, s in senders.items() if s == role]
     reads = [keys.rx(e) for e, who in receivers.items() if role in who]
     puts = [keys.status(role), *sends]
-    declares = [keys.clock(), *reads]
-    delivered = [keys.clock(), *reads]
+    clocks = list(keys.clocks()) if role == ROLE_PLANT else [keys.clock()]  # the plant alone actuates
+    declares = [*clocks, *reads]
+    delivered = [*clocks, *reads]
     if role == ROLE_ATTACKER:
         puts += [keys.rx(e) for e in receivers]
         declares.append(keys.tx_all())
