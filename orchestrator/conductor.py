@@ -259,7 +259,7 @@ class Conductor:
         except (PacketError, ValueError) as exc:
             self._drop_unusable(key, exc)
             return
-        self.packet_reports += len(reports) if kind == REPORTS else kind in PACKET_REPORT_KINDS
+        self.packet_reports += sum(kind in PACKET_REPORT_KINDS for kind, _ in reports)
         for kind, body in reports:
             self._book(key, role, kind, body)
 

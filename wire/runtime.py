@@ -431,6 +431,7 @@ class RoleRuntime:
             self._publish_outbox()
 
     def _publish_outbox(self) -> None:
+        """The outbox as one status payload, now."""
         held, self._outbox = self._outbox, []
         self._urgent, self._held_since, self._held_step = False, None, None
         self.publish(self.keys.status(self.role), encode_status_batch(held))
