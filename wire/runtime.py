@@ -285,7 +285,8 @@ class RoleRuntime:
             try:
                 self.flush_status(force=True)
             except Exception:  # a session already gone: the run is over for this role anyway
-                log.debug("could not flush %d held status messages", len(self._outbox), exc_info=True)
+                log.debug("could not flush %d held status messages and %d packet reports", len(self._outbox),
+                          len(self._reports), exc_info=True)
 
     def when_idle(self, work: Callable[[], None]) -> None:
         """Call ``work()`` each time the handlers have caught up with every message that arrived.
