@@ -144,12 +144,12 @@ def test_metronome_halts_before_its_next_tick() -> None:
 def test_deadline_estimate_takes_the_earliest_arrival() -> None:
     d = StepDeadlines(0.1, 0.9, 0.005, window=4)
     assert d.send_by(3) is None
-    d.observe(0, "sense", 100.002)
-    d.observe(0, "actuate", 100.094)  # 4 ms late in transit: ignored by the minimum
-    d.observe(1, "sense", 100.101)  # the earliest: origin 100.001
+    d.observe(0, 100.002)
+    d.observe(1, 100.105)  # 4 ms late in transit: ignored by the minimum
+    d.observe(2, 100.201)  # the earliest: origin 100.001
     assert d.send_by(3) == pytest.approx(100.001 + 0.39 - 0.005)
-    for k in range(2, 6):  # the window forgets the oldest arrivals
-        d.observe(k, "sense", 100.003 + k * 0.1)
+    for k in range(3, 7):  # the window forgets the oldest arrivals
+        d.observe(k, 100.003 + k * 0.1)
     assert d.send_by(3) == pytest.approx(100.003 + 0.39 - 0.005)
 
 
@@ -273,7 +273,7 @@ class _Deadlines:
     def __init__(self, left_s: float) -> None:
         self.left_s = left_s
 
-    def observe(self, k: int, phase: str, at: float) -> None:
+    def observe(self, k: int, at: float) -> None:
         pass
 
     def send_by(self, k: int) -> float:

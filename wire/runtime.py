@@ -629,14 +629,15 @@ def host_identity() -> dict[str, str | None]:
 
 
 class StepDeadlines:
-    """Where the realtime clock's deadlines fall on this process's clock, learned from its ticks.
+    """Where the realtime clock's deadlines fall on this process's clock, learned from its sense ticks.
 
     The orchestrator publishes step k's sense tick at t0 + k delta and its actuation tick at
-    t0 + (k + f) delta on its own clock. A tick reaches this process some latency later, so
-    ``arrival - (k + offset) delta`` is t0 plus that latency on this process's clock; the
-    smallest value over the last ``window`` ticks estimates t0 plus the least latency, and a
-    tick delayed in transit or in the dispatch queue does not move it. The estimate needs no
-    shared clock between machines.
+    t0 + (k + f) delta on its own clock; a controller hears the sense ticks only (the
+    actuation ticks are the plant's, `Keys.actuation_clock`). A tick reaches this process
+    some latency later, so ``arrival - k delta`` is t0 plus that latency on this process's
+    clock; the smallest value over the last ``window`` ticks estimates t0 plus the least
+    latency, and a tick delayed in transit or in the dispatch queue does not move it. The
+    estimate needs no shared clock between machines.
 
     Parameters
     ----------
@@ -656,10 +657,9 @@ class StepDeadlines:
         self.period_s, self.fraction, self.margin_s = period_s, deadline_fraction, margin_s
         self._origins: deque[float] = deque(maxlen=window)
 
-    def observe(self, k: int, phase: str, at: float) -> None:
-        """Tick (k, phase) arrived at ``at`` (``time.monotonic()``)."""
-        offset = self.fraction if phase == "actuate" else 0.0
-        self._origins.append(at - (k + offset) * self.period_s)
+    def observe(self, k: int, at: float) -> None:
+        """Step k's sense tick arrived at ``at`` (``time.monotonic()``)."""
+        self._origins.append(at - k * self.period_s)
 
     def send_by(self, k: int) -> float | None:
         """The latest ``time.monotonic()`` a sequence for step k may be sent at; None before any tick."""
@@ -681,7 +681,7 @@ class Node:
     """
 
     #: The realtime clock's deadlines on this process's clock, if the node keeps them
-    #: (a realtime controller); every tick is observed before `on_tick`.
+    #: (a realtime controller); every sense tick is observed before `on_tick`.
     deadlines: StepDeadlines | None = None
 
     def __init__(self, rt: RoleRuntime) -> None:
@@ -698,8 +698,8 @@ class Node:
         if kind == "stop":
             self.rt.finished = True
         elif kind == "tick":
-            if self.deadlines is not None:
-                self.deadlines.observe(int(body["k"]), str(body["phase"]), self.rt.received_at())
+            if self.deadlines is not None and body["phase"] == "sense":
+                self.deadlines.observe(int(body["k"]), self.rt.received_at())
             if "all_in_terminal" in body and (self.fleet_in_terminal is None or body["k"] >= self.fleet_in_terminal[0]):
                 self.fleet_in_terminal = (int(body["k"]), bool(body["all_in_terminal"]))
             self.on_tick(int(body["k"]), str(body["phase"]))
