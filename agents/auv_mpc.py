@@ -59,7 +59,8 @@ so the same inputs give bit-identical outputs in any process.
 Solver path: `AuvMpcConfig.solver` (agents.solvers.SolverSettings), IPOPT by default. The
 other paths (compiled IPOPT, SQP with IPOPT fallback) solve the same NLPs; their scaling
 is declared here once (STATE_SCALE, TORQUE_SCALE_N, TAU_SCALE). `MpcSolution.solver_path`
-says what solved the hard NLP.
+says what solved the hard NLP. On the SQP paths the soft NLP, and the tau formulation's hard
+NLP unless `AuvMpcConfig.tau_on_sqp`, go to the path's IPOPT equivalent.
 """
 
 from __future__ import annotations
@@ -124,6 +125,11 @@ class AuvMpcConfig:
     tol: float = 1.0e-8  # IPOPT tol
     output_clip_tolerance_n: float = 1.0e-3  # |F| beyond a bound by at most this is numerical, clipped
     solver: SolverSettings = SolverSettings()  # solver path (agents.solvers); default IPOPT, as above
+    # The tau formulation's hard NLP on an SQP path: solved by SQP (True) or, by default, by the
+    # path's IPOPT equivalent (SolverSettings.ipopt_equivalent). Its SQP iterates end at
+    # Non_Regular_Sensitivities on most steps under DoS (the hard NLP is infeasible there), and
+    # where they converge the closed loop leaves IPOPT's (docs/solvers.md).
+    tau_on_sqp: bool = False
 
     def __post_init__(self) -> None:
         if self.formulation not in ("force", "tau"):
@@ -373,7 +379,12 @@ class AuvMpc:
             g_scale = np.ones(int(gg.numel()))
             if with_torque:  # the F(e_n, tau_n) rows are newtons
                 g_scale[blocks[-1][0] : blocks[-1][0] + NF * N] = TORQUE_SCALE_N
-            settings = c.solver.for_exact_penalty() if soft else c.solver
+            if soft:
+                settings = c.solver.for_exact_penalty()
+            elif c.formulation == "tau" and not c.tau_on_sqp:
+                settings = c.solver.ipopt_equivalent()
+            else:
+                settings = c.solver
             solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, settings, Scaling(x_scale, g_scale))
             return _Nlp(
                 solver=solver,

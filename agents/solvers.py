@@ -34,7 +34,7 @@ Jacobians) compiled into a cached shared library as for "ipopt-compiled" (a libr
 the SQP method's functions, of the scaled NLP), loaded with ``nlpsol(name, "sqpmethod",
 "lib.so", opts)``; the same iterations as "sqp" up to the compiler's floating point.
 
-``"sqp"`` -- ``nlpsol(..., "sqpmethod", {"qpsol": "qrqp" | "osqp"})`` with the exact
+``"sqp"`` -- ``nlpsol(..., "sqpmethod", {"qpsol": "qrqp" | "osqp" | "piqp"})`` with the exact
 Hessian, on the scaled NLP, warm-started from the caller's primal/dual guess. If it does
 not converge (``stats()["success"]`` false or a non-finite result), the IPOPT solver of the
 same (unscaled) problem is called from the same warm start and its result is returned;
@@ -75,9 +75,9 @@ import numpy as np
 from rrmpc.agents.numeric_call import NumericFunction
 
 SolverPath = Literal["ipopt", "ipopt-compiled", "sqp", "sqp-compiled"]
-QpSolver = Literal["qrqp", "osqp"]
+QpSolver = Literal["qrqp", "osqp", "piqp"]
 PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
-QP_SOLVERS: tuple[str, ...] = ("qrqp", "osqp")
+QP_SOLVERS: tuple[str, ...] = ("qrqp", "osqp", "piqp")
 
 log = logging.getLogger(__name__)
 
@@ -99,8 +99,10 @@ class SolverSettings:
     scale : bool or None
         Solve the scaled NLP (the MPC's declared `Scaling`). None: the path's default,
         False for "ipopt" and "ipopt-compiled", True for "sqp" and "sqp-compiled".
-    qpsol : {"qrqp", "osqp"}
-        QP solver of the SQP paths: "qrqp" (CasADi's active-set, exact) or "osqp" (ADMM).
+    qpsol : {"qrqp", "osqp", "piqp"}
+        QP solver of the SQP paths: "qrqp" (CasADi's active-set, exact), "osqp" (ADMM) or
+        "piqp" (a proximal interior point method: a fixed, small number of sparse
+        factorizations a QP, where ADMM needs hundreds of iterations to 1e-8).
     sqp_max_iter : int
         SQP iterations before the path gives up and falls back to IPOPT.
     sqp_tol_pr : float
@@ -108,7 +110,8 @@ class SolverSettings:
     sqp_tol_du : float
         SQP dual infeasibility tolerance (inf-norm of the Lagrangian gradient, scaled NLP).
     qp_tol : float
-        Absolute and relative tolerance given to OSQP (unused by qrqp).
+        Absolute and relative tolerance given to OSQP; PIQP's absolute tolerance, its relative
+        one a tenth of it (PIQP's own ratio); unused by qrqp.
     fallback_to_ipopt : bool
         On an SQP failure, solve the same problem with IPOPT from the same warm start.
     rti_iterations : int
@@ -169,11 +172,26 @@ class SolverSettings:
         Returns
         -------
         SolverSettings
-            ``path="ipopt"`` unscaled on the SQP paths; these settings on the IPOPT paths.
+            `ipopt_equivalent` on the SQP paths; these settings on the IPOPT paths.
+        """
+        return self.ipopt_equivalent()
+
+    def ipopt_equivalent(self) -> SolverSettings:
+        """The IPOPT path of the same kind: "ipopt-compiled" for "sqp-compiled", "ipopt" for "sqp".
+
+        What an SQP path hands an NLP it is not used for (`for_exact_penalty`), and the path of
+        its own IPOPT fallback: unscaled, no real-time mode, compiled where the SQP path is (so
+        `rrmpc solvers build` compiles its library too, and ``compile_missing`` applies).
+
+        Returns
+        -------
+        SolverSettings
+            These settings on the IPOPT paths.
         """
         if not self.sqp:
             return self
-        return dataclasses.replace(self, path="ipopt", scale=False, rti_iterations=0)
+        path: SolverPath = "ipopt-compiled" if self.path == "sqp-compiled" else "ipopt"
+        return dataclasses.replace(self, path=path, scale=False, rti_iterations=0)
 
     @property
     def sqp(self) -> bool:
@@ -221,6 +239,9 @@ def sqp_options(settings: SolverSettings) -> dict[str, Any]:
     if settings.qpsol == "qrqp":
         qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False, "print_info": False,
                                    "error_on_fail": False}
+    elif settings.qpsol == "piqp":
+        qp_opts = {"piqp": {"verbose": False, "eps_abs": settings.qp_tol, "eps_rel": settings.qp_tol / 10},
+                   "error_on_fail": False}
     else:
         # polish off: OSQP prints a line on every polish that finds no active set, even when quiet
         qp_opts = {"osqp": {"verbose": False, "eps_abs": settings.qp_tol, "eps_rel": settings.qp_tol,
@@ -283,15 +304,19 @@ class NlpSolver:
             self.library = self._library(name, solved, opts, "sqpmethod") if path == "sqp-compiled" else None
             self._main = _numeric(ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts),
                                   opts)
-            if settings.fallback_to_ipopt:
-                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt", nlp, ipopt_opts), ipopt_opts)
+            if settings.fallback_to_ipopt:  # IPOPT on the unscaled NLP, compiled where this path is
+                fallback_lib = (self._library(name, nlp, ipopt_opts, "ipopt", settings.ipopt_equivalent())
+                                if path == "sqp-compiled" else None)
+                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt",
+                                                    str(fallback_lib) if fallback_lib else nlp, ipopt_opts), ipopt_opts)
         self._passthrough = not self.scaled and not settings.sqp
         #: The path that solves: the settings' path, or its uncompiled form when the library is missing.
         self.solver_path = path if self.library or not path.endswith("-compiled") else path.removesuffix("-compiled")
 
-    def _library(self, name: str, nlp: dict, opts: dict[str, Any], plugin: str) -> Path | None:
+    def _library(self, name: str, nlp: dict, opts: dict[str, Any], plugin: str,
+                 settings: SolverSettings | None = None) -> Path | None:
         """The cached library of `nlp` for `plugin`; compiled now, or None (noted as missing), when absent."""
-        settings = self.settings
+        settings = settings or self.settings
         lib = library_path(name, nlp, opts, settings, plugin)
         if lib.is_file():
             return lib

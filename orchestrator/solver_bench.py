@@ -48,7 +48,9 @@ PATHS: dict[str, SolverSettings] = {
     "sqp-qrqp": SolverSettings(path="sqp", qpsol="qrqp"),
     "sqp-osqp": SolverSettings(path="sqp", qpsol="osqp"),
     "sqp-rti": SolverSettings(path="sqp", rti_iterations=1),  # the real-time mode: one SQP iteration
+    "sqp-piqp": SolverSettings(path="sqp", qpsol="piqp"),
     "sqp-compiled-osqp": SolverSettings(path="sqp-compiled", qpsol="osqp"),  # SQP on generated C
+    "sqp-compiled-piqp": SolverSettings(path="sqp-compiled", qpsol="piqp"),
     "sqp-compiled-rti": SolverSettings(path="sqp-compiled", rti_iterations=1),
 }
 

@@ -307,7 +307,9 @@ def _auv_roles(_config: AuvConfig) -> list[str]:
 AUV_SYSTEM = SystemSchema(name="auv", section="auv", methods=AUV_METHODS, spec=AUV_SPEC,
                           to_config=AuvConfig.from_section, edges=_auv_edges, space=AUV_SPACE,
                           roles=_auv_roles,
-                          # IPOPT on generated C (docs/solvers.md): the same iterates as IPOPT bit for bit,
-                          # 0.30x its time at p50; solved uncompiled, the same, until `rrmpc solvers build`
-                          # (make's environment step) has compiled the NLP
-                          solver_defaults={"path": "ipopt-compiled", "compile_missing": False})
+                          # SQP with PIQP on generated C (docs/solvers.md): IPOPT's closed loop within the
+                          # rule's 1e-4 on every built-in AUV scenario and method, about half the time of
+                          # IPOPT on generated C; the soft NLPs, the tau formulation's and the fallback on
+                          # IPOPT from generated C. Solved uncompiled, the same, until `rrmpc solvers build`
+                          # (make's environment step) has compiled the NLPs
+                          solver_defaults={"path": "sqp-compiled", "qpsol": "piqp", "compile_missing": False})

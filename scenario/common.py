@@ -215,7 +215,7 @@ def _scale(key: str, v: Any) -> bool | str:
 #: The keys of [solver].
 SOLVER_SPEC: Spec = {
     "path": (choice(*SOLVER_PATHS), "ipopt"),
-    "qpsol": (choice("qrqp", "osqp"), "qrqp"),
+    "qpsol": (choice("qrqp", "osqp", "piqp"), "qrqp"),
     "scale": (_scale, "auto"),
     "sqp_max_iter": (integer(1, 1000), 50),
     "rti_iterations": (integer(0, 100), 0),
@@ -239,7 +239,7 @@ class SolverConfig:
     ----------
     path : {"ipopt", "ipopt-compiled", "sqp", "sqp-compiled"}
         The solver path (`rrmpc.agents.solvers.SolverSettings.path`).
-    qpsol : {"qrqp", "osqp"}
+    qpsol : {"qrqp", "osqp", "piqp"}
         The sparse QP solver of the SQP paths.
     scale : bool or None
         Solve the NLP in the controllers' declared scaled variables; None ("auto" in the

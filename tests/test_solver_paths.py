@@ -8,7 +8,7 @@ Tolerances (the IPOPT optimum is the reference; IPOPT's own tol is 1e-8):
 * "ipopt-compiled": the same IPOPT iterations on compiled functions; measured bit-identical
   here, asserted to |dF| <= 1e-6 N, |du| <= 1e-9 m/s^2 (gcc may contract floating point
   differently on another machine);
-* "sqp" (qrqp, osqp) and scaled IPOPT: another algorithm converging to the same local
+* "sqp" (qrqp, osqp, piqp) and scaled IPOPT: another algorithm converging to the same local
   optimum: |dF| <= 0.5 N (3.5e-5 of the 14.5 kN torque range; measured <= 2.4e-2 N),
   cost difference <= 1e-5 |J| + 1e-7 (IPOPT relaxes bounds by 1e-8 relative, SQP does not);
   vehicle |du| <= 1e-5 m/s^2 (u_max ~ 4.3; measured
@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from rrmpc.agents import solvers
-from rrmpc.agents.auv_mpc import AuvMpcConfig
+from rrmpc.agents.auv_mpc import AuvMpc, AuvMpcConfig
 from rrmpc.agents.solvers import Scaling, SolverSettings, build_solver
 from rrmpc.agents.vehicle_mpc import VehicleMpcConfig
 from rrmpc.orchestrator import solver_bench as sb
@@ -44,6 +44,7 @@ TOL_U = 1e-5
 
 SQP_QRQP = SolverSettings(path="sqp", qpsol="qrqp")
 SQP_OSQP = SolverSettings(path="sqp", qpsol="osqp")
+SQP_PIQP = SolverSettings(path="sqp", qpsol="piqp")
 IPOPT_SCALED = SolverSettings(path="ipopt", scale=True)
 
 
@@ -149,7 +150,8 @@ def _compare_auv(results, reference, tol_f: float) -> None:
         assert r.cost == pytest.approx(ref.cost, rel=TOL_COST_REL, abs=TOL_COST_ABS)
 
 
-@pytest.mark.parametrize("settings", [SQP_QRQP, SQP_OSQP, IPOPT_SCALED], ids=["sqp-qrqp", "sqp-osqp", "ipopt-scaled"])
+@pytest.mark.parametrize("settings", [SQP_QRQP, SQP_OSQP, SQP_PIQP, IPOPT_SCALED],
+                         ids=["sqp-qrqp", "sqp-osqp", "sqp-piqp", "ipopt-scaled"])
 def test_auv_paths_reach_ipopt_optimum(settings, auv_instances, auv_reference) -> None:
     mpc = sb.auv_mpc(settings)
     results = [sb.solve_auv_instance(mpc, inst) for inst in auv_instances]
@@ -177,9 +179,13 @@ def test_sqp_fallback_is_the_ipopt_solve(auv_instances, auv_reference) -> None:
 
 
 def test_auv_tau_formulation_sqp() -> None:
-    """The thesis formulation (torque rows of g scaled to kN) on the SQP path."""
+    """The thesis formulation (torque rows of g scaled to kN) on the SQP path, when asked for
+    (`AuvMpcConfig.tau_on_sqp`; by default its hard NLP goes to IPOPT on the SQP paths)."""
     inst = sb.record_auv_instances(8, formulation="tau")
-    ref_mpc, mpc = sb.auv_mpc(SolverSettings(), "tau"), sb.auv_mpc(SQP_QRQP, "tau")
+    config, params, ref_ = sb.auv_problem("tau")
+    ref_mpc = sb.auv_mpc(SolverSettings(), "tau")
+    mpc = AuvMpc(replace(config, solver=SQP_QRQP, tau_on_sqp=True), params, ref_)
+    assert mpc._hard.solver.settings.sqp
     ref = [sb.solve_auv_instance(ref_mpc, i) for i in inst]
     res = [sb.solve_auv_instance(mpc, i) for i in inst]
     _compare_auv(res, ref, TOL_F_N)
@@ -201,7 +207,8 @@ def test_auv_compiled_path(cache, auv_instances, auv_reference) -> None:
 
 
 # ---------------------------------------------------------------------- vehicle paths
-@pytest.mark.parametrize("settings", [SQP_QRQP, SQP_OSQP, IPOPT_SCALED], ids=["sqp-qrqp", "sqp-osqp", "ipopt-scaled"])
+@pytest.mark.parametrize("settings", [SQP_QRQP, SQP_OSQP, SQP_PIQP, IPOPT_SCALED],
+                         ids=["sqp-qrqp", "sqp-osqp", "sqp-piqp", "ipopt-scaled"])
 def test_vehicle_paths_reach_ipopt_optimum(settings, designs, vehicle_instances, vehicle_reference) -> None:
     mpcs = sb.vehicle_mpcs(settings, designs)
     tol = TOL_U
@@ -260,7 +267,8 @@ def test_vehicle_compiled_path_and_cache(cache, designs, vehicle_instances, vehi
 
 def test_vehicle_sqp_compiled_path_shares_one_library(cache, designs, vehicle_instances, vehicle_reference) -> None:
     """SQP on generated C reaches IPOPT's optimum like SQP; every SQP setting (QP solver, real-time
-    mode) loads the one library of the NLP, which is not the IPOPT path's."""
+    mode) loads the one library of the NLP, which is not the IPOPT path's; its fallback and the
+    soft NLP load IPOPT's libraries."""
     n0 = len(solvers.compilations)
     mpc = sb.vehicle_mpcs(SolverSettings(path="sqp-compiled", qpsol="osqp"), designs, agents=(1,))[1]
     assert mpc._hard.solver.compiled and "sqpmethod" in mpc._hard.solver.library.name
@@ -273,6 +281,11 @@ def test_vehicle_sqp_compiled_path_shares_one_library(cache, designs, vehicle_in
     other = sb.vehicle_mpcs(SolverSettings(path="sqp-compiled", qpsol="qrqp", rti_iterations=1), designs,
                             agents=(1,))[1]
     assert not other._hard.solver.compiled and other._hard.solver.library == mpc._hard.solver.library
-    assert len(solvers.compilations) - n0 == compiled == 1  # the hard NLP, once (the soft one is IPOPT's)
-    assert mpc._soft.solver.settings.path == "ipopt" and mpc._soft.solver.library is None
+    assert len(solvers.compilations) - n0 == compiled  # the second setting compiled nothing
+    # the hard NLP's SQP functions once; IPOPT's libraries of the hard NLP (its fallback) and of
+    # the soft one (IPOPT's on an SQP path) are compiled too, as this path is (or were already
+    # cached by an IPOPT-compiled test of the session)
+    assert 1 <= compiled <= 3
+    assert mpc._soft.solver.settings.path == "ipopt-compiled" and mpc._soft.solver.library is not None
+    assert mpc._soft.solver.library.is_file() and mpc._hard.solver._fallback is not None
 

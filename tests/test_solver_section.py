@@ -7,13 +7,16 @@ test_solver_paths.py; here the scenario chooses them and a closed loop runs on t
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from runs import rrmpc
 
+from rrmpc.agents.auv_mpc import AuvMpc
 from rrmpc.agents.build import auv_mpc_config_from_scenario, vehicle_controller_from_scenario
 from rrmpc.agents.solvers import SolverSettings
+from rrmpc.orchestrator import solver_bench as sb
 from rrmpc.orchestrator.harness import run_in_process
 from rrmpc.orchestrator.scenarios import builtin_names, load_scenario
 from rrmpc.orchestrator.sink import solver_path_counts
@@ -31,14 +34,29 @@ def _with_solver(name: str, steps: int | None = None, **solver: object):
     return scenario_from_dict(d)
 
 
-def test_the_auv_s_default_is_ipopt_on_generated_c_never_compiled_by_a_run() -> None:
+def test_the_auv_s_default_is_sqp_with_piqp_on_generated_c_never_compiled_by_a_run() -> None:
     scn = load_scenario("auv-nominal")
-    assert scn.solver == SolverConfig(path="ipopt-compiled", compile_missing=False)
-    assert scn.data["solver"] == {"path": "ipopt-compiled", "qpsol": "qrqp", "scale": "auto", "sqp_max_iter": 50,
+    assert scn.solver == SolverConfig(path="sqp-compiled", qpsol="piqp", compile_missing=False)
+    assert scn.data["solver"] == {"path": "sqp-compiled", "qpsol": "piqp", "scale": "auto", "sqp_max_iter": 50,
                                   "rti_iterations": 0, "rti_tol_pr": 1e-6, "compile_missing": False}
-    assert auv_mpc_config_from_scenario(scn).solver == SolverSettings(path="ipopt-compiled", compile_missing=False)
+    settings = SolverSettings(path="sqp-compiled", qpsol="piqp", compile_missing=False)
+    assert auv_mpc_config_from_scenario(scn).solver == settings
+    # what the SQP path hands its soft NLPs, the tau formulation's hard NLP and its fallback
+    assert settings.ipopt_equivalent() == SolverSettings(path="ipopt-compiled", qpsol="piqp", scale=False,
+                                                         compile_missing=False)
+    assert settings.for_exact_penalty() == settings.ipopt_equivalent()
+    assert SolverSettings(path="sqp").ipopt_equivalent().path == "ipopt"
     # the dataclass's own default stays IPOPT, the reference
     assert SolverConfig().path == "ipopt" and SolverSettings().path == "ipopt"
+
+
+def test_the_tau_formulation_s_hard_nlp_goes_to_ipopt_on_an_sqp_path_unless_asked() -> None:
+    config, params, ref = sb.auv_problem("tau")
+    sqp = SolverSettings(path="sqp", qpsol="piqp")
+    assert AuvMpc(replace(config, solver=sqp), params, ref)._hard.solver.settings.path == "ipopt"
+    assert AuvMpc(replace(config, solver=sqp, tau_on_sqp=True), params, ref)._hard.solver.settings.path == "sqp"
+    force, _, _ = sb.auv_problem("force")
+    assert AuvMpc(replace(force, solver=sqp), params, ref)._hard.solver.settings.path == "sqp"
 
 
 def test_the_fleet_s_default_is_sqp_with_osqp_and_a_scenario_may_name_another() -> None:
@@ -58,6 +76,11 @@ _NOT_CLOSED_LOOP = ("solve_ms", "wall_s", "solver", "solver_paths", "startup", "
 #: (auv-long-dos's standard baseline alone took 228 s for the two runs); the first 80 hold
 #: several DoS bursts of every AUV scenario and the fleet's dual-mode switch.
 RULE_STEPS = 80
+
+
+def auv_tau(scn) -> bool:
+    """Whether `scn` is an AUV scenario on the tau formulation (its hard NLP is IPOPT's on an SQP path)."""
+    return scn.system == "auv" and auv_mpc_config_from_scenario(scn).formulation == "tau"
 
 
 def _not_on_ipopt() -> list[tuple[str, str]]:
@@ -92,7 +115,11 @@ def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, method
         (tmp_path / label).mkdir()
         runs[label] = sink.finish(tmp_path / label, 0.0)
     default, ref = runs["default"], runs["ipopt"]
-    assert set(default["solver_paths"]) <= {path, "sqp->ipopt", "ipopt"} and default["solver_paths"].get(path, 0) > 0
+    # an SQP path hands some NLPs to its IPOPT equivalent (the soft ones, the tau formulation's)
+    equivalent = SolverSettings(path=path).ipopt_equivalent().path  # type: ignore[arg-type]
+    assert set(default["solver_paths"]) <= {path, "sqp->ipopt", equivalent}
+    on_ipopt = path != equivalent and auv_tau(scenario_from_dict(default))
+    assert default["solver_paths"].get(equivalent if on_ipopt else path, 0) > 0
     if path == "ipopt-compiled":  # the same iterates bit for bit: every solve on the compiled path
         assert set(default["solver_paths"]) == {path}
     compared = 0
@@ -109,7 +136,7 @@ def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, method
 
 @pytest.mark.parametrize(("solver", "message"), [
     ({"path": "cvxpy"}, "solver.path: expected one of ipopt, ipopt-compiled, sqp"),
-    ({"qpsol": "gurobi"}, "solver.qpsol: expected one of qrqp, osqp"),
+    ({"qpsol": "gurobi"}, "solver.qpsol: expected one of qrqp, osqp, piqp"),
     ({"scale": 3}, 'solver.scale: expected "auto", true or false, got int 3'),
     ({"sqp_max_iter": 0}, "solver.sqp_max_iter: 0 is out of range [1, 1000]"),
     ({"tolerance": 1e-3}, "solver: unknown key 'tolerance'"),
@@ -127,7 +154,7 @@ def test_the_section_reaches_every_controller_and_survives_the_round_trip() -> N
         s = vehicle_controller_from_scenario(scn, i).mpc.config.solver
         assert (s.path, s.qpsol, s.scale, s.sqp_max_iter) == ("sqp", "osqp", True, 20)
     auv = _with_solver("auv-nominal", path="ipopt-compiled", scale=False)
-    assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", scale=False,
+    assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", qpsol="piqp", scale=False,
                                                                       compile_missing=False)
     eager = _with_solver("auv-nominal", path="ipopt-compiled", compile_missing=True)
     assert auv_mpc_config_from_scenario(eager).solver.compile_missing
@@ -208,7 +235,7 @@ def test_real_time_mode_accepts_a_feasible_iterate_and_falls_back_on_an_infeasib
 def test_real_time_mode_needs_the_sqp_path() -> None:
     with pytest.raises(ConfigError, match='solver.rti_iterations: the real-time mode needs path = "sqp" or '
                                           '"sqp-compiled", got path = "ipopt-compiled"'):
-        _with_solver("auv-nominal", rti_iterations=1)
+        _with_solver("auv-nominal", path="ipopt-compiled", rti_iterations=1)
     with pytest.raises(ValueError, match="needs the sqp path"):
         SolverSettings(path="ipopt-compiled", rti_iterations=2)
 
