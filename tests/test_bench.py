@@ -62,8 +62,9 @@ def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> Non
 
 
 def test_targets_say_met_missed_or_not_measured() -> None:
-    # the AUV's default path is IPOPT on generated C: the IPOPT row is not its
-    report = {"solvers": {"auv": {"ipopt": {"p50_ms": 9.0, "p99_ms": 9.0}, "ipopt-compiled": {"p50_ms": 1.2, "p99_ms": 4.0}},
+    # the AUV's default path is SQP + PIQP on generated C: the IPOPT rows are not its
+    report = {"solvers": {"auv": {"ipopt": {"p50_ms": 9.0, "p99_ms": 9.0}, "ipopt-compiled": {"p50_ms": 1.0, "p99_ms": 1.0},
+                                  "sqp-compiled-piqp": {"p50_ms": 1.2, "p99_ms": 4.0}},
                           # the fleet's default path is SQP + OSQP: IPOPT's vehicle figures are not its
                           "vehicle": {"ipopt": {"p50_ms": 0.1, "p99_ms": 0.2}, "sqp-osqp": {"p99_ms": 0.9}}},
               "scaling": {"rows": [{"agents": 64, "clock": "realtime", "deadline_misses": 3, "clock_overruns": 0}],

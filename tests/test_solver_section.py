@@ -110,15 +110,15 @@ def test_a_built_in_scenario_on_its_default_path_matches_ipopt(name: str, method
     default = copy.deepcopy(load_scenario(name).data)
     default["scenario"]["method"] = method
     default["scenario"]["steps"] = min(default["scenario"]["steps"], RULE_STEPS)
+    # an SQP path hands some NLPs to its IPOPT equivalent (the soft ones, the tau formulation's)
+    equivalent = SolverSettings(path=path).ipopt_equivalent().path  # type: ignore[arg-type]
+    on_ipopt = path != equivalent and auv_tau(scenario_from_dict(default))
     for label, data in (("default", default), ("ipopt", {**default, "solver": {"path": "ipopt"}})):
         sink = run_in_process(scenario_from_dict(data))
         (tmp_path / label).mkdir()
         runs[label] = sink.finish(tmp_path / label, 0.0)
     default, ref = runs["default"], runs["ipopt"]
-    # an SQP path hands some NLPs to its IPOPT equivalent (the soft ones, the tau formulation's)
-    equivalent = SolverSettings(path=path).ipopt_equivalent().path  # type: ignore[arg-type]
     assert set(default["solver_paths"]) <= {path, "sqp->ipopt", equivalent}
-    on_ipopt = path != equivalent and auv_tau(scenario_from_dict(default))
     assert default["solver_paths"].get(equivalent if on_ipopt else path, 0) > 0
     if path == "ipopt-compiled":  # the same iterates bit for bit: every solve on the compiled path
         assert set(default["solver_paths"]) == {path}
