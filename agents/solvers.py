@@ -32,7 +32,9 @@ fused multiply-add either), so which of the two ran does not change a result.
 ``"sqp-compiled"`` -- the "sqp" path with its NLP functions (the Lagrangian's Hessian, the
 Jacobians) compiled into a cached shared library as for "ipopt-compiled" (a library of its own:
 the SQP method's functions, of the scaled NLP), loaded with ``nlpsol(name, "sqpmethod",
-"lib.so", opts)``; the same iterations as "sqp" up to the compiler's floating point.
+"lib.so", opts)``; the same iterations as "sqp" up to the compiler's floating point (bit for
+bit on the AUV's closed loops measured). Its IPOPT fallback, and the NLPs it hands to IPOPT
+(`SolverSettings.ipopt_equivalent`), load the IPOPT libraries "ipopt-compiled" loads.
 
 ``"sqp"`` -- ``nlpsol(..., "sqpmethod", {"qpsol": "qrqp" | "osqp" | "piqp"})`` with the exact
 Hessian, on the scaled NLP, warm-started from the caller's primal/dual guess. If it does
@@ -281,6 +283,7 @@ class NlpSolver:
         self.scaled = settings.scaled
         self.compiled = False  # True if this build compiled a library (cache miss)
         self.library: Path | None = None
+        self.fallback_library: Path | None = None  # "sqp-compiled": the IPOPT library of its fallback
         self.solves = 0
         self.fallbacks = 0
         self._stats: dict[str, Any] = {}
@@ -305,10 +308,11 @@ class NlpSolver:
             self._main = _numeric(ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts),
                                   opts)
             if settings.fallback_to_ipopt:  # IPOPT on the unscaled NLP, compiled where this path is
-                fallback_lib = (self._library(name, nlp, ipopt_opts, "ipopt", settings.ipopt_equivalent())
-                                if path == "sqp-compiled" else None)
-                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt",
-                                                    str(fallback_lib) if fallback_lib else nlp, ipopt_opts), ipopt_opts)
+                self.fallback_library = (self._library(name, nlp, ipopt_opts, "ipopt", settings.ipopt_equivalent())
+                                         if path == "sqp-compiled" else None)
+                lib = self.fallback_library
+                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt", str(lib) if lib else nlp, ipopt_opts),
+                                          ipopt_opts)
         self._passthrough = not self.scaled and not settings.sqp
         #: The path that solves: the settings' path, or its uncompiled form when the library is missing.
         self.solver_path = path if self.library or not path.endswith("-compiled") else path.removesuffix("-compiled")

@@ -41,9 +41,13 @@ def test_early_recovery_keeps_the_closed_loop_and_saves_iterations(monkeypatch: 
     early = _loop(monkeypatch, scn, early=True)
     failed = int(late["hard_infeasible"].sum())
     assert failed >= 20, "the scenario must sit in the standard baseline's failure regime"
+    # what differs by design: the iterations, and on an SQP path the solver recorded where the hard
+    # solve is skipped (the soft NLP's IPOPT, where hard-first records SQP's failure handed to IPOPT)
     for key in late:
-        if key != "iterations":
+        if key not in ("iterations", "solver_path"):
             assert np.array_equal(late[key], early[key], equal_nan=True), key
+    skipped = late["solver_path"] != early["solver_path"]
+    assert np.all(late["hard_infeasible"][skipped])
     # every failed hard solve after the first one of a run of failures is skipped
     assert early["iterations"].sum() < 0.8 * late["iterations"].sum()
     assert np.all(early["iterations"] <= late["iterations"])

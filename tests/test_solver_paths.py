@@ -287,5 +287,8 @@ def test_vehicle_sqp_compiled_path_shares_one_library(cache, designs, vehicle_in
     # cached by an IPOPT-compiled test of the session)
     assert 1 <= compiled <= 3
     assert mpc._soft.solver.settings.path == "ipopt-compiled" and mpc._soft.solver.library is not None
-    assert mpc._soft.solver.library.is_file() and mpc._hard.solver._fallback is not None
+    assert mpc._soft.solver.library.is_file()
+    ipopt_hard = sb.vehicle_mpcs(SolverSettings(path="ipopt-compiled"), designs, agents=(1,))[1]._hard.solver
+    assert mpc._hard.solver.fallback_library == ipopt_hard.library and ipopt_hard.library.is_file()
+    assert not ipopt_hard.compiled  # the SQP path's fallback had compiled it
 
