@@ -50,7 +50,7 @@ PATHS: dict[str, SolverSettings] = {
     "sqp-rti": SolverSettings(path="sqp", rti_iterations=1),  # the real-time mode: one SQP iteration
     "sqp-piqp": SolverSettings(path="sqp", qpsol="piqp"),
     "sqp-compiled-osqp": SolverSettings(path="sqp-compiled", qpsol="osqp"),  # SQP on generated C
-    "sqp-compiled-piqp": SolverSettings(path="sqp-compiled", qpsol="piqp"),
+    "sqp-compiled-piqp": SolverSettings(path="sqp-compiled", qpsol="piqp", sqp_max_iter=20),  # the AUV default
     "sqp-compiled-rti": SolverSettings(path="sqp-compiled", rti_iterations=1),
 }
 

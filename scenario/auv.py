@@ -311,5 +311,8 @@ AUV_SYSTEM = SystemSchema(name="auv", section="auv", methods=AUV_METHODS, spec=A
                           # rule's 1e-4 on every built-in AUV scenario and method, about half the time of
                           # IPOPT on generated C; the soft NLPs, the tau formulation's and the fallback on
                           # IPOPT from generated C. Solved uncompiled, the same, until `rrmpc solvers build`
-                          # (make's environment step) has compiled the NLPs
-                          solver_defaults={"path": "sqp-compiled", "qpsol": "piqp", "compile_missing": False})
+                          # (make's environment step) has compiled the NLPs. 20 SQP iterations: the built-in
+                          # loops' converging solves take at most 15, and a failing one costs 2-3 ms an
+                          # iteration before IPOPT takes over (fewer than 50 gives bit for bit the same loop)
+                          solver_defaults={"path": "sqp-compiled", "qpsol": "piqp", "sqp_max_iter": 20,
+                                           "compile_missing": False})

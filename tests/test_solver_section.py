@@ -36,14 +36,14 @@ def _with_solver(name: str, steps: int | None = None, **solver: object):
 
 def test_the_auv_s_default_is_sqp_with_piqp_on_generated_c_never_compiled_by_a_run() -> None:
     scn = load_scenario("auv-nominal")
-    assert scn.solver == SolverConfig(path="sqp-compiled", qpsol="piqp", compile_missing=False)
-    assert scn.data["solver"] == {"path": "sqp-compiled", "qpsol": "piqp", "scale": "auto", "sqp_max_iter": 50,
+    assert scn.solver == SolverConfig(path="sqp-compiled", qpsol="piqp", sqp_max_iter=20, compile_missing=False)
+    assert scn.data["solver"] == {"path": "sqp-compiled", "qpsol": "piqp", "scale": "auto", "sqp_max_iter": 20,
                                   "rti_iterations": 0, "rti_tol_pr": 1e-6, "compile_missing": False}
-    settings = SolverSettings(path="sqp-compiled", qpsol="piqp", compile_missing=False)
+    settings = SolverSettings(path="sqp-compiled", qpsol="piqp", sqp_max_iter=20, compile_missing=False)
     assert auv_mpc_config_from_scenario(scn).solver == settings
     # what the SQP path hands its soft NLPs, the tau formulation's hard NLP and its fallback
     assert settings.ipopt_equivalent() == SolverSettings(path="ipopt-compiled", qpsol="piqp", scale=False,
-                                                         compile_missing=False)
+                                                         sqp_max_iter=20, compile_missing=False)
     assert settings.for_exact_penalty() == settings.ipopt_equivalent()
     assert SolverSettings(path="sqp").ipopt_equivalent().path == "ipopt"
     # the dataclass's own default stays IPOPT, the reference
@@ -155,7 +155,7 @@ def test_the_section_reaches_every_controller_and_survives_the_round_trip() -> N
         assert (s.path, s.qpsol, s.scale, s.sqp_max_iter) == ("sqp", "osqp", True, 20)
     auv = _with_solver("auv-nominal", path="ipopt-compiled", scale=False)
     assert auv_mpc_config_from_scenario(auv).solver == SolverSettings(path="ipopt-compiled", qpsol="piqp", scale=False,
-                                                                      compile_missing=False)
+                                                                      sqp_max_iter=20, compile_missing=False)
     eager = _with_solver("auv-nominal", path="ipopt-compiled", compile_missing=True)
     assert auv_mpc_config_from_scenario(eager).solver.compile_missing
     again = scenario_from_dict(scn.data)
