@@ -7,7 +7,10 @@ Reported, never asserted; every ratio is measured within the one invocation. Sec
   SQP with qrqp or OSQP, the real-time mode) on the same recorded AUV (N = 8) and vehicle
   (N = 10) instances, interleaved in this process: p50/p99/max, the ratio to IPOPT, the
   fallbacks and the largest deviation from IPOPT's inputs (`solver_bench`). The first use
-  of the compiled path compiles the AUV NLPs (1-2 min; cached afterwards).
+  of the compiled path compiles the AUV NLPs (1-2 min; cached afterwards). Then whole AUV
+  closed loops in one process (auv-nominal, auv-long-dos; `proposed`) on the default path,
+  IPOPT and the real-time mode: solve p50/p99 after the first 10 steps, as a controller sees
+  them, and each path's tracking RMSE against the default's (`auv_closed_loops`).
 * ``dompc``: do-mpc (the optional ``bench`` extra) configured for the identical AUV problem,
   timed on the same recorded instances beside the project's IPOPT (`dompc_peer`); skipped,
   with its reason, when do-mpc is not installed.
@@ -199,13 +202,23 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
             node = node[p]
         return node
 
-    from rrmpc.orchestrator.solver_bench import default_path_name
+    from rrmpc.orchestrator.solver_bench import CLOSED_LOOP_SCENARIOS, default_path_name
 
     auv, vehicle = default_path_name("auv-nominal"), default_path_name("fleet-thesis")  # each system's default
     rows: list[tuple[str, Any, float, str]] = [
         ("AUV default path p50 [ms]", get("solvers", "auv", auv, "p50_ms"), 1.5, "<="),
         ("AUV default path p99 [ms]", get("solvers", "auv", auv, "p99_ms"), 3.0, "<="),
         ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-rti", "p99_ms"), 1.0, "<="),
+        # the same targets on whole closed loops in one process (`auv_closed_loops`)
+        *[row for name in CLOSED_LOOP_SCENARIOS for row in (
+            (f"AUV default path p50, {name} closed loop [ms]", get("auv_closed_loops", name, "default", "p50_ms"),
+             1.5, "<="),
+            (f"AUV default path p99, {name} closed loop [ms]", get("auv_closed_loops", name, "default", "p99_ms"),
+             3.0, "<="),
+            (f"AUV real-time mode p99, {name} closed loop [ms]",
+             get("auv_closed_loops", name, "sqp-compiled-rti", "p99_ms"), 1.0, "<="),
+            (f"AUV real-time mode RMSE / default, {name}",
+             get("auv_closed_loops", name, "sqp-compiled-rti", "rmse_ratio_to_default"), 1.1, "<="))],
         ("vehicle default path p50 [ms]", get("solvers", "vehicle", vehicle, "p50_ms"), 0.3, "<="),
         ("vehicle default path p99 [ms]", get("solvers", "vehicle", vehicle, "p99_ms"), 0.6, "<="),
         ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50_default"), 5.0, ">="),
@@ -325,10 +338,11 @@ def run_bench(only: tuple[str, ...] = SECTIONS, *, repeats: int = 3, agents: lis
         t0 = time.monotonic()
         print(f"bench: {section} ...", flush=True)
         if section == "solvers":
-            from rrmpc.orchestrator.solver_bench import benchmark, ipopt_profile, record_auv_instances
+            from rrmpc.orchestrator.solver_bench import auv_closed_loops, benchmark, ipopt_profile, record_auv_instances
 
             report["solvers"] = benchmark(repeats=repeats)
             report["auv_ipopt_profile"] = ipopt_profile(record_auv_instances(100))
+            report["auv_closed_loops"] = auv_closed_loops()
         elif section == "dompc":
             report["dompc"] = _dompc(repeats)
         elif section == "overhead":

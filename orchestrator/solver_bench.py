@@ -289,6 +289,66 @@ def ipopt_profile(instances: Sequence[Instance], paths: Sequence[str] = ("ipopt"
     return out
 
 
+#: The AUV closed loops of `auv_closed_loops`: built-in scenarios, each with the `proposed` method.
+CLOSED_LOOP_SCENARIOS = ("auv-nominal", "auv-long-dos")
+#: Steps of a closed loop whose solves are left out of its percentiles (the start's transient).
+CLOSED_LOOP_SKIP = 10
+
+
+def auv_closed_loops(scenarios: Sequence[str] = CLOSED_LOOP_SCENARIOS,
+                     paths: Sequence[str] = ("default", "ipopt", "sqp-compiled-rti"),
+                     steps: int | None = None) -> dict[str, Any]:
+    """Solve times and tracking of whole AUV closed loops in one process, per solver path.
+
+    What a controller sees: one NLP solved step after step (warm caches), unlike the recorded
+    instances, where the paths are interleaved. Each loop is the scenario's `proposed` method
+    to its end (or `steps`), lockstep in one process; a path is a `PATHS` name or "default"
+    (the scenario's own `[solver]`).
+
+    Returns
+    -------
+    dict
+        Per scenario and path: ``p50_ms``, ``p99_ms``, ``max_ms`` of the hard solves after the
+        first `CLOSED_LOOP_SKIP` steps, ``pos_rmse_m``, ``solver_paths`` and, for every path but
+        "default", ``rmse_ratio_to_default``.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from rrmpc.orchestrator.harness import run_in_process
+    from rrmpc.scenario import scenario_from_dict
+
+    out: dict[str, Any] = {}
+    for name in scenarios:
+        base = copy.deepcopy(load_scenario(name).data)
+        base["scenario"]["method"] = "proposed"
+        if steps is not None:
+            base["scenario"]["steps"] = steps
+        rows: dict[str, Any] = {}
+        for path in paths:
+            data = copy.deepcopy(base)
+            if path != "default":
+                s = PATHS[path]
+                data["solver"] = {"path": s.path, "qpsol": s.qpsol, "rti_iterations": s.rti_iterations,
+                                  "sqp_max_iter": s.sqp_max_iter}
+            sink = run_in_process(scenario_from_dict(data))
+            ms = sink.solve_ms()[CLOSED_LOOP_SKIP:]
+            with tempfile.TemporaryDirectory(prefix="rrmpc-bench-") as tmp:
+                metrics = sink.finish(Path(tmp), 0.0)
+            rows[path] = {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
+                          "max_ms": float(np.max(ms)), "pos_rmse_m": float(metrics["pos_rmse_m"]),
+                          "solver_paths": metrics["solver_paths"]}
+            r = rows[path]
+            print(f"closed loop {name}/proposed on {path:18s}: solve p50 / p99 / max {r['p50_ms']:.2f} / "
+                  f"{r['p99_ms']:.2f} / {r['max_ms']:.2f} ms after step {CLOSED_LOOP_SKIP}, RMSE {r['pos_rmse_m']:.5f} m, "
+                  f"{r['solver_paths']}", flush=True)
+        for path, r in rows.items():
+            if path != "default" and "default" in rows:
+                r["rmse_ratio_to_default"] = r["pos_rmse_m"] / rows["default"]["pos_rmse_m"]
+        out[name] = rows
+    return out
+
+
 def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: float) -> dict[str, float]:
     a = np.asarray(ms)
     p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
@@ -297,7 +357,10 @@ def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: fl
 
 
 __all__ = [
+    "CLOSED_LOOP_SCENARIOS",
+    "CLOSED_LOOP_SKIP",
     "Instance",
+    "auv_closed_loops",
     "PATHS",
     "auv_mpc",
     "benchmark",

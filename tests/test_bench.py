@@ -114,3 +114,18 @@ def test_bench_scaling_section_writes_its_figures(tmp_path: Path) -> None:
     assert report["machine"]["cpus"] >= 1
     assert (tmp_path / "fig" / "bench-scaling.png").stat().st_size > 0
     assert any(t["target"].startswith("N=2 realtime deadline misses") for t in report["targets"])
+
+
+def test_auv_closed_loops_time_each_path_and_compare_its_tracking() -> None:
+    from rrmpc.orchestrator.solver_bench import auv_closed_loops
+
+    out = auv_closed_loops(("auv-nominal",), ("default", "ipopt"), steps=20)
+    rows = out["auv-nominal"]
+    assert set(rows) == {"default", "ipopt"}
+    for r in rows.values():
+        assert 0 < r["p50_ms"] <= r["p99_ms"] <= r["max_ms"]
+    assert set(rows["default"]["solver_paths"]) == {"sqp-compiled"} or set(rows["default"]["solver_paths"]) == {"sqp"}
+    assert rows["ipopt"]["solver_paths"] == {"ipopt": 20}
+    # the default path's closed loop is IPOPT's to the rule's 1e-4
+    assert rows["ipopt"]["rmse_ratio_to_default"] == pytest.approx(1.0, abs=1e-4)
+    assert "rmse_ratio_to_default" not in rows["default"]
