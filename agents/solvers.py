@@ -120,8 +120,10 @@ class SolverSettings:
         Real-time mode of the "sqp" path (0: off, the exact solve). At most this many SQP
         iterations from the caller's warm start (the shifted previous solution); an iterate
         that is not converged is still accepted when it satisfies every constraint and bound
-        to ``rti_tol_pr`` (``solver_path = "sqp-rti"``), else the IPOPT fallback solves the
-        same problem from the same warm start.
+        to ``rti_tol_pr`` (``solver_path = "sqp-rti"``), else the exact SQP solve (at most
+        ``sqp_max_iter`` iterations) of the same problem from the same warm start is returned
+        (``stats()["rti_fallback"]``: the exact path's result bit for bit), and IPOPT's where
+        that fails too.
     rti_tol_pr : float
         Largest constraint or bound violation (scaled NLP) of an accepted real-time iterate.
     compiler : str
@@ -298,6 +300,7 @@ class NlpSolver:
         solved = _scaled_nlp(nlp, self._dx, self._dg) if self.scaled else nlp
         path = settings.path
         self._fallback: NumericFunction | None = None
+        self._exact: NumericFunction | None = None  # the real-time mode's exact SQP solve
         if path in ("ipopt", "ipopt-compiled"):
             self.library = self._library(name, solved, ipopt_opts, "ipopt") if path == "ipopt-compiled" else None
             self._main = _numeric(ca.nlpsol(name, "ipopt", str(self.library) if self.library else solved, ipopt_opts),
@@ -307,6 +310,10 @@ class NlpSolver:
             self.library = self._library(name, solved, opts, "sqpmethod") if path == "sqp-compiled" else None
             self._main = _numeric(ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts),
                                   opts)
+            if settings.rti_iterations:  # the exact solve a rejected real-time iterate hands over to
+                exact_opts = sqp_options(dataclasses.replace(settings, rti_iterations=0))
+                self._exact = _numeric(ca.nlpsol(name + "_exact", "sqpmethod",
+                                                 str(self.library) if self.library else solved, exact_opts), exact_opts)
             if settings.fallback_to_ipopt:  # IPOPT on the unscaled NLP, compiled where this path is
                 self.fallback_library = (self._library(name, nlp, ipopt_opts, "ipopt", settings.ipopt_equivalent())
                                          if path == "sqp-compiled" else None)
@@ -352,10 +359,19 @@ class NlpSolver:
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
         st["solver_path"] = self.solver_path
         st["fallback"] = False
-        if not ok and self.settings.rti_iterations and self._feasible(sol, scaled_args):
-            ok = True  # a real-time iterate: not converged, but within every constraint
-            st.update(success=True, solver_path="sqp-rti", rti_status=str(st.get("return_status", "unknown")),
-                      return_status="Solved_To_Acceptable_Level")
+        if not ok and self.settings.rti_iterations:
+            if self._feasible(sol, scaled_args):
+                ok = True  # a real-time iterate: not converged, but within every constraint
+                st.update(success=True, solver_path="sqp-rti", rti_status=str(st.get("return_status", "unknown")),
+                          return_status="Solved_To_Acceptable_Level")
+            elif self._exact is not None:  # the exact SQP solve from the same start, as the exact path's
+                rti_iters = int(st.get("iter_count", 0))
+                sol = self._exact(**scaled_args)
+                st = self._exact.stats()
+                out = self._scale_out(sol)
+                ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
+                st.update(solver_path=self.solver_path, fallback=False, rti_fallback=True,
+                          iter_count=int(st.get("iter_count", 0)) + rti_iters)
         if not ok and self._fallback is not None:
             self.fallbacks += 1
             first_status, first_iters = str(st.get("return_status", "unknown")), int(st.get("iter_count", 0))

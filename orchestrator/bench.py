@@ -208,7 +208,7 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
     rows: list[tuple[str, Any, float, str]] = [
         ("AUV default path p50 [ms]", get("solvers", "auv", auv, "p50_ms"), 1.5, "<="),
         ("AUV default path p99 [ms]", get("solvers", "auv", auv, "p99_ms"), 3.0, "<="),
-        ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-rti", "p99_ms"), 1.0, "<="),
+        ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-compiled-rti", "p99_ms"), 1.0, "<="),
         # the same targets on whole closed loops in one process (`auv_closed_loops`)
         *[row for name in CLOSED_LOOP_SCENARIOS for row in (
             (f"AUV default path p50, {name} closed loop [ms]", get("auv_closed_loops", name, "default", "p50_ms"),

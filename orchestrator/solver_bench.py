@@ -51,7 +51,8 @@ PATHS: dict[str, SolverSettings] = {
     "sqp-piqp": SolverSettings(path="sqp", qpsol="piqp"),
     "sqp-compiled-osqp": SolverSettings(path="sqp-compiled", qpsol="osqp"),  # SQP on generated C
     "sqp-compiled-piqp": SolverSettings(path="sqp-compiled", qpsol="piqp", sqp_max_iter=20),  # the AUV default
-    "sqp-compiled-rti": SolverSettings(path="sqp-compiled", rti_iterations=1),
+    # the real-time mode of the AUV's default path: one SQP iteration, else its exact solve
+    "sqp-compiled-rti": SolverSettings(path="sqp-compiled", qpsol="piqp", sqp_max_iter=20, rti_iterations=1),
 }
 
 

@@ -224,11 +224,21 @@ def test_real_time_mode_accepts_a_feasible_iterate_and_falls_back_on_an_infeasib
     exact = _toy(SolverSettings(path="sqp", scale=False), circle=False)
     x_exact = np.asarray(exact(x0=[1.0, 0.0], lbx=-5, ubx=5, lbg=1, ubg=1)["x"]).ravel()
     assert exact.stats()["solver_path"] == "sqp" and not np.allclose(x, x_exact, atol=1e-3)
-    # far from the circle one linearised step cannot satisfy x0^2 + x1^2 = 1: the IPOPT solve of
-    # the same problem from the same start is returned
+    # far from the circle one linearised step cannot satisfy x0^2 + x1^2 = 1: the exact SQP solve of
+    # the same problem from the same start is returned, bit for bit the exact path's
     c = _toy(rti, circle=True)
     sol = c(x0=[3.0, -2.0], lbx=-5, ubx=5, lbg=1, ubg=1)
-    assert c.stats()["solver_path"] == "sqp->ipopt" and c.stats()["fallback"]
+    st = c.stats()
+    assert st["solver_path"] == "sqp" and st["rti_fallback"] and not st["fallback"] and st["success"]
+    exact_c = _toy(SolverSettings(path="sqp", scale=False), circle=True)
+    x_exact = np.asarray(exact_c(x0=[3.0, -2.0], lbx=-5, ubx=5, lbg=1, ubg=1)["x"]).ravel()
+    assert np.array_equal(np.asarray(sol["x"]).ravel(), x_exact)
+    assert st["iter_count"] == exact_c.stats()["iter_count"] + 1  # the rejected iteration counts too
+    assert np.allclose(x_exact, np.array([2.0, 1.0]) / np.sqrt(5.0), atol=1e-7)
+    # and where the exact SQP fails as well (here: one iteration allowed), IPOPT's solve is returned
+    c1 = _toy(replace(rti, sqp_max_iter=1), circle=True)
+    sol = c1(x0=[3.0, -2.0], lbx=-5, ubx=5, lbg=1, ubg=1)
+    assert c1.stats()["solver_path"] == "sqp->ipopt" and c1.stats()["fallback"]
     assert np.allclose(np.asarray(sol["x"]).ravel(), np.array([2.0, 1.0]) / np.sqrt(5.0), atol=1e-7)
 
 
