@@ -249,7 +249,8 @@ class SolverConfig:
     rti_iterations : int
         The real-time mode of the SQP paths: 0 (default) solves to convergence; K > 0
         accepts the K-th SQP iterate from the shifted warm start when it satisfies every
-        constraint to ``rti_tol_pr``, else falls back to IPOPT (docs/solvers.md).
+        constraint to ``rti_tol_pr``, else returns the exact SQP solve (IPOPT's where that
+        fails too; docs/solvers.md).
     rti_tol_pr : float
         Largest constraint violation (scaled NLP) of an accepted real-time iterate.
     compile_missing : bool
