@@ -239,7 +239,14 @@ def cache_dir() -> Path:
 
 
 def sqp_options(settings: SolverSettings) -> dict[str, Any]:
-    """nlpsol options of the "sqp" path: quiet, exact Hessian, fixed iteration limits."""
+    """nlpsol options of the "sqp" path: quiet, exact Hessian, fixed iteration limits.
+
+    ``min_step_size`` is 1e-14, not CasADi's 1e-10: near an optimum the QP solvers' multipliers
+    lag the primal step, so a step of 1e-10 (scaled variables) can come while the dual
+    infeasibility is still just above ``tol_du`` (1e-8). With 1e-10 sqpmethod then stops
+    ("Search_Direction_Becomes_Too_Small") and the solve went to IPOPT: 3 of the 160 recorded
+    vehicle instances on each QP solver; with 1e-14 the next one or two iterations converge.
+    """
     if settings.qpsol == "qrqp":
         qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False, "print_info": False,
                                    "error_on_fail": False}
@@ -257,6 +264,7 @@ def sqp_options(settings: SolverSettings) -> dict[str, Any]:
         "max_iter": int(settings.rti_iterations or settings.sqp_max_iter),
         "tol_pr": float(settings.sqp_tol_pr),
         "tol_du": float(settings.sqp_tol_du),
+        "min_step_size": 1e-14,
         "print_header": False,
         "print_iteration": False,
         "print_status": False,
