@@ -202,12 +202,16 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
             node = node[p]
         return node
 
-    from rrmpc.orchestrator.solver_bench import CLOSED_LOOP_SCENARIOS, default_path_name
+    from rrmpc.orchestrator.solver_bench import CLOSED_LOOP_SCENARIOS, CLOSED_LOOP_SKIP, default_path_name
 
     auv, vehicle = default_path_name("auv-nominal"), default_path_name("fleet-thesis")  # each system's default
+    skip = CLOSED_LOOP_SKIP
     rows: list[tuple[str, Any, float, str]] = [
+        # the recorded instances: all of them, and those of the steps the targets count (from step 10)
         ("AUV default path p50 [ms]", get("solvers", "auv", auv, "p50_ms"), 1.5, "<="),
         ("AUV default path p99 [ms]", get("solvers", "auv", auv, "p99_ms"), 3.0, "<="),
+        (f"AUV default path p50 from step {skip} [ms]", get("solvers", "auv", auv, "p50_after_skip_ms"), 1.5, "<="),
+        (f"AUV default path p99 from step {skip} [ms]", get("solvers", "auv", auv, "p99_after_skip_ms"), 3.0, "<="),
         ("AUV real-time mode p99 [ms]", get("solvers", "auv", "sqp-compiled-rti", "p99_ms"), 1.0, "<="),
         # the same targets on whole closed loops in one process (`auv_closed_loops`)
         *[row for name in CLOSED_LOOP_SCENARIOS for row in (
@@ -221,6 +225,10 @@ def targets(report: dict[str, Any]) -> list[dict[str, Any]]:
              get("auv_closed_loops", name, "sqp-compiled-rti", "rmse_ratio_to_default"), 1.1, "<="))],
         ("vehicle default path p50 [ms]", get("solvers", "vehicle", vehicle, "p50_ms"), 0.3, "<="),
         ("vehicle default path p99 [ms]", get("solvers", "vehicle", vehicle, "p99_ms"), 0.6, "<="),
+        (f"vehicle default path p50 from step {skip} [ms]", get("solvers", "vehicle", vehicle, "p50_after_skip_ms"),
+         0.3, "<="),
+        (f"vehicle default path p99 from step {skip} [ms]", get("solvers", "vehicle", vehicle, "p99_after_skip_ms"),
+         0.6, "<="),
         ("do-mpc / default AUV path at p50", get("dompc", "ratio_p50_default"), 5.0, ">="),
         ("AUV realtime, idle: deadline misses", get("realtime", "busy_0", "deadline_misses"), 0.0, "<="),
         ("AUV realtime, idle: clock overruns", get("realtime", "busy_0", "clock_overruns"), 0.0, "<="),

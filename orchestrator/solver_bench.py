@@ -56,6 +56,10 @@ PATHS: dict[str, SolverSettings] = {
 }
 
 
+#: The first steps a target's solve-time percentiles leave out (cold start, initial transient).
+CLOSED_LOOP_SKIP = 10
+
+
 def default_path_name(scenario: str) -> str:
     """The `PATHS` entry that built-in ``scenario``'s controllers solve on by default.
 
@@ -205,11 +209,12 @@ def _interleaved(solvers: dict[str, Callable[[Any], Any]], instances: Sequence[A
     return times, results
 
 
-def _row(name: str, ms: list[float], base_p50: float, base_p99: float, fallbacks: int, n: int, dev: float) -> str:
+def _row(name: str, ms: list[float], base_p50: float, base_p99: float, fallbacks: int, n: int, dev: float,
+         late: np.ndarray) -> str:
     a = np.asarray(ms)
     p50, p99 = np.percentile(a, 50), np.percentile(a, 99)
     return (f"{name:16s} {p50:8.3f} {p99:8.3f} {a.max():8.3f} {p50 / base_p50:7.2f} {p99 / base_p99:7.2f}"
-            f" {fallbacks:5d}/{n:<4d} {dev:10.2e}")
+            f" {fallbacks:5d}/{n:<4d} {dev:10.2e} {np.percentile(a[late], 50):8.3f} {np.percentile(a[late], 99):8.3f}")
 
 
 def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, paths: dict[str, SolverSettings] | None = None) -> dict:
@@ -217,7 +222,8 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     paths = paths or PATHS
     report: dict[str, dict] = {}
     header = (f"{'path':16s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'p50/ip':>7s} {'p99/ip':>7s}"
-              f" {'fallbk':>10s} {'max|dU|':>10s}")
+              f" {'fallbk':>10s} {'max|dU|':>10s} {'p50 k>=' + str(CLOSED_LOOP_SKIP):>8s}"
+              f" {'p99 k>=' + str(CLOSED_LOOP_SKIP):>8s}")
 
     # AUV, force formulation (the proposed method)
     auv_inst = record_auv_instances(auv_steps)
@@ -225,6 +231,7 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     times, results = _interleaved({n: functools.partial(solve_auv_instance, m) for n, m in mpcs.items()},
                                   auv_inst, repeats)
     ref = np.array([r.torque_sequence for r in results["ipopt"]])
+    late = np.tile(np.arange(len(auv_inst)) >= CLOSED_LOOP_SKIP, repeats)  # instance k is step k
     print(f"AUV MPC (force, N=8), {len(auv_inst)} recorded instances x {repeats}; max|dU| = max |F - F_ipopt| [N]")
     print(header)
     base = np.percentile(times["ipopt"], 50), np.percentile(times["ipopt"], 99)
@@ -232,13 +239,14 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     for name in paths:
         dev = float(np.max(np.abs(np.array([r.torque_sequence for r in results[name]]) - ref)))
         fb = sum(r.solver_path == "sqp->ipopt" for r in results[name])
-        print(_row(name, times[name], *base, fb, len(auv_inst), dev))
-        report["auv"][name] = _summary(times[name], base, fb, dev)
+        print(_row(name, times[name], *base, fb, len(auv_inst), dev, late))
+        report["auv"][name] = _summary(times[name], base, fb, dev, late)
 
     # fleet: every agent's problem, instances of all four agents
     designs = fleet_designs()
     veh_inst = record_vehicle_instances(fleet_steps, designs=designs)
     flat = [(i, inst) for i, lst in veh_inst.items() for inst in lst]
+    late = np.tile([k >= CLOSED_LOOP_SKIP for lst in veh_inst.values() for k in range(len(lst))], repeats)
     vm = {name: vehicle_mpcs(s, designs) for name, s in paths.items()}
     times, results = _interleaved({n: functools.partial(_solve_flat, m) for n, m in vm.items()},
                                   flat, repeats)
@@ -250,8 +258,8 @@ def benchmark(auv_steps: int = 100, fleet_steps: int = 40, repeats: int = 3, pat
     for name in paths:
         dev = float(np.max(np.abs(np.array([r.inputs for r in results[name]]) - ref)))
         fb = sum(r.solver_path == "sqp->ipopt" for r in results[name])
-        print(_row(name, times[name], *base, fb, len(flat), dev))
-        report["vehicle"][name] = _summary(times[name], base, fb, dev)
+        print(_row(name, times[name], *base, fb, len(flat), dev, late))
+        report["vehicle"][name] = _summary(times[name], base, fb, dev, late)
     return report
 
 
@@ -293,9 +301,6 @@ def ipopt_profile(instances: Sequence[Instance], paths: Sequence[str] = ("ipopt"
 #: The AUV closed loops of `auv_closed_loops`: built-in scenarios, each with the `proposed` method.
 CLOSED_LOOP_SCENARIOS = ("auv-nominal", "auv-long-dos")
 #: Steps of a closed loop whose solves are left out of its percentiles (the start's transient).
-CLOSED_LOOP_SKIP = 10
-
-
 def auv_closed_loops(scenarios: Sequence[str] = CLOSED_LOOP_SCENARIOS,
                      paths: Sequence[str] = ("default", "ipopt", "sqp-compiled-rti"),
                      steps: int | None = None) -> dict[str, Any]:
@@ -350,11 +355,16 @@ def auv_closed_loops(scenarios: Sequence[str] = CLOSED_LOOP_SCENARIOS,
     return out
 
 
-def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: float) -> dict[str, float]:
+def _summary(ms: list[float], base: tuple[float, float], fallbacks: int, dev: float,
+             late: np.ndarray) -> dict[str, float]:
+    """Percentiles of one path's times over all instances, and (``*_after_skip_ms``) over the
+    instances of the steps from `CLOSED_LOOP_SKIP` on (`late`: a mask over `ms`)."""
     a = np.asarray(ms)
     p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
     return {"p50_ms": p50, "p99_ms": p99, "max_ms": float(a.max()), "p50_ratio": p50 / base[0],
-            "p99_ratio": p99 / base[1], "fallbacks": fallbacks, "max_abs_dev": dev}
+            "p99_ratio": p99 / base[1], "fallbacks": fallbacks, "max_abs_dev": dev,
+            "p50_after_skip_ms": float(np.percentile(a[late], 50)),
+            "p99_after_skip_ms": float(np.percentile(a[late], 99))}
 
 
 __all__ = [

@@ -64,7 +64,7 @@ def test_step_overhead_subtracts_each_steps_slowest_solve(tmp_path: Path) -> Non
 def test_targets_say_met_missed_or_not_measured() -> None:
     # the AUV's default path is SQP + PIQP on generated C: the IPOPT rows are not its
     report = {"solvers": {"auv": {"ipopt": {"p50_ms": 9.0, "p99_ms": 9.0}, "ipopt-compiled": {"p50_ms": 1.0, "p99_ms": 1.0},
-                                  "sqp-compiled-piqp": {"p50_ms": 1.2, "p99_ms": 4.0}},
+                                  "sqp-compiled-piqp": {"p50_ms": 1.2, "p99_ms": 4.0, "p99_after_skip_ms": 2.5}},
                           # the fleet's default path is SQP + OSQP: IPOPT's vehicle figures are not its
                           "vehicle": {"ipopt": {"p50_ms": 0.1, "p99_ms": 0.2}, "sqp-osqp": {"p99_ms": 0.9}}},
               "scaling": {"rows": [{"agents": 64, "clock": "realtime", "deadline_misses": 3, "clock_overruns": 0}],
@@ -72,6 +72,8 @@ def test_targets_say_met_missed_or_not_measured() -> None:
     verdicts = {t["target"]: t["met"] for t in targets(report)}
     assert verdicts["AUV default path p50 [ms] <= 1.5"] is True
     assert verdicts["AUV default path p99 [ms] <= 3"] is False
+    assert verdicts["AUV default path p99 from step 10 [ms] <= 3"] is True  # the cold start left out
+    assert verdicts["AUV default path p50 from step 10 [ms] <= 1.5"] is None
     assert verdicts["vehicle default path p50 [ms] <= 0.3"] is None
     assert verdicts["vehicle default path p99 [ms] <= 0.6"] is False
     assert verdicts["N=64 realtime deadline misses <= 0"] is False
@@ -129,3 +131,18 @@ def test_auv_closed_loops_time_each_path_and_compare_its_tracking() -> None:
     # the default path's closed loop is IPOPT's to the rule's 1e-4
     assert rows["ipopt"]["rmse_ratio_to_default"] == pytest.approx(1.0, abs=1e-4)
     assert "rmse_ratio_to_default" not in rows["default"]
+
+
+def test_solver_section_times_every_path_on_the_same_instances_and_the_steps_the_targets_count() -> None:
+    from rrmpc.orchestrator.solver_bench import CLOSED_LOOP_SKIP, PATHS, benchmark
+
+    paths = {name: PATHS[name] for name in ("ipopt", "sqp-piqp")}
+    report = benchmark(auv_steps=CLOSED_LOOP_SKIP + 4, fleet_steps=CLOSED_LOOP_SKIP + 2, repeats=1, paths=paths)
+    for problem in ("auv", "vehicle"):
+        assert set(report[problem]) == set(paths)
+        for r in report[problem].values():
+            assert 0 < r["p50_ms"] <= r["p99_ms"] <= r["max_ms"]
+            assert 0 < r["p50_after_skip_ms"] <= r["p99_after_skip_ms"] <= r["max_ms"]
+        assert report[problem]["ipopt"]["p50_ratio"] == 1.0 and report[problem]["ipopt"]["max_abs_dev"] == 0.0
+        # the SQP path reaches IPOPT's optimum on the same instances (torques [N], accelerations [m/s^2])
+        assert report[problem]["sqp-piqp"]["max_abs_dev"] < (0.1 if problem == "auv" else 1e-5)
