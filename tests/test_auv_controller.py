@@ -195,3 +195,33 @@ def test_proposed_vs_standard_under_dos() -> None:
     assert proposed["violations"] == 0
     standard = closed_loop(AuvMpcConfig(formulation="force", robust=False), "none", mask, steps=steps)
     assert standard["rmse"] > 20.0 * proposed["rmse"], (standard["rmse"], proposed["rmse"])
+
+
+@pytest.mark.parametrize("elapsed", [1, 3, 8, 12])
+def test_the_warm_start_continues_the_shifted_plan_through_the_model(elapsed: int) -> None:
+    """After a shift by d steps the last d state nodes are the model's steps under the repeated
+    last torque (force formulation): every continuity defect of the warm start is zero but the
+    first, the measured state's; the pinned node is the measurement, the rest the shifted plan."""
+    from rrmpc.agents.auv_mpc import NF, NX, AuvMpc
+
+    params, ref = AuvParams(), SineReference()
+    mpc = AuvMpc(AuvMpcConfig(), params, ref)
+    sol = mpc.solve(0, X0)
+    assert sol.status == "optimal"
+    x_meas = sol.predicted_states[min(elapsed, mpc.N)] + 1e-3  # near the plan: the hard NLP stays feasible
+    _, x0, d, w0, _, _ = mpc.warm_start(elapsed, x_meas)
+    assert d == elapsed
+    N = mpc.N
+    Z = w0[: NX * (N + 1)].reshape(NX, N + 1, order="F")
+    U = w0[NX * (N + 1) : mpc._n_w_hard].reshape(NF, N, order="F")
+    np.testing.assert_array_equal(Z[:, 0], x0)
+    prev = mpc._prev_w
+    Zp = prev[: NX * (N + 1)].reshape(NX, N + 1, order="F")
+    kept = N + 1 - elapsed  # nodes 1 .. kept-1 are the previous plan's nodes elapsed .. N-1
+    for n in range(1, max(kept, 1)):
+        np.testing.assert_array_equal(Z[:, n], Zp[:, n + elapsed])
+    for n in range(max(kept, 1), N + 1):
+        step = np.asarray(mpc._node_step(Z[:, n - 1], U[:, n - 1]), float).reshape(-1)
+        np.testing.assert_allclose(Z[:, n], step, rtol=0, atol=1e-12)
+    if elapsed <= N:  # near the plan's state at that time: the next solve reaches the optimum from it
+        assert mpc.solve(elapsed, x_meas).status == "optimal"
