@@ -89,8 +89,10 @@ class Instance:
     memory: dict[str, Any]
 
 
-_AUV_MEMORY = ("_prev_k", "_prev_w", "_prev_lam_x", "_prev_lam_g", "_prev_sequence")
-_VEH_MEMORY = ("_prev_k", "_prev_u")
+# what a solve call depends on besides its arguments: the warm start and the early-recovery flag
+# (a step after a failed hard NLP solves the soft one first), so each instance replays in any order
+_AUV_MEMORY = ("_prev_k", "_prev_w", "_prev_lam_x", "_prev_lam_g", "_prev_sequence", "_last_hard_infeasible")
+_VEH_MEMORY = ("_prev_k", "_prev_u", "_last_hard_infeasible")
 
 
 def _recording(mpc: Any, names: tuple[str, ...], out: list[Instance]) -> None:

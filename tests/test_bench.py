@@ -146,3 +146,19 @@ def test_solver_section_times_every_path_on_the_same_instances_and_the_steps_the
         assert report[problem]["ipopt"]["p50_ratio"] == 1.0 and report[problem]["ipopt"]["max_abs_dev"] == 0.0
         # the SQP path reaches IPOPT's optimum on the same instances (torques [N], accelerations [m/s^2])
         assert report[problem]["sqp-piqp"]["max_abs_dev"] < (0.1 if problem == "auv" else 1e-5)
+
+
+def test_a_recorded_vehicle_instance_replays_the_same_in_any_order() -> None:
+    """Each instance carries the solve's memory (warm start, early-recovery flag): solved in
+    reverse order it gives what it gives in the recorded order, bit for bit (IPOPT)."""
+    from rrmpc.orchestrator.solver_bench import PATHS, record_vehicle_instances, solve_vehicle_instance, vehicle_mpcs
+
+    instances = record_vehicle_instances(6)
+    assert any(inst.memory["_last_hard_infeasible"] for lst in instances.values() for inst in lst)
+    mpcs = vehicle_mpcs(PATHS["ipopt"])
+    forward = {(i, k): solve_vehicle_instance(mpcs[i], inst) for i, lst in instances.items() for k, inst in enumerate(lst)}
+    mpcs = vehicle_mpcs(PATHS["ipopt"])
+    for (i, k) in reversed(list(forward)):
+        r = solve_vehicle_instance(mpcs[i], instances[i][k])
+        np.testing.assert_array_equal(r.inputs, forward[i, k].inputs)
+        assert r.iterations == forward[i, k].iterations
