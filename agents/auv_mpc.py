@@ -379,12 +379,8 @@ class AuvMpc:
             g_scale = np.ones(int(gg.numel()))
             if with_torque:  # the F(e_n, tau_n) rows are newtons
                 g_scale[blocks[-1][0] : blocks[-1][0] + NF * N] = TORQUE_SCALE_N
-            if soft:
-                settings = c.solver.for_exact_penalty()
-            elif c.formulation == "tau" and not c.tau_on_sqp:
-                settings = c.solver.ipopt_equivalent()
-            else:
-                settings = c.solver
+            on_ipopt = soft or (c.formulation == "tau" and not c.tau_on_sqp)
+            settings = c.solver.ipopt_equivalent() if on_ipopt else c.solver
             solver = build_solver("auv_mpc_soft" if soft else "auv_mpc", nlp, opts, settings, Scaling(x_scale, g_scale))
             return _Nlp(
                 solver=solver,
@@ -469,7 +465,7 @@ class AuvMpc:
         7.7 iterations on average instead of 8.7, to the same optimum. The tau formulation's
         error nodes keep the repeat (their step needs the reference between the samples).
         """
-        if d < 1 or self.config.formulation != "force":
+        if d < 1:
             return w
         N = self.N
         Z = w[: NX * (N + 1)].reshape(NX, N + 1, order="F")

@@ -42,7 +42,7 @@ not converge (``stats()["success"]`` false or a non-finite result), the IPOPT so
 same (unscaled) problem is called from the same warm start and its result is returned;
 ``stats()`` then has ``fallback=True``, ``solver_path="sqp->ipopt"`` and ``iter_count`` =
 SQP + IPOPT iterations. The MPCs' soft (exact-penalty) NLPs are solved by IPOPT on the SQP
-paths (`SolverSettings.for_exact_penalty`): SQP did not converge on any of them measured.
+paths (`SolverSettings.ipopt_equivalent`): SQP did not converge on any of them measured.
 
 Scaling is a change of variables, declared once per MPC from its physical ranges
 (`Scaling`): w = D_x w_s, g_s = g / D_g. The objective is not scaled. Bounds, primal and
@@ -75,11 +75,12 @@ import casadi as ca
 import numpy as np
 
 from rrmpc.agents.numeric_call import NumericFunction
+from rrmpc.scenario.common import QP_SOLVERS
+from rrmpc.scenario.common import SOLVER_PATHS as PATHS
 
+# the names of scenario.common's tuples, as types (a test holds them equal)
 SolverPath = Literal["ipopt", "ipopt-compiled", "sqp", "sqp-compiled"]
 QpSolver = Literal["qrqp", "osqp", "piqp"]
-PATHS: tuple[str, ...] = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
-QP_SOLVERS: tuple[str, ...] = ("qrqp", "osqp", "piqp")
 
 log = logging.getLogger(__name__)
 
@@ -163,29 +164,17 @@ class SolverSettings:
             raise ValueError(f"the real-time mode (rti_iterations > 0) needs the sqp path, not {self.path!r}")
         object.__setattr__(self, "compiler_flags", tuple(self.compiler_flags))
 
-    def for_exact_penalty(self) -> SolverSettings:
-        """The settings of an exact-penalty (soft) NLP: IPOPT on the SQP paths, else these.
-
-        The soft NLPs relax the state and terminal constraints by slacks under an L1 penalty
-        of weight 1e4: SQP's QP subproblems there are ill-conditioned, and SQP with OSQP or
-        qrqp ended unconverged on every soft solve measured (AUV and vehicle, after which
-        the IPOPT fallback solved it anyway), at 0.1-2 s a solve against a few ms for IPOPT.
-        So on the SQP paths the soft NLP goes to IPOPT directly, on the unscaled NLP, exactly
-        as the fallback would.
-
-        Returns
-        -------
-        SolverSettings
-            `ipopt_equivalent` on the SQP paths; these settings on the IPOPT paths.
-        """
-        return self.ipopt_equivalent()
-
     def ipopt_equivalent(self) -> SolverSettings:
         """The IPOPT path of the same kind: "ipopt-compiled" for "sqp-compiled", "ipopt" for "sqp".
 
-        What an SQP path hands an NLP it is not used for (`for_exact_penalty`), and the path of
-        its own IPOPT fallback: unscaled, no real-time mode, compiled where the SQP path is (so
-        `rrmpc solvers build` compiles its library too, and ``compile_missing`` applies).
+        What an SQP path hands an NLP it is not used for, and the path of its own IPOPT
+        fallback: unscaled, no real-time mode, compiled where the SQP path is (so `rrmpc solvers
+        build` compiles its library too, and ``compile_missing`` applies). The MPCs' soft
+        (exact-penalty) NLPs go here: they relax the state and terminal constraints by slacks
+        under an L1 penalty of weight 1e4, SQP's QP subproblems there are ill-conditioned, and
+        SQP with OSQP or qrqp ended unconverged on every soft solve measured (AUV and vehicle,
+        after which the IPOPT fallback solved it anyway), at 0.1-2 s a solve against a few ms
+        for IPOPT.
 
         Returns
         -------
@@ -311,23 +300,18 @@ class NlpSolver:
         self._exact: NumericFunction | None = None  # the real-time mode's exact SQP solve
         if path in ("ipopt", "ipopt-compiled"):
             self.library = self._library(name, solved, ipopt_opts, "ipopt") if path == "ipopt-compiled" else None
-            self._main = _numeric(ca.nlpsol(name, "ipopt", str(self.library) if self.library else solved, ipopt_opts),
-                                  ipopt_opts)
+            self._main = _nlpsol(name, "ipopt", self.library, solved, ipopt_opts)
         else:
             opts = sqp_options(settings)
             self.library = self._library(name, solved, opts, "sqpmethod") if path == "sqp-compiled" else None
-            self._main = _numeric(ca.nlpsol(name, "sqpmethod", str(self.library) if self.library else solved, opts),
-                                  opts)
+            self._main = _nlpsol(name, "sqpmethod", self.library, solved, opts)
             if settings.rti_iterations:  # the exact solve a rejected real-time iterate hands over to
-                exact_opts = sqp_options(dataclasses.replace(settings, rti_iterations=0))
-                self._exact = _numeric(ca.nlpsol(name + "_exact", "sqpmethod",
-                                                 str(self.library) if self.library else solved, exact_opts), exact_opts)
+                self._exact = _nlpsol(name + "_exact", "sqpmethod", self.library, solved,
+                                      sqp_options(dataclasses.replace(settings, rti_iterations=0)))
             if settings.fallback_to_ipopt:  # IPOPT on the unscaled NLP, compiled where this path is
                 self.fallback_library = (self._library(name, nlp, ipopt_opts, "ipopt", settings.ipopt_equivalent())
                                          if path == "sqp-compiled" else None)
-                lib = self.fallback_library
-                self._fallback = _numeric(ca.nlpsol(name + "_fallback", "ipopt", str(lib) if lib else nlp, ipopt_opts),
-                                          ipopt_opts)
+                self._fallback = _nlpsol(name + "_fallback", "ipopt", self.fallback_library, nlp, ipopt_opts)
         self._passthrough = not self.scaled and not settings.sqp
         #: The path that solves: the settings' path, or its uncompiled form when the library is missing.
         self.solver_path = path if self.library or not path.endswith("-compiled") else path.removesuffix("-compiled")
@@ -364,7 +348,7 @@ class NlpSolver:
         sol = self._main(**scaled_args)
         st = self._main.stats()
         out = self._scale_out(sol)
-        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
+        ok = _converged(st, out)
         st["solver_path"] = self.solver_path
         st["fallback"] = False
         if not ok and self.settings.rti_iterations:
@@ -377,7 +361,7 @@ class NlpSolver:
                 sol = self._exact(**scaled_args)
                 st = self._exact.stats()
                 out = self._scale_out(sol)
-                ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
+                ok = _converged(st, out)
                 st.update(solver_path=self.solver_path, fallback=False, rti_fallback=True,
                           iter_count=int(st.get("iter_count", 0)) + rti_iters)
         if not ok and self._fallback is not None:
@@ -442,8 +426,15 @@ class NlpSolver:
         }
 
 
-def _numeric(solver: ca.Function, opts: dict[str, Any]) -> NumericFunction:
-    """`solver` called on NumPy buffers, failing as its options say (`NumericFunction`)."""
+def _converged(stats: dict[str, Any], out: dict[str, Any]) -> bool:
+    """Whether a solve succeeded by its own account and returned a finite primal."""
+    return bool(stats.get("success", False)) and bool(np.all(np.isfinite(out["x"])))
+
+
+def _nlpsol(name: str, plugin: str, library: Path | None, nlp: dict, opts: dict[str, Any]) -> NumericFunction:
+    """`plugin`'s solver of `nlp` (from its compiled `library` where there is one) on NumPy buffers,
+    failing as its options say (`NumericFunction`)."""
+    solver = ca.nlpsol(name, plugin, str(library) if library else nlp, opts)
     return NumericFunction(solver, error_on_fail=bool(opts.get("error_on_fail", True)))
 
 

@@ -370,7 +370,7 @@ class VehicleMpc:
             opts = _solver_options(cfg.soft_max_iter if soft else cfg.max_iter, cfg.tol)
             # scaling of the non-default solver paths: u in units of u_max (states, slacks O(1))
             scale = Scaling(np.concatenate([np.full(N, self.u_max), np.ones(m if soft else 0)]), np.ones(m))
-            settings = cfg.solver.for_exact_penalty() if soft else cfg.solver
+            settings = cfg.solver.ipopt_equivalent() if soft else cfg.solver
             solver = build_solver("vehicle_mpc_soft" if soft else "vehicle_mpc", {"x": w, "p": p, "f": f, "g": g}, opts,
                                   settings, scale)
             return _Nlp(solver, lbx, ubx, np.full(m, -np.inf), bnd.copy(), m if soft else 0)

@@ -302,7 +302,8 @@ def ipopt_profile(instances: Sequence[Instance], paths: Sequence[str] = ("ipopt"
 
 #: The AUV closed loops of `auv_closed_loops`: built-in scenarios, each with the `proposed` method.
 CLOSED_LOOP_SCENARIOS = ("auv-nominal", "auv-long-dos")
-#: Steps of a closed loop whose solves are left out of its percentiles (the start's transient).
+
+
 def auv_closed_loops(scenarios: Sequence[str] = CLOSED_LOOP_SCENARIOS,
                      paths: Sequence[str] = ("default", "ipopt", "sqp-compiled-rti"),
                      steps: int | None = None) -> dict[str, Any]:

@@ -20,6 +20,7 @@ __all__ = [
     "SecurityConfig",
     "DETECTION_SPEC",
     "DetectionConfig",
+    "QP_SOLVERS",
     "SOLVER_PATHS",
     "SOLVER_SPEC",
     "SolverConfig",
@@ -203,6 +204,8 @@ class DetectionConfig:
 
 #: The values of [solver].path (`rrmpc.agents.solvers`).
 SOLVER_PATHS = ("ipopt", "ipopt-compiled", "sqp", "sqp-compiled")
+#: The values of [solver].qpsol: the SQP paths' QP solvers.
+QP_SOLVERS = ("qrqp", "osqp", "piqp")
 
 
 def _scale(key: str, v: Any) -> bool | str:
@@ -215,7 +218,7 @@ def _scale(key: str, v: Any) -> bool | str:
 #: The keys of [solver].
 SOLVER_SPEC: Spec = {
     "path": (choice(*SOLVER_PATHS), "ipopt"),
-    "qpsol": (choice("qrqp", "osqp", "piqp"), "qrqp"),
+    "qpsol": (choice(*QP_SOLVERS), "qrqp"),
     "scale": (_scale, "auto"),
     "sqp_max_iter": (integer(1, 1000), 50),
     "rti_iterations": (integer(0, 100), 0),

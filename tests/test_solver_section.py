@@ -44,7 +44,6 @@ def test_the_auv_s_default_is_sqp_with_piqp_on_generated_c_never_compiled_by_a_r
     # what the SQP path hands its soft NLPs, the tau formulation's hard NLP and its fallback
     assert settings.ipopt_equivalent() == SolverSettings(path="ipopt-compiled", qpsol="piqp", scale=False,
                                                          sqp_max_iter=20, compile_missing=False)
-    assert settings.for_exact_penalty() == settings.ipopt_equivalent()
     assert SolverSettings(path="sqp").ipopt_equivalent().path == "ipopt"
     # the dataclass's own default stays IPOPT, the reference
     assert SolverConfig().path == "ipopt" and SolverSettings().path == "ipopt"
@@ -262,3 +261,14 @@ def test_fleet_closed_loop_in_real_time_mode() -> None:
     assert exact == {"ipopt": solves}
     assert real_time["sqp-rti"] >= 0.8 * solves
     assert sum(real_time.values()) == int((rti["mode"] == 0).sum())
+
+
+def test_the_solver_names_have_one_place() -> None:
+    """The [solver] keys' values (scenario.common) are the names the solver types list."""
+    import typing
+
+    from rrmpc.agents.solvers import QP_SOLVERS, QpSolver, SolverPath
+    from rrmpc.scenario import SOLVER_PATHS
+
+    assert typing.get_args(SolverPath) == SOLVER_PATHS
+    assert typing.get_args(QpSolver) == QP_SOLVERS
